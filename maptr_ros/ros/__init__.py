@@ -1,0 +1,1 @@
+"""ROS 2 shell around :mod:`maptr_ros.pipeline` (node, transforms, sync, messages, diagnostics)."""

@@ -1,0 +1,78 @@
+"""Start ROS executables the way ``ros2 run`` does, inside a local-only DDS environment.
+
+No ros2cli exists on PyPI, so tests, benchmarks, the replay tool and the demo resolve
+``<package>/<executable>`` through the ament index exactly like ``ros2 run``: the executable is
+``get_package_prefix(package)/lib/<package>/<executable>``.
+"""
+from __future__ import annotations
+
+import os
+import random
+import sys
+from pathlib import Path
+
+_REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
+SHM_PROFILE_NAME = "fastdds_shm_only.xml"
+
+
+def shm_profile_path() -> Path:
+    """Path of the shared-memory-only Fast DDS profile (installed share/ or the source tree)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        installed = Path(get_package_share_directory("maptr_ros")) / "config" / SHM_PROFILE_NAME
+        if installed.is_file():
+            return installed
+    except Exception:  # noqa: BLE001 - not installed: fall back to the source tree
+        pass
+    path = _REPO_CONFIG / SHM_PROFILE_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"Fast DDS shared-memory profile not found: {path}")
+    return path
+
+
+def ament_prefix() -> str:
+    """The ament prefix of this interpreter's environment (the venv when set up by setup.sh)."""
+    return os.environ.get("AMENT_PREFIX_PATH") or sys.prefix
+
+
+def local_dds_env(domain_id: int | None = None, base: dict | None = None) -> dict:
+    """Environment for a ROS process that talks over shared memory only, on its own domain.
+
+    Args:
+        domain_id: ROS_DOMAIN_ID to use; a random one in [10, 200) when None.
+        base: environment to start from (default: ``os.environ``).
+    """
+    env = dict(os.environ if base is None else base)
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(shm_profile_path())
+    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randrange(10, 200))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("AMENT_PREFIX_PATH", ament_prefix())
+    env.pop("RMW_IMPLEMENTATION", None)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def resolve_executable(package: str, executable: str) -> Path:
+    """``ros2 run`` resolution: ``<prefix of package>/lib/<package>/<executable>``.
+
+    Raises:
+        FileNotFoundError: the package is not in the ament index or has no such executable.
+    """
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError as exc:
+        raise FileNotFoundError(
+            f"package '{package}' is not in the ament index (AMENT_PREFIX_PATH="
+            f"{os.environ.get('AMENT_PREFIX_PATH', '')}); run scripts/setup.sh") from exc
+    path = Path(prefix) / "lib" / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f"no executable '{executable}' in package '{package}' ({path})")
+    return path
+
+
+def ros2_run_argv(package: str, executable: str, *args: str) -> list[str]:
+    """argv that runs ``ros2 run <package> <executable> <args...>`` (exec'd directly, no wrapper)."""
+    return [str(resolve_executable(package, executable)), *args]

@@ -1,0 +1,56 @@
+"""ament_python package definition for maptr_ros.
+
+Every console script lands in ``<prefix>/lib/maptr_ros/`` (see setup.cfg), which is where
+``ros2 run maptr_ros <exe>`` looks for it. ``scripts/setup.sh`` also links the ``maptr-*`` tools
+into the virtual environment's ``bin/`` so they are on PATH.
+"""
+import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = "maptr_ros"
+
+
+def _data_files():
+    files = [
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob.glob("config/*.yaml") + glob.glob("config/*.xml"))),
+    ]
+    weights = sorted(glob.glob("maptr_ros/weights/*.pt"))
+    if weights:
+        files.append((f"share/{PACKAGE}/weights", weights))
+    return files
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench", "bench.*"]),
+    package_data={PACKAGE: ["weights/*.pt", "weights/*.json"]},
+    include_package_data=True,
+    data_files=_data_files(),
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="maptr_ros maintainers",
+    maintainer_email="maintainers@maptr-ros.invalid",
+    description="MapTRv2 online vectorized HD map construction as a ROS 2 node",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "map_node = maptr_ros.ros.map_node:main",
+            "maptr-import-checkpoint = maptr_ros.model.import_official:main",
+            "maptr-eval = maptr_ros.eval.cli:main",
+            "maptr-train = maptr_ros.train.cli:main",
+            "maptr-eval-model = maptr_ros.train.eval_model:main",
+            "maptr-make-demo-bag = maptr_ros.bag.demo_bag:main",
+            "maptr-convert-nuscenes = maptr_ros.bag.nuscenes_to_bag:main",
+            "maptr-replay = maptr_ros.bag.replay:main",
+            "maptr-score-bag = maptr_ros.bag.score:main",
+            "maptr-draw-bag = maptr_ros.bag.draw:main",
+            "maptr-demo = maptr_ros.demo:main",
+        ],
+    },
+)

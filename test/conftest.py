@@ -1,0 +1,20 @@
+"""Shared pytest set-up: local-only DDS (shared memory, unique domain) and ament lookups."""
+import os
+import sys
+
+import pytest
+
+# Every process of the test run talks over shared memory only, on a domain of its own.
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+from maptr_ros.ros.process import local_dds_env  # noqa: E402
+
+_DOMAIN = 10 + (os.getpid() % 180)
+os.environ.update(local_dds_env(_DOMAIN))
+
+
+@pytest.fixture
+def ros_env():
+    """Environment dict for child ROS processes of one test: same SHM profile, a fresh domain."""
+    import random
+
+    return local_dds_env(random.randrange(10, 200))
