@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# README's demo command: set-up (idempotent), then the end-to-end demo (make a synthetic bag,
+# replay it through the node with the default weights, record, score, draw).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bash "$ROOT/scripts/setup.sh"
+VENV="${MAPTR_VENV:-$ROOT/.venv}"
+export AMENT_PREFIX_PATH="$VENV"
+cd "$ROOT"
+exec "$VENV/bin/maptr-demo" "$@"
