@@ -43,6 +43,7 @@ fi
 export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
 export PATH="$VENV/bin:$PATH"
 
+mkdir -p "$ROOT/log"
 PKGS=(msg_defs/maptr_msgs)
 if [ ! -f "$VENV/share/tf2_msgs/package.xml" ] || grep -q 'rebuilt from the upstream' "$VENV/share/tf2_msgs/package.xml"; then
   if ! "$VPY" -c 'import tf2_msgs.msg' 2>/dev/null || grep -q 'rebuilt from the upstream' "$VENV/share/tf2_msgs/package.xml" 2>/dev/null; then

@@ -1,0 +1,120 @@
+"""Camera messages -> BGR numpy images (no cv_bridge on PyPI).
+
+Raw ``sensor_msgs/Image`` with encodings bgr8, rgb8, mono8 (and bgra8/rgba8) and
+``sensor_msgs/CompressedImage`` holding JPEG or PNG. The messages are read by attribute only, so
+this module imports no ROS package. Every failure raises :class:`ImageDecodeError` naming the
+problem, which the node counts and skips.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# encoding -> (channels, conversion to BGR or None when already BGR)
+RAW_ENCODINGS = {
+    "bgr8": (3, None),
+    "rgb8": (3, cv2.COLOR_RGB2BGR),
+    "mono8": (1, cv2.COLOR_GRAY2BGR),
+    "bgra8": (4, cv2.COLOR_BGRA2BGR),
+    "rgba8": (4, cv2.COLOR_RGBA2BGR),
+}
+COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
+
+
+class ImageDecodeError(ValueError):
+    """An image message that cannot be turned into a BGR image (the message says why)."""
+
+
+def decode_raw(encoding: str, height: int, width: int, step: int, data) -> np.ndarray:
+    """Raw image buffer -> BGR uint8 (height, width, 3) without copying when already bgr8.
+
+    Args:
+        encoding: ``sensor_msgs/Image.encoding``.
+        height, width: image size in pixels.
+        step: bytes per row (may include padding).
+        data: any buffer (``array.array``, bytes, ndarray).
+    """
+    enc = encoding.lower()
+    if enc not in RAW_ENCODINGS:
+        raise ImageDecodeError(
+            f"unsupported raw encoding '{encoding}' (supported: {', '.join(RAW_ENCODINGS)})")
+    channels, conversion = RAW_ENCODINGS[enc]
+    if height <= 0 or width <= 0:
+        raise ImageDecodeError(f"empty image size {width}x{height}")
+    row = width * channels
+    if step < row:
+        raise ImageDecodeError(f"step {step} < width*channels {row} for {enc} {width}x{height}")
+    buf = np.frombuffer(data, np.uint8)
+    if buf.size < step * height:
+        raise ImageDecodeError(
+            f"{enc} {width}x{height}: data has {buf.size} bytes, expected {step * height}")
+    rows = buf[: step * height].reshape(height, step)[:, :row]
+    img = rows.reshape(height, width, channels) if channels > 1 else rows.reshape(height, width)
+    if conversion is None:
+        return img if step == row else np.ascontiguousarray(img)
+    return cv2.cvtColor(np.ascontiguousarray(img), conversion)
+
+
+def decode_compressed(fmt: str, data) -> np.ndarray:
+    """JPEG/PNG bytes -> BGR uint8 (H, W, 3).
+
+    Args:
+        fmt: ``sensor_msgs/CompressedImage.format`` (e.g. ``"jpeg"``, ``"bgr8; jpeg compressed
+            bgr8"``, ``"png"``; empty = guess from the bytes).
+        data: the compressed bytes (any buffer).
+    """
+    f = fmt.lower()
+    if f and not any(name in f for name in COMPRESSED_FORMATS):
+        raise ImageDecodeError(f"unsupported compressed format '{fmt}' (supported: jpeg, png)")
+    if "compresseddepth" in f:
+        raise ImageDecodeError(f"depth images are not camera images (format '{fmt}')")
+    buf = np.frombuffer(data, np.uint8)
+    if buf.size == 0:
+        raise ImageDecodeError("compressed image has no data")
+    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    if img is None:
+        raise ImageDecodeError(f"undecodable {fmt or 'compressed'} image ({buf.size} bytes)")
+    return img
+
+
+def decode_image_msg(msg) -> np.ndarray:
+    """``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` -> BGR uint8 (H, W, 3)."""
+    if hasattr(msg, "encoding"):
+        return decode_raw(msg.encoding, msg.height, msg.width, msg.step, msg.data)
+    if hasattr(msg, "format"):
+        return decode_compressed(msg.format, msg.data)
+    raise ImageDecodeError(f"not an image message: {type(msg).__name__}")
+
+
+def encode_raw_fields(img: np.ndarray, encoding: str = "bgr8") -> dict:
+    """BGR uint8 image -> fields of a raw ``sensor_msgs/Image`` (data as bytes: the fast path).
+
+    Returns:
+        dict(height, width, encoding, step, is_bigendian, data) ready for ``Image(**fields)``.
+    """
+    enc = encoding.lower()
+    if enc == "bgr8":
+        out = img
+    elif enc == "rgb8":
+        out = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    elif enc == "mono8":
+        out = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    else:
+        raise ValueError(f"cannot encode raw '{encoding}' (bgr8, rgb8, mono8)")
+    out = np.ascontiguousarray(out)
+    h, w = out.shape[:2]
+    channels = 1 if out.ndim == 2 else out.shape[2]
+    return dict(height=h, width=w, encoding=enc, step=w * channels, is_bigendian=0,
+                data=out.tobytes())
+
+
+def encode_compressed(img: np.ndarray, fmt: str = "jpeg", quality: int = 90) -> bytes:
+    """BGR uint8 image -> JPEG or PNG bytes (for ``CompressedImage.data``)."""
+    ext = {"jpeg": ".jpg", "jpg": ".jpg", "png": ".png"}.get(fmt.lower())
+    if ext is None:
+        raise ValueError(f"cannot encode compressed '{fmt}' (jpeg, png)")
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
+    ok, buf = cv2.imencode(ext, img, params)
+    if not ok:
+        raise ValueError(f"OpenCV failed to encode a {img.shape} image as {fmt}")
+    return buf.tobytes()
