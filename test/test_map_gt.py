@@ -77,7 +77,10 @@ def test_ped_crossing_hole_is_ccw_and_edge_kept_closed_by_larger_box():
     ring_poly = Polygon([(0, 0), (0, 6), (6, 6), (6, 0)], holes=[[(2, 2), (4, 2), (4, 4), (2, 4)]])
     vec = vectorize_local_map(p, ped_crossings=[ring_poly], class_ids=[map_gt.PED_CROSSING])
     assert len(vec) == 2
-    assert not LineString(vec[0]["pts"]).is_closed or not Polygon(vec[0]["pts"]).exterior.is_ccw
+    np.testing.assert_array_equal(vec[0]["pts"][0], vec[0]["pts"][-1])
+    assert not Polygon(vec[0]["pts"]).exterior.is_ccw  # the exterior, clockwise
+    assert Polygon(vec[0]["pts"]).equals(box(0, 0, 6, 6))
+    assert Polygon(vec[1]["pts"]).equals(box(2, 2, 4, 4))
     assert Polygon(vec[1]["pts"]).exterior.is_ccw  # the hole, counter-clockwise
     # a crossing cut by the patch edge: polygon ∩ patch closes it at x=15, the ±15.2 box keeps it
     edge = box(13, 0, 17, 3)

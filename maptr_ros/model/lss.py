@@ -156,12 +156,15 @@ def voxel_indices(points, lower, dx, nx):
 
 
 def bev_pool(feats, cell, valid, num_cells: int):
-    """Sum pooling: feats (B, M, C), cell (B, M) int64, valid (B, M) -> (B, num_cells, C)."""
+    """Sum pooling: feats (B, M, C), cell (B, M) int64, valid (B, M) -> (B, num_cells, C) float32.
+
+    Accumulates in float32 whatever the feature dtype (bf16 sums of many rays lose precision).
+    """
     b, m, c = feats.shape
     offset = torch.arange(b, device=feats.device).view(b, 1) * num_cells
     flat = (cell + offset)[valid]
-    out = feats.new_zeros(b * num_cells, c)
-    out.index_add_(0, flat, feats[valid])
+    out = feats.new_zeros(b * num_cells, c, dtype=torch.float32)
+    out.index_add_(0, flat, feats[valid].float())
     return out.view(b, num_cells, c)
 
 

@@ -73,6 +73,14 @@ def make_transform(translation, quaternion) -> np.ndarray:
     return t
 
 
+def invert_rigid(t: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform (R^T, -R^T t)."""
+    out = np.eye(4)
+    out[:3, :3] = t[:3, :3].T
+    out[:3, 3] = -t[:3, :3].T @ t[:3, 3]
+    return out
+
+
 def slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
     """Spherical interpolation between unit quaternions (x, y, z, w), ``a`` in [0, 1]."""
     d = float(np.dot(q0, q1))
@@ -94,13 +102,14 @@ class _Edge:
     stamps: list = field(default_factory=list)   # int ns, ascending
     trans: list = field(default_factory=list)    # (3,) arrays
     quats: list = field(default_factory=list)    # (4,) arrays
+    mats: list = field(default_factory=list)     # (4, 4) arrays of the entries above
 
     def at(self, stamp_ns: int | None, tolerance_ns: int, child: str) -> np.ndarray:
         if self.static or stamp_ns is None:
-            return make_transform(self.trans[-1], self.quats[-1])
+            return self.mats[-1]
         i = bisect.bisect_left(self.stamps, stamp_ns)
         if i < len(self.stamps) and self.stamps[i] == stamp_ns:
-            return make_transform(self.trans[i], self.quats[i])
+            return self.mats[i]
         if i == 0 or i == len(self.stamps):
             j = 0 if i == 0 else len(self.stamps) - 1
             gap = abs(self.stamps[j] - stamp_ns)
@@ -109,7 +118,7 @@ class _Edge:
                 raise StaleTransformError(
                     f"{self.parent} -> {child}: requested time is {gap / 1e9:.3f} s {side} "
                     f"transform (tolerance {tolerance_ns / 1e9:.3f} s)")
-            return make_transform(self.trans[j], self.quats[j])
+            return self.mats[j]
         t0, t1 = self.stamps[i - 1], self.stamps[i]
         a = (stamp_ns - t0) / (t1 - t0)
         tr = (1 - a) * self.trans[i - 1] + a * self.trans[i]
@@ -156,19 +165,21 @@ class TransformBuffer:
             edge = self._edges.get(child)
             if edge is None or edge.parent != parent or edge.static != static:
                 edge = self._edges[child] = _Edge(parent, static)
+            mat = make_transform(tr, q)
             if static:
-                edge.stamps, edge.trans, edge.quats = [stamp_ns], [tr], [q]
+                edge.stamps, edge.trans, edge.quats, edge.mats = [stamp_ns], [tr], [q], [mat]
                 return
             i = bisect.bisect_left(edge.stamps, stamp_ns)
             if i < len(edge.stamps) and edge.stamps[i] == stamp_ns:
-                edge.trans[i], edge.quats[i] = tr, q
+                edge.trans[i], edge.quats[i], edge.mats[i] = tr, q, mat
             else:
                 edge.stamps.insert(i, stamp_ns)
                 edge.trans.insert(i, tr)
                 edge.quats.insert(i, q)
+                edge.mats.insert(i, mat)
             cut = bisect.bisect_left(edge.stamps, edge.stamps[-1] - self.cache_ns)
             if cut:
-                del edge.stamps[:cut], edge.trans[:cut], edge.quats[:cut]
+                del edge.stamps[:cut], edge.trans[:cut], edge.quats[:cut], edge.mats[:cut]
 
     def add_tf_message(self, msg, static: bool = False) -> int:
         """Add every ``TransformStamped`` of a ``tf2_msgs/TFMessage``; returns how many were valid.
@@ -207,10 +218,11 @@ class TransformBuffer:
         return chain
 
     def _to_ancestor(self, chain: list[str], ancestor: str, stamp_ns) -> np.ndarray:
-        t = np.eye(4)
+        t = None
         for child in chain[: chain.index(ancestor)]:
-            t = self._edges[child].at(stamp_ns, self.tolerance_ns, child) @ t
-        return t
+            edge = self._edges[child].at(stamp_ns, self.tolerance_ns, child)
+            t = edge if t is None else edge @ t
+        return np.eye(4) if t is None else t
 
     def lookup(self, target: str, source: str, stamp_ns: int | None = None) -> np.ndarray:
         """``T_target_source`` (4x4) at ``stamp_ns`` (None = latest of every edge).
@@ -232,7 +244,7 @@ class TransformBuffer:
                 raise MissingTransformError(f"no transform {target} <- {source}: {why}")
             root_s = self._to_ancestor(up_s, common, stamp_ns)
             root_t = self._to_ancestor(up_t, common, stamp_ns)
-        return np.linalg.inv(root_t) @ root_s
+        return invert_rigid(root_t) @ root_s
 
     def lookup_full(self, target: str, target_ns: int, source: str, source_ns: int,
                     fixed: str = "map") -> np.ndarray:

@@ -1,0 +1,48 @@
+# Parameters of `ros2 run maptr_ros map_node --ros-args --params-file config/map_node.yaml`.
+# Deployment only: classes, dimensions and image normalisation travel with the model file.
+/**:
+  ros__parameters:
+    # --- inputs -------------------------------------------------------------------------------
+    # Camera names in the model's camera order (nuScenes / MapTRv2: front, front right,
+    # front left, back, back left, back right). "{camera}" in the topic templates is replaced
+    # by each name.
+    cameras: [cam_front, cam_front_right, cam_front_left, cam_back, cam_back_left, cam_back_right]
+    compressed: true                                  # true: sensor_msgs/CompressedImage (JPEG/PNG)
+    image_topic: "/{camera}/image_raw/compressed"     # used when compressed is true
+    raw_image_topic: "/{camera}/image_raw"            # used when compressed is false (bgr8/rgb8/mono8)
+    camera_info_topic: "/{camera}/camera_info"
+    image_qos: sensor_data                            # sensor_data (best effort) | reliable
+    image_qos_depth: 5
+    # --- model --------------------------------------------------------------------------------
+    model_file: ""                                    # "" = shipped weights maptr_ros/weights/tiny_synthetic.pt
+    device: cpu                                       # cpu | cuda | cuda:N
+    precision: fp32                                   # fp32 | fp16 (cuda only) | bf16
+    torch_threads: 0                                  # 0 = torch's default
+    max_elements: 0                                   # top-k before thresholds (0 = model's max_num)
+    score_threshold:                                  # per class; "default" for any other class
+      default: 0.3
+      divider: 0.3
+      ped_crossing: 0.3
+      boundary: 0.3
+      centerline: 0.3
+    # --- synchronisation ----------------------------------------------------------------------
+    anchor_camera: cam_front                          # its frames trigger sets; outputs carry its stamp
+    sync_slop_s: 0.1                                  # max |camera stamp - anchor stamp|
+    max_pending_sets: 3                               # anchor frames waiting for the other cameras
+    # --- frames and transforms ----------------------------------------------------------------
+    base_frame: base_link
+    lidar_frame: lidar_top                            # the model's output frame (x right, y forward)
+    output_frame: base_link                           # frame of /map/elements and /map/markers
+    fixed_frame: map                                  # ego-motion compensation between cameras
+    motion_compensation: true                         # only when fixed_frame is on /tf
+    tf_tolerance_s: 0.1                               # larger gap to a timed transform = stale
+    tf_cache_s: 10.0
+    rig_file: ""                                      # e.g. config/rig_nuscenes.yaml: fills in missing
+                                                      # camera_info (scaled to the image) and extrinsics
+    # --- outputs ------------------------------------------------------------------------------
+    marker_lifetime_s: 0.25                           # about two frame periods at 12 Hz (0 = forever)
+    marker_line_width: 0.15
+    output_qos_depth: 10                              # reliable, volatile
+    skip_without_subscribers: true                    # no inference while nobody listens
+    diagnostics_period_s: 1.0
+    log_throttle_s: 5.0

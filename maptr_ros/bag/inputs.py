@@ -1,0 +1,127 @@
+"""A bag's camera inputs as the map node sees them, without DDS.
+
+:class:`BagInputs` applies the replay's topic/frame adaptation (:class:`~maptr_ros.bag.remap.Adapter`),
+loads every transform of the bag into a :class:`~maptr_ros.ros.tf_buffer.TransformBuffer`, keeps
+camera_info in a :class:`~maptr_ros.ros.calibration.CalibrationSource` and synchronises the
+cameras with the node's :class:`~maptr_ros.ros.camera_sync.CameraSync`, all configured from the
+node's parameters. Used by the offline replay and by the pictures.
+"""
+from __future__ import annotations
+
+from . import messages as M
+from . import topics as T
+from .io import BagReader
+from .remap import Adapter
+
+NOT_PLAYED = {T.GT, T.ELEMENTS, T.MARKERS, T.DIAGNOSTICS, T.REPLAY_LOG}
+IMAGE_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE)
+
+
+def input_topics(reader: BagReader, adapter: Adapter) -> dict:
+    """{bag topic: message type} of the topics a node consumes (everything but outputs and GT)."""
+    return {t: m for t, m in reader.topics.items() if t not in NOT_PLAYED and
+            adapter.topic(t, m) not in NOT_PLAYED}
+
+
+def load_transforms(reader: BagReader, adapter: Adapter | None = None, tolerance_s: float = 0.1):
+    """Every ``/tf`` and ``/tf_static`` transform of a bag (after adaptation) in one buffer."""
+    from maptr_ros.ros.tf_buffer import TransformBuffer
+
+    adapter = adapter or Adapter()
+    tf = TransformBuffer(cache_s=1e7, tolerance_s=tolerance_s)
+    first = next(reader.messages(), None)
+    static = adapter.static_message(first.log_time if first else 0)
+    if static is not None:
+        tf.add_tf_message(static, static=True)
+    for m in reader.messages([t for t, m in reader.topics.items() if m == M.TF_MESSAGE]):
+        a = adapter.apply(m)
+        if a is not None and a.topic in (T.TF, T.TF_STATIC):
+            tf.add_tf_message(a.decode(), static=a.topic == T.TF_STATIC)
+    return tf
+
+
+class BagInputs:
+    """Camera inputs of a bag, configured by the node's parameters.
+
+    Args:
+        reader: the bag.
+        params: :class:`maptr_ros.ros.node_params.NodeParams`.
+        adapter: topic / frame adaptation (none by default).
+    """
+
+    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None):
+        from maptr_ros.ros.calibration import CalibrationSource
+        from maptr_ros.ros.camera_sync import CameraSync
+
+        self.reader, self.params = reader, params
+        self.adapter = adapter or Adapter()
+        self.sources = input_topics(reader, self.adapter)
+        self.played = {self.adapter.topic(t, m): m for t, m in self.sources.items()}
+        template = params.image_topic if params.compressed else params.raw_image_topic
+        self.image_cam = {params.topic(template, c): c for c in params.cameras}
+        self.info_cam = {params.topic(params.camera_info_topic, c): c for c in params.cameras}
+        missing = [t for t in self.image_cam if t not in self.played]
+        if missing:
+            raise ValueError(f"{reader.path}: the node's image topics {missing} are not in the bag "
+                             f"(topics after adaptation: {sorted(self.played)}); use --remap or "
+                             f"--conventional-names")
+        self.tf = load_transforms(reader, self.adapter, params.tf_tolerance_s)
+        rig = None
+        if params.rig_file:
+            from maptr_ros.data.rig import load_rig_yaml
+
+            rig = load_rig_yaml(params.rig_file)
+        self.calib = CalibrationSource(params.cameras, self.tf, params.base_frame, params.lidar_frame,
+                                       params.fixed_frame, params.output_frame,
+                                       params.motion_compensation, rig)
+        self.sync = CameraSync(params.cameras, params.anchor_camera, int(params.sync_slop_s * 1e9),
+                               max_pending=params.max_pending_sets)
+        self.bad_camera_info: list[str] = []
+
+    def stream(self, start: int | None = None, stop: int | None = None, topics=None):
+        """Yield ``("message", BagMessage)`` for every adapted input message and every ``/map/gt``
+        message, and ``("set", FrameSet)`` for every complete frame set (items: image BagMessages)."""
+        from maptr_ros.ros.calibration import camera_info_from_msg
+
+        for m in self.reader.messages(topics, start=start, stop=stop):
+            if m.topic == T.GT:
+                yield "message", m
+                continue
+            if m.topic not in self.sources:
+                continue
+            a = self.adapter.apply(m)
+            if a is None:
+                continue
+            yield "message", a
+            if a.topic in self.info_cam:
+                try:
+                    self.calib.set_camera_info(self.info_cam[a.topic], camera_info_from_msg(a.decode()))
+                except ValueError as exc:
+                    self.bad_camera_info.append(str(exc))
+            elif a.topic in self.image_cam and a.msgtype in IMAGE_TYPES:
+                for fs in self.sync.add(self.image_cam[a.topic], M.cdr_header_stamp_ns(a.data), a):
+                    yield "set", fs
+
+    def decode_images(self, fs) -> tuple[list, dict, dict]:
+        """(images (N) uint8 BGR in camera order, camera -> (H, W), camera -> frame id).
+
+        Raises:
+            ImageDecodeError: an undecodable image.
+        """
+        from maptr_ros.ros.image_codec import decode_image_msg
+
+        images, sizes, frames = [], {}, {}
+        for cam in self.params.cameras:
+            msg = fs.items[cam].decode()
+            img = decode_image_msg(msg)
+            images.append(img)
+            sizes[cam], frames[cam] = img.shape[:2], msg.header.frame_id
+        return images, sizes, frames
+
+    def calibrate(self, fs, sizes: dict, frames: dict) -> tuple[dict, object]:
+        """(calibration dict for the pipeline, T_output_lidar (4,4)) of a frame set.
+
+        Raises:
+            WrongImageSizeError, MissingCameraInfoError, MissingTransformError, StaleTransformError.
+        """
+        return self.calib.calib(fs.stamp_ns, fs.stamps_ns, sizes, frames)

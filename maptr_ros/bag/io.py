@@ -1,0 +1,315 @@
+"""Reading and writing rosbag2 MCAP bags.
+
+:class:`BagWriter` writes real rosbag2 bags (a folder with ``metadata.yaml`` and one ``.mcap``
+file, rosbags writer, format version 9) that ``ros2 bag play`` replays; ``/tf_static`` is
+offered transient-local like ``ros2 bag record`` does.
+
+:class:`BagReader` reads a rosbag2 folder (MCAP or sqlite3 storage), a folder of ``.mcap`` files
+without ``metadata.yaml`` (an interrupted recording) or a single ``.mcap`` file, including files
+written with the ``mcap`` + ``mcap-ros2-support`` writer. Payloads stay CDR bytes until
+:meth:`BagMessage.decode` is called. A truncated or corrupt file is reported in
+:attr:`BagReader.problems` (and raised as :class:`BagError` with ``strict=True``), naming the
+file; every message before the damage is still returned.
+"""
+from __future__ import annotations
+
+import heapq
+import io as _io
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from .typestore import register_msgdef, typestore
+
+_ZERO = QosTime(0, 0)
+_INFINITE = QosTime(9223372036, 854775807)
+
+
+def _qos(durability: QosDurability, depth: int) -> Qos:
+    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE, durability, _INFINITE,
+               _INFINITE, QosLiveliness.AUTOMATIC, _INFINITE, False)
+
+
+LATCHED_QOS = _qos(QosDurability.TRANSIENT_LOCAL, 1)
+DEFAULT_QOS = _qos(QosDurability.VOLATILE, 10)
+LATCHED_TOPICS = ("/tf_static",)
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be read (fully); the message names the file and the problem."""
+
+
+# ---------------------------------------------------------------------------------- writing
+class BagWriter:
+    """rosbag2 MCAP writer; connections are created on the first message of a topic.
+
+    Args:
+        path: bag folder to create (must not exist).
+        custom_data: ``metadata.yaml`` ``custom_data`` entries (strings).
+    """
+
+    def __init__(self, path: str | Path, custom_data: dict | None = None):
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path}: exists already; give a new bag folder")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(str(key), str(value))
+        self._connections: dict[tuple[str, str], object] = {}
+        self.counts: dict[str, int] = {}
+
+    def _connection(self, topic: str, msgtype: str):
+        conn = self._connections.get((topic, msgtype))
+        if conn is None:
+            qos = LATCHED_QOS if topic in LATCHED_TOPICS else DEFAULT_QOS
+            conn = self._writer.add_connection(topic, msgtype, typestore=typestore(),
+                                               offered_qos_profiles=[qos])
+            self._connections[(topic, msgtype)] = conn
+        return conn
+
+    def write(self, topic: str, msgtype: str, log_time_ns: int, msg) -> None:
+        """Serialise a rosbags message object and write it at ``log_time_ns``."""
+        self.write_raw(topic, msgtype, log_time_ns, typestore().serialize_cdr(msg, msgtype))
+
+    def write_raw(self, topic: str, msgtype: str, log_time_ns: int, data: bytes) -> None:
+        """Write an already serialised (CDR) payload."""
+        self._writer.write(self._connection(topic, msgtype), int(log_time_ns), data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def close(self) -> None:
+        """Finish the MCAP file and write ``metadata.yaml``."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------- reading
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: ``data`` is the CDR payload, ``log_time`` the record time (ns)."""
+
+    topic: str
+    msgtype: str
+    log_time: int
+    data: bytes
+
+    def decode(self):
+        """The message as a rosbags object (attribute access like a ROS message)."""
+        return typestore().deserialize_cdr(self.data, self.msgtype)
+
+
+def _normalise_type(name: str) -> str:
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
+
+
+class _McapFile:
+    """One ``.mcap`` file: indexed reading when its summary is intact, a linear scan otherwise."""
+
+    def __init__(self, path: Path, problems: list, strict: bool):
+        from mcap.reader import SeekingReader
+
+        self.path, self.problems, self.strict = path, problems, strict
+        self.topics: dict[str, str] = {}
+        self._scanned: list[BagMessage] | None = None
+        self.custom_data: dict[str, str] = {}
+        reason = None
+        try:
+            with path.open("rb") as f:
+                reader = SeekingReader(f)
+                summary = reader.get_summary()
+        except Exception as exc:  # noqa: BLE001 - bad magic, truncated footer or summary
+            with path.open("rb") as f:
+                magic = f.read(5)
+            if magic != b"\x89MCAP":
+                raise BagError(f"{path}: not an MCAP file ({exc})") from exc
+            summary, reason = None, f"{type(exc).__name__}: {exc}"
+        if summary is None or not summary.chunk_indexes:
+            self._scan(reason)
+            return
+        for channel in summary.channels.values():
+            self._register(channel.topic, summary.schemas.get(channel.schema_id))
+
+    def _problem(self, text: str, messages=None) -> None:
+        if self.strict:
+            err = BagError(text)
+            err.messages = messages or []
+            raise err
+        self.problems.append(text)
+        print(f"WARNING: {text}", file=sys.stderr)
+
+    def _register(self, topic: str, schema) -> str:
+        if schema is None:
+            raise BagError(f"{self.path}: topic {topic} has no schema (not a ROS 2 bag?)")
+        msgtype = _normalise_type(schema.name)
+        if schema.encoding == "ros2msg":
+            register_msgdef(typestore(), msgtype, schema.data.decode())
+        elif msgtype not in typestore().fielddefs:
+            raise BagError(f"{self.path}: topic {topic}: unsupported schema encoding "
+                           f"'{schema.encoding}' for unknown type {msgtype}")
+        self.topics.setdefault(topic, msgtype)
+        return msgtype
+
+    def _scan(self, reason: str | None) -> None:
+        """Read records in file order until the damage; keep everything before it.
+
+        Used for files without an index (interrupted recordings, truncated or corrupt files,
+        writers that write no summary)."""
+        from mcap.records import Channel, Message, Schema
+        from mcap.stream_reader import StreamReader
+
+        schemas, channels, messages = {}, {}, []
+        damage = None
+        with self.path.open("rb") as f:
+            reader = StreamReader(_io.BufferedReader(f), skip_magic=False)
+            try:
+                for record in reader.records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = (record.topic,
+                                               self._register(record.topic, schemas.get(record.schema_id)))
+                    elif isinstance(record, Message) and record.channel_id in channels:
+                        topic, msgtype = channels[record.channel_id]
+                        messages.append(BagMessage(topic, msgtype, record.log_time, bytes(record.data)))
+            except BagError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - any damage ends the readable part
+                damage = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        messages.sort(key=lambda m: m.log_time)
+        if damage is not None:
+            index = "no index at the end, " if reason else ""
+            self._problem(f"{self.path}: truncated or corrupt ({index}reading stopped at "
+                          f"{damage}); kept the {len(messages)} messages before the damage",
+                          messages)
+        self._scanned = messages
+
+    def messages(self, topics: set | None, start: int | None, stop: int | None) -> Iterator[BagMessage]:
+        if self._scanned is not None:
+            for m in self._scanned:
+                if (topics is None or m.topic in topics) and (start is None or m.log_time >= start) \
+                        and (stop is None or m.log_time < stop):
+                    yield m
+            return
+        from mcap.reader import SeekingReader
+
+        count = 0
+        with self.path.open("rb") as f:
+            reader = SeekingReader(f)
+            it = reader.iter_messages(topics=sorted(topics) if topics is not None else None,
+                                      start_time=start, end_time=stop, log_time_order=True)
+            while True:
+                try:
+                    schema, channel, record = next(it)
+                except StopIteration:
+                    return
+                except Exception as exc:  # noqa: BLE001 - a damaged chunk
+                    self._problem(f"{self.path}: corrupt ({type(exc).__name__}: {exc}); kept the "
+                                  f"{count} messages before the damage")
+                    return
+                count += 1
+                yield BagMessage(channel.topic, self.topics[channel.topic], record.log_time,
+                                 bytes(record.data))
+
+
+class _RosbagsStorage:
+    """A rosbag2 folder read through rosbags (sqlite3 storage)."""
+
+    def __init__(self, path: Path):
+        from rosbags.rosbag2 import Reader
+
+        self.path = path
+        self._reader = Reader(path)
+        self._reader.open()
+        self.topics = {c.topic: c.msgtype for c in self._reader.connections}
+        for c in self._reader.connections:
+            if c.msgdef.data and c.msgtype not in typestore().fielddefs:
+                register_msgdef(typestore(), c.msgtype, c.msgdef.data)
+        self.custom_data = dict(getattr(self._reader, "custom_data", {}) or {})
+
+    def messages(self, topics, start, stop) -> Iterator[BagMessage]:
+        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
+        for conn, t, data in self._reader.messages(connections=conns, start=start, stop=stop):
+            yield BagMessage(conn.topic, conn.msgtype, t, bytes(data))
+
+
+class BagReader:
+    """Read a bag: rosbag2 folder, folder of ``.mcap`` files, or one ``.mcap`` file.
+
+    Args:
+        path: the bag.
+        strict: raise :class:`BagError` on damage instead of recording it in :attr:`problems`.
+
+    Attributes:
+        topics: topic -> message type (``pkg/msg/Type``).
+        custom_data: ``metadata.yaml`` custom data (empty when there is none).
+        problems: what was wrong with the files (each text names its file).
+    """
+
+    def __init__(self, path: str | Path, strict: bool = False):
+        self.path = Path(path)
+        self.strict = strict
+        self.problems: list[str] = []
+        self.custom_data: dict[str, str] = {}
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such bag")
+        self._parts = self._open_parts()
+        self.topics: dict[str, str] = {}
+        for part in self._parts:
+            for topic, msgtype in part.topics.items():
+                self.topics.setdefault(topic, msgtype)
+
+    def _open_parts(self) -> list:
+        if self.path.is_file():
+            return [_McapFile(self.path, self.problems, self.strict)]
+        meta = self.path / "metadata.yaml"
+        files: list[Path] = []
+        if meta.is_file():
+            import yaml
+
+            try:
+                info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            except Exception as exc:  # noqa: BLE001
+                raise BagError(f"{meta}: unreadable rosbag2 metadata ({exc})") from exc
+            self.custom_data = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+            if info.get("storage_identifier") == "sqlite3":
+                return [_RosbagsStorage(self.path)]
+            files = [self.path / name for name in info.get("relative_file_paths", [])]
+            missing = [str(f) for f in files if not f.is_file()]
+            if missing:
+                raise BagError(f"{meta}: lists files that do not exist: {missing}")
+        else:
+            files = sorted(self.path.glob("*.mcap"))
+            if not files:
+                raise BagError(f"{self.path}: neither metadata.yaml nor .mcap files in it")
+        return [_McapFile(f, self.problems, self.strict) for f in files]
+
+    def messages(self, topics: Iterable[str] | None = None, start: int | None = None,
+                 stop: int | None = None) -> Iterator[BagMessage]:
+        """Messages of ``topics`` (all when None) with ``start <= log_time < stop``, in time order."""
+        wanted = set(topics) if topics is not None else None
+        streams = [part.messages(wanted, start, stop) for part in self._parts]
+        if len(streams) == 1:
+            yield from streams[0]
+        else:
+            yield from heapq.merge(*streams, key=lambda m: m.log_time)
+
+    def read(self, topics: Iterable[str] | None = None) -> list[BagMessage]:
+        """All messages of ``topics`` as a list (time order)."""
+        return list(self.messages(topics))
+
+    def topics_of_type(self, *msgtypes: str) -> list[str]:
+        """Topics carrying one of ``msgtypes``, sorted."""
+        return sorted(t for t, m in self.topics.items() if m in msgtypes)

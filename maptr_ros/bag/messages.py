@@ -1,0 +1,124 @@
+"""Build and read the bag tools' messages as rosbags objects (no rclpy needed).
+
+Message types are the ROS 2 Jazzy ones; large byte fields are numpy arrays (never Python lists).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .typestore import ELEMENT, ELEMENT_ARRAY, typestore
+
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+HEADER = "std_msgs/msg/Header"
+
+CLOSED_CLASSES = (1,)    # ped_crossing: polygon
+DIRECTED_CLASSES = (3,)  # centerline: point order = driving direction
+
+
+def _t(name: str):
+    return typestore().types[name]
+
+
+def stamp_msg(ns: int):
+    """builtin_interfaces/Time from integer nanoseconds."""
+    return _t("builtin_interfaces/msg/Time")(sec=int(ns) // 1_000_000_000, nanosec=int(ns) % 1_000_000_000)
+
+
+def stamp_ns(header) -> int:
+    """Integer nanoseconds of a message header's stamp."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def header(ns: int, frame_id: str):
+    return _t(HEADER)(stamp=stamp_msg(ns), frame_id=frame_id)
+
+
+def compressed_image(ns: int, frame_id: str, data: bytes, fmt: str = "jpeg"):
+    """sensor_msgs/CompressedImage holding encoded bytes (JPEG/PNG) as they are."""
+    return _t(COMPRESSED_IMAGE)(header=header(ns, frame_id), format=fmt,
+                                data=np.frombuffer(data, dtype=np.uint8))
+
+
+def camera_info(ns: int, frame_id: str, intrinsics: np.ndarray, width: int, height: int):
+    """Pinhole camera_info: plumb_bob with zero distortion, R = I, P = [K | 0]."""
+    k = np.asarray(intrinsics, dtype=np.float64).reshape(3, 3)
+    p = np.zeros((3, 4))
+    p[:, :3] = k
+    roi = _t("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0,
+                                                  do_rectify=False)
+    return _t(CAMERA_INFO)(header=header(ns, frame_id), height=int(height), width=int(width),
+                           distortion_model="plumb_bob", d=np.zeros(5), k=k.reshape(9).copy(),
+                           r=np.eye(3).reshape(9), p=p.reshape(12), binning_x=0, binning_y=0, roi=roi)
+
+
+def intrinsics_of(info) -> np.ndarray:
+    """K (3,3) of a camera_info message."""
+    return np.asarray(info.k, dtype=np.float64).reshape(3, 3)
+
+
+def transform_stamped(ns: int, parent: str, child: str, matrix: np.ndarray):
+    """geometry_msgs/TransformStamped carrying ``T_parent_child`` (4x4)."""
+    from maptr_ros.ros.tf_buffer import matrix_to_quat
+
+    m = np.asarray(matrix, dtype=np.float64)
+    q = matrix_to_quat(m[:3, :3])
+    vec = _t("geometry_msgs/msg/Vector3")(x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3]))
+    rot = _t("geometry_msgs/msg/Quaternion")(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+    return _t("geometry_msgs/msg/TransformStamped")(
+        header=header(ns, parent), child_frame_id=child,
+        transform=_t("geometry_msgs/msg/Transform")(translation=vec, rotation=rot))
+
+
+def tf_message(transforms: list):
+    return _t(TF_MESSAGE)(transforms=list(transforms))
+
+
+def element_array(ns: int, frame_id: str, elements, class_names, model_name: str = "ground_truth",
+                  score_threshold: float = 0.0):
+    """maptr_msgs/MapElementArray from ``elements`` = [(class_id, score, points (n,2|3))].
+
+    2-D points get z = 0. ``closed`` is set for ped crossings, ``directed`` for centerlines.
+    """
+    point_t, element_t = _t("geometry_msgs/msg/Point"), _t(ELEMENT)
+    out = []
+    for cls, score, pts in elements:
+        p = np.asarray(pts, dtype=np.float64)
+        z = p[:, 2] if p.shape[1] > 2 else np.zeros(len(p))
+        out.append(element_t(
+            class_id=int(cls), class_name=class_names[int(cls)], score=float(score),
+            points=[point_t(x=float(a), y=float(b), z=float(c)) for a, b, c in zip(p[:, 0], p[:, 1], z)],
+            closed=int(cls) in CLOSED_CLASSES, directed=int(cls) in DIRECTED_CLASSES, instance_id=0))
+    return _t(ELEMENT_ARRAY)(header=header(ns, frame_id), model_name=model_name,
+                             class_names=list(class_names), score_threshold=float(score_threshold),
+                             elements=out)
+
+
+def elements_of(msg) -> list[tuple[int, float, np.ndarray]]:
+    """[(class_id, score, points (n,3))] of a MapElementArray (rosbags or rclpy object)."""
+    out = []
+    for e in msg.elements:
+        pts = np.array([(p.x, p.y, p.z) for p in e.points], dtype=np.float64).reshape(-1, 3)
+        out.append((int(e.class_id), float(e.score), pts))
+    return out
+
+
+def transform_points(matrix: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (n,3) points (or (n,2) points with z = 0)."""
+    p = np.asarray(pts, dtype=np.float64)
+    if p.shape[1] == 2:
+        p = np.concatenate([p, np.zeros((len(p), 1))], axis=1)
+    return p @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def cdr_header_stamp_ns(data: bytes) -> int:
+    """Stamp (ns) of a CDR message whose first field is a ``std_msgs/Header``, without decoding it."""
+    import struct
+
+    fmt = "<iI" if data[1] & 1 else ">iI"
+    sec, nanosec = struct.unpack_from(fmt, data, 4)
+    return sec * 1_000_000_000 + nanosec

@@ -1,0 +1,407 @@
+"""``maptr-replay BAG``: play a bag into the map node through real DDS and record what it publishes.
+
+Live mode (default): every input topic of the bag (cameras, camera_info, ``/tf``, ``/tf_static``)
+is published at its recorded time, scaled by ``--rate``, between ``--start`` and ``--stop``
+seconds; the node's ``/map/elements``, ``/map/markers`` and ``/diagnostics`` are recorded into
+the output bag with their receive time. ``--start-node`` starts ``map_node`` itself (resolved
+through the ament index like ``ros2 run``) in a local-only DDS environment on a domain of its own;
+without it a running node on the current ``ROS_DOMAIN_ID`` is used.
+
+``--offline`` runs the node's pipeline in-process over every frame set instead
+(:mod:`maptr_ros.bag.offline`): deterministic, nothing dropped, same output bag layout.
+
+The output bag also holds ``/map/gt``, ``/tf``, ``/tf_static`` and the camera_info topics (at the
+wall time they were played) and, per published image, a ``std_msgs/Header`` on
+``/replay/published`` (stamp = the image's stamp, frame_id = its topic, log time = the moment it
+was sent), from which ``maptr-score-bag`` computes latencies and drops. Its ``metadata.yaml``
+``custom_data`` names the input bag (``maptr.input_bag``) and the replay settings.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import messages as M
+from . import topics as T
+from .io import BagReader, BagWriter
+from .inputs import IMAGE_TYPES, input_topics
+from .remap import Adapter
+from .typestore import ELEMENT_ARRAY
+
+RECORDED = {T.ELEMENTS: ELEMENT_ARRAY, T.MARKERS: M.MARKER_ARRAY, T.DIAGNOSTICS: M.DIAGNOSTIC_ARRAY}
+
+
+@dataclass
+class ReplayOptions:
+    """Settings of one replay (CLI flags of the same names)."""
+
+    rate: float = 1.0
+    start_s: float | None = None          # seconds after the bag's first message
+    stop_s: float | None = None
+    remap: list = field(default_factory=list)   # ["OLD:=NEW", ...]
+    conventional_names: bool = False
+    static_from_tf: bool = False
+    offline: bool = False
+    start_node: bool = False
+    model_file: str | None = None
+    params_file: str | None = None
+    node_params: list = field(default_factory=list)   # ["name:=value", ...] for the node
+    domain_id: int | None = None
+    wait_s: float = 120.0                 # for the node to come up (model loading)
+    drain_s: float = 5.0                  # quiet time after the last input before stopping
+    progress: bool = True
+
+
+def played_window(reader: BagReader, opt: ReplayOptions) -> tuple[int, int | None, int]:
+    """(first log time of the bag, start ns, stop ns or None) of the replay window."""
+    first = next(reader.messages(), None)
+    if first is None:
+        raise ValueError(f"{reader.path}: the bag holds no messages")
+    t0 = first.log_time
+    start = t0 + int((opt.start_s or 0.0) * 1e9)
+    stop = None if opt.stop_s is None else t0 + int(opt.stop_s * 1e9)
+    if stop is not None and stop <= start:
+        raise ValueError(f"--stop ({opt.stop_s}) must come after --start ({opt.start_s or 0})")
+    return t0, start, stop
+
+
+def copied_topics(played: dict) -> set:
+    """Played topics that are also copied into the output bag (small ones: tf and camera_info)."""
+    return {t for t, m in played.items() if m in (M.TF_MESSAGE, M.CAMERA_INFO)}
+
+
+def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
+    return {"maptr.input_bag": str(Path(bag).resolve()), "maptr.mode": mode,
+            "maptr.rate": opt.rate, "maptr.start_s": opt.start_s, "maptr.stop_s": opt.stop_s,
+            "maptr.remap": json.dumps(opt.remap), "maptr.conventional_names": opt.conventional_names,
+            "maptr.static_from_tf": opt.static_from_tf, "maptr.anchor_camera": params.anchor_camera,
+            "maptr.sync_slop_s": params.sync_slop_s, "maptr.cameras": json.dumps(params.cameras),
+            "maptr.image_topic": params.image_topic if params.compressed else params.raw_image_topic}
+
+
+def node_argv(opt: ReplayOptions) -> list[str]:
+    """``ros2 run maptr_ros map_node`` with the replay's parameters."""
+    from maptr_ros.ros.process import ros2_run_argv
+
+    args = ["--ros-args"]
+    params_file = opt.params_file or (str(T.node_config_path()) if T.node_config_path().is_file() else None)
+    if params_file:
+        args += ["--params-file", params_file]
+    if opt.model_file:
+        args += ["-p", f"model_file:={opt.model_file}"]
+    for item in opt.node_params:
+        args += ["-p", item]
+    return ros2_run_argv("maptr_ros", "map_node", *args)
+
+
+def _msg_class(msgtype: str):
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class _RosSide:
+    """rclpy publishers for the played topics and raw subscriptions recording the node's outputs."""
+
+    def __init__(self, played: dict, writer: BagWriter, lock: threading.Lock):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context)
+        self.node = rclpy.create_node("maptr_replay", context=self.context)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        normal = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = {topic: self.node.create_publisher(_msg_class(msgtype), topic,
+                                                       latched if topic == T.TF_STATIC else normal)
+                     for topic, msgtype in played.items()}
+        self.writer, self.lock = writer, lock
+        self.received = {t: 0 for t in RECORDED}
+        self.last_output = None
+        self.stamps_out: list[int] = []
+        record_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, msgtype in RECORDED.items():
+            self.node.create_subscription(_msg_class(msgtype), topic,
+                                          lambda data, t=topic, m=msgtype: self._record(t, m, data),
+                                          record_qos, raw=True)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="replay_spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - shutdown while spinning
+            pass
+
+    def _record(self, topic: str, msgtype: str, data: bytes) -> None:
+        now = time.time_ns()
+        with self.lock:
+            self.writer.write_raw(topic, msgtype, now, data)
+            self.received[topic] += 1
+            if topic == T.ELEMENTS:
+                self.last_output = time.monotonic()
+                self.stamps_out.append(M.cdr_header_stamp_ns(data))
+
+    def publish(self, topic: str, data: bytes) -> None:
+        self.pubs[topic].publish(data)
+
+    def matched(self, topics) -> list[str]:
+        """Topics (of ``topics``) that no subscriber listens to yet."""
+        return [t for t in topics if self.pubs[t].get_subscription_count() == 0]
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+
+
+def start_node_process(opt: ReplayOptions, log_path: Path, env: dict) -> subprocess.Popen:
+    """Start ``map_node`` (stdout and stderr to ``log_path``)."""
+    argv = node_argv(opt)
+    log = open(log_path, "w")
+    log.write("$ " + " ".join(argv) + "\n")
+    log.flush()
+    return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def stop_node_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
+    """SIGINT, then SIGTERM, then SIGKILL; returns the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            return proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            try:
+                return proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    return proc.wait()
+
+
+def _log_tail(path: Path, n: int = 30) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return ""
+
+
+def _wait_ready(ros: _RosSide, image_topics: list, proc, log_path, timeout_s: float) -> None:
+    """Until every image topic has a subscriber and ``/map/elements`` a publisher."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        unmatched = ros.matched(image_topics)
+        has_output = ros.node.count_publishers(T.ELEMENTS) > 0
+        if not unmatched and has_output:
+            time.sleep(0.5)   # let the node see our subscriptions too
+            return
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"map_node exited with code {proc.returncode} before it was ready; "
+                               f"its log ({log_path}):\n{_log_tail(log_path)}")
+        if time.monotonic() > deadline:
+            what = (f"no subscriber on {unmatched}" if unmatched else "") + \
+                   ("" if has_output else " no publisher of /map/elements")
+            tail = f"; node log ({log_path}):\n{_log_tail(log_path)}" if proc is not None else ""
+            raise TimeoutError(f"the map node did not come up within {timeout_s:.0f} s ({what.strip()})"
+                               f"{tail}")
+        time.sleep(0.1)
+
+
+def _preroll(reader: BagReader, adapter: Adapter, sources: dict, start: int) -> list:
+    """Latched data a node needs before the first image: every /tf_static message and the first
+    camera_info per camera at or after the window start."""
+    out = []
+    static = adapter.static_message(start)
+    if static is not None:
+        out.append((T.TF_STATIC, bytes(M.typestore().serialize_cdr(static, M.TF_MESSAGE))))
+    infos = {t for t, m in sources.items() if m == M.CAMERA_INFO}
+    statics = [t for t, m in sources.items() if adapter.topic(t, m) == T.TF_STATIC]
+    for m in reader.messages(statics):
+        a = adapter.apply(m)
+        if a is not None:
+            out.append((a.topic, a.data))
+    seen = set()
+    for m in reader.messages(infos, start=start):
+        if m.topic not in seen:
+            seen.add(m.topic)
+            a = adapter.apply(m)
+            out.append((a.topic, a.data))
+        if seen == infos:
+            break
+    return out
+
+
+def replay_live(bag, out, opt: ReplayOptions) -> dict:
+    """Play ``bag`` into a node through DDS and record its outputs into the bag ``out``."""
+    from tqdm import tqdm
+
+    params = T.node_params(opt.params_file)
+    reader = BagReader(bag)
+    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
+    sources = input_topics(reader, adapter)
+    played = {adapter.topic(t, m): m for t, m in sources.items()}
+    if adapter.static_edges:
+        played[T.TF_STATIC] = M.TF_MESSAGE
+    images = sorted(t for t, m in played.items() if m in IMAGE_TYPES)
+    if not images:
+        raise ValueError(f"{bag}: no image topics to play (topics: {sorted(reader.topics)})")
+    anchor_topic = params.topic(params.image_topic if params.compressed else params.raw_image_topic,
+                                params.anchor_camera)
+    expected = {params.topic(params.image_topic if params.compressed else params.raw_image_topic, c)
+                for c in params.cameras}
+    if not expected & set(images):
+        print(f"WARNING: none of the node's image topics ({sorted(expected)}) is in the bag "
+              f"(played: {images}); use --remap or --conventional-names", file=sys.stderr)
+    copies = copied_topics(played)
+    t0, start, stop = played_window(reader, opt)
+    if opt.rate <= 0:
+        raise ValueError(f"--rate must be > 0, got {opt.rate}")
+
+    env = None
+    if opt.start_node or opt.domain_id is not None:
+        from maptr_ros.ros.process import local_dds_env
+
+        env = local_dds_env(opt.domain_id)
+        os.environ.update(env)
+    out = Path(out)
+    writer = BagWriter(out, custom_data(bag, opt, "live", params))
+    lock = threading.Lock()
+    log_path = out / "node.log"
+    proc = start_node_process(opt, log_path, env) if opt.start_node else None
+    ros = None
+    counts = {"images": 0, "anchors": 0}
+    try:
+        ros = _RosSide(played, writer, lock)
+        print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...",
+              file=sys.stderr)
+        _wait_ready(ros, [t for t in images if t in expected] or images, proc, log_path, opt.wait_s)
+        for topic, data in _preroll(reader, adapter, sources, start):
+            ros.publish(topic, data)
+        time.sleep(0.3)
+        wall0, perf0 = time.time_ns(), time.perf_counter()
+        first = start
+        end = stop
+        bar = tqdm(total=None, desc="replay", unit="msg", disable=not opt.progress)
+        for m in reader.messages(start=start, stop=stop):
+            due = (m.log_time - first) / 1e9 / opt.rate
+            delay = perf0 + due - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            wall_due = wall0 + int(due * 1e9)
+            if m.topic == T.GT:
+                with lock:
+                    writer.write_raw(T.GT, m.msgtype, wall_due, m.data)
+                continue
+            if m.topic not in sources:
+                continue
+            a = adapter.apply(m)
+            if a is None:
+                continue
+            ros.publish(a.topic, a.data)
+            if a.msgtype in IMAGE_TYPES:
+                sent = time.time_ns()
+                log = M.header(M.cdr_header_stamp_ns(a.data), a.topic)
+                with lock:
+                    writer.write(T.REPLAY_LOG, M.HEADER, sent, log)
+                counts["images"] += 1
+                counts["anchors"] += a.topic == anchor_topic
+            elif a.topic in copies:
+                with lock:
+                    writer.write_raw(a.topic, a.msgtype, wall_due, a.data)
+            end = m.log_time
+            bar.update(1)
+        bar.close()
+        played_s = (end - first) / 1e9 if end else 0.0
+        # drain: until every anchor set has an output or the node has been quiet for drain_s
+        t_end = time.monotonic()
+        while ros.received[T.ELEMENTS] < counts["anchors"]:
+            quiet_since = max(t_end, ros.last_output or t_end)
+            if time.monotonic() - quiet_since > opt.drain_s:
+                break
+            if proc is not None and proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        # one more /diagnostics so the node's final counters are in the bag
+        n_diag = ros.received[T.DIAGNOSTICS]
+        deadline = time.monotonic() + params.diagnostics_period_s + 2.0
+        while ros.received[T.DIAGNOSTICS] == n_diag and time.monotonic() < deadline:
+            if proc is not None and proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        summary = {"mode": "live", "out": str(out), "played_s": played_s,
+                   "images_published": counts["images"], "anchor_sets_published": counts["anchors"],
+                   "outputs": ros.received[T.ELEMENTS], "markers": ros.received[T.MARKERS],
+                   "diagnostics": ros.received[T.DIAGNOSTICS]}
+    finally:
+        if ros is not None:
+            ros.close()
+        if proc is not None:
+            code = stop_node_process(proc)
+            print(f"map_node exited with code {code} (log: {log_path})", file=sys.stderr)
+        writer.close()
+    if proc is not None:
+        summary["node_exit_code"] = code
+    return summary
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="maptr-replay", description=__doc__.split("\n\n")[0])
+    p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
+    p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
+    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    p.add_argument("--start", dest="start_s", type=float, default=None,
+                   help="start this many seconds after the bag's first message")
+    p.add_argument("--stop", dest="stop_s", type=float, default=None,
+                   help="stop this many seconds after the bag's first message")
+    p.add_argument("--remap", action="append", default=[], metavar="OLD:=NEW",
+                   help="rename a topic (repeatable)")
+    p.add_argument("--conventional-names", action="store_true",
+                   help="camera topics to /<cam>/image_raw/compressed, /<cam>/camera_info and "
+                        "frame ids to lower case (bags of other nuScenes converters)")
+    p.add_argument("--static-from-tf", action="store_true",
+                   help="publish constant /tf transforms once on /tf_static")
+    p.add_argument("--offline", action="store_true",
+                   help="run the pipeline in-process over every frame set (no DDS, no drops)")
+    p.add_argument("--start-node", action="store_true",
+                   help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain")
+    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
+    p.add_argument("--params-file", default=None,
+                   help="node parameter YAML (default: config/map_node.yaml)")
+    p.add_argument("--node-param", dest="node_params", action="append", default=[],
+                   metavar="NAME:=VALUE", help="extra node parameter (repeatable)")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    p.add_argument("--wait", dest="wait_s", type=float, default=120.0,
+                   help="seconds to wait for the node to come up")
+    p.add_argument("--drain", dest="drain_s", type=float, default=5.0,
+                   help="seconds of silence after the last input before stopping")
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    a = vars(p.parse_args(argv))
+    bag, out = a.pop("bag"), a.pop("out")
+    out = out or f"{str(bag).rstrip('/')}_replay"
+    opt = ReplayOptions(**a)
+    if opt.offline:
+        from .offline import replay_offline
+
+        summary = replay_offline(bag, out, opt)
+    else:
+        summary = replay_live(bag, out, opt)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

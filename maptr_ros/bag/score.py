@@ -1,0 +1,268 @@
+"""``maptr-score-bag OUT``: score a recorded replay.
+
+* Accuracy: ``/map/elements`` against ``/map/gt`` (the same bag, or ``--gt BAG``) with the
+  official Chamfer AP (:func:`maptr_ros.eval.chamfer_ap.evaluate`), paired by header stamp. Every
+  ground-truth frame counts: a frame without an output scores as an empty prediction
+  (``mAP``); ``mAP_processed`` uses only the frames that have one. Both are in the frame of the
+  ground truth (outputs in another frame are moved with the bag's transforms).
+* Latency (live replays): receive time of each output minus the time its frame set was complete
+  on the wire (the last of its camera images sent by the replay, ``/replay/published``).
+* Drops: anchor frame sets sent vs outputs received, and how the node accounts for the rest
+  (its last ``/diagnostics``: dropped, waiting, incomplete, faults).
+
+Prints a class x threshold table and a summary; ``--json`` writes everything.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import messages as M
+from . import topics as T
+from .io import BagReader
+
+# Node fault kinds that end one frame set (bad_input also covers rejected camera_info).
+SET_FAULTS = ("decode", "wrong_size", "missing_camera_info", "missing_transform",
+              "stale_transform", "nonfinite_output", "inference")
+
+
+@dataclass
+class Recording:
+    """What scoring needs from an output bag. Stamps and times are integer nanoseconds."""
+
+    gt: dict = field(default_factory=dict)          # stamp -> [(cls, pts (n,3))]
+    gt_frame: str = ""
+    gt_classes: list = field(default_factory=list)
+    preds: dict = field(default_factory=dict)       # stamp -> [(cls, score, pts (n,3))]
+    pred_frame: str = ""
+    pred_classes: list = field(default_factory=list)
+    received: dict = field(default_factory=dict)    # stamp -> receive (log) time of the output
+    duplicates: int = 0
+    published: dict = field(default_factory=dict)   # image topic -> [(stamp, send time)]
+    diagnostics: dict = field(default_factory=dict)  # the last /diagnostics, flattened
+    custom: dict = field(default_factory=dict)
+    problems: list = field(default_factory=list)
+
+
+def read_recording(path, gt_path=None) -> Recording:
+    """Collect ground truth, outputs, the replay log and the last diagnostics of a bag."""
+    from maptr_ros.ros.diagnostics import diagnostics_to_dict
+
+    rec = Recording()
+    reader = BagReader(path)
+    rec.custom, rec.problems = reader.custom_data, reader.problems
+    for m in reader.messages([T.ELEMENTS, T.REPLAY_LOG, T.DIAGNOSTICS] + ([] if gt_path else [T.GT])):
+        msg = m.decode()
+        if m.topic == T.ELEMENTS:
+            stamp = M.stamp_ns(msg.header)
+            if stamp in rec.preds:
+                rec.duplicates += 1
+                continue
+            rec.preds[stamp], rec.received[stamp] = M.elements_of(msg), m.log_time
+            rec.pred_frame, rec.pred_classes = msg.header.frame_id, list(msg.class_names)
+        elif m.topic == T.GT:
+            _add_gt(rec, msg)
+        elif m.topic == T.REPLAY_LOG:
+            rec.published.setdefault(msg.frame_id, []).append((M.stamp_ns(msg), m.log_time))
+        else:
+            rec.diagnostics = {}
+            for name, values in diagnostics_to_dict(msg).items():
+                rec.diagnostics.update({k: v for k, v in values.items() if k not in ("level", "message")})
+    if gt_path:
+        gt_reader = BagReader(gt_path)
+        rec.problems += gt_reader.problems
+        for m in gt_reader.messages([T.GT]):
+            _add_gt(rec, m.decode())
+    return rec
+
+
+def _add_gt(rec: Recording, msg) -> None:
+    rec.gt[M.stamp_ns(msg.header)] = [(c, p) for c, _, p in M.elements_of(msg)]
+    rec.gt_frame, rec.gt_classes = msg.header.frame_id, list(msg.class_names)
+
+
+def _frame_mover(path, rec: Recording):
+    """stamp -> T_gt_pred (4x4), from the bag's transforms (identity when the frames agree)."""
+    if rec.pred_frame == rec.gt_frame or not rec.preds:
+        return lambda stamp: np.eye(4)
+    from maptr_ros.ros.tf_buffer import TransformBuffer
+
+    tf = TransformBuffer(cache_s=1e7)
+    for m in BagReader(path).messages([T.TF, T.TF_STATIC]):
+        tf.add_tf_message(m.decode(), static=m.topic == T.TF_STATIC)
+    return lambda stamp: tf.lookup(rec.gt_frame, rec.pred_frame, stamp)
+
+
+def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
+    """Official metric over all GT frames (missing outputs = empty) and over processed frames."""
+    from maptr_ros.eval.chamfer_ap import evaluate
+    from maptr_ros.eval.cli import metrics_json
+
+    names = rec.pred_classes or [n for n in rec.gt_classes if n != "centerline"] or \
+        ["divider", "ped_crossing", "boundary"]
+    gts = {str(s): [(c, p[:, :2]) for c, p in items if c < len(names) and len(p) >= 2]
+           for s, items in sorted(rec.gt.items())}
+    preds = {}
+    for s in sorted(rec.gt):
+        items = rec.preds.get(s, [])
+        moved = mover(s) if items else None
+        preds[str(s)] = [(c, score, M.transform_points(moved, p)[:, :2]) for c, score, p in items]
+    out = {"classes": names, "frames": len(gts), "frames_with_output": sum(s in rec.preds for s in rec.gt)}
+    if not gts:
+        return out
+    out["all_frames"] = metrics_json(evaluate(gts, preds, names, thresholds))
+    done = [t for t in gts if int(t) in rec.preds]
+    if done:
+        out["processed_frames"] = metrics_json(
+            evaluate({t: gts[t] for t in done}, {t: preds[t] for t in done}, names, thresholds))
+    return out
+
+
+def _percentiles(values_ms) -> dict:
+    v = np.asarray(values_ms, dtype=np.float64)
+    if v.size == 0:
+        return {"count": 0}
+    return {"count": int(v.size), "mean": float(v.mean()), "p50": float(np.percentile(v, 50)),
+            "p90": float(np.percentile(v, 90)), "p99": float(np.percentile(v, 99)),
+            "max": float(v.max())}
+
+
+def _image_topics(rec: Recording) -> tuple[list, str | None]:
+    """(image topics of the node's cameras, anchor topic) of a live replay."""
+    try:
+        cams = json.loads(rec.custom.get("maptr.cameras", "[]"))
+    except json.JSONDecodeError:
+        cams = []
+    template = rec.custom.get("maptr.image_topic", "")
+    anchor = rec.custom.get("maptr.anchor_camera")
+    if cams and "{camera}" in template:
+        topics = [template.replace("{camera}", c) for c in cams]
+        return [t for t in topics if t in rec.published], \
+            template.replace("{camera}", anchor) if anchor else None
+    return sorted(rec.published), None
+
+
+def latency_and_drops(rec: Recording) -> dict:
+    """Latency of every output and the fate of every anchor frame set that was sent."""
+    if not rec.published:
+        return {"live": False, "outputs": len(rec.preds)}
+    topics, anchor = _image_topics(rec)
+    slop = int(float(rec.custom.get("maptr.sync_slop_s", "0.1")) * 1e9)
+    if anchor not in rec.published:
+        anchor = topics[0] if topics else None
+    sent = {t: np.array(rec.published[t], dtype=np.int64).reshape(-1, 2) for t in topics}
+    anchors = set(int(s) for s in sent[anchor][:, 0]) if anchor else set()
+    latencies = []
+    for stamp, recv in rec.received.items():
+        complete = None
+        for t in topics:
+            d = np.abs(sent[t][:, 0] - stamp)
+            if d.size and d.min() <= slop:
+                t_sent = int(sent[t][np.argmin(d), 1])
+                complete = t_sent if complete is None else max(complete, t_sent)
+        if complete is not None:
+            latencies.append((recv - complete) / 1e6)
+    matched = sum(s in anchors for s in rec.preds)
+    d = rec.diagnostics
+
+    def num(key):
+        try:
+            return int(float(d.get(key, 0)))
+        except ValueError:
+            return 0
+
+    node = {k: num(k) for k in ("published", "dropped", "waiting", "no_subscribers",
+                                "sets_complete", "sets_incomplete")}
+    node["faults"] = {k: num(k) for k in SET_FAULTS if num(k)}
+    accounted = matched + node["dropped"] + node["waiting"] + node["no_subscribers"] + \
+        node["sets_incomplete"] + sum(node["faults"].values())
+    return {"live": True, "latency_ms": _percentiles(latencies),
+            "anchor_sets_sent": len(anchors), "outputs": len(rec.preds),
+            "outputs_matching_sent_sets": matched,
+            "outputs_not_matching": len(rec.preds) - matched,
+            "duplicate_outputs": rec.duplicates,
+            "sets_without_output": len(anchors) - matched,
+            "node": node, "node_reported": bool(d),
+            "unaccounted_sets": len(anchors) - accounted}
+
+
+def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
+    """Everything ``maptr-score-bag`` reports, as a JSON-able dict."""
+    rec = read_recording(path, gt_path)
+    if not rec.gt:
+        raise ValueError(f"{gt_path or path}: no {T.GT} messages to score against")
+    report = {"bag": str(path), "mode": rec.custom.get("maptr.mode", "unknown"),
+              "input_bag": rec.custom.get("maptr.input_bag"), "gt_frame": rec.gt_frame,
+              "output_frame": rec.pred_frame, "problems": rec.problems}
+    report["accuracy"] = accuracy(rec, _frame_mover(path, rec), thresholds)
+    report["timing"] = latency_and_drops(rec)
+    return report
+
+
+def format_report(report: dict) -> str:
+    """Human-readable summary: AP table (all frames), mAP over processed frames, latency, drops."""
+    from maptr_ros.eval.cli import format_table
+
+    acc, tim = report["accuracy"], report["timing"]
+    lines = [f"bag {report['bag']} ({report['mode']}): {acc['frames']} ground-truth frames, "
+             f"{acc['frames_with_output']} with an output"]
+    if "all_frames" in acc:
+        m = acc["all_frames"]
+        table = {"AP": {n: {float(t): v for t, v in per.items()} for n, per in m["AP"].items()},
+                 "AP_class": m["AP_class"], "mAP": m["mAP"], "num_gts": m["num_gts"],
+                 "num_dets": m["num_dets"]}
+        lines += ["", "Chamfer AP over all ground-truth frames (a frame without output = no "
+                  "predictions):", format_table(table)]
+        if "processed_frames" in acc:
+            lines.append(f"mAP over the {acc['frames_with_output']} processed frames: "
+                         f"{acc['processed_frames']['mAP']:.4f}")
+    if tim.get("live"):
+        lat = tim["latency_ms"]
+        if lat["count"]:
+            lines.append(f"latency (frame set sent -> output received) over {lat['count']} outputs: "
+                         f"mean {lat['mean']:.1f} ms, p50 {lat['p50']:.1f}, p90 {lat['p90']:.1f}, "
+                         f"max {lat['max']:.1f} ms")
+        node = tim["node"]
+        lines.append(f"frame sets: {tim['anchor_sets_sent']} sent, "
+                     f"{tim['outputs_matching_sent_sets']} with an output, "
+                     f"{tim['sets_without_output']} without (node: dropped {node['dropped']}, "
+                     f"waiting {node['waiting']}, incomplete {node['sets_incomplete']}, "
+                     f"no subscribers {node['no_subscribers']}, faults {sum(node['faults'].values())}; "
+                     f"unaccounted {tim['unaccounted_sets']})")
+        if tim["outputs_not_matching"] or tim["duplicate_outputs"]:
+            lines.append(f"WARNING: {tim['outputs_not_matching']} outputs carry a stamp that was "
+                         f"never sent, {tim['duplicate_outputs']} stamps were output twice")
+    else:
+        lines.append(f"offline recording: {tim['outputs']} outputs, no latency measured")
+    for problem in report["problems"]:
+        lines.append(f"WARNING: {problem}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="maptr-score-bag", description=__doc__.split("\n\n")[0])
+    p.add_argument("bag", help="output bag of maptr-replay")
+    p.add_argument("--gt", default=None, help="take /map/gt from this bag instead")
+    p.add_argument("--json", default=None, help="write the report as JSON here")
+    p.add_argument("--thresholds", default="0.5,1.0,1.5", help="Chamfer thresholds in metres")
+    a = p.parse_args(argv)
+    thresholds = tuple(float(t) for t in a.thresholds.split(","))
+    try:
+        report = score_bag(a.bag, a.gt, thresholds)
+    except ValueError as exc:
+        print(f"maptr-score-bag: {exc}", file=sys.stderr)
+        return 1
+    print(format_report(report))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(report, f, indent=1)
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,127 @@
+"""Topic and frame names of the bag tools (docs/DESIGN.md "ROS topics"), and camera discovery.
+
+Bags written here use lower-case camera names: ``/cam_front/image_raw/compressed``,
+``/cam_front/camera_info``, frames ``map``, ``base_link``, ``lidar_top``, ``cam_front``...
+Bags of other converters (``/CAM_FRONT/image_rect_compressed``, upper-case frames) are found by
+:func:`find_cameras`, which matches cameras by the first topic component, any case.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+TF = "/tf"
+TF_STATIC = "/tf_static"
+GT = "/map/gt"
+ELEMENTS = "/map/elements"
+MARKERS = "/map/markers"
+DIAGNOSTICS = "/diagnostics"
+REPLAY_LOG = "/replay/published"   # std_msgs/Header per replayed image: stamp + topic, log time = send time
+
+MAP_FRAME = "map"
+BASE_FRAME = "base_link"
+LIDAR_FRAME = "lidar_top"
+
+CAMERA_ORDER = ("cam_front", "cam_front_right", "cam_front_left", "cam_back", "cam_back_left",
+                "cam_back_right")
+
+_IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
+_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+_REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
+
+
+def image_topic(cam: str, compressed: bool = True) -> str:
+    """``/<cam>/image_raw/compressed`` (or ``/<cam>/image_raw``), lower-case camera name."""
+    return f"/{cam.lower()}/image_raw" + ("/compressed" if compressed else "")
+
+
+def info_topic(cam: str) -> str:
+    return f"/{cam.lower()}/camera_info"
+
+
+@dataclass(frozen=True)
+class CameraTopics:
+    """One camera of a bag: canonical (lower-case) name, its image and camera_info topics."""
+
+    name: str
+    image: str
+    image_type: str
+    info: str | None
+
+
+def find_cameras(topics: dict) -> list[CameraTopics]:
+    """Cameras of a bag from its topic -> type map, in MapTRv2 camera order.
+
+    A camera is a topic of type ``CompressedImage`` or ``Image`` whose first component names it
+    (``/cam_front/...``, ``/CAM_FRONT/...``); its camera_info is the ``CameraInfo`` topic with
+    the same first component. Compressed streams are preferred over raw ones.
+
+    Raises:
+        ValueError: a camera of the standard rig is missing, listing what the bag has.
+    """
+    images, infos = {}, {}
+    for topic, msgtype in sorted(topics.items()):
+        cam = topic.strip("/").split("/")[0].lower()
+        if msgtype in _IMAGE_TYPES:
+            old = images.get(cam)
+            if old is None or (old[1] != _IMAGE_TYPES[0] and msgtype == _IMAGE_TYPES[0]):
+                images[cam] = (topic, msgtype)
+        elif msgtype == _INFO_TYPE:
+            infos[cam] = topic
+    missing = [c for c in CAMERA_ORDER if c not in images]
+    if missing:
+        raise ValueError(f"no image topic for camera(s) {missing}; image topics in the bag: "
+                         f"{sorted(t for t, m in topics.items() if m in _IMAGE_TYPES)}")
+    return [CameraTopics(c, images[c][0], images[c][1], infos.get(c)) for c in CAMERA_ORDER]
+
+
+def node_config_path() -> Path:
+    """``config/map_node.yaml`` of the installed package (share), else of the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        path = Path(get_package_share_directory("maptr_ros")) / "config" / "map_node.yaml"
+        if path.is_file():
+            return path
+    except Exception:  # noqa: BLE001 - not installed: source tree
+        pass
+    return _REPO_CONFIG / "map_node.yaml"
+
+
+def read_ros_parameters(path: str | Path) -> dict:
+    """The ``ros__parameters`` mapping of a ROS parameter YAML (first node entry, e.g. ``/**``)."""
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: unreadable parameter file ({exc})") from exc
+    for value in data.values() if isinstance(data, dict) else ():
+        if isinstance(value, dict) and "ros__parameters" in value:
+            return dict(value["ros__parameters"] or {})
+    raise ValueError(f"{path}: no '<node>: ros__parameters:' section")
+
+
+def node_params(params_file: str | Path | None = None):
+    """The node's parameters as :class:`maptr_ros.ros.node_params.NodeParams`: the dataclass
+    defaults, overridden by ``params_file`` (default: config/map_node.yaml when present)."""
+    from maptr_ros.ros.node_params import NodeParams
+
+    params = NodeParams()
+    path = Path(params_file) if params_file else node_config_path()
+    if params_file is None and not path.is_file():
+        return params
+    for key, value in read_ros_parameters(path).items():
+        if key == "score_threshold" and isinstance(value, dict):
+            for cls, thr in value.items():
+                if cls == "default":
+                    params.score_threshold_default = float(thr)
+                else:
+                    params.score_thresholds[cls] = float(thr)
+        elif hasattr(params, key):
+            setattr(params, key, list(value) if key == "cameras" else value)
+        else:
+            raise ValueError(f"{path}: unknown node parameter '{key}'")
+    params.validate()
+    return params

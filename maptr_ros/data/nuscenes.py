@@ -1,0 +1,300 @@
+"""nuScenes samples and their map ground truth, through ``nuscenes-devkit``.
+
+    from maptr_ros.data.nuscenes import NuScenesSamples
+    ds = NuScenesSamples("/data/nuscenes", "v1.0-trainval", split="val")
+    s = ds[0]                      # a DESIGN.md sample dict (+ per-camera extras, see below)
+    ds.write_gt_json("nuscenes_map_anns_val.json", class_names)   # the official GT file
+
+The map GT follows MAPTRV2_OFFICIAL.md §4 (``maptr_ros.data.map_gt``): the patch of each sample
+is centred on its LiDAR (lidar2global = ego2global @ lidar2ego of the LIDAR_TOP key frame), map
+records come from ``NuScenesMap`` in the official order (road then lane dividers; ped
+crossings; road segments, lanes; lane connectors then lanes with 0.5 m ``discretize_lanes`` and
+the connectivity graph). Records are preselected with an STR tree on their bounds (the
+official code intersects every record of the map; the result is the same, only faster).
+
+Each sample dict holds the DESIGN.md keys (``token``, ``scene``, ``timestamp``, ``cam_names``,
+``images``, ``intrinsics``, ``cam2ego``, ``lidar2ego``, ``ego2global``, ``vectors``) and, because
+nuScenes cameras fire at different times than the LiDAR:
+``cam_tokens`` (N sample_data tokens), ``cam_timestamps`` (N,) int64 microseconds,
+``cam_ego2global`` (N,4,4) ego pose at each image, ``cam2lidar`` (N,4,4) camera -> LiDAR of the
+key frame through the two ego poses (the official ``sensor2lidar``), ``image_paths`` (N),
+``lidar_token``, ``lidar_path``, ``lidar2global`` (4,4), ``location``, ``scene_token``,
+``prev`` / ``next`` sample tokens.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections.abc import Sequence
+from typing import Iterable
+
+import numpy as np
+
+from ..model.config import CAM_NAMES, CLASS_NAMES
+from . import map_gt
+
+LINE_LAYERS = ("road_divider", "lane_divider")
+CENTERLINE_LAYERS = ("lane_connector", "lane")
+DISCRETIZE_RESOLUTION = 0.5
+SPLITS = ("train", "val", "test", "all")
+
+
+def _pose_matrix(rotation, translation) -> np.ndarray:
+    """4x4 from a nuScenes (w, x, y, z) quaternion and a translation."""
+    from pyquaternion import Quaternion
+    T = np.eye(4)
+    T[:3, :3] = Quaternion(rotation).rotation_matrix
+    T[:3, 3] = translation
+    return T
+
+
+class _LayerIndex:
+    """Shapely geometries of one map layer (record order) with an STR tree over them."""
+
+    def __init__(self, records: list, geoms: list):
+        import shapely
+        self.records = records
+        self.geoms = np.array(geoms, dtype=object)
+        self.tree = shapely.STRtree(self.geoms) if len(geoms) else None
+
+    def query(self, patch_polygon) -> list[int]:
+        """Indices (ascending = record order) of geometries whose bounds meet the patch."""
+        if self.tree is None:
+            return []
+        return sorted(int(i) for i in self.tree.query(patch_polygon))
+
+
+class NuScenesMapGT:
+    """Vector map GT of one nuScenes map (``NuScenesMap`` of ``location``)."""
+
+    def __init__(self, dataroot: str, location: str):
+        from nuscenes.map_expansion.map_api import NuScenesMap
+        try:
+            self.map = NuScenesMap(dataroot=dataroot, map_name=location)
+        except FileNotFoundError as e:
+            raise ValueError(f"{dataroot}: no map expansion for {location!r} ({e.filename}); "
+                             "download the nuScenes map expansion into maps/expansion/") from None
+        self._lines = {name: self._line_index(name) for name in LINE_LAYERS}
+        self._polys = {name: self._polygon_index(name) for name in ("ped_crossing", "road_segment", "lane")}
+        self._center = {name: self._polygon_index(name) for name in CENTERLINE_LAYERS}
+        self._discrete: dict[str, np.ndarray] = {}
+
+    def _line_index(self, layer: str) -> _LayerIndex:
+        from shapely.geometry import LineString
+        recs, geoms = [], []
+        for rec in getattr(self.map, layer):
+            line = self.map.extract_line(rec["line_token"])
+            if line.is_empty:  # lines without nodes are skipped, as officially
+                continue
+            recs.append(rec)
+            geoms.append(line if isinstance(line, LineString) else LineString(line))
+        return _LayerIndex(recs, geoms)
+
+    def _polygon_index(self, layer: str) -> _LayerIndex:
+        recs, geoms = [], []
+        for rec in getattr(self.map, layer):
+            if rec.get("polygon_token") is None:
+                continue
+            recs.append(rec)
+            geoms.append(self.map.extract_polygon(rec["polygon_token"]))
+        return _LayerIndex(recs, geoms)
+
+    def _centerline(self, token: str) -> np.ndarray:
+        if token not in self._discrete:
+            pts = self.map.discretize_lanes([token], DISCRETIZE_RESOLUTION)[token]
+            self._discrete[token] = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+        return self._discrete[token]
+
+    def _lane_records(self, patch_polygon) -> list:
+        lanes = []
+        for layer in CENTERLINE_LAYERS:
+            idx = self._center[layer]
+            for i in idx.query(patch_polygon):
+                rec = idx.records[i]
+                tok = rec["token"]
+                conn = self.map.connectivity.get(tok, {"incoming": [], "outgoing": []})
+                lanes.append(map_gt.LaneRecord(tok, self._centerline(tok), polygon=idx.geoms[i],
+                                               incoming=list(conn["incoming"]), outgoing=list(conn["outgoing"])))
+        return lanes
+
+    def vectors(self, lidar2global: np.ndarray, class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS) -> list[dict]:
+        """Sample ``vectors`` around a LiDAR pose (lidar2global (4,4))."""
+        patch = map_gt.patch_from_lidar2global(lidar2global)
+        poly = patch.polygon
+
+        def pick(index: _LayerIndex):
+            return [index.geoms[i] for i in index.query(poly)]
+
+        dividers = [g for name in LINE_LAYERS for g in pick(self._lines[name])]
+        return map_gt.vectorize_local_map(
+            patch, dividers=dividers, ped_crossings=pick(self._polys["ped_crossing"]),
+            road_polygons=pick(self._polys["road_segment"]), lane_polygons=pick(self._polys["lane"]),
+            lanes=self._lane_records(poly) if map_gt.CENTERLINE in class_ids else [], class_ids=class_ids)
+
+
+def split_scene_names(version: str, split: str) -> list[str] | None:
+    """Scene names of a split (None = every scene): train/val of trainval or mini, test."""
+    from nuscenes.utils import splits
+    if split == "all":
+        return None
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+    if version.endswith("mini"):
+        table = {"train": splits.mini_train, "val": splits.mini_val}
+    elif version.endswith("test"):
+        table = {"test": splits.test}
+    else:
+        table = {"train": splits.train, "val": splits.val}
+    if split not in table:
+        raise ValueError(f"split {split!r} does not exist for {version}")
+    return list(table[split])
+
+
+class NuScenesSamples(Sequence):
+    """nuScenes key frames as DESIGN.md sample dicts (official ``nusc.sample`` order).
+
+    ``split``: "train" / "val" (of trainval or mini by ``version``), "test", "all";
+    ``scenes``: explicit scene names instead; ``load_images``: read the six JPEGs (else
+    ``images`` is None); ``class_ids``: GT classes to extract (default all four).
+    """
+
+    def __init__(self, dataroot: str, version: str = "v1.0-trainval", split: str = "all",
+                 scenes: Iterable[str] | None = None, load_images: bool = True,
+                 class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS, nusc=None, verbose: bool = False):
+        if nusc is None:
+            from nuscenes.nuscenes import NuScenes
+            table_root = os.path.join(dataroot, version)
+            if not os.path.isdir(table_root):
+                raise ValueError(f"{table_root}: no nuScenes tables for version {version!r} here")
+            nusc = NuScenes(version=version, dataroot=dataroot, verbose=verbose)
+        self.nusc = nusc
+        self.dataroot = dataroot
+        self.version = version
+        self.load_images = load_images
+        self.class_ids = tuple(class_ids)
+        names = list(scenes) if scenes is not None else split_scene_names(version, split)
+        if names is None:
+            scene_tokens = {s["token"] for s in nusc.scene}
+        else:
+            by_name = {s["name"]: s["token"] for s in nusc.scene}
+            scene_tokens = {by_name[n] for n in names if n in by_name}
+        self.tokens = [s["token"] for s in nusc.sample if s["scene_token"] in scene_tokens]
+        self._maps: dict[str, NuScenesMapGT] = {}
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        return self.sample(self.tokens[i])
+
+    def map_gt(self, location: str) -> NuScenesMapGT:
+        if location not in self._maps:
+            self._maps[location] = NuScenesMapGT(self.dataroot, location)
+        return self._maps[location]
+
+    def _sensor(self, sd_token: str):
+        sd = self.nusc.get("sample_data", sd_token)
+        cs = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+        pose = self.nusc.get("ego_pose", sd["ego_pose_token"])
+        return sd, cs, _pose_matrix(cs["rotation"], cs["translation"]), _pose_matrix(pose["rotation"], pose["translation"])
+
+    def calibration(self, token: str) -> dict:
+        """Everything but images and GT of a sample (see the module docstring for the keys)."""
+        nusc = self.nusc
+        rec = nusc.get("sample", token)
+        scene = nusc.get("scene", rec["scene_token"])
+        location = nusc.get("log", scene["log_token"])["location"]
+        lidar_sd, _, lidar2ego, ego2global = self._sensor(rec["data"]["LIDAR_TOP"])
+        global2lidar = np.linalg.inv(ego2global @ lidar2ego)
+        intr, cam2ego, cam_e2g, cam2lidar, toks, stamps, paths = [], [], [], [], [], [], []
+        for cam in CAM_NAMES:
+            if cam not in rec["data"]:
+                raise ValueError(f"{self.dataroot}: sample {token} has no {cam} image")
+            sd, cs, c2e, e2g = self._sensor(rec["data"][cam])
+            intr.append(np.asarray(cs["camera_intrinsic"], dtype=np.float64))
+            cam2ego.append(c2e)
+            cam_e2g.append(e2g)
+            cam2lidar.append(global2lidar @ e2g @ c2e)
+            toks.append(sd["token"])
+            stamps.append(int(sd["timestamp"]))
+            paths.append(os.path.join(self.dataroot, sd["filename"]))
+        return {
+            "token": token, "scene": scene["name"], "scene_token": scene["token"], "location": location,
+            "timestamp": int(rec["timestamp"]), "prev": rec["prev"], "next": rec["next"],
+            "cam_names": list(CAM_NAMES), "intrinsics": np.stack(intr), "cam2ego": np.stack(cam2ego),
+            "lidar2ego": lidar2ego, "ego2global": ego2global, "lidar2global": ego2global @ lidar2ego,
+            "cam_tokens": toks, "cam_timestamps": np.asarray(stamps, dtype=np.int64),
+            "cam_ego2global": np.stack(cam_e2g), "cam2lidar": np.stack(cam2lidar), "image_paths": paths,
+            "lidar_token": lidar_sd["token"], "lidar_path": os.path.join(self.dataroot, lidar_sd["filename"]),
+        }
+
+    def vectors(self, token: str) -> list[dict]:
+        """GT vectors of a sample (official rules, LiDAR-yaw frame)."""
+        calib = self.calibration(token)
+        return self.map_gt(calib["location"]).vectors(calib["lidar2global"], self.class_ids)
+
+    def sample(self, token: str) -> dict:
+        """The full sample dict of one sample token."""
+        s = self.calibration(token)
+        s["vectors"] = self.map_gt(s["location"]).vectors(s["lidar2global"], self.class_ids)
+        s["images"] = [_read_image(p) for p in s["image_paths"]] if self.load_images else None
+        return s
+
+    def write_gt_json(self, path: str, class_names: Sequence[str] = CLASS_NAMES[:3], progress: bool = True) -> None:
+        """The official GT JSON of these samples (classes beyond ``class_names`` left out)."""
+        from tqdm import tqdm
+
+        from ..eval.formats import write_gt_json
+        n = len(class_names)
+        items = ((tok, [v for v in self.vectors(tok) if v["cls"] < n])
+                 for tok in tqdm(self.tokens, desc="map GT", unit="sample", disable=not progress))
+        write_gt_json(path, items, class_names)
+
+    def write_calibration_json(self, path: str, progress: bool = True) -> None:
+        """Per-sample calibration (intrinsics, cam2ego, lidar2ego, poses, image paths) as JSON."""
+        from tqdm import tqdm
+        out = []
+        for tok in tqdm(self.tokens, desc="calibration", unit="sample", disable=not progress):
+            c = self.calibration(tok)
+            out.append({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in c.items()})
+        with open(path, "w") as fh:
+            json.dump({"version": self.version, "samples": out}, fh)
+
+
+def _read_image(path: str) -> np.ndarray:
+    import cv2
+    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"{path}: cannot read the image (missing or not an image)")
+    return img
+
+
+def main(argv=None) -> int:
+    """``python -m maptr_ros.data.nuscenes``: write the official GT JSON (and calibration) of a split."""
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--dataroot", required=True)
+    ap.add_argument("--version", default="v1.0-trainval")
+    ap.add_argument("--split", default="val", choices=SPLITS)
+    ap.add_argument("--out", required=True, help="GT JSON to write")
+    ap.add_argument("--centerline", action="store_true", help="include the centerline class (4 classes)")
+    ap.add_argument("--calib-out", help="also write the per-sample calibration JSON here")
+    args = ap.parse_args(argv)
+    names = CLASS_NAMES if args.centerline else CLASS_NAMES[:3]
+    try:
+        ds = NuScenesSamples(args.dataroot, args.version, split=args.split, load_images=False,
+                             class_ids=tuple(range(len(names))))
+        ds.write_gt_json(args.out, names)
+        if args.calib_out:
+            ds.write_calibration_json(args.calib_out)
+    except ValueError as e:
+        print(f"error: {e}")
+        return 2
+    print(f"{len(ds)} samples -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

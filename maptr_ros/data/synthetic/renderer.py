@@ -1,0 +1,374 @@
+"""Renders a synthetic layout into the six rig cameras.
+
+The ground is flat (ego z = 0) and the rig is fixed to the ego, so every pixel's ray hits the
+ground at a fixed ego-frame point: those points, their depths and the sky / haze weights are
+computed once per rig (``CameraMaps``). Per frame only an ego-centred top-down ground texture is
+painted (grass/dirt, sidewalk, kerb band, asphalt, markings, vehicle shadows; world-fixed noise) and
+looked up with one ``cv2.remap`` per camera. Box vehicles are drawn on top with a z-buffer.
+Small images are rendered ``supersample`` times larger and area-averaged down.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.ops import unary_union
+
+from ..rig import Rig
+from .layout import Layout, divider_paint
+from .trajectory import Vehicle
+
+NEAR_RANGE = 34.0  # half size of the fine ground texture [m]
+FAR_RANGE = 150.0  # half size of the coarse ground texture; beyond it the ground is haze [m]
+MAX_DEPTH = 150.0
+_SHIFT = 3  # fixed-point bits for cv2.fillPoly
+
+
+@dataclass
+class CameraMaps:
+    """Per-camera lookups at one image size: ``map_x``/``map_y`` (H,W) float32 atlas coordinates of the
+    ground point of every pixel, ``dist`` (H,W) horizontal distance [m] (inf for sky), ``elevation``
+    (H,W) in [0,1] (sky gradient), ``ground_depth`` (H,W) float32 depth along the optical axis
+    (0 for sky), ``rays`` (H,W,3) normalised camera rays (z = 1)."""
+
+    map_x: np.ndarray
+    map_y: np.ndarray
+    dist: np.ndarray
+    elevation: np.ndarray
+    ground_depth: np.ndarray
+    rays: np.ndarray
+
+    def zbuf(self) -> np.ndarray:
+        """A fresh depth buffer (H,W) float32: the ground depth, inf for the sky."""
+        return np.where(self.ground_depth > 0, self.ground_depth, np.float32(np.inf)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class TextureGrid:
+    """An ego-centred square texture: half size ``half`` [m], ``res`` [m/px], column offset in the atlas."""
+
+    half: float
+    res: float
+    col0: int
+
+    @property
+    def size(self) -> int:
+        return int(round(2 * self.half / self.res))
+
+    def ego_to_px(self, x, y):
+        """Ego (x forward, y left) -> atlas (col, row) pixel coordinates (pixel centres integral)."""
+        return self.col0 + (self.half - y) / self.res - 0.5, (self.half - x) / self.res - 0.5
+
+
+def _camera_maps(K: np.ndarray, cam2ego: np.ndarray, width: int, height: int, near: TextureGrid,
+                 far: TextureGrid) -> CameraMaps:
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    d = rays @ cam2ego[:3, :3].T
+    o = cam2ego[:3, 3]
+    down = d[..., 2] < -1e-9
+    lam = np.where(down, -o[2] / np.where(down, d[..., 2], -1.0), np.inf)
+    gx = o[0] + lam * d[..., 0]
+    gy = o[1] + lam * d[..., 1]
+    dist = np.hypot(gx, gy)
+    ground = down & (np.maximum(np.abs(gx), np.abs(gy)) < far.half - 2 * far.res) & (lam < MAX_DEPTH)
+    in_near = ground & (np.abs(gx) < near.half - 2 * near.res) & (np.abs(gy) < near.half - 2 * near.res)
+    cn, rn = near.ego_to_px(np.where(in_near, gx, 0.0), np.where(in_near, gy, 0.0))
+    cf, rf = far.ego_to_px(np.where(ground, gx, 0.0), np.where(ground, gy, 0.0))
+    map_x = np.where(in_near, cn, np.where(ground, cf, 0.0)).astype(np.float32)
+    map_y = np.where(in_near, rn, np.where(ground, rf, 0.0)).astype(np.float32)
+    norm = np.linalg.norm(d, axis=-1)
+    elevation = np.clip(np.arcsin(np.clip(d[..., 2] / norm, -1, 1)) / np.deg2rad(35.0), 0.0, 1.0)
+    return CameraMaps(map_x, map_y, np.where(ground, dist, np.inf).astype(np.float32),
+                      elevation.astype(np.float32), np.where(ground, lam, 0.0).astype(np.float32),
+                      rays.astype(np.float32))
+
+
+def _affine_inverse(M: np.ndarray) -> np.ndarray:
+    """Inverse of a 2x3 affine map."""
+    A_inv = np.linalg.inv(M[:, :2])
+    return np.c_[A_inv, -A_inv @ M[:, 2]]
+
+
+def rigid_inverse(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform."""
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+def _periodic_noise(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    """A tileable multi-octave noise image (size,size) float32, zero mean, unit-ish std."""
+    f = np.fft.fftfreq(size)
+    fx, fy = np.meshgrid(f, f)
+    r = np.hypot(fx, fy)
+    spectrum = np.zeros((size, size))
+    for sigma, w in ((0.01, 1.0), (0.04, 0.6), (0.15, 0.45), (0.5, 0.35)):
+        spectrum += w * np.exp(-0.5 * (r / sigma) ** 2)
+    white = rng.standard_normal((size, size))
+    noise = np.real(np.fft.ifft2(np.fft.fft2(white) * spectrum))
+    return ((noise - noise.mean()) / noise.std()).astype(np.float32)
+
+
+def _rings(geom) -> list:
+    """All rings (exteriors and holes) of a polygonal geometry as (K,2) float arrays."""
+    polys = [geom] if isinstance(geom, Polygon) else list(getattr(geom, "geoms", []))
+    out = []
+    for p in polys:
+        if isinstance(p, Polygon) and not p.is_empty:
+            out.append(np.asarray(p.exterior.coords)[:, :2])
+            out += [np.asarray(r.coords)[:, :2] for r in p.interiors]
+    return out
+
+
+@dataclass
+class _Paint:
+    """The painted layers of a layout (global frame): list of (BGR colour, rings)."""
+
+    layers: list
+
+
+def paint_layers(layout: Layout) -> _Paint:
+    """Colour layers of ``layout`` in paint order, as rings in the global frame."""
+    st = layout.style
+    layers = []
+    if st["sidewalk_width"] > 0:
+        layers.append((st["sidewalk"], _rings(layout.drivable.buffer(st["kerb_width"] + st["sidewalk_width"]))))
+    layers.append((st["kerb"], _rings(layout.drivable.buffer(st["kerb_width"]))))
+    layers.append((st["asphalt"], _rings(layout.drivable)))
+    white, yellow = [], []
+    for k, div in enumerate(layout.dividers):
+        (yellow if div.color == "yellow" else white).extend(divider_paint(div, phase=(k * 1.7) % div.period))
+    for c in layout.crossings:
+        white.extend(c.stripes)
+    for color, polys in ((st["white"], white), (st["yellow"], yellow)):
+        if polys:
+            layers.append((color, _rings(unary_union(polys))))
+    return _Paint(layers)
+
+
+def _vehicle_boxes(v: Vehicle) -> list:
+    """Body and cabin boxes of a vehicle: list of (8,3) corners in the global frame and colour."""
+    L, W, H = v.size
+    c, s = np.cos(v.yaw), np.sin(v.yaw)
+    R = np.array([[c, -s], [s, c]])
+    out = []
+    truck = L > 6.5
+    parts = [((0.0, L, W, 0.0, 0.55 * H), v.color)]
+    if truck:
+        parts.append(((0.0, L, W, 0.55 * H, H), tuple(0.8 * np.asarray(v.color) + 40)))
+    else:
+        parts.append(((-0.08 * L, 0.55 * L, 0.88 * W, 0.55 * H, H), (55.0, 50.0, 45.0)))
+    for (cx, l, w, z0, z1), color in parts:
+        xy = np.array([[cx + l / 2, w / 2], [cx - l / 2, w / 2], [cx - l / 2, -w / 2], [cx + l / 2, -w / 2]]) @ R.T
+        xy += [v.x, v.y]
+        corners = np.concatenate([np.c_[xy, np.full(4, z0)], np.c_[xy, np.full(4, z1)]])
+        out.append((corners, np.asarray(color, dtype=np.float32)))
+    return out
+
+
+# faces of a box given corners 0-3 bottom (ccw from above), 4-7 top
+_FACES = ((0, 1, 2, 3), (4, 7, 6, 5), (0, 3, 7, 4), (1, 0, 4, 5), (2, 1, 5, 6), (3, 2, 6, 7))
+
+
+def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
+    """Sutherland-Hodgman clip of a camera-frame polygon (K,3) to z >= near."""
+    out = []
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        ina, inb = a[2] >= near, b[2] >= near
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (near - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if len(out) >= 3 else np.zeros((0, 3))
+
+
+def draw_boxes(boxes_cam: list, K: np.ndarray, zbuf: np.ndarray, rays: np.ndarray, image=None,
+               light=None) -> None:
+    """Z-buffered drawing of boxes (list of ((8,3) camera-frame corners, BGR colour)) into ``zbuf``
+    (H,W) float32 (inf = empty) and, when given, ``image`` (H,W,3) float32."""
+    H, W = zbuf.shape
+    faces = np.array(_FACES)
+    for corners, color in boxes_cam:
+        z = corners[:, 2]
+        if z.max() < 0.05:
+            continue
+        if z.min() > 0.05:  # entirely in front: cull against the image rectangle
+            u = corners[:, 0] / z * K[0, 0] + K[0, 2]
+            v = corners[:, 1] / z * K[1, 1] + K[1, 2]
+            if u.max() < 0 or u.min() > W - 1 or v.max() < 0 or v.min() > H - 1:
+                continue
+        pts = corners[faces]  # (6,4,3)
+        normals = np.cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
+        outward = np.einsum("fk,fk->f", normals, pts.mean(axis=1) - corners.mean(axis=0))
+        normals[outward < 0] *= -1
+        offsets = np.einsum("fk,fk->f", normals, pts[:, 0])
+        for f in np.flatnonzero(offsets < 0):  # faces turned towards the camera at the origin
+            poly = _clip_near(pts[f])
+            if len(poly) == 0:
+                continue
+            uv = poly[:, :2] / poly[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+            x0, y0 = np.floor(np.maximum(uv.min(axis=0), 0)).astype(int)
+            x1, y1 = np.ceil(np.minimum(uv.max(axis=0), [W - 1, H - 1])).astype(int)
+            if x1 < x0 or y1 < y0:
+                continue
+            mask = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
+            cv2.fillConvexPoly(mask, np.round((uv - [x0, y0]) * (1 << _SHIFT)).astype(np.int32), 1,
+                               lineType=cv2.LINE_8, shift=_SHIFT)
+            denom = rays[y0:y1 + 1, x0:x1 + 1] @ normals[f].astype(np.float32)
+            depth = np.float32(offsets[f]) / np.where(np.abs(denom) > 1e-9, denom, np.float32(1e-9))
+            sub = zbuf[y0:y1 + 1, x0:x1 + 1]
+            hit = (mask > 0) & (depth > 0) & (depth < sub)
+            sub[hit] = depth[hit]
+            if image is not None:
+                shade = 0.55 + 0.45 * abs(float(normals[f] @ light)) if light is not None else 1.0
+                image[y0:y1 + 1, x0:x1 + 1][hit] = color * shade
+
+
+class Renderer:
+    """Renders frames of a layout for a rig at ``image_scale`` (1.0 = 1600x900).
+
+    ``render(layout, ego2global, vehicles, rng)`` -> (images list (N) uint8 BGR (H,W,3),
+    depth (N,H,W) float32 metres along the optical axis, 0 = sky)."""
+
+    def __init__(self, rig: Rig, image_scale: float = 1.0, supersample: int | None = None, noise: float = 2.0):
+        self.rig = rig.scaled(image_scale) if image_scale != 1.0 else rig
+        self.ss = supersample if supersample is not None else (2 if image_scale < 0.5 else 1)
+        self.noise = noise
+        eff = image_scale * self.ss
+        near_res = 0.03 if eff >= 0.6 else 0.07
+        self.near = TextureGrid(NEAR_RANGE, near_res, 0)
+        self.far = TextureGrid(FAR_RANGE, 0.25 if eff >= 0.6 else 0.4, self.near.size)
+        self.atlas_shape = (max(self.near.size, self.far.size), self.near.size + self.far.size, 3)
+        W, H = self.rig.width, self.rig.height
+        self.out_size = (W, H)
+        Kss = self.rig.intrinsics.copy()
+        Kss[:, :2, :] *= self.ss
+        Kss[:, :2, 2] += (self.ss - 1) / 2.0  # pixel centres of the finer grid
+        self.K_ss = Kss
+        self.maps = [_camera_maps(K, T, W * self.ss, H * self.ss, self.near, self.far)
+                     for K, T in zip(Kss, self.rig.cam2ego)]
+        self.out_maps = self.maps if self.ss == 1 else [
+            _camera_maps(K, T, W, H, self.near, self.far) for K, T in zip(self.rig.intrinsics, self.rig.cam2ego)]
+        self._paint_cache = (None, None)
+        self._atmo_cache = (None, None)
+        tile = _periodic_noise(np.random.default_rng(12345))
+        self._noise_period = tile.shape[0]
+        self._noise_tiles = np.tile(tile, (5, 5))  # sampled at half the texture resolution
+        noise_rng = np.random.default_rng(54321)
+        self._pixel_noise = noise_rng.standard_normal(W * H * 3 + 4096).astype(np.float32)
+
+    # ----------------------------------------------------------------------------------------------
+    def _paint(self, layout: Layout) -> _Paint:
+        if self._paint_cache[0] is not layout:
+            self._paint_cache = (layout, paint_layers(layout))
+        return self._paint_cache[1]
+
+    def _atmosphere(self, layout: Layout, k: int):
+        """Per-layout cached (1 - f) (H,W,3) and f * sky/haze colour (H,W,3) of camera ``k``, where f is
+        the haze weight (1 for sky)."""
+        if self._atmo_cache[0] is not layout:
+            st = layout.style
+            out = []
+            for maps in self.maps:
+                f = (1.0 - np.exp(-maps.dist / float(st["fog"])))[..., None]
+                bg = st["sky_bottom"].astype(np.float32) + maps.elevation[..., None] * (
+                    st["sky_top"] - st["sky_bottom"]).astype(np.float32)
+                out.append((np.repeat(1.0 - f, 3, axis=2).astype(np.float32), (bg * f).astype(np.float32)))
+            self._atmo_cache = (layout, out)
+        return self._atmo_cache[1][k]
+
+    def _global_to_px(self, grid: TextureGrid, ego2global: np.ndarray) -> np.ndarray:
+        """2x3 affine: global (x, y) -> atlas pixel (col, row) of ``grid``."""
+        c, s = ego2global[0, 0], ego2global[1, 0]
+        t = ego2global[:2, 3]
+        R_inv = np.array([[c, s], [-s, c]])  # global -> ego rotation
+        A = np.array([[0.0, -1.0], [-1.0, 0.0]]) / grid.res @ R_inv
+        b = np.array([grid.col0 + grid.half / grid.res - 0.5, grid.half / grid.res - 0.5]) - A @ t
+        return np.c_[A, b]
+
+    def _draw_texture(self, atlas: np.ndarray, grid: TextureGrid, layout: Layout, ego2global: np.ndarray,
+                      shadows: list) -> None:
+        M = self._global_to_px(grid, ego2global)
+        n = grid.size
+        view = atlas[:n, grid.col0:grid.col0 + n]
+        st = layout.style
+        view[:] = np.clip(st["ground"], 0, 255).astype(np.uint8)
+        scale = float(1 << _SHIFT)
+        offset = np.array([grid.col0, 0.0])
+        layers = list(self._paint(layout).layers) + [(st["asphalt"] * 0.35, shadows)]
+        for color, rings in layers:
+            if not rings:
+                continue
+            pts = [np.round(((r @ M[:, :2].T + M[:, 2]) - offset) * scale).astype(np.int32) for r in rings]
+            cv2.fillPoly(view, pts, tuple(float(c) for c in color), lineType=cv2.LINE_AA, shift=_SHIFT)
+        # world-fixed multiplicative texture noise (uint8, 128 = 1.0), warped at half resolution with
+        # one noise pixel per two texture pixels
+        P = self._noise_period
+        px2global = _affine_inverse(M)
+        T = px2global / (2.0 * grid.res)
+        T[:, 2] += T[:, 0] * grid.col0  # the view starts at column col0 of the atlas
+        T[:, :2] *= 2.0  # output pixels of the half-resolution warp
+        T[:, 2] += 0.5 * (T[:, 0] + T[:, 1]) / 2.0
+        m = n // 2 + 1
+        centre = T[:, :2] @ np.array([m / 2, m / 2]) + T[:, 2]
+        T[:, 2] += 2 * P - np.floor(centre / P) * P  # move the centre into the tile block [2P, 3P)
+        noise = cv2.warpAffine(self._noise_tiles, T, (m, m), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_REPLICATE)
+        noise = cv2.resize(noise, (2 * m, 2 * m), interpolation=cv2.INTER_LINEAR)[:n, :n]
+        gain = np.clip(128.0 * (1.0 + st["texture_gain"] * noise), 0, 255).astype(np.uint8)
+        view[:] = cv2.multiply(view, cv2.merge([gain, gain, gain]), scale=1.0 / 128.0)
+
+    def render(self, layout: Layout, ego2global: np.ndarray, vehicles: list, rng: np.random.Generator,
+               with_depth: bool = True):
+        """Images (list (N) of (H,W,3) uint8 BGR) and depth (N,H,W) float32 (None without depth) of
+        the frame at ``ego2global`` (4,4)."""
+        st = layout.style
+        atlas = np.zeros(self.atlas_shape, np.uint8)
+        shadows = [_footprint(v, 1.05, 1.1) for v in vehicles]
+        self._draw_texture(atlas, self.near, layout, ego2global, shadows)
+        self._draw_texture(atlas, self.far, layout, ego2global, shadows)
+        global2ego = rigid_inverse(ego2global)
+        boxes = [(np.c_[c, np.ones(8)] @ global2ego.T, col) for v in vehicles for c, col in _vehicle_boxes(v)]
+        sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), 0.6])
+        sun /= np.linalg.norm(sun)
+        images, depths = [], []
+        for k, (maps, out_maps) in enumerate(zip(self.maps, self.out_maps)):
+            e2c = rigid_inverse(self.rig.cam2ego[k])
+            boxes_cam = [((c4 @ e2c.T)[:, :3], col) for c4, col in boxes]
+            img = cv2.remap(atlas, maps.map_x, maps.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            keep, haze = self._atmosphere(layout, k)
+            img = cv2.multiply(img, keep, dtype=cv2.CV_32F)
+            img += haze
+            zbuf = maps.zbuf()
+            draw_boxes(boxes_cam, self.K_ss[k], zbuf, maps.rays, img, e2c[:3, :3] @ sun)
+            gain = st["light"] * rng.uniform(0.9, 1.1) * (1 + rng.uniform(-0.04, 0.04, 3))
+            img = cv2.multiply(img, tuple(float(g) for g in gain) + (1.0,))
+            if self.ss > 1:
+                img = cv2.resize(img, self.out_size, interpolation=cv2.INTER_AREA)
+            if self.noise > 0:
+                start = int(rng.integers(4096))
+                img = cv2.scaleAdd(self._pixel_noise[start:start + img.size].reshape(img.shape), self.noise, img)
+            images.append(cv2.convertScaleAbs(img))
+            if with_depth:
+                if self.ss > 1:
+                    zbuf = out_maps.zbuf()
+                    draw_boxes(boxes_cam, self.rig.intrinsics[k], zbuf, out_maps.rays)
+                zbuf[~(zbuf < MAX_DEPTH)] = 0.0
+                depths.append(zbuf)
+        return images, (np.stack(depths) if with_depth else None)
+
+
+def _footprint(v: Vehicle, grow_length: float = 1.0, grow_width: float = 1.0) -> np.ndarray:
+    """Ground rectangle (4,2) of a vehicle in the global frame, optionally grown."""
+    L, W = v.size[0] * grow_length, v.size[1] * grow_width
+    c, s = np.cos(v.yaw), np.sin(v.yaw)
+    corners = np.array([[L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2], [L / 2, -W / 2]])
+    return corners @ np.array([[c, s], [-s, c]]) + [v.x, v.y]

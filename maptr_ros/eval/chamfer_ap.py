@@ -1,0 +1,365 @@
+"""The official MapTR Chamfer-distance average precision (MAPTRV2_OFFICIAL.md §5), vectorised.
+
+For every class and every sample, predictions of that class with at least 2 points are
+resampled to 100 points by arc length (unless they already have exactly 100), the GT always.
+A prediction-GT pair is eligible when the 2 m flat-cap, mitre-join buffers of the two resampled
+lines intersect; its distance is the Chamfer distance, the mean of the two directed mean
+nearest-point distances. Each prediction takes its nearest eligible GT (first on ties); in
+descending-score order (numpy's default ``argsort`` of the negated scores) it is a true
+positive when that distance is within the threshold and that GT is not yet taken, else a false
+positive (no fall-back to the next GT). Over the whole dataset the detections are ranked by
+score (again the default ``argsort``), precision/recall accumulate in float32, and AP is the VOC
+"area" AP; the class AP averages the thresholds (0.5, 1.0, 1.5 m), the mAP averages classes.
+
+Speed: the distance matrix does not depend on the threshold, and only pairs whose Chamfer
+distance can reach the largest threshold matter (a pair farther than that is never the reason a
+prediction is a TP, and never the nearest eligible GT of one that is). So pairs are pruned with
+two exact lower bounds (point boxes, then boxes of 5-point chunks), exact distances are computed
+in batches, and shapely buffers are built only for the few pairs left.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+import shapely
+
+NUM_SAMPLE_PTS = 100
+BUFFER_WIDTH = 2.0
+DEFAULT_THRESHOLDS = (0.5, 1.0, 1.5)
+_CHUNK = 5            # points per chunk in the chunk-box lower bound (100 = 20 chunks x 5)
+_PAIR_BATCH = 4096    # pairs per batch of exact distance computation
+_BOUND_SLACK = 1e-6   # metres of slack on the lower bounds against rounding
+
+
+# ------------------------------------------------------------------------------------------
+# resampling
+
+def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS) -> np.ndarray:
+    """Arc-length resampling of polylines, as ``LineString.interpolate`` at ``linspace(0, L, num)``.
+
+    lines: sequence of (n_i, 2) arrays, n_i >= 2 -> (len(lines), num, 2) float64.
+    Lines of equal vertex count are processed together (the arithmetic follows GEOS: cumulative
+    segment lengths summed in order, the first segment whose end lies beyond the distance,
+    ``p0 + frac * (p1 - p0)``).
+    """
+    out = np.empty((len(lines), num, 2), dtype=np.float64)
+    if not len(lines):
+        return out
+    counts = np.array([len(l) for l in lines])
+    if counts.min() < 2:
+        raise ValueError("a line needs at least 2 points to be resampled")
+    for n in np.unique(counts):
+        idx = np.flatnonzero(counts == n)
+        pts = np.stack([np.asarray(lines[i], dtype=np.float64)[:, :2] for i in idx])  # (M, n, 2)
+        out[idx] = _resample_equal(pts, num)
+    return out
+
+
+def _resample_equal(pts: np.ndarray, num: int) -> np.ndarray:
+    """pts (M, n, 2) -> (M, num, 2)."""
+    d = np.diff(pts, axis=1)                                     # (M, n-1, 2)
+    seg = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (M, n-1)
+    cum_end = np.cumsum(seg, axis=1)
+    length = cum_end[:, -1]
+    targets = _linspace_rows(length, num)                         # (M, num)
+    # index of the first segment whose cumulative end is > target (n-1 = past the end)
+    k = (cum_end[:, None, :] <= targets[:, :, None]).sum(-1)     # (M, num)
+    n_seg = seg.shape[1]
+    past = k >= n_seg
+    kk = np.minimum(k, n_seg - 1)
+    rows = np.arange(len(pts))[:, None]
+    cum_start = np.concatenate([np.zeros((len(pts), 1)), cum_end[:, :-1]], axis=1)
+    seg_len = seg[rows, kk]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = (targets - cum_start[rows, kk]) / seg_len
+    p0 = pts[rows, kk]
+    p1 = pts[rows, kk + 1]
+    res = (p1 - p0) * frac[..., None] + p0
+    res = np.where((frac <= 0)[..., None] | ~np.isfinite(frac)[..., None], p0, res)
+    res = np.where((frac >= 1)[..., None], p1, res)
+    res = np.where(past[..., None], pts[:, -1][:, None, :], res)
+    res = np.where((targets <= 0)[..., None], pts[:, 0][:, None, :], res)
+    return res
+
+
+def _linspace_rows(length: np.ndarray, num: int) -> np.ndarray:
+    """``np.linspace(0, L, num)`` for every L, bit-identical to calling it row by row."""
+    step = length / (num - 1)
+    t = np.arange(num, dtype=np.float64)[None, :] * step[:, None]
+    t[:, -1] = length
+    return t
+
+
+# ------------------------------------------------------------------------------------------
+# distances
+
+def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Chamfer distance of paired point sets: a (B, n, 2), b (B, m, 2) -> (B,).
+
+    ``(mean_k min_l |a_k - b_l| + mean_l min_k |a_k - b_l|) / 2`` in metres.
+    """
+    dx = a[:, :, None, 0] - b[:, None, :, 0]
+    dy = a[:, :, None, 1] - b[:, None, :, 1]
+    d2 = dx * dx + dy * dy                          # (B, n, m)
+    ab = np.sqrt(d2.min(axis=2)).mean(axis=1)
+    ba = np.sqrt(d2.min(axis=1)).mean(axis=1)
+    return (ba + ab) / 2.0
+
+
+def _boxes(lines: np.ndarray) -> np.ndarray:
+    """lines (N, P, 2) -> axis-aligned boxes (N, 4) = (xmin, ymin, xmax, ymax)."""
+    return np.concatenate([lines.min(axis=1), lines.max(axis=1)], axis=1)
+
+
+def _box_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance between boxes a (..., 4) and b (..., 4) (0 when they overlap)."""
+    gx = np.maximum(0.0, np.maximum(a[..., 0] - b[..., 2], b[..., 0] - a[..., 2]))
+    gy = np.maximum(0.0, np.maximum(a[..., 1] - b[..., 3], b[..., 1] - a[..., 3]))
+    return np.sqrt(gx * gx + gy * gy)
+
+
+def _chunk_boxes(lines: np.ndarray) -> np.ndarray:
+    """lines (N, 100, 2) -> boxes of consecutive 5-point chunks (N, 20, 4)."""
+    n, p, _ = lines.shape
+    c = lines.reshape(n, p // _CHUNK, _CHUNK, 2)
+    return np.concatenate([c.min(axis=2), c.max(axis=2)], axis=2)
+
+
+def _chamfer_lower_bound(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """Lower bound of the Chamfer distance from chunk boxes ca (B, K, 4), cb (B, K, 4) -> (B,).
+
+    Every point of chunk i is at least ``gap(box_i, box_j)`` from every point of chunk j, so
+    ``mean_i min_j gap`` bounds each directed mean (all chunks hold the same number of points).
+    """
+    g = _box_gap(ca[:, :, None, :], cb[:, None, :, :])  # (B, K, K)
+    return (g.min(axis=2).mean(axis=1) + g.min(axis=1).mean(axis=1)) / 2.0
+
+
+def _near_pairs(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray,
+                max_dist: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of the candidate pairs (pi, gi), those with Chamfer distance <= max_dist, and the distance."""
+    limit = max_dist + _BOUND_SLACK
+    # 1) a directed mean <= 2*max_dist needs some point pair within 2*max_dist: box gap bound
+    keep = _box_gap(_boxes(pred)[pi], _boxes(gt)[gi]) <= 2.0 * max_dist + _BOUND_SLACK
+    pi, gi = pi[keep], gi[keep]
+    # 2) chunk-box lower bound
+    cp, cg = _chunk_boxes(pred), _chunk_boxes(gt)
+    keep = np.zeros(len(pi), dtype=bool)
+    for s in range(0, len(pi), _PAIR_BATCH):
+        sl = slice(s, s + _PAIR_BATCH)
+        keep[sl] = _chamfer_lower_bound(cp[pi[sl]], cg[gi[sl]]) <= limit
+    pi, gi = pi[keep], gi[keep]
+    # 3) exact distances
+    cd = np.empty(len(pi), dtype=np.float64)
+    batch = max(1, _PAIR_BATCH // 8)
+    for s in range(0, len(pi), batch):
+        sl = slice(s, s + batch)
+        cd[sl] = chamfer_distance(pred[pi[sl]], gt[gi[sl]])
+    keep = cd <= max_dist
+    return pi[keep], gi[keep], cd[keep]
+
+
+def _buffers_intersect(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray) -> np.ndarray:
+    """Eligibility of pairs: 2 m flat-cap mitre buffers of the resampled lines intersect -> (len(pi),) bool."""
+    if not len(pi):
+        return np.zeros(0, dtype=bool)
+    up, inv_p = np.unique(pi, return_inverse=True)
+    ug, inv_g = np.unique(gi, return_inverse=True)
+    bp = shapely.buffer(shapely.linestrings(pred[up]), BUFFER_WIDTH, cap_style="flat",
+                        join_style="mitre", mitre_limit=5.0)
+    bg = shapely.buffer(shapely.linestrings(gt[ug]), BUFFER_WIDTH, cap_style="flat",
+                        join_style="mitre", mitre_limit=5.0)
+    return np.asarray(shapely.intersects(bp[inv_p], bg[inv_g]), dtype=bool)
+
+
+# ------------------------------------------------------------------------------------------
+# AP
+
+def average_precision_area(recalls: np.ndarray, precisions: np.ndarray) -> np.float32:
+    """VOC 'area' AP of one PR curve (float32 arithmetic like the official code)."""
+    mrec = np.concatenate([np.zeros(1, recalls.dtype), recalls, np.ones(1, recalls.dtype)])
+    mpre = np.concatenate([np.zeros(1, precisions.dtype), precisions, np.zeros(1, precisions.dtype)])
+    mpre = np.maximum.accumulate(mpre[::-1])[::-1]
+    ind = np.where(mrec[1:] != mrec[:-1])[0]
+    ap = np.zeros(1, dtype=np.float32)
+    ap[0] = np.sum((mrec[ind + 1] - mrec[ind]) * mpre[ind + 1])
+    return ap[0]
+
+
+@dataclass
+class _ClassData:
+    """Everything about one class across the dataset (lines resampled)."""
+
+    pred: np.ndarray         # (P, 100, 2)
+    score: np.ndarray        # (P,) float64, dataset order
+    pred_sample: np.ndarray  # (P,) sample index
+    rank: np.ndarray         # (P,) position in its sample's np.argsort(-scores)
+    gt: np.ndarray           # (G, 100, 2)
+    gt_sample: np.ndarray    # (G,)
+    gt_local: np.ndarray     # (G,) index of the GT within its sample's GTs of this class
+
+
+def _class_data(gts: list, preds: list, cls: int, num: int) -> _ClassData:
+    pred_lines, pred_keep_100, scores, pred_sample, ranks = [], [], [], [], []
+    gt_lines, gt_sample, gt_local = [], [], []
+    base = 0
+    for si, (g_items, p_items) in enumerate(zip(gts, preds)):
+        s_scores = []
+        for c, score, pts in p_items:
+            if c != cls or len(pts) < 2:
+                continue
+            pred_lines.append(pts)
+            s_scores.append(float(score))
+        if s_scores:
+            order = np.argsort(-np.asarray(s_scores, dtype=np.float64))
+            r = np.empty(len(order), dtype=np.int64)
+            r[order] = np.arange(len(order))
+            ranks.append(r)
+            scores.extend(s_scores)
+            pred_sample.extend([si] * len(s_scores))
+        k = 0
+        for c, pts in g_items:
+            if c != cls:
+                continue
+            gt_lines.append(pts)
+            gt_sample.append(si)
+            gt_local.append(k)
+            k += 1
+    pred = _resample_preds(pred_lines, num)
+    return _ClassData(
+        pred=pred, score=np.asarray(scores, dtype=np.float64),
+        pred_sample=np.asarray(pred_sample, dtype=np.int64),
+        rank=np.concatenate(ranks) if ranks else np.zeros(0, np.int64),
+        gt=resample_lines(gt_lines, num), gt_sample=np.asarray(gt_sample, dtype=np.int64),
+        gt_local=np.asarray(gt_local, dtype=np.int64))
+
+
+def _resample_preds(lines: list, num: int) -> np.ndarray:
+    """Predictions that already have ``num`` points are kept as they are, others resampled."""
+    out = np.empty((len(lines), num, 2), dtype=np.float64)
+    exact = [i for i, l in enumerate(lines) if len(l) == num]
+    other = [i for i, l in enumerate(lines) if len(l) != num]
+    if exact:
+        out[exact] = np.stack([np.asarray(lines[i], dtype=np.float64)[:, :2] for i in exact])
+    if other:
+        out[other] = resample_lines([lines[i] for i in other], num)
+    return out
+
+
+def _sample_pairs(pred_sample: np.ndarray, gt_sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All (pred, gt) index pairs that share a sample; both inputs sorted by sample."""
+    if not len(pred_sample) or not len(gt_sample):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    n_samples = int(max(pred_sample.max(), gt_sample.max())) + 1
+    g_count = np.bincount(gt_sample, minlength=n_samples)
+    g_start = np.concatenate([[0], np.cumsum(g_count)[:-1]])
+    per_pred = g_count[pred_sample]
+    pi = np.repeat(np.arange(len(pred_sample)), per_pred)
+    offs = np.arange(len(pi)) - np.repeat(np.cumsum(per_pred) - per_pred, per_pred)
+    gi = g_start[pred_sample][pi] + offs
+    return pi, gi
+
+
+def _nearest_eligible(data: _ClassData, max_thr: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per prediction: distance to its nearest eligible GT if <= max_thr (else inf) and that GT."""
+    n_pred = len(data.pred)
+    best = np.full(n_pred, np.inf)
+    best_g = np.full(n_pred, -1, dtype=np.int64)
+    pi, gi = _sample_pairs(data.pred_sample, data.gt_sample)
+    pi, gi, cd = _near_pairs(data.pred, data.gt, pi, gi, max_thr)
+    ok = _buffers_intersect(data.pred, data.gt, pi, gi)
+    pi, gi, cd = pi[ok], gi[ok], cd[ok]
+    if len(pi):
+        # per prediction: smallest distance, then the first GT (argmin order) among equal ones
+        order = np.lexsort((data.gt_local[gi], cd, pi))
+        pi, gi, cd = pi[order], gi[order], cd[order]
+        first = np.ones(len(pi), dtype=bool)
+        first[1:] = pi[1:] != pi[:-1]
+        best[pi[first]] = cd[first]
+        best_g[pi[first]] = gi[first]
+    return best, best_g
+
+
+def _tp_fp(data: _ClassData, best: np.ndarray, best_g: np.ndarray, thr: float) -> np.ndarray:
+    """Greedy assignment: tp (P,) float32 (fp = 1 - tp for every prediction)."""
+    tp = np.zeros(len(best), dtype=np.float32)
+    cand = np.flatnonzero(best <= thr)
+    if len(cand):
+        # a candidate is a TP iff no higher-ranked candidate of its sample took the same GT
+        order = np.lexsort((data.rank[cand], best_g[cand]))
+        c = cand[order]
+        first = np.ones(len(c), dtype=bool)
+        first[1:] = best_g[c[1:]] != best_g[c[:-1]]
+        tp[c[first]] = 1.0
+    return tp
+
+
+def _class_ap(data: _ClassData, tp: np.ndarray) -> np.float32:
+    fp = (1.0 - tp).astype(np.float32)
+    order = np.argsort(-data.score)
+    tp_c = np.cumsum(tp[order], axis=0)
+    fp_c = np.cumsum(fp[order], axis=0)
+    eps = np.finfo(np.float32).eps
+    recalls = tp_c / np.maximum(len(data.gt), eps)
+    precisions = tp_c / np.maximum(tp_c + fp_c, eps)
+    return average_precision_area(recalls, precisions)
+
+
+def _check_tokens(gts: Mapping, preds: Mapping) -> None:
+    missing = [t for t in gts if t not in preds]
+    extra = [t for t in preds if t not in gts]
+    if missing or extra:
+        raise ValueError(
+            f"GT and predictions do not pair by sample_token: {len(missing)} GT sample(s) without "
+            f"predictions {missing[:10]}{' ...' if len(missing) > 10 else ''}, {len(extra)} prediction "
+            f"sample(s) without GT {extra[:10]}{' ...' if len(extra) > 10 else ''}")
+
+
+def evaluate(gts: Mapping[str, list], preds: Mapping[str, list], class_names: Sequence[str],
+             thresholds: Sequence[float] = DEFAULT_THRESHOLDS, num_sample_pts: int = NUM_SAMPLE_PTS,
+             progress: bool = False) -> dict:
+    """Official Chamfer AP.
+
+    gts: ``{token: [(cls, pts (n, 2)), ...]}`` (its order is the dataset order);
+    preds: ``{token: [(cls, score, pts (n, 2)), ...]}`` with the same tokens;
+    ``cls`` indexes ``class_names``.
+    Returns ``{"AP": {class: {thr: ap}}, "AP_class": {class: ap}, "mAP": float,
+    "num_gts": {class: int}, "num_dets": {class: int}}``.
+    """
+    if num_sample_pts % _CHUNK:
+        raise ValueError(f"num_sample_pts must be a multiple of {_CHUNK}")
+    _check_tokens(gts, preds)
+    tokens = list(gts)
+    gt_list = [[(int(c), np.asarray(p, dtype=np.float64)) for c, p in gts[t]] for t in tokens]
+    pred_list = [[(int(c), float(s), np.asarray(p, dtype=np.float64)) for c, s, p in preds[t]]
+                 for t in tokens]
+    for t, items in zip(tokens, gt_list):
+        for c, p in items:
+            if p.ndim != 2 or p.shape[0] < 2 or p.shape[1] < 2:
+                raise ValueError(f"GT of sample {t!r} (class {c}) needs >= 2 points of (x, y), "
+                                 f"got shape {p.shape}")
+    thresholds = [float(t) for t in thresholds]
+    max_thr = max(thresholds)
+    cls_aps = np.zeros((len(thresholds), len(class_names)), dtype=np.float64)
+    num_gts, num_dets = {}, {}
+    iterator = list(enumerate(class_names))
+    if progress:
+        from tqdm import tqdm
+        iterator = tqdm(iterator, desc="chamfer AP", unit="class")
+    for ci, name in iterator:
+        data = _class_data(gt_list, pred_list, ci, num_sample_pts)
+        best, best_g = _nearest_eligible(data, max_thr)
+        for ti, thr in enumerate(thresholds):
+            cls_aps[ti, ci] = _class_ap(data, _tp_fp(data, best, best_g, thr))
+        num_gts[name], num_dets[name] = int(len(data.gt)), int(len(data.pred))
+    ap_class = cls_aps.mean(axis=0)
+    return {
+        "AP": {name: {thr: float(cls_aps[ti, ci]) for ti, thr in enumerate(thresholds)}
+               for ci, name in enumerate(class_names)},
+        "AP_class": {name: float(ap_class[ci]) for ci, name in enumerate(class_names)},
+        "mAP": float(ap_class.mean()) if len(class_names) else 0.0,
+        "num_gts": num_gts,
+        "num_dets": num_dets,
+    }

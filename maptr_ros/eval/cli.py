@@ -1,0 +1,106 @@
+"""``maptr-eval``: the official Chamfer AP of a results JSON against a GT JSON.
+
+    maptr-eval --gt nuscenes_map_anns_val.json --pred results.json [--out metrics.json]
+
+Samples pair by ``sample_token`` (any token present in only one file is an error listing it);
+the GT file order is the dataset order. Prints a class x threshold table and writes the
+metrics (also under the official ``NuscMap_chamfer/...`` keys) as JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..model.config import CLASS_NAMES
+from .chamfer_ap import DEFAULT_THRESHOLDS, evaluate
+from .formats import read_gt_json, read_results_json
+
+
+def infer_class_names(gts: dict, names_in_file: dict) -> list[str]:
+    """The 3 official classes, or more when the GT holds higher class ids (centerline = 3)."""
+    max_id = max([c for items in gts.values() for c, _ in items] + list(names_in_file) + [2])
+    return [names_in_file.get(i, CLASS_NAMES[i] if i < len(CLASS_NAMES) else f"class_{i}")
+            for i in range(max_id + 1)]
+
+
+def format_table(metrics: dict) -> str:
+    """Per-class x threshold AP table with the class AP and the mAP."""
+    names = list(metrics["AP"])
+    thrs = list(metrics["AP"][names[0]]) if names else []
+    head = f"{'class':<14}{'gts':>7}{'dets':>8}" + "".join(f"{'AP@' + format(t, 'g'):>9}" for t in thrs) + f"{'AP':>9}"
+    lines = [head, "-" * len(head)]
+    for n in names:
+        lines.append(f"{n:<14}{metrics['num_gts'][n]:>7}{metrics['num_dets'][n]:>8}"
+                     + "".join(f"{metrics['AP'][n][t]:>9.4f}" for t in thrs) + f"{metrics['AP_class'][n]:>9.4f}")
+    lines.append("-" * len(head))
+    lines.append(f"{'mAP':<14}{'':>15}" + " " * 9 * len(thrs) + f"{metrics['mAP']:>9.4f}")
+    return "\n".join(lines)
+
+
+def metrics_json(metrics: dict) -> dict:
+    """JSON-able metrics: our keys plus the official ``NuscMap_chamfer/*`` names."""
+    out = {
+        "mAP": metrics["mAP"],
+        "AP_class": metrics["AP_class"],
+        "AP": {n: {format(t, "g"): v for t, v in per.items()} for n, per in metrics["AP"].items()},
+        "num_gts": metrics["num_gts"],
+        "num_dets": metrics["num_dets"],
+    }
+    official = {"NuscMap_chamfer/mAP": metrics["mAP"]}
+    for n, ap in metrics["AP_class"].items():
+        official[f"NuscMap_chamfer/{n}_AP"] = ap
+    for n, per in metrics["AP"].items():
+        for t, v in per.items():
+            official[f"NuscMap_chamfer/{n}_AP_thr_{t}"] = v
+    out["official"] = official
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="maptr-eval", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--gt", required=True, help="official GT JSON ({'GTs': [...]})")
+    ap.add_argument("--pred", required=True, help="official results JSON ({'results': [...]})")
+    ap.add_argument("--out", help="write the metrics JSON here")
+    ap.add_argument("--classes", help="comma-separated class names by id (default: from the GT file; "
+                                      "divider,ped_crossing,boundary[,centerline])")
+    ap.add_argument("--thresholds", default=",".join(map(str, DEFAULT_THRESHOLDS)),
+                    help="Chamfer thresholds in metres (default 0.5,1.0,1.5)")
+    args = ap.parse_args(argv)
+    try:
+        thresholds = [float(t) for t in args.thresholds.split(",") if t.strip()]
+        if not thresholds or min(thresholds) <= 0:
+            raise ValueError
+    except ValueError:
+        ap.error(f"--thresholds must be positive numbers separated by commas, got {args.thresholds!r}")
+    try:
+        gts, names = read_gt_json(args.gt)
+        preds, _meta = read_results_json(args.pred)
+        missing = [t for t in gts if t not in preds]
+        extra = [t for t in preds if t not in gts]
+        if missing or extra:
+            msg = [f"maptr-eval: {args.gt} and {args.pred} do not pair by sample_token"]
+            if missing:
+                msg.append(f"  {len(missing)} token(s) only in {args.gt}: " + ", ".join(missing[:20])
+                           + (" ..." if len(missing) > 20 else ""))
+            if extra:
+                msg.append(f"  {len(extra)} token(s) only in {args.pred}: " + ", ".join(extra[:20])
+                           + (" ..." if len(extra) > 20 else ""))
+            print("\n".join(msg), file=sys.stderr)
+            return 2
+        class_names = args.classes.split(",") if args.classes else infer_class_names(gts, names)
+        metrics = evaluate(gts, preds, class_names, thresholds, progress=True)
+    except ValueError as e:
+        print(f"maptr-eval: {e}", file=sys.stderr)
+        return 2
+    print(format_table(metrics))
+    if args.out:
+        with open(args.out, "w") as fh:
+            json.dump(metrics_json(metrics), fh, indent=2)
+        print(f"metrics written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

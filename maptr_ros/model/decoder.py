@@ -1,0 +1,122 @@
+"""The map decoder: post-norm layers with one of three self-attention modes, then BEV cross-attention.
+
+Queries are vector-major: query index ``q = v * P + p`` (instance v, point p); tensors are
+sequence-first (V*P, B, C) as in the official code.
+
+Self-attention modes:
+* ``decoupled`` (MapTRv2 default): inter-instance attention (sequence = V instances, batch =
+  P x B, masked between the one-to-one and one-to-many groups) then intra-instance attention
+  (sequence = P points, batch = V x B).
+* ``inter``: the inter-instance attention only.
+* ``vanilla``: one attention over all V*P queries (MapTR v1), the group mask expanded per point.
+"""
+from __future__ import annotations
+
+from typing import Callable, List, Optional, Tuple
+
+import torch
+from torch import nn
+
+from .attention import BEVDeformableAttention, SelfAttention
+
+
+class FFN(nn.Module):
+    """mmcv FFN: ``x + Dropout(Linear(Dropout(ReLU(Linear(x)))))`` (keys ``layers.0.0``, ``layers.1``)."""
+
+    def __init__(self, embed_dims: int, ffn_dims: int, dropout: float):
+        super().__init__()
+        self.layers = nn.Sequential(
+            nn.Sequential(nn.Linear(embed_dims, ffn_dims), nn.ReLU(inplace=True), nn.Dropout(dropout)),
+            nn.Linear(ffn_dims, embed_dims), nn.Dropout(dropout))
+
+    def forward(self, x):
+        return x + self.layers(x)
+
+
+def _inter(x, num_vec, fn):
+    """Apply ``fn`` on (V, P*B, C): attention across instances at each point index."""
+    vp, b, c = x.shape
+    p = vp // num_vec
+    return fn(x.reshape(num_vec, p * b, c)).reshape(vp, b, c)
+
+
+def _intra(x, num_vec, fn):
+    """Apply ``fn`` on (P, V*B, C): attention across the points of each instance."""
+    vp, b, c = x.shape
+    p = vp // num_vec
+    y = x.view(num_vec, p, b, c).transpose(0, 1).reshape(p, num_vec * b, c)
+    return fn(y).view(p, num_vec, b, c).transpose(0, 1).reshape(vp, b, c)
+
+
+class DecoderLayer(nn.Module):
+    """One decoder layer.
+
+    forward(x (V*P,B,C), pos (V*P,B,C), ref (B,V*P,2) normalised, bev (B,H*W,C), bev_hw,
+    num_vec V, group_mask (V,V) bool or None) -> (V*P,B,C).
+    """
+
+    def __init__(self, cfg):
+        super().__init__()
+        c, h, drop = cfg.embed_dims, cfg.num_heads, cfg.dropout
+        self.mode = cfg.self_attn_mode
+        self.attn_inst = SelfAttention(c, h, drop)       # inter-instance, or all queries (vanilla)
+        self.norm_inst = nn.LayerNorm(c)
+        if self.mode == "decoupled":
+            self.attn_pts = SelfAttention(c, h, drop)
+            self.norm_pts = nn.LayerNorm(c)
+        self.cross_attn = BEVDeformableAttention(c, h, cfg.num_points_deform, drop)
+        self.norm_cross = nn.LayerNorm(c)
+        self.ffn = FFN(c, cfg.ffn_dims, drop)
+        self.norm_ffn = nn.LayerNorm(c)
+
+    def forward(self, x, pos, ref, bev, bev_hw, num_vec: int, group_mask=None):
+        if self.mode == "vanilla":
+            mask = None
+            if group_mask is not None:
+                p = x.shape[0] // num_vec
+                mask = group_mask.repeat_interleave(p, 0).repeat_interleave(p, 1)
+            x = self.attn_inst(x, pos, mask)
+        else:
+            pb = x.shape[1] * (x.shape[0] // num_vec)
+            pos_i = pos.reshape(num_vec, pb, -1)
+            x = _inter(x, num_vec, lambda t: self.attn_inst(t, pos_i, group_mask))
+        x = self.norm_inst(x)
+        if self.mode == "decoupled":
+            p = x.shape[0] // num_vec
+            pos_p = pos.view(num_vec, p, x.shape[1], -1).transpose(0, 1).reshape(p, -1, x.shape[2])
+            x = self.norm_pts(_intra(x, num_vec, lambda t: self.attn_pts(t, pos_p)))
+        x = self.norm_cross(self.cross_attn(x, pos, ref, bev, bev_hw))
+        return self.norm_ffn(self.ffn(x))
+
+
+def inverse_sigmoid(x, eps: float = 1e-5):
+    x = x.clamp(0, 1)
+    return torch.log(x.clamp(min=eps) / (1 - x).clamp(min=eps))
+
+
+class MapDecoder(nn.Module):
+    """Stack of layers with per-layer reference refinement.
+
+    forward(query, pos (V*P,B,C), ref0 (B,V*P,code) in [0,1], bev (B,H*W,C), bev_hw, num_vec,
+    reg_branches [L callables (…,C)->(…,code)], group_mask) ->
+    (hidden (L, B, V*P, C), points (L, B, V*P, code)) with
+    ``points_l = sigmoid(reg_l(h_l) + inverse_sigmoid(ref_l))`` and ``ref_{l+1} = points_l.detach()``.
+    """
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.layers = nn.ModuleList([DecoderLayer(cfg) for _ in range(cfg.num_layers)])
+
+    def forward(self, query, pos, ref, bev, bev_hw, num_vec: int,
+                reg_branches: List[Callable], group_mask: Optional[torch.Tensor] = None
+                ) -> Tuple[torch.Tensor, torch.Tensor]:
+        hidden, points = [], []
+        x = query
+        for layer, reg in zip(self.layers, reg_branches):
+            x = layer(x, pos, ref[..., :2], bev, bev_hw, num_vec, group_mask)
+            h = x.transpose(0, 1)                                               # (B, V*P, C)
+            pts = torch.sigmoid(reg(h) + inverse_sigmoid(ref))
+            hidden.append(h)
+            points.append(pts)
+            ref = pts.detach()
+        return torch.stack(hidden), torch.stack(points)

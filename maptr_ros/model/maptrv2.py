@@ -1,0 +1,150 @@
+"""MapTRv2: surround images -> BEV (LSS) -> hierarchical queries -> map decoder -> vectors."""
+from __future__ import annotations
+
+from typing import Dict, Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+from .attention import BEVDeformableAttention
+from .backbone import build_backbone
+from .config import ModelConfig
+from .decoder import MapDecoder
+from .grid_mask import grid_mask
+from .head import class_scores, cls_branch, reg_branch, seg_head
+from .lss import LSSTransform
+from .neck import FPN1
+
+
+def group_attention_mask(num_one2one: int, num_total: int, device=None) -> torch.Tensor:
+    """(V, V) bool, True = blocked: the one-to-one and one-to-many groups never see each other."""
+    mask = torch.zeros(num_total, num_total, dtype=torch.bool, device=device)
+    mask[num_one2one:, :num_one2one] = True
+    mask[:num_one2one, num_one2one:] = True
+    return mask
+
+
+def check_inputs(img, intrinsics, cam2ego, lidar2ego, img_aug, stride: int) -> None:
+    """Raise ValueError naming the first input whose shape does not fit the batch contract."""
+    if img.dim() != 5 or img.shape[2] != 3:
+        raise ValueError(f"MapTRv2: img must be (B, N, 3, H, W), got {tuple(img.shape)}")
+    b, n, _, h, w = img.shape
+    if h % stride or w % stride:
+        raise ValueError(f"MapTRv2: image size {h}x{w} is not a multiple of {stride} "
+                         "(pad the images, see preprocess)")
+    for name, t, shape in (("intrinsics", intrinsics, (b, n, 3, 3)), ("cam2ego", cam2ego, (b, n, 4, 4)),
+                           ("lidar2ego", lidar2ego, (b, 4, 4)), ("img_aug", img_aug, (b, n, 4, 4))):
+        if tuple(t.shape) != shape:
+            raise ValueError(f"MapTRv2: {name} has shape {tuple(t.shape)}, expected {shape}")
+
+
+class MapTRv2(nn.Module):
+    """The whole network.
+
+    forward(img (B,N,3,Hp,Wp), intrinsics (B,N,3,3), cam2ego (B,N,4,4), lidar2ego (B,4,4),
+    img_aug (B,N,4,4)) -> dict (see ``forward``). Hp, Wp must be multiples of the feature stride.
+    """
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        c = cfg.embed_dims
+        self.img_backbone = build_backbone(cfg)
+        self.img_neck = FPN1(self.img_backbone.out_channels, c)
+        self.lss = LSSTransform(cfg)
+        self.decoder = MapDecoder(cfg)
+        self.reference_points = nn.Linear(c, cfg.code_size)
+        self.instance_embedding = nn.Embedding(cfg.num_vec_total, 2 * c)
+        self.pts_embedding = nn.Embedding(cfg.num_pts, 2 * c)
+        self.cls_branches = nn.ModuleList(
+            [cls_branch(c, cfg.num_classes, cfg.num_reg_fcs) for _ in range(cfg.num_layers)])
+        self.reg_branches = nn.ModuleList(
+            [reg_branch(c, cfg.code_size, cfg.num_reg_fcs) for _ in range(cfg.num_layers)])
+        self.seg_head = seg_head(c) if cfg.bev_seg else None
+        self.pv_seg_head = seg_head(c) if cfg.pv_seg else None
+        self._rng = np.random.default_rng()
+        self.init_weights()
+
+    def init_weights(self):
+        """Official init: xavier-uniform on every LSS / decoder / reference matrix, then the
+        deformable-attention init (the backbone and the heads keep their own)."""
+        for module in (self.lss, self.decoder, self.reference_points):
+            for p in module.parameters():
+                if p.dim() > 1:
+                    nn.init.xavier_uniform_(p)
+        nn.init.zeros_(self.reference_points.bias)
+        for m in self.decoder.modules():
+            if isinstance(m, BEVDeformableAttention):
+                m.init_weights()
+
+    # ------------------------------------------------------------------------------------------
+    def extract_img_feat(self, img: torch.Tensor) -> torch.Tensor:
+        """img (B,N,3,Hp,Wp) -> FPN feature (B,N,C,fH,fW); GridMask in training if configured."""
+        b, n = img.shape[:2]
+        x = img.flatten(0, 1)
+        if self.training and self.cfg.use_grid_mask:
+            x = grid_mask(x, self._rng)
+        x = self.img_neck(self.img_backbone(x))
+        return x.view(b, n, *x.shape[1:])
+
+    def queries(self, num_vec: int):
+        """Hierarchical queries: (query (V*P,C), query_pos (V*P,C)), vector-major q = v*P + p;
+        query_pos is the first half of the summed instance + point embedding."""
+        c = self.cfg.embed_dims
+        emb = (self.pts_embedding.weight[None] + self.instance_embedding.weight[:num_vec, None])
+        emb = emb.flatten(0, 1)
+        return emb[:, c:], emb[:, :c]
+
+    def bev_features(self, img, intrinsics, cam2ego, lidar2ego, img_aug):
+        """-> (img_feats (B,N,C,fH,fW), bev (B,C,bev_h,bev_w), depth_logits (B,N,D,fH,fW))."""
+        feats = self.extract_img_feat(img)
+        bev, depth = self.lss(feats, img.shape[-2:], intrinsics, cam2ego, lidar2ego, img_aug)
+        return feats, bev, depth
+
+    def decode_queries(self, bev: torch.Tensor, num_vec: int, group_mask: Optional[torch.Tensor]):
+        """bev (B,C,H,W) -> (cls (L,B,V,C_cls), pts (L,B,V,P,code))."""
+        b, c, h, w = bev.shape
+        query, pos = self.queries(num_vec)
+        query = query[:, None].expand(-1, b, -1)
+        pos = pos[:, None].expand(-1, b, -1)
+        ref0 = torch.sigmoid(self.reference_points(pos)).transpose(0, 1)        # (B, V*P, code)
+        value = bev.flatten(2).transpose(1, 2)                                   # (B, H*W, C)
+        hidden, points = self.decoder(query, pos, ref0, value, (h, w), num_vec,
+                                      list(self.reg_branches), group_mask)
+        cls = torch.stack([class_scores(hidden[i], self.cls_branches[i], num_vec)
+                           for i in range(hidden.shape[0])])
+        pts = points.view(points.shape[0], b, num_vec, self.cfg.num_pts, self.cfg.code_size)
+        return cls, pts
+
+    def forward(self, img, intrinsics, cam2ego, lidar2ego, img_aug) -> Dict[str, torch.Tensor]:
+        """Returns a dict:
+        ``cls`` (L,B,V,C) logits and ``pts`` (L,B,V,P,code) in [0,1] for the one-to-one queries;
+        ``cls_one2many`` / ``pts_one2many`` (L,B,T,·) only in training with one-to-many on;
+        ``bev_seg`` (B,1,bev_h,bev_w), ``pv_seg`` (B,N,1,fH,fW) logits (when configured);
+        ``depth_logits`` (B,N,D,fH,fW); ``bev`` (B,C,bev_h,bev_w) the BEV feature.
+        """
+        cfg = self.cfg
+        check_inputs(img, intrinsics, cam2ego, lidar2ego, img_aug, cfg.feat_down_sample)
+        feats, bev, depth = self.bev_features(img, intrinsics, cam2ego, lidar2ego, img_aug)
+        v1 = cfg.num_vec_one2one
+        use_many = self.training and cfg.one2many and cfg.num_vec_one2many > 0
+        num_vec = cfg.num_vec_total if use_many else v1
+        mask = group_attention_mask(v1, num_vec, bev.device) if use_many else None
+        cls, pts = self.decode_queries(bev, num_vec, mask)
+        out = {"cls": cls[:, :, :v1], "pts": pts[:, :, :v1], "depth_logits": depth, "bev": bev}
+        if use_many:
+            out["cls_one2many"] = cls[:, :, v1:]
+            out["pts_one2many"] = pts[:, :, v1:]
+        if self.seg_head is not None:
+            out["bev_seg"] = self.seg_head(bev)
+        if self.pv_seg_head is not None:
+            b, n = feats.shape[:2]
+            pv = self.pv_seg_head(feats.flatten(0, 1))
+            out["pv_seg"] = pv.view(b, n, *pv.shape[1:])
+        return out
+
+
+def build_model(cfg: ModelConfig) -> MapTRv2:
+    """A freshly initialised MapTRv2 for ``cfg``."""
+    return MapTRv2(cfg)

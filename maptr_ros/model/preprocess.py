@@ -1,0 +1,117 @@
+"""Images + calibration -> the network's input tensors (resize, normalise, pad, geometry).
+
+Contract: images are uint8 BGR at any size whose intrinsics match them. Every image is resized
+(cv2 bilinear, on float32 as the official loader does) to ``cfg.input_size``, normalised with the config's mean/std (BGR -> RGB), padded
+bottom/right with 0 (after normalisation) to a multiple of ``cfg.pad_divisor``.
+
+Geometry: the official model was trained with K of the *nominal* camera (1600x900 for nuScenes)
+and ``img_aug = diag(s, s, 1, 1)`` with ``s = cfg.img_scale``. Whatever size the images arrive
+at, the nominal size is defined as ``input_size / img_scale`` and K is rescaled to it, so the
+depth net's camera-parameter input is the same as in the official pipeline and the LSS lift
+(``inv(img_aug)`` then ``inv(K)``) lands on the right rays. For a 1600x900 image and
+``img_scale = 0.5`` this is exactly the official K and img_aug.
+"""
+from __future__ import annotations
+
+from typing import Dict, List, Sequence
+
+import cv2
+import numpy as np
+import torch
+
+from .config import ModelConfig
+
+
+def _check_sample(images, calib, where: str):
+    if not isinstance(calib, dict):
+        raise ValueError(f"{where}: calib must be a dict with intrinsics, cam2ego, lidar2ego")
+    for key in ("intrinsics", "cam2ego", "lidar2ego"):
+        if key not in calib:
+            raise ValueError(f"{where}: calib has no '{key}'")
+    n = len(images)
+    shapes = {"intrinsics": (n, 3, 3), "cam2ego": (n, 4, 4), "lidar2ego": (4, 4)}
+    for key, shape in shapes.items():
+        got = np.shape(calib[key])
+        if tuple(got) != shape:
+            raise ValueError(f"{where}: calib['{key}'] has shape {tuple(got)}, expected {shape} "
+                             f"for {n} images")
+    for i, im in enumerate(images):
+        if not isinstance(im, np.ndarray) or im.dtype != np.uint8 or im.ndim != 3 or im.shape[2] != 3:
+            desc = (im.dtype, im.shape) if isinstance(im, np.ndarray) else type(im).__name__
+            raise ValueError(f"{where}: image {i} must be uint8 BGR (H, W, 3), got {desc}")
+
+
+def normalize_image(img_bgr: np.ndarray, cfg: ModelConfig) -> np.ndarray:
+    """BGR (H,W,3) -> float32 (H,W,3), RGB if ``cfg.to_rgb``, ``(x - mean) * (1 / std)``."""
+    x = img_bgr.astype(np.float32)
+    if cfg.to_rgb:
+        x = x[..., ::-1]
+    inv_std = (1.0 / np.asarray(cfg.img_std, np.float64)).astype(np.float32)
+    return (x - np.asarray(cfg.img_mean, np.float32)) * inv_std
+
+
+def image_geometry(image_hw, intrinsics: np.ndarray, cfg: ModelConfig):
+    """(H0, W0) of an incoming image and its K (3,3) -> (K at nominal size (3,3), img_aug (4,4))."""
+    h0, w0 = image_hw
+    wi, hi = cfg.input_size
+    s = cfg.img_scale
+    k = np.diag([wi / w0 / s, hi / h0 / s, 1.0]) @ np.asarray(intrinsics, np.float64)
+    aug = np.diag([s, s, 1.0, 1.0])
+    return k, aug
+
+
+def preprocess_sample(images: Sequence[np.ndarray], calib: dict, cfg: ModelConfig,
+                      where: str = "sample") -> Dict[str, np.ndarray]:
+    """One sample -> numpy dict: img (N,3,Hp,Wp) float32, intrinsics (N,3,3), cam2ego (N,4,4),
+    lidar2ego (4,4), img_aug (N,4,4) (float32)."""
+    _check_sample(images, calib, where)
+    wi, hi = cfg.input_size
+    wp, hp = cfg.padded_size
+    n = len(images)
+    img = np.zeros((n, 3, hp, wp), np.float32)
+    ks, augs = np.zeros((n, 3, 3)), np.zeros((n, 4, 4))
+    for i, im in enumerate(images):
+        if im.shape[:2] != (hi, wi):
+            # the official pipeline resizes the float32 image (no uint8 rounding)
+            im = cv2.resize(im.astype(np.float32), (wi, hi), interpolation=cv2.INTER_LINEAR)
+        img[i, :, :hi, :wi] = normalize_image(im, cfg).transpose(2, 0, 1)
+        ks[i], augs[i] = image_geometry(images[i].shape[:2], calib["intrinsics"][i], cfg)
+    return {"img": img, "intrinsics": ks.astype(np.float32),
+            "cam2ego": np.asarray(calib["cam2ego"], np.float32),
+            "lidar2ego": np.asarray(calib["lidar2ego"], np.float32),
+            "img_aug": augs.astype(np.float32)}
+
+
+def collate(samples: List[Dict[str, np.ndarray]], device="cpu") -> Dict[str, torch.Tensor]:
+    """Stack ``preprocess_sample`` outputs into the batch the model takes (torch, leading B)."""
+    keys = ("img", "intrinsics", "cam2ego", "lidar2ego", "img_aug")
+    return {k: torch.from_numpy(np.stack([s[k] for s in samples])).to(device) for k in keys}
+
+
+def preprocess(images: Sequence[Sequence[np.ndarray]], calib: Sequence[dict], cfg: ModelConfig,
+               device="cpu") -> Dict[str, torch.Tensor]:
+    """images: list (B) of list (N) uint8 BGR; calib: list (B) of dict(intrinsics (N,3,3),
+    cam2ego (N,4,4), lidar2ego (4,4)) -> model batch: img (B,N,3,Hp,Wp), intrinsics (B,N,3,3),
+    cam2ego (B,N,4,4), lidar2ego (B,4,4), img_aug (B,N,4,4)."""
+    if len(images) != len(calib):
+        raise ValueError(f"preprocess: {len(images)} image lists but {len(calib)} calibrations")
+    return collate([preprocess_sample(im, c, cfg, f"sample {b}")
+                    for b, (im, c) in enumerate(zip(images, calib))], device)
+
+
+def lidar2img(intrinsics, cam2ego, lidar2ego, img_aug):
+    """LiDAR -> network-input pixel projection (..., N, 4, 4) = img_aug @ K @ inv(cam2ego) @ lidar2ego.
+
+    Takes the model's batch tensors (torch, (B,N,...)) or one sample's numpy arrays ((N,...)).
+    Dividing rows 0 and 1 by row 2 gives pixels of the padded network input.
+    """
+    if isinstance(intrinsics, torch.Tensor):
+        eye, inv = torch.eye(4, dtype=intrinsics.dtype, device=intrinsics.device), torch.inverse
+        k4 = eye.expand(*intrinsics.shape[:-2], 4, 4).clone()
+    else:
+        intrinsics, cam2ego, lidar2ego, img_aug = (np.asarray(a, np.float64) for a in
+                                                   (intrinsics, cam2ego, lidar2ego, img_aug))
+        inv = np.linalg.inv
+        k4 = np.broadcast_to(np.eye(4), intrinsics.shape[:-2] + (4, 4)).copy()
+    k4[..., :3, :3] = intrinsics
+    return img_aug @ k4 @ inv(cam2ego) @ lidar2ego[..., None, :, :]

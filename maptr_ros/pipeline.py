@@ -1,0 +1,244 @@
+"""Images + calibration in, map elements out: the whole inference path without ROS.
+
+The node, the replay tool and the tests call :class:`MapPipeline`; it wraps
+``maptr_ros.model``'s ``preprocess`` -> model -> ``decode`` and adds per-class score thresholds,
+a finiteness check on the network outputs and per-stage timings.
+
+>>> pipe = MapPipeline("model.pt", score_threshold={"divider": 0.4, "boundary": 0.3})
+>>> result = pipe.run(images, dict(intrinsics=K, cam2ego=C2E, lidar2ego=L2E))
+>>> [(e.class_name, e.score, e.points.shape) for e in result.elements]   # points (20, 3), lidar frame
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16}
+CLOSED_CLASSES = ("ped_crossing",)
+DIRECTED_CLASSES = ("centerline",)
+
+
+class NonFiniteOutputError(RuntimeError):
+    """The network produced NaN or inf (bad weights, bad calibration or a numeric overflow)."""
+
+
+@dataclass
+class Element:
+    """One predicted map element.
+
+    Attributes:
+        class_id: index into the model's class names.
+        class_name: e.g. ``"divider"``.
+        score: confidence in [0, 1].
+        points: (P, 3) float64 metres (the lidar frame from :meth:`MapPipeline.run`; z = 0 for 2-D
+            models).
+        closed: the polyline is a polygon (ped crossings).
+        directed: the point order is the driving direction (centerlines).
+        instance_id: track id, 0 = untracked.
+    """
+
+    class_id: int
+    class_name: str
+    score: float
+    points: np.ndarray
+    closed: bool
+    directed: bool
+    instance_id: int = 0
+
+
+@dataclass
+class MapResult:
+    """Output of :meth:`MapPipeline.run`: elements and seconds per stage
+    (``preprocess``, ``model``, ``decode``, ``total``)."""
+
+    elements: list
+    timings: dict = field(default_factory=dict)
+
+
+def transform_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (P, 3) points (or (P, 2), taken at z = 0); returns (P, 3) float64."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+        raise ValueError(f"points must be (P, 2) or (P, 3), got {pts.shape}")
+    if pts.shape[1] == 2:
+        pts = np.concatenate([pts, np.zeros((len(pts), 1))], axis=1)
+    t = np.asarray(matrix, dtype=np.float64)
+    return pts @ t[:3, :3].T + t[:3, 3]
+
+
+def transform_elements(matrix: np.ndarray, elements: list) -> list:
+    """Copies of ``elements`` with their points moved by the 4x4 ``matrix``."""
+    return [Element(e.class_id, e.class_name, e.score, transform_points(matrix, e.points),
+                    e.closed, e.directed, e.instance_id) for e in elements]
+
+
+def resolve_thresholds(score_threshold, class_names) -> np.ndarray:
+    """One float or {class name or id: threshold} -> (C,) thresholds (missing classes: 0.3 if
+    a dict names none of them, else the dict's ``"default"`` entry)."""
+    names = list(class_names)
+    if isinstance(score_threshold, dict):
+        default = float(score_threshold.get("default", 0.3))
+        out = np.full(len(names), default, dtype=np.float32)
+        for key, value in score_threshold.items():
+            if key == "default":
+                continue
+            idx = key if isinstance(key, int) else (names.index(key) if key in names else None)
+            if idx is None or not 0 <= idx < len(names):
+                raise ValueError(f"score threshold for unknown class {key!r} (classes: {names})")
+            out[idx] = float(value)
+    else:
+        out = np.full(len(names), float(score_threshold), dtype=np.float32)
+    if np.any(out < 0) or np.any(out > 1) or not np.all(np.isfinite(out)):
+        raise ValueError(f"score thresholds must lie in [0, 1], got {out.tolist()}")
+    return out
+
+
+def _check_inputs(images, calib, num_cams: int) -> None:
+    if len(images) != num_cams:
+        raise ValueError(f"expected {num_cams} camera images, got {len(images)}")
+    for i, img in enumerate(images):
+        if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 \
+                or img.shape[2] != 3:
+            desc = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
+            raise ValueError(f"image {i} must be uint8 BGR (H, W, 3), got {desc}")
+    for key, shape in (("intrinsics", (num_cams, 3, 3)), ("cam2ego", (num_cams, 4, 4)),
+                       ("lidar2ego", (4, 4))):
+        if key not in calib:
+            raise ValueError(f"calibration lacks '{key}'")
+        arr = np.asarray(calib[key])
+        if arr.shape != shape:
+            raise ValueError(f"calibration '{key}' must be {shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"calibration '{key}' contains NaN or inf")
+
+
+class MapPipeline:
+    """MapTRv2 inference on one synchronised set of camera images.
+
+    Args:
+        model_file: a model file written by ``save_model_file`` (None = the shipped weights
+            ``maptr_ros.model.checkpoint.DEFAULT_MODEL_FILE``).
+        device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
+        precision: ``"fp32"``, ``"fp16"`` (CUDA only) or ``"bf16"`` (autocast).
+        score_threshold: one threshold for every class or {class name: threshold}.
+        max_elements: top-k before thresholding (None = the config's ``max_num``).
+    """
+
+    def __init__(self, model_file=None, device: str = "cpu", precision: str = "fp32",
+                 score_threshold=0.3, max_elements: int | None = None):
+        from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE, load_model_file
+
+        path = Path(model_file) if model_file else Path(DEFAULT_MODEL_FILE)
+        if not path.is_file():
+            hint = " (the shipped default weights are missing; pass a model file)" \
+                if not model_file else ""
+            raise FileNotFoundError(f"model file not found: {path}{hint}")
+        model, cfg, meta = load_model_file(str(path), map_location="cpu")
+        self._setup(model, cfg, meta or {}, path.stem, device, precision, score_threshold,
+                    max_elements)
+
+    @classmethod
+    def from_model(cls, model, cfg, device: str = "cpu", precision: str = "fp32",
+                   score_threshold=0.3, max_elements: int | None = None, name: str = "",
+                   meta: dict | None = None) -> "MapPipeline":
+        """A pipeline around an in-memory model (benchmarks, training-time evaluation)."""
+        self = cls.__new__(cls)
+        self._setup(model, cfg, meta or {}, name or cfg.name, device, precision, score_threshold,
+                    max_elements)
+        return self
+
+    def _setup(self, model, cfg, meta, name, device, precision, score_threshold, max_elements):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {precision!r}")
+        self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise RuntimeError(f"device '{device}' requested but CUDA is not available")
+        if precision == "fp16" and self.device.type != "cuda":
+            raise ValueError("precision fp16 needs a CUDA device; use fp32 or bf16 on the CPU")
+        self.precision = precision
+        self.cfg = cfg
+        self.meta = meta
+        self.model_name = name
+        self.class_names = tuple(cfg.class_names)
+        self.thresholds = resolve_thresholds(score_threshold, self.class_names)
+        self.max_elements = max_elements
+        self.model = model.to(self.device).eval()
+
+    def set_thresholds(self, score_threshold) -> None:
+        """Replace the score thresholds (one float or {class name: threshold, "default": thr})."""
+        self.thresholds = resolve_thresholds(score_threshold, self.class_names)
+
+    @property
+    def num_cams(self) -> int:
+        return self.cfg.num_cams
+
+    def _autocast(self):
+        dtype = PRECISIONS[self.precision]
+        if dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=dtype)
+
+    def _sync(self):
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def run(self, images, calib: dict) -> MapResult:
+        """One frame set -> elements in the lidar frame.
+
+        Args:
+            images: list (N) of uint8 BGR (H, W, 3), camera order of the model config.
+            calib: dict(intrinsics (N, 3, 3) for the images as given, cam2ego (N, 4, 4),
+                lidar2ego (4, 4)).
+
+        Raises:
+            ValueError: malformed images or calibration.
+            NonFiniteOutputError: the network output contains NaN or inf.
+        """
+        from maptr_ros.model import decode, preprocess
+
+        _check_inputs(images, calib, self.num_cams)
+        timings = {}
+        t0 = time.perf_counter()
+        batch = preprocess([list(images)], [calib], self.cfg)
+        batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        self._sync()
+        t1 = time.perf_counter()
+        timings["preprocess"] = t1 - t0
+        with torch.inference_mode(), self._autocast():
+            out = self.model(**batch)
+        cls_scores = out["cls"][-1].float()
+        pts = out["pts"][-1].float()
+        self._sync()
+        t2 = time.perf_counter()
+        timings["model"] = t2 - t1
+        if not (torch.isfinite(cls_scores).all() and torch.isfinite(pts).all()):
+            raise NonFiniteOutputError(
+                f"model '{self.model_name}' produced NaN/inf outputs "
+                f"({int((~torch.isfinite(cls_scores)).sum())} class logits, "
+                f"{int((~torch.isfinite(pts)).sum())} point coordinates)")
+        pred = decode(cls_scores, pts, self.cfg, max_num=self.max_elements)[0]
+        elements = self._to_elements(pred)
+        t3 = time.perf_counter()
+        timings["decode"] = t3 - t2
+        timings["total"] = t3 - t0
+        return MapResult(elements, timings)
+
+    def _to_elements(self, pred) -> list:
+        labels = np.asarray(pred.labels.cpu() if torch.is_tensor(pred.labels) else pred.labels)
+        scores = np.asarray(pred.scores.cpu() if torch.is_tensor(pred.scores) else pred.scores,
+                            dtype=np.float32)
+        pts = np.asarray(pred.pts.cpu() if torch.is_tensor(pred.pts) else pred.pts, np.float64)
+        keep = scores >= self.thresholds[labels]
+        out = []
+        for label, score, p in zip(labels[keep], scores[keep], pts[keep]):
+            name = self.class_names[int(label)]
+            if p.shape[1] == 2:
+                p = np.concatenate([p, np.zeros((len(p), 1))], axis=1)
+            out.append(Element(int(label), name, float(score), p, name in CLOSED_CLASSES,
+                               name in DIRECTED_CLASSES))
+        return out

@@ -1,0 +1,108 @@
+"""Map elements <-> ROS messages: ``maptr_msgs/MapElementArray`` and ``visualization_msgs/MarkerArray``.
+
+Elements are :class:`maptr_ros.pipeline.Element` (class id/name, score, points (P, 3) metres,
+closed, directed). Points are written as ``geometry_msgs/Point`` objects built from Python floats
+(``ndarray.tolist()``), never through a per-element array setter.
+"""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point
+from maptr_msgs.msg import MapElement, MapElementArray
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+# RGBA per class name (divider orange, ped crossing blue, boundary red, centerline green);
+# any other class gets a colour from FALLBACK_COLOURS by class id.
+CLASS_COLOURS = {
+    "divider": (1.0, 0.65, 0.0, 1.0),
+    "ped_crossing": (0.1, 0.45, 1.0, 1.0),
+    "boundary": (0.95, 0.1, 0.1, 1.0),
+    "centerline": (0.1, 0.85, 0.2, 1.0),
+}
+FALLBACK_COLOURS = [(0.8, 0.2, 0.8, 1.0), (0.2, 0.8, 0.8, 1.0), (0.8, 0.8, 0.2, 1.0)]
+
+
+def ns_to_time(stamp_ns: int) -> Time:
+    """Integer nanoseconds -> ``builtin_interfaces/Time``."""
+    return Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
+
+
+def time_to_ns(stamp) -> int:
+    """``builtin_interfaces/Time`` -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def seconds_to_duration(seconds: float) -> Duration:
+    ns = max(0, int(round(seconds * 1e9)))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def class_colour(class_id: int, class_name: str) -> tuple:
+    return CLASS_COLOURS.get(class_name, FALLBACK_COLOURS[class_id % len(FALLBACK_COLOURS)])
+
+
+def _points(arr: np.ndarray) -> list:
+    a = np.asarray(arr, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] not in (2, 3):
+        raise ValueError(f"element points must be (P, 2) or (P, 3), got {a.shape}")
+    if a.shape[1] == 2:
+        return [Point(x=x, y=y, z=0.0) for x, y in a.tolist()]
+    return [Point(x=x, y=y, z=z) for x, y, z in a.tolist()]
+
+
+def elements_to_msg(elements, stamp: Time, frame_id: str, class_names, model_name: str = "",
+                    score_threshold: float = 0.0) -> MapElementArray:
+    """Elements -> ``maptr_msgs/MapElementArray`` (header stamp = the input stamp)."""
+    out = MapElementArray()
+    out.header = Header(stamp=stamp, frame_id=frame_id)
+    out.model_name = model_name
+    out.class_names = list(class_names)
+    out.score_threshold = float(score_threshold)
+    out.elements = [
+        MapElement(class_id=int(e.class_id), class_name=e.class_name, score=float(e.score),
+                   points=_points(e.points), closed=bool(e.closed), directed=bool(e.directed),
+                   instance_id=int(getattr(e, "instance_id", 0)))
+        for e in elements
+    ]
+    return out
+
+
+def elements_to_markers(elements, stamp: Time, frame_id: str, lifetime_s: float = 0.2,
+                        line_width: float = 0.15) -> MarkerArray:
+    """Elements -> ``MarkerArray``: a DELETEALL, then one LINE_STRIP per element.
+
+    Namespace = class name, colour per class (alpha = score, at least 0.3), closed polygons get
+    their first point repeated at the end, ``lifetime_s`` 0 = forever.
+    """
+    header = Header(stamp=stamp, frame_id=frame_id)
+    markers = [Marker(header=header, action=Marker.DELETEALL)]
+    lifetime = seconds_to_duration(lifetime_s)
+    counters: dict = {}
+    for e in elements:
+        pts = np.asarray(e.points, dtype=np.float64)
+        if e.closed and len(pts) > 2 and not np.allclose(pts[0], pts[-1]):
+            pts = np.concatenate([pts, pts[:1]], axis=0)
+        r, g, b, _ = class_colour(int(e.class_id), e.class_name)
+        idx = counters.get(e.class_name, 0)
+        counters[e.class_name] = idx + 1
+        m = Marker(header=header, ns=e.class_name, id=idx, type=Marker.LINE_STRIP,
+                   action=Marker.ADD, lifetime=lifetime, points=_points(pts),
+                   color=ColorRGBA(r=r, g=g, b=b, a=max(0.3, min(1.0, float(e.score)))))
+        m.pose.orientation.w = 1.0
+        m.scale.x = float(line_width)
+        markers.append(m)
+    return MarkerArray(markers=markers)
+
+
+def msg_to_elements(msg: MapElementArray) -> list:
+    """``MapElementArray`` -> list of :class:`maptr_ros.pipeline.Element` (points in the header frame)."""
+    from maptr_ros.pipeline import Element
+
+    return [
+        Element(class_id=int(e.class_id), class_name=e.class_name, score=float(e.score),
+                points=np.array([[p.x, p.y, p.z] for p in e.points], dtype=np.float64).reshape(-1, 3),
+                closed=bool(e.closed), directed=bool(e.directed), instance_id=int(e.instance_id))
+        for e in msg.elements
+    ]

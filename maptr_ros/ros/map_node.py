@@ -1,0 +1,282 @@
+"""``ros2 run maptr_ros map_node``: surround camera images in, vectorized map elements out.
+
+A thin rclpy shell around :class:`maptr_ros.pipeline.MapPipeline`, in two phases:
+
+* configure: read parameters, load the model, subscribe to CameraInfo, ``/tf`` and
+  ``/tf_static``, create the publishers and the diagnostics timer;
+* activate: subscribe to the images and start the inference worker.
+
+Callbacks only store messages: images go into :class:`CameraSync`; a completed set replaces the
+one waiting in a one-slot mailbox (latest-frame policy, a replaced set counts as dropped) and the
+worker thread decodes, calibrates, runs the pipeline and publishes. Every fault (undecodable image,
+wrong size or encoding, missing camera, missing or stale transform, NaN output) is logged
+(throttled), counted on ``/diagnostics`` and skipped. SIGINT / SIGTERM end the process with code 0.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from maptr_msgs.msg import MapElementArray
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
+
+from maptr_ros.pipeline import MapPipeline, NonFiniteOutputError, transform_elements
+
+from .calibration import (CalibrationSource, MissingCameraInfoError, WrongImageSizeError,
+                          camera_info_from_msg)
+from .camera_sync import CameraSync, FrameSet
+from .convert import elements_to_markers, elements_to_msg, time_to_ns
+from .diagnostics import NodeStats, stats_to_msg
+from .image_codec import ImageDecodeError, decode_image_msg
+from .node_params import declare_params
+from .tf_buffer import MissingTransformError, StaleTransformError, TransformBuffer
+
+
+class MapNode(Node):
+    """The map node. ``configure()`` then ``activate()``; ``deactivate()`` stops the worker."""
+
+    def __init__(self, **kwargs):
+        super().__init__("map_node", **kwargs)
+        self.params = declare_params(self)
+        self.stats = NodeStats(self.params.cameras)
+        self.pipeline = None
+        self._mailbox = None                  # (FrameSet, received monotonic time) or None
+        self._cond = threading.Condition()
+        self._stop = False
+        self._worker = None
+        self._image_subs = []
+        self._frames: dict = {}               # camera -> last image header frame id
+        self._ready = False
+
+    # ------------------------------------------------------------------ lifecycle
+    def configure(self) -> None:
+        p = self.params
+        log = self.get_logger()
+        if p.torch_threads > 0:
+            import torch
+
+            torch.set_num_threads(p.torch_threads)
+        self.pipeline = MapPipeline(p.model_file or None, device=p.device, precision=p.precision,
+                                    max_elements=p.max_elements or None)
+        cfg = self.pipeline.cfg
+        self.pipeline.set_thresholds(p.thresholds(cfg.class_names))
+        if len(p.cameras) != cfg.num_cams:
+            raise ValueError(f"parameter 'cameras' names {len(p.cameras)} cameras but model "
+                             f"'{self.pipeline.model_name}' expects {cfg.num_cams} "
+                             f"({', '.join(cfg.cam_names)})")
+        log.info(f"model '{self.pipeline.model_name}' ({cfg.name}, classes "
+                 f"{', '.join(cfg.class_names)}) on {p.device}/{p.precision}")
+        rig = None
+        if p.rig_file:
+            from maptr_ros.data.rig import load_rig_yaml
+
+            rig = load_rig_yaml(p.rig_file)
+            log.info(f"rig file {p.rig_file} fills in missing camera_info and extrinsics")
+        self.tf = TransformBuffer(cache_s=p.tf_cache_s, tolerance_s=p.tf_tolerance_s)
+        self.calib = CalibrationSource(p.cameras, self.tf, p.base_frame, p.lidar_frame,
+                                       p.fixed_frame, p.output_frame, p.motion_compensation, rig,
+                                       ground_plane=self.pipeline.cfg.code_size == 2)
+        self.sync = CameraSync(p.cameras, p.anchor_camera, int(p.sync_slop_s * 1e9),
+                               max_pending=p.max_pending_sets)
+        static_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(TFMessage, "/tf", lambda m: self.tf.add_tf_message(m, False), 100)
+        self.create_subscription(TFMessage, "/tf_static",
+                                 lambda m: self.tf.add_tf_message(m, True), static_qos)
+        for cam in p.cameras:
+            self.create_subscription(CameraInfo, p.topic(p.camera_info_topic, cam),
+                                     lambda m, c=cam: self._on_camera_info(c, m),
+                                     qos_profile_sensor_data)
+        out_qos = QoSProfile(depth=p.output_qos_depth, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_elements = self.create_publisher(MapElementArray, "/map/elements", out_qos)
+        self.pub_markers = self.create_publisher(MarkerArray, "/map/markers", out_qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(p.diagnostics_period_s, self._on_diagnostics_timer)
+
+    def activate(self) -> None:
+        p = self.params
+        msg_type = CompressedImage if p.compressed else Image
+        template = p.image_topic if p.compressed else p.raw_image_topic
+        reliability = ReliabilityPolicy.BEST_EFFORT if p.image_qos == "sensor_data" else \
+            ReliabilityPolicy.RELIABLE
+        qos = QoSProfile(depth=p.image_qos_depth, reliability=reliability)
+        for cam in p.cameras:
+            topic = p.topic(template, cam)
+            self._image_subs.append(self.create_subscription(
+                msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos))
+        self._stop = False
+        self._worker = threading.Thread(target=self._work, name="map_node_inference", daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f"listening to {len(p.cameras)} cameras ({msg_type.__name__} on "
+            f"{p.topic(template, '<camera>')}), anchor {p.anchor_camera}, slop {p.sync_slop_s} s; "
+            f"publishing /map/elements and /map/markers in '{p.output_frame}'")
+
+    def deactivate(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._worker is not None:
+            self._worker.join(timeout=10.0)
+            self._worker = None
+        for sub in self._image_subs:
+            self.destroy_subscription(sub)
+        self._image_subs = []
+
+    # ------------------------------------------------------------------ callbacks (tiny)
+    def _on_camera_info(self, camera: str, msg) -> None:
+        try:
+            self.calib.set_camera_info(camera, camera_info_from_msg(msg))
+        except ValueError as exc:
+            self._fault("bad_input", str(exc))
+
+    def _on_image(self, camera: str, msg) -> None:
+        self.stats.frame(camera)
+        self._frames[camera] = msg.header.frame_id
+        for fs in self.sync.add(camera, time_to_ns(msg.header.stamp), msg):
+            self._offer(fs)
+
+    def _offer(self, fs: FrameSet) -> None:
+        if not self._ready:
+            missing = self.calib.missing(self._frames)
+            self.stats.set_waiting(missing)
+            if missing:
+                self.stats.count("waiting")
+                self.get_logger().info("waiting for " + ", ".join(missing),
+                                       throttle_duration_sec=self.params.log_throttle_s)
+                return
+            self._ready = True
+            self.get_logger().info("camera_info and extrinsics known: running inference")
+        if self.params.skip_without_subscribers and \
+                self.pub_elements.get_subscription_count() == 0 and \
+                self.pub_markers.get_subscription_count() == 0:
+            self.stats.count("no_subscribers")
+            return
+        with self._cond:
+            if self._mailbox is not None:
+                self.stats.count("dropped")
+            self._mailbox = (fs, time.monotonic())
+            self._cond.notify()
+
+    def _on_diagnostics_timer(self) -> None:
+        self.stats.set_sync(self.sync.stats)
+        if not self._ready:
+            self.stats.set_waiting(self.calib.missing(self._frames))
+        msg = stats_to_msg(self.stats.snapshot(), self.get_name(),
+                           self.get_clock().now().to_msg())
+        self.pub_diag.publish(msg)
+
+    def _fault(self, kind: str, message: str) -> None:
+        self.stats.fault(kind, message)
+        self.get_logger().warning(f"{kind}: {message} (skipped)",
+                                  throttle_duration_sec=self.params.log_throttle_s)
+
+    # ------------------------------------------------------------------ worker thread
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                while self._mailbox is None and not self._stop:
+                    self._cond.wait(timeout=0.5)
+                if self._stop:
+                    return
+                fs, received = self._mailbox
+                self._mailbox = None
+            try:
+                self._process(fs, received)
+            except Exception as exc:  # noqa: BLE001 - the node must survive anything
+                self._fault("inference", f"{type(exc).__name__}: {exc}")
+                self.get_logger().debug(traceback.format_exc())
+
+    def _process(self, fs: FrameSet, received: float) -> None:
+        p = self.params
+        t0 = time.perf_counter()
+        images, sizes, frames = [], {}, {}
+        for cam in p.cameras:
+            msg = fs.items[cam]
+            try:
+                img = decode_image_msg(msg)
+            except ImageDecodeError as exc:
+                self._fault("decode", f"{cam}: {exc}")
+                return
+            images.append(img)
+            sizes[cam] = img.shape[:2]
+            frames[cam] = msg.header.frame_id
+        t1 = time.perf_counter()
+        try:
+            calib, lidar2out = self.calib.calib(fs.stamp_ns, fs.stamps_ns, sizes, frames)
+        except WrongImageSizeError as exc:
+            return self._fault("wrong_size", str(exc))
+        except MissingCameraInfoError as exc:
+            return self._fault("missing_camera_info", str(exc))
+        except StaleTransformError as exc:
+            return self._fault("stale_transform", str(exc))
+        except MissingTransformError as exc:
+            return self._fault("missing_transform", str(exc))
+        t2 = time.perf_counter()
+        try:
+            result = self.pipeline.run(images, calib)
+        except NonFiniteOutputError as exc:
+            return self._fault("nonfinite_output", str(exc))
+        except ValueError as exc:
+            return self._fault("bad_input", str(exc))
+        t3 = time.perf_counter()
+        elements = transform_elements(lidar2out, result.elements)
+        stamp = fs.items[p.anchor_camera].header.stamp
+        pipe = self.pipeline
+        msg = elements_to_msg(elements, stamp, p.output_frame, pipe.class_names,
+                              pipe.model_name, float(pipe.thresholds.min()))
+        markers = elements_to_markers(elements, stamp, p.output_frame, p.marker_lifetime_s,
+                                      p.marker_line_width)
+        self.pub_elements.publish(msg)
+        self.pub_markers.publish(markers)
+        t4 = time.perf_counter()
+        self.stats.published()
+        for name, seconds in (("decode_images", t1 - t0), ("calibration", t2 - t1),
+                              ("publish", t4 - t3), ("end_to_end", time.monotonic() - received),
+                              ("node_overhead", (t4 - t0) - result.timings["model"])):
+            self.stats.stage(name, seconds)
+        for name, seconds in result.timings.items():
+            self.stats.stage(f"pipeline_{name}", seconds)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM."""
+    rclpy.init(args=args)
+    node = None
+    executor = SingleThreadedExecutor()
+    code = 0
+    try:
+        node = MapNode()
+        node.configure()
+        node.activate()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - a configuration error: say it plainly, exit 1
+        msg = f"map_node: {type(exc).__name__}: {exc}"
+        (node.get_logger().fatal(msg) if node else print(msg, file=sys.stderr))
+        code = 1
+    finally:
+        if node is not None:
+            node.deactivate()
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

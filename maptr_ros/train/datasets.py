@@ -1,0 +1,182 @@
+"""Training data: samples -> an on-disk frame cache -> model batches with their targets.
+
+Rendering a synthetic frame (or reading a nuScenes one) is far slower than a training step's data
+needs, so every frame is prepared once into a cache directory:
+
+``images.npy``  (F, N, H, W, 3) uint8 BGR at the network input size (memory-mapped on read)
+``min_depth.npy`` (F, N, fh, fw) float32, ``bev_mask.npy`` (F, 1, bev_h, bev_w) uint8,
+``pv_mask.npy`` (F, N, 1, fh, fw) uint8 (the dense targets, see ``targets.py``)
+``meta.pkl``    per frame: token, scene, intrinsics (for the cached size), cam2ego, lidar2ego, vectors
+``info.json``   what the cache was built from; a cache is reused only when this matches exactly.
+
+``FrameDataset`` serves cached frames; ``TrainCollate`` turns a list of them into the model batch
+plus targets, drawing the permutation subsets afresh every time.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pickle
+from typing import Callable, Optional, Sequence
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ..model.config import ModelConfig
+from ..model.preprocess import collate as collate_inputs
+from ..model.preprocess import preprocess_sample
+from .targets import dense_targets, set_targets
+
+CACHE_VERSION = 1
+_ARRAYS = ("images", "min_depth", "bev_mask", "pv_mask")
+
+
+def cache_info(source: dict, cfg: ModelConfig) -> dict:
+    """The identity of a cache: data source description + the model geometry it was built for."""
+    geo = {k: getattr(cfg, k) for k in ("input_size", "pad_divisor", "feat_down_sample", "bev_h", "bev_w",
+                                        "pc_range", "num_classes", "img_scale")}
+    return json.loads(json.dumps({"version": CACHE_VERSION, "source": source, "geometry": geo}))
+
+
+def _resize_sample(sample: dict, cfg: ModelConfig) -> tuple:
+    """Images at the network input size (uint8) and the intrinsics that go with them."""
+    w, h = cfg.input_size
+    images, ks = [], []
+    for im, k in zip(sample["images"], np.asarray(sample["intrinsics"], np.float64)):
+        h0, w0 = im.shape[:2]
+        if (h0, w0) != (h, w):
+            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+            k = np.diag([w / w0, h / h0, 1.0]) @ k
+        images.append(im)
+        ks.append(k)
+    return np.stack(images), np.stack(ks)
+
+
+def build_cache(samples: Sequence[dict], cfg: ModelConfig, cache_dir: str, source: dict,
+                desc: str = "caching frames") -> str:
+    """Prepare every sample of ``samples`` (a sequence of DESIGN.md sample dicts) into ``cache_dir``.
+
+    Reuses a complete cache whose ``info.json`` matches; rebuilds anything else. Returns cache_dir.
+    """
+    info = cache_info(source, cfg)
+    info_path = os.path.join(cache_dir, "info.json")
+    if os.path.exists(info_path):
+        with open(info_path) as f:
+            if json.load(f) == info:
+                return cache_dir
+    os.makedirs(cache_dir, exist_ok=True)
+    if os.path.exists(info_path):
+        os.remove(info_path)
+    num = len(samples)
+    if num == 0:
+        raise ValueError(f"{cache_dir}: the data source {source} has no samples")
+    w, h = cfg.input_size
+    arrays, meta = {}, []
+    for i in tqdm(range(num), desc=desc, unit="frame", dynamic_ncols=True):
+        s = samples[i]
+        images, ks = _resize_sample(s, cfg)
+        dense = dense_targets(s, cfg)
+        row = {"images": images, **dense}
+        if not arrays:
+            for k in _ARRAYS:
+                arrays[k] = np.lib.format.open_memmap(os.path.join(cache_dir, f"{k}.npy"), mode="w+",
+                                                      dtype=row[k].dtype, shape=(num,) + row[k].shape)
+        for k in _ARRAYS:
+            arrays[k][i] = row[k]
+        meta.append({"token": s["token"], "scene": s.get("scene", ""), "intrinsics": ks,
+                     "cam2ego": np.asarray(s["cam2ego"], np.float64),
+                     "lidar2ego": np.asarray(s["lidar2ego"], np.float64),
+                     "vectors": [{"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64)}
+                                 for v in s["vectors"]]})
+    for a in arrays.values():
+        a.flush()
+    with open(os.path.join(cache_dir, "meta.pkl"), "wb") as f:
+        pickle.dump(meta, f)
+    with open(info_path, "w") as f:   # written last: marks the cache complete
+        json.dump(info, f, indent=1)
+    return cache_dir
+
+
+class FrameDataset(torch.utils.data.Dataset):
+    """Cached frames. Item i -> dict(token, scene, images (N,H,W,3) uint8, intrinsics, cam2ego,
+    lidar2ego, vectors, min_depth, bev_mask, pv_mask)."""
+
+    def __init__(self, cache_dir: str, indices: Optional[Sequence[int]] = None):
+        info_path = os.path.join(cache_dir, "info.json")
+        if not os.path.exists(info_path):
+            raise FileNotFoundError(f"{cache_dir}: not a complete frame cache (no info.json)")
+        self.cache_dir = cache_dir
+        with open(os.path.join(cache_dir, "meta.pkl"), "rb") as f:
+            self.meta = pickle.load(f)
+        self.arrays = {k: np.load(os.path.join(cache_dir, f"{k}.npy"), mmap_mode="r") for k in _ARRAYS}
+        self.indices = list(range(len(self.meta))) if indices is None else list(indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> dict:
+        j = self.indices[i]
+        item = dict(self.meta[j])
+        for k, a in self.arrays.items():
+            item[k] = np.array(a[j])
+        return item
+
+    def subset(self, n: int) -> "FrameDataset":
+        """The first n frames spread evenly over the dataset (for quick periodic evaluation)."""
+        n = min(n, len(self))
+        sel = np.linspace(0, len(self) - 1, n).round().astype(int)
+        return FrameDataset(self.cache_dir, [self.indices[k] for k in sel])
+
+
+class TrainCollate:
+    """List of FrameDataset items -> (model inputs dict, targets dict).
+
+    targets: ``per_sample`` list of set targets (labels, orders, labels_one2many, orders_one2many),
+    ``min_depth`` (B,N,fh,fw), ``bev_mask`` (B,1,bev_h,bev_w), ``pv_mask`` (B,N,1,fh,fw),
+    ``tokens``, ``vectors`` (raw GT, for evaluation).
+    """
+
+    def __init__(self, cfg: ModelConfig, perm_mode: str = "v2", seed: int = 0,
+                 augment: Optional[Callable[[np.ndarray, np.random.Generator], np.ndarray]] = None):
+        self.cfg, self.perm_mode, self.augment = cfg, perm_mode, augment
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, items: Sequence[dict]):
+        inputs = []
+        for it in items:
+            images = it["images"]
+            if self.augment is not None:
+                images = self.augment(images, self.rng)
+            calib = {"intrinsics": it["intrinsics"], "cam2ego": it["cam2ego"], "lidar2ego": it["lidar2ego"]}
+            inputs.append(preprocess_sample(list(images), calib, self.cfg, it["token"]))
+        targets = {
+            "per_sample": [set_targets(it["vectors"], self.cfg, self.perm_mode, rng=self.rng) for it in items],
+            "min_depth": torch.from_numpy(np.stack([it["min_depth"] for it in items])),
+            "bev_mask": torch.from_numpy(np.stack([it["bev_mask"] for it in items])),
+            "pv_mask": torch.from_numpy(np.stack([it["pv_mask"] for it in items])),
+            "tokens": [it["token"] for it in items],
+            "vectors": [it["vectors"] for it in items],
+        }
+        return collate_inputs(inputs), targets
+
+
+def photometric_jitter(images: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Light per-camera brightness / contrast / colour jitter. images (N,H,W,3) uint8 -> same."""
+    x = images.astype(np.float32)
+    n = x.shape[0]
+    gain = rng.uniform(0.8, 1.2, size=(n, 1, 1, 1)) * rng.uniform(0.92, 1.08, size=(n, 1, 1, 3))
+    bias = rng.uniform(-20, 20, size=(n, 1, 1, 1))
+    mean = x.mean(axis=(1, 2, 3), keepdims=True)
+    x = (x - mean) * gain + mean + bias
+    return np.clip(x, 0, 255).astype(np.uint8)
+
+
+def targets_to(targets: dict, device) -> dict:
+    """Move the tensors of a targets dict to ``device``."""
+    out = dict(targets)
+    out["per_sample"] = [{k: v.to(device) for k, v in t.items()} for t in targets["per_sample"]]
+    for k in ("min_depth", "bev_mask", "pv_mask"):
+        out[k] = targets[k].to(device)
+    return out

@@ -1,0 +1,62 @@
+"""Where training frames come from: the synthetic world or nuScenes (through the devkit)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..model.config import ModelConfig
+
+SOURCES = ("synthetic", "nuscenes")
+
+
+@dataclass
+class DataConfig:
+    """Which frames to train and validate on."""
+
+    source: str = "synthetic"
+    # synthetic world: train and val layouts never overlap (the world guarantees it per split)
+    train_scenes: int = 60
+    train_frames_per_scene: int = 40
+    val_scenes: int = 20
+    val_frames_per_scene: int = 10
+    seed: int = 0
+    # nuScenes
+    dataroot: str = ""
+    version: str = "v1.0-trainval"
+    cache_root: str = "runs/cache"
+
+
+def open_split(data: DataConfig, split: str, cfg: ModelConfig):
+    """-> (samples: a sequence of DESIGN.md sample dicts, source: JSON-able description)."""
+    if data.source == "synthetic":
+        from ..data.synthetic import SyntheticDataset
+
+        scenes = data.train_scenes if split == "train" else data.val_scenes
+        frames = data.train_frames_per_scene if split == "train" else data.val_frames_per_scene
+        source = {"source": "synthetic", "split": split, "num_scenes": scenes, "frames_per_scene": frames,
+                  "seed": data.seed, "image_scale": cfg.img_scale}
+        return SyntheticDataset(split=split, num_scenes=scenes, frames_per_scene=frames, seed=data.seed,
+                                image_scale=cfg.img_scale), source
+    if data.source == "nuscenes":
+        if not data.dataroot:
+            raise ValueError("nuScenes training needs --dataroot (the nuScenes directory)")
+        from ..data import nuscenes as nusc_data
+
+        samples = nusc_data.NuScenesSamples(data.dataroot, data.version, split=split)
+        source = {"source": "nuscenes", "split": split, "dataroot": data.dataroot, "version": data.version}
+        return samples, source
+    raise ValueError(f"unknown data source {data.source!r}; expected one of {SOURCES}")
+
+
+def cache_dir_for(data: DataConfig, split: str, cfg: ModelConfig) -> str:
+    """A cache directory name that identifies the frames (a changed setting gets a new directory)."""
+    import os
+
+    if data.source == "synthetic":
+        scenes = data.train_scenes if split == "train" else data.val_scenes
+        frames = data.train_frames_per_scene if split == "train" else data.val_frames_per_scene
+        name = f"synthetic_{split}_s{scenes}x{frames}_seed{data.seed}_{cfg.input_size[0]}x{cfg.input_size[1]}"
+    else:
+        name = f"nuscenes_{data.version}_{split}_{cfg.input_size[0]}x{cfg.input_size[1]}"
+    fw, fh = cfg.feat_size
+    name += f"_f{fw}x{fh}_bev{cfg.bev_w}x{cfg.bev_h}_c{cfg.num_classes}"
+    return os.path.join(data.cache_root, name)

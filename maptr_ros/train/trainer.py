@@ -1,0 +1,329 @@
+"""The MapTRv2 training loop: one process, or several under ``torchrun`` (DistributedDataParallel).
+
+AdamW with a backbone learning-rate multiplier, linear warm-up then cosine decay (per iteration),
+L2 gradient clipping, optional bf16 autocast, checkpoints with resume (``last.pt``, written
+atomically every few minutes and at each epoch end), periodic evaluation with the official
+metric, a JSONL log, and a PNG of the loss and mAP curves. Only rank 0 writes files.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import random
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
+
+from ..model.config import ModelConfig
+from .datasets import FrameDataset, TrainCollate, build_cache, photometric_jitter, targets_to
+from .evaluation import evaluate_model, format_table
+from .losses import LossConfig, total_loss
+from .sources import DataConfig, cache_dir_for, open_split
+
+
+@dataclass
+class OptimConfig:
+    """Optimiser and schedule (defaults: the official R50 24-epoch config)."""
+
+    lr: float = 6e-4
+    weight_decay: float = 0.01
+    backbone_lr_mult: float = 0.1
+    warmup_iters: int = 500
+    warmup_ratio: float = 1.0 / 3
+    min_lr_ratio: float = 1e-3
+    grad_clip: float = 35.0
+
+
+@dataclass
+class TrainConfig:
+    """Everything one training run needs (saved with every checkpoint)."""
+
+    out_dir: str = "runs/train"
+    model: str = "tiny"
+    model_overrides: dict = field(default_factory=dict)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    perm_mode: str = "v2"            # "v2" permutation-equivalent | "fixed" (ablation)
+    epochs: int = 24
+    max_iters: int = 0               # stop after this many iterations (0 = all epochs)
+    batch_size: int = 4              # per process
+    augment: bool = True             # photometric jitter on the training images
+    bf16: bool = False
+    device: str = "cpu"
+    threads: int = 0                 # torch intra-op threads (0 = torch default)
+    seed: int = 0
+    eval_every: float = 1.0          # epochs between quick evaluations (0 = never)
+    eval_frames: int = 50            # frames of the quick evaluation (0 = whole val split)
+    final_eval: bool = True          # evaluate on the whole val split at the end
+    ckpt_minutes: float = 5.0
+    log_every: int = 10
+    export: str = ""                 # model file written at the end (save_model_file format)
+    progress: bool = True
+
+    def model_config(self) -> ModelConfig:
+        from ..model import get_config
+
+        return get_config(self.model, **self.model_overrides)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        d = dict(d)
+        d["data"] = DataConfig(**d.get("data", {}))
+        d["optim"] = OptimConfig(**d.get("optim", {}))
+        d["loss"] = LossConfig(**d.get("loss", {}))
+        return cls(**d)
+
+
+# ----------------------------------------------------------------------------------------------
+def lr_factor(it: int, total: int, o: OptimConfig) -> float:
+    """Multiplier of the base lr at iteration ``it``: cosine to ``min_lr_ratio`` over ``total``
+    iterations, times a linear warm-up from ``warmup_ratio`` over the first ``warmup_iters``."""
+    t = min(it / max(total, 1), 1.0)
+    f = o.min_lr_ratio + (1 - o.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t))
+    if it < o.warmup_iters:
+        f *= 1 - (1 - it / o.warmup_iters) * (1 - o.warmup_ratio)
+    return f
+
+
+def param_groups(model: torch.nn.Module, o: OptimConfig) -> list:
+    """Backbone parameters (``img_backbone.*``) at ``lr * backbone_lr_mult``, the rest at ``lr``."""
+    backbone, rest = [], []
+    for name, p in model.named_parameters():
+        if p.requires_grad:
+            (backbone if name.startswith("img_backbone.") else rest).append(p)
+    return [{"params": rest, "lr": o.lr, "base_lr": o.lr},
+            {"params": backbone, "lr": o.lr * o.backbone_lr_mult, "base_lr": o.lr * o.backbone_lr_mult}]
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2 ** 32)
+    torch.manual_seed(seed)
+
+
+def epoch_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> list:
+    """This process's shuffled frame order for one epoch (equal length on every rank)."""
+    perm = np.random.default_rng(seed * 1000003 + epoch).permutation(n)
+    per_rank = -(-n // world)
+    perm = np.concatenate([perm, perm[: per_rank * world - n]])
+    return perm[rank::world].tolist()
+
+
+class Distributed:
+    """Rank / world size from torchrun's environment; initialises the process group when > 1."""
+
+    def __init__(self, device: str):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        if self.world > 1 and not dist.is_initialized():
+            backend = "nccl" if device.startswith("cuda") else "gloo"
+            dist.init_process_group(backend)
+        self.main = self.rank == 0
+
+    def barrier(self):
+        if self.world > 1:
+            dist.barrier()
+
+    def close(self):
+        if self.world > 1 and dist.is_initialized():
+            dist.destroy_process_group()
+
+
+# ----------------------------------------------------------------------------------------------
+class Trainer:
+    def __init__(self, tc: TrainConfig):
+        self.tc = tc
+        self.cfg = tc.model_config()
+        self.dist = Distributed(tc.device)
+        device = tc.device
+        if device.startswith("cuda") and self.dist.world > 1:
+            device = f"cuda:{self.dist.local_rank}"
+            torch.cuda.set_device(device)
+        self.device = torch.device(device)
+        if tc.threads > 0:
+            torch.set_num_threads(tc.threads)
+        seed_everything(tc.seed + self.dist.rank)
+        os.makedirs(tc.out_dir, exist_ok=True)
+        self.log_path = os.path.join(tc.out_dir, "log.jsonl")
+        self.ckpt_path = os.path.join(tc.out_dir, "last.pt")
+
+    # -- data --------------------------------------------------------------------------------
+    def prepare_split(self, split: str) -> FrameDataset:
+        cache = cache_dir_for(self.tc.data, split, self.cfg)
+        if self.dist.main:
+            samples, source = open_split(self.tc.data, split, self.cfg)
+            build_cache(samples, self.cfg, cache, source, desc=f"caching {split} frames")
+        self.dist.barrier()
+        return FrameDataset(cache)
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def save_checkpoint(self, model, opt, state: dict) -> None:
+        if not self.dist.main:
+            return
+        ckpt = {"model": model.state_dict(), "optimizer": opt.state_dict(), "state": state,
+                "train_config": self.tc.to_dict(), "model_config": self.cfg.to_dict(),
+                "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state()}
+        tmp = self.ckpt_path + ".tmp"
+        torch.save(ckpt, tmp)
+        os.replace(tmp, self.ckpt_path)
+
+    def load_checkpoint(self, model, opt, path: str) -> dict:
+        ckpt = torch.load(path, map_location=self.device, weights_only=False)
+        if ckpt.get("model_config") != self.cfg.to_dict():
+            raise ValueError(f"{path}: checkpoint was trained with another model config; "
+                             f"resume with the same --model and overrides")
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        np.random.set_state(ckpt["numpy_rng"])
+        return ckpt["state"]
+
+    # -- logging -------------------------------------------------------------------------------
+    def log(self, record: dict) -> None:
+        if self.dist.main:
+            with open(self.log_path, "a") as f:
+                f.write(json.dumps(record) + "\n")
+
+    def evaluate(self, model, val: FrameDataset, limit: Optional[int], state: dict) -> dict:
+        metrics = evaluate_model(model, val, self.cfg, batch_size=self.tc.batch_size, device=self.device,
+                                 bf16=self.tc.bf16, progress=self.tc.progress, limit=limit)
+        self.log({"type": "eval", "iter": state["iter"], "epoch": state["epoch"], "mAP": metrics["mAP"],
+                  "AP_class": metrics["AP_class"], "AP": metrics["AP"], "num_frames": metrics["num_frames"],
+                  "time": time.time()})
+        from .plots import plot_log
+
+        plot_log(self.log_path, os.path.join(self.tc.out_dir, "curves.png"))
+        return metrics
+
+    # -- the loop ------------------------------------------------------------------------------
+    def run(self, resume: Optional[str] = None) -> dict:
+        from ..model import build_model
+
+        tc, cfg = self.tc, self.cfg
+        train = self.prepare_split("train")
+        val = self.prepare_split("val") if (tc.eval_every > 0 or tc.final_eval) else None
+        model = build_model(cfg).to(self.device)
+        model.train()
+        opt = torch.optim.AdamW(param_groups(model, tc.optim), lr=tc.optim.lr, weight_decay=tc.optim.weight_decay)
+        state = {"iter": 0, "epoch": 0, "iter_in_epoch": 0, "wall": 0.0}
+        if resume:
+            path = self.ckpt_path if resume == "auto" else resume
+            if os.path.exists(path):
+                state = self.load_checkpoint(model, opt, path)
+                if self.dist.main:
+                    print(f"resumed from {path} at iteration {state['iter']} (epoch {state['epoch']})")
+            elif resume != "auto":
+                raise FileNotFoundError(f"{path}: no checkpoint to resume from")
+        if self.dist.world > 1:
+            ddp = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
+        else:
+            ddp = model
+        if self.dist.main:
+            with open(os.path.join(tc.out_dir, "train_config.json"), "w") as f:
+                json.dump({"train": tc.to_dict(), "model": cfg.to_dict()}, f, indent=1)
+
+        iters_per_epoch = -(-len(epoch_indices(len(train), 0, tc.seed, self.dist.rank, self.dist.world))
+                            // tc.batch_size)
+        total = iters_per_epoch * tc.epochs
+        if tc.max_iters:
+            total = min(total, tc.max_iters)
+        collate = TrainCollate(cfg, tc.perm_mode, seed=tc.seed * 7919 + self.dist.rank + state["iter"],
+                               augment=photometric_jitter if tc.augment else None)
+        amp = dict(device_type=self.device.type, dtype=torch.bfloat16, enabled=tc.bf16)
+        pc_range, dbound = cfg.pc_range, cfg.dbound
+        bar = tqdm(total=total, initial=state["iter"], desc="training", unit="it", dynamic_ncols=True,
+                   disable=not (tc.progress and self.dist.main))
+        last_ckpt = time.time()
+        t_start = time.time() - state["wall"]
+        acc, acc_n, t_log = {}, 0, time.time()
+        metrics = None
+        while state["iter"] < total and state["epoch"] < tc.epochs:
+            order = epoch_indices(len(train), state["epoch"], tc.seed, self.dist.rank, self.dist.world)
+            batches = [order[i:i + tc.batch_size] for i in range(0, len(order), tc.batch_size)]
+            for bi in range(state["iter_in_epoch"], len(batches)):
+                if state["iter"] >= total:
+                    break
+                for g in opt.param_groups:
+                    g["lr"] = g["base_lr"] * lr_factor(state["iter"], total, tc.optim)
+                inputs, targets = collate([train[i] for i in batches[bi]])
+                inputs = {k: v.to(self.device) for k, v in inputs.items()}
+                targets = targets_to(targets, self.device)
+                with torch.autocast(**amp):
+                    out = ddp(**inputs)
+                out = {k: v.float() for k, v in out.items()}
+                loss, parts = total_loss(out, targets, tc.loss, pc_range, dbound)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.optim.grad_clip)
+                opt.step()
+                state["iter"] += 1
+                state["iter_in_epoch"] = bi + 1
+                for k, v in parts.items():
+                    acc[k] = acc.get(k, 0.0) + float(v.detach())
+                acc["loss"] = acc.get("loss", 0.0) + float(loss.detach())
+                acc["grad_norm"] = acc.get("grad_norm", 0.0) + float(grad_norm)
+                acc_n += 1
+                bar.update(1)
+                if state["iter"] % tc.log_every == 0 or state["iter"] == total:
+                    rec = {k: v / acc_n for k, v in acc.items()}
+                    now = time.time()
+                    self.log({"type": "train", "iter": state["iter"], "epoch": state["epoch"],
+                              "lr": opt.param_groups[0]["lr"], "sec_per_iter": (now - t_log) / acc_n,
+                              "time": now, **rec})
+                    bar.set_postfix(loss=f"{rec['loss']:.3f}", lr=f"{opt.param_groups[0]['lr']:.2e}")
+                    acc, acc_n, t_log = {}, 0, now
+                if time.time() - last_ckpt > tc.ckpt_minutes * 60:
+                    state["wall"] = time.time() - t_start
+                    self.save_checkpoint(model, opt, state)
+                    last_ckpt = time.time()
+            else:
+                state["epoch"] += 1
+                state["iter_in_epoch"] = 0
+                state["wall"] = time.time() - t_start
+                self.save_checkpoint(model, opt, state)
+                last_ckpt = time.time()
+                ep = state["epoch"]
+                every = tc.eval_every
+                if val is not None and every > 0 and ep < tc.epochs and int(ep / every) != int((ep - 1) / every):
+                    if self.dist.main:
+                        m = self.evaluate(model, val, tc.eval_frames or None, state)
+                        tqdm.write(f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames")
+                    self.dist.barrier()
+                continue
+            break
+        bar.close()
+        state["wall"] = time.time() - t_start
+        self.save_checkpoint(model, opt, state)
+        if self.dist.main:
+            if val is not None and tc.final_eval:
+                metrics = self.evaluate(model, val, None, state)
+                with open(os.path.join(tc.out_dir, "final_metrics.json"), "w") as f:
+                    json.dump(metrics, f, indent=1)
+                print(format_table(metrics))
+            if tc.export:
+                from ..model import save_model_file
+
+                meta = {"train_config": tc.to_dict(), "iterations": state["iter"], "epochs": state["epoch"],
+                        "wall_seconds": state["wall"]}
+                if metrics is not None:
+                    meta["val_mAP"] = metrics["mAP"]
+                    meta["val_AP_class"] = metrics["AP_class"]
+                    meta["val_frames"] = metrics["num_frames"]
+                os.makedirs(os.path.dirname(os.path.abspath(tc.export)), exist_ok=True)
+                save_model_file(tc.export, model, cfg, meta=meta)
+                print(f"model file written: {tc.export}")
+        self.dist.barrier()
+        self.dist.close()
+        return {"state": state, "metrics": metrics, "model": model}

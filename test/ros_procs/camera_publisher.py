@@ -1,0 +1,161 @@
+"""Test/benchmark helper process: plays synthetic camera frames, camera_info and transforms.
+
+Publishes, per frame i at ``--rate`` Hz (camera k stamped ``k * --cam-offset-ms`` after the frame
+stamp, like a rig whose cameras fire one after another): an image per camera
+(CompressedImage JPEG or raw Image), its CameraInfo, ``map -> base_link`` on /tf (driving forward),
+and once ``base_link -> lidar_top`` / ``base_link -> <camera>`` on /tf_static (transient local).
+Frame 0 starts once every image topic has a subscriber (the node is active). Faults are scheduled
+by frame index (``CAM:FIRST:LAST``): ``--corrupt`` (bytes that are not a JPEG), ``--bad-encoding``
+(raw 16UC1), ``--wrong-size`` (half-size image), ``--stop CAM:FIRST`` (camera goes silent),
+``--tf-from CAM:FIRST`` (its static transform only appears at frame FIRST), ``--map-tf-until N``
+(/tf stops after frame N) and ``--map-tf-gap FIRST:LAST`` (no /tf in those frames): stale
+transforms. Every frame is logged as a JSON line to ``--log``.
+Runs until ``--frames`` frames are out or SIGTERM / SIGINT.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from geometry_msgs.msg import TransformStamped  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image  # noqa: E402
+from tf2_msgs.msg import TFMessage  # noqa: E402
+
+from frames import frame_image, make_rig, stamp_ns  # noqa: E402
+from maptr_ros.ros.convert import ns_to_time  # noqa: E402
+from maptr_ros.ros.image_codec import encode_compressed, encode_raw_fields  # noqa: E402
+from maptr_ros.ros.tf_buffer import matrix_to_quat  # noqa: E402
+
+
+def _ranges(items):
+    out = {}
+    for item in items or []:
+        cam, first, *last = item.split(":")
+        out.setdefault(cam, []).append((int(first), int(last[0]) if last else 1 << 30))
+    return out
+
+
+def _active(ranges, cam, i):
+    return any(a <= i <= b for a, b in ranges.get(cam, []))
+
+
+def _tf(parent, child, matrix, stamp):
+    ts = TransformStamped()
+    ts.header.frame_id, ts.child_frame_id = parent, child
+    ts.header.stamp = stamp
+    t, q = matrix[:3, 3], matrix_to_quat(matrix[:3, :3])
+    ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = map(float, t)
+    r = ts.transform.rotation
+    r.x, r.y, r.z, r.w = map(float, q)
+    return ts
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=float, default=12.0)
+    ap.add_argument("--frames", type=int, default=1 << 30)
+    ap.add_argument("--scale", type=float, default=0.2, help="image size / 1600x900")
+    ap.add_argument("--raw", default="", help="publish raw Image with this encoding (bgr8/rgb8/mono8)")
+    ap.add_argument("--speed", type=float, default=5.0, help="ego speed on /tf, m/s")
+    ap.add_argument("--corrupt", action="append")
+    ap.add_argument("--bad-encoding", action="append")
+    ap.add_argument("--wrong-size", action="append")
+    ap.add_argument("--stop", action="append")
+    ap.add_argument("--tf-from", action="append")
+    ap.add_argument("--map-tf-until", type=int, default=1 << 30)
+    ap.add_argument("--map-tf-gap", default="", help="FIRST:LAST frames without /tf")
+    ap.add_argument("--cam-offset-ms", type=float, default=0.0)
+    ap.add_argument("--log", default="")
+    args = ap.parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("test_camera_publisher")
+    rig, cams = make_rig(args.scale)
+    corrupt, bad_enc, wrong = _ranges(args.corrupt), _ranges(args.bad_encoding), _ranges(args.wrong_size)
+    stop = {c: r[0][0] for c, r in _ranges(args.stop).items()}
+    tf_from = {c: r[0][0] for c, r in _ranges(args.tf_from).items()}
+    img_type = Image if args.raw else CompressedImage
+    suffix = "image_raw" if args.raw else "image_raw/compressed"
+    pub_img = {c: node.create_publisher(img_type, f"/{c}/{suffix}", 5) for c in cams}
+    pub_info = {c: node.create_publisher(CameraInfo, f"/{c}/camera_info", 5) for c in cams}
+    pub_tf = node.create_publisher(TFMessage, "/tf", 100)
+    static_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub_static = node.create_publisher(TFMessage, "/tf_static", static_qos)
+    log = open(args.log, "w") if args.log else None
+    statics_sent = set()
+    try:
+        while not all(p.get_subscription_count() for p in pub_img.values()):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        t_start = time.monotonic()
+        for i in range(args.frames):
+            stamp = ns_to_time(stamp_ns(i, args.rate))
+            statics = {"lidar_top"} | {c for c in cams if tf_from.get(c, 0) <= i}
+            if statics != statics_sent:
+                tfs = [_tf("base_link", "lidar_top", rig.lidar2ego, stamp)]
+                tfs += [_tf("base_link", c, rig.cam2ego[k], stamp) for k, c in enumerate(cams)
+                        if c in statics]
+                pub_static.publish(TFMessage(transforms=tfs))
+                statics_sent = statics
+            gap = [int(v) for v in args.map_tf_gap.split(":")] if args.map_tf_gap else [-1, -1]
+            if i <= args.map_tf_until and not gap[0] <= i <= gap[1]:
+                ego = np.eye(4)
+                ego[0, 3] = args.speed * i / args.rate
+                pub_tf.publish(TFMessage(transforms=[_tf("map", "base_link", ego, stamp)]))
+            sent = []
+            for k, c in enumerate(cams):
+                if c in stop and i >= stop[c]:
+                    continue
+                k_mat = rig.intrinsics[k]
+                info = CameraInfo(width=rig.width, height=rig.height, distortion_model="plumb_bob",
+                                  k=k_mat.ravel().tolist(), d=[0.0] * 5,
+                                  r=np.eye(3).ravel().tolist(),
+                                  p=np.hstack([k_mat, np.zeros((3, 1))]).ravel().tolist())
+                cam_stamp = ns_to_time(stamp_ns(i, args.rate) + int(k * args.cam_offset_ms * 1e6))
+                info.header.stamp, info.header.frame_id = cam_stamp, c
+                pub_info[c].publish(info)
+                img = frame_image(k, i, rig.width, rig.height)
+                if _active(wrong, c, i):
+                    img = np.ascontiguousarray(img[::2, ::2])
+                if args.raw:
+                    fields = encode_raw_fields(img, args.raw)
+                    if _active(bad_enc, c, i):
+                        fields.update(encoding="16UC1", step=fields["width"] * 2,
+                                      data=fields["data"][: fields["width"] * 2 * fields["height"]])
+                    msg = Image(**fields)
+                else:
+                    data = encode_compressed(img, "jpeg", 90)
+                    if _active(corrupt, c, i):
+                        data = b"\xff\xd8\xff\xe0" + bytes(len(data) // 2)
+                    msg = CompressedImage(format="jpeg", data=data)
+                msg.header.stamp, msg.header.frame_id = cam_stamp, c
+                pub_img[c].publish(msg)
+                sent.append(c)
+            if log:
+                log.write(json.dumps({"i": i, "stamp_ns": stamp_ns(i, args.rate), "cams": sent,
+                                      "t": time.time()}) + "\n")
+                log.flush()
+            rclpy.spin_once(node, timeout_sec=0.0)
+            delay = t_start + (i + 1) / args.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if log:
+            log.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""Start the map node (resolved like ``ros2 run``) and the helper processes, read their records."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from maptr_ros.ros.process import ros2_run_argv
+
+HERE = Path(__file__).resolve().parent
+
+
+class RosProcesses:
+    """The node, a camera publisher and a map listener in one DDS environment, logs in ``workdir``."""
+
+    def __init__(self, env: dict, workdir: Path):
+        self.env, self.workdir = env, Path(workdir)
+        self.procs: dict = {}
+
+    def _start(self, name, argv):
+        log = open(self.workdir / f"{name}.log", "w")
+        self.procs[name] = subprocess.Popen(argv, env=self.env, stdout=log,
+                                            stderr=subprocess.STDOUT, start_new_session=True)
+        return self.procs[name]
+
+    def start_node(self, *ros_args: str):
+        """``ros2 run maptr_ros map_node --ros-args <ros_args>``."""
+        return self._start("node", ros2_run_argv("maptr_ros", "map_node", "--ros-args", *ros_args))
+
+    def start_listener(self, *args: str):
+        return self._start("listener", [sys.executable, str(HERE / "map_listener.py"),
+                                        "--out", str(self.workdir / "listener.jsonl"), *args])
+
+    def start_publisher(self, *args: str):
+        return self._start("publisher", [sys.executable, str(HERE / "camera_publisher.py"),
+                                         "--log", str(self.workdir / "publisher.jsonl"), *args])
+
+    def records(self, name: str) -> list:
+        path = self.workdir / f"{name}.jsonl"
+        if not path.exists():
+            return []
+        out = []
+        for line in path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:     # a line being written
+                pass
+        return out
+
+    def log(self, name: str) -> str:
+        path = self.workdir / f"{name}.log"
+        return path.read_text() if path.exists() else ""
+
+    def wait_for(self, predicate, timeout: float, what: str) -> None:
+        """Poll ``predicate()`` until true; fail with the node's log when a process died or time ran out."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return
+            dead = [n for n, p in self.procs.items() if p.poll() not in (None, 0)]
+            if dead:
+                raise AssertionError(f"{dead} exited while waiting for {what}:\n{self.log(dead[0])}")
+            time.sleep(0.2)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}; node log:\n"
+                             f"{self.log('node')[-3000:]}")
+
+    def stop(self, name: str, sig=signal.SIGTERM, timeout: float = 15.0) -> int:
+        """Send ``sig`` and return the exit code (the process is killed after ``timeout``)."""
+        p = self.procs[name]
+        if p.poll() is None:
+            os.kill(p.pid, sig)
+        try:
+            return p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            return -9
+
+    def close(self) -> None:
+        for name, p in self.procs.items():
+            if p.poll() is None:
+                self.stop(name, signal.SIGTERM, timeout=5.0)

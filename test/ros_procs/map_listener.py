@@ -1,0 +1,75 @@
+"""Test/benchmark helper process: records /map/elements, /map/markers and /diagnostics as JSON lines.
+
+One line per message: ``{"topic", "t" (receive wall time), "stamp_ns", "frame_id", ...}``; elements
+carry class ids/names, scores and points, markers their actions/types/namespaces/point counts,
+diagnostics the key-values of every status. Runs until SIGTERM / SIGINT or ``--duration`` s.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from maptr_msgs.msg import MapElementArray
+from rclpy.executors import ExternalShutdownException
+from visualization_msgs.msg import MarkerArray
+
+from maptr_ros.ros.convert import time_to_ns
+from maptr_ros.ros.diagnostics import diagnostics_to_dict
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--points", action="store_true", help="also record element points")
+    args = ap.parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("test_map_listener")
+    out = open(args.out, "w")
+
+    def write(rec):
+        rec["t"] = time.time()
+        out.write(json.dumps(rec) + "\n")
+        out.flush()
+
+    def on_elements(m):
+        rec = {"topic": "elements", "stamp_ns": time_to_ns(m.header.stamp),
+               "frame_id": m.header.frame_id, "model_name": m.model_name,
+               "class_names": list(m.class_names), "class_ids": [e.class_id for e in m.elements],
+               "names": [e.class_name for e in m.elements], "scores": [e.score for e in m.elements],
+               "closed": [e.closed for e in m.elements], "n_points": [len(e.points) for e in m.elements]}
+        if args.points:
+            rec["points"] = [[[p.x, p.y, p.z] for p in e.points] for e in m.elements]
+        write(rec)
+
+    def on_markers(m):
+        write({"topic": "markers", "stamps_ns": [time_to_ns(k.header.stamp) for k in m.markers],
+               "frame_ids": sorted({k.header.frame_id for k in m.markers}),
+               "actions": [k.action for k in m.markers], "types": [k.type for k in m.markers],
+               "ns": [k.ns for k in m.markers], "n_points": [len(k.points) for k in m.markers]})
+
+    def on_diag(m):
+        write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})
+
+    node.create_subscription(MapElementArray, "/map/elements", on_elements, 10)
+    node.create_subscription(MarkerArray, "/map/markers", on_markers, 10)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    end = time.monotonic() + args.duration
+    try:
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        out.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
