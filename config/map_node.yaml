@@ -10,6 +10,8 @@
     compressed: true                                  # true: sensor_msgs/CompressedImage (JPEG/PNG)
     image_topic: "/{camera}/image_raw/compressed"     # used when compressed is true
     raw_image_topic: "/{camera}/image_raw"            # used when compressed is false (bgr8/rgb8/mono8)
+    jpeg_reduced_decode: true                         # decode JPEGs at 1/2, 1/4 or 1/8 size when the
+                                                      # model input is still covered (DCT scaling)
     camera_info_topic: "/{camera}/camera_info"
     image_qos: sensor_data                            # sensor_data (best effort) | reliable
     image_qos_depth: 5

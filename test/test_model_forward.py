@@ -29,8 +29,11 @@ def _check_shapes(cfg, out, b, n, hw, train):
     fh, fw = hw[0] // cfg.feat_down_sample, hw[1] // cfg.feat_down_sample
     assert out["cls"].shape == (L, b, V, C)
     assert out["pts"].shape == (L, b, V, P, code)
-    assert out["bev_seg"].shape == (b, 1, cfg.bev_h, cfg.bev_w)
-    assert out["pv_seg"].shape == (b, n, 1, fh, fw)
+    if train:
+        assert out["bev_seg"].shape == (b, 1, cfg.bev_h, cfg.bev_w)
+        assert out["pv_seg"].shape == (b, n, 1, fh, fw)
+    else:
+        assert "bev_seg" not in out and "pv_seg" not in out    # inference skips the seg heads
     assert out["depth_logits"].shape == (b, n, cfg.num_depth_bins, fh, fw)
     assert ((out["pts"] >= 0) & (out["pts"] <= 1)).all()
     if train and cfg.one2many:
@@ -86,9 +89,9 @@ def test_eval_is_deterministic_and_batch_of_two_equals_two_of_one():
     model = build_model(cfg).eval()
     batch = _batch(2, 6, (64, 128), seed=5)
     with torch.no_grad():
-        a = model(**batch)
-        b = model(**batch)
-        singles = [model(**{k: v[i:i + 1] for k, v in batch.items()}) for i in range(2)]
+        a = model(**batch, dense=True)
+        b = model(**batch, dense=True)
+        singles = [model(**{k: v[i:i + 1] for k, v in batch.items()}, dense=True) for i in range(2)]
     for key in ("cls", "pts", "bev_seg", "pv_seg", "depth_logits"):
         assert torch.equal(a[key], b[key]), key
         batched_dim = 1 if key in ("cls", "pts") else 0

@@ -96,3 +96,17 @@ def test_markers_deleteall_first_closed_polygons_ns_lifetime():
     assert rest[0].color != rest[1].color and rest[0].color.r == rest[2].color.r
     assert rest[0].lifetime.sec == 0 and rest[0].lifetime.nanosec == 250_000_000
     assert all(m.header.stamp == stamp and m.header.frame_id == "base_link" for m in arr.markers)
+
+
+def test_reduced_jpeg_decode():
+    from maptr_ros.ros.image_codec import decode_compressed, reduction_for
+
+    assert reduction_for(1600, 900, 256, 144) == 4
+    assert reduction_for(1600, 900, 800, 450) == 2
+    assert reduction_for(320, 180, 256, 144) == 1
+    img = np.zeros((900, 1600, 3), np.uint8)
+    img[:, 800:] = (0, 0, 255)
+    out = decode_compressed("jpeg", encode_compressed(img, "jpeg"), reduction=4)
+    assert out.shape == (225, 400, 3) and out[100, 300, 2] > 200 and out[100, 100, 2] < 30
+    with pytest.raises(ValueError, match="reduction"):
+        decode_compressed("jpeg", b"x", reduction=3)

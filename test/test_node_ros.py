@@ -166,3 +166,28 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
     inputs = diag["map_node: inputs"]
     assert int(inputs["sets_incomplete"]) >= 1 and int(inputs["missing/cam_back_right"]) >= 1
     assert int(diag["map_node: inference"]["waiting"]) >= 1
+
+
+@pytest.mark.timeout(90)
+def test_no_inference_without_subscribers(procs, model_file):
+    procs.start_node(*node_args(model_file))
+    procs.start_listener("--diagnostics-only")
+    procs.start_publisher("--frames", "1000")
+    procs.wait_for(lambda: any(r["topic"] == "diagnostics" and
+                               int(r["status"]["map_node: inference"]["no_subscribers"]) >= 5
+                               for r in procs.records("listener")), 60, "skipped sets counted")
+    inference = last_diagnostics(procs)["map_node: inference"]
+    assert inference["published"] == "0" and inference["level"] == 1
+    assert procs.stop("node", signal.SIGINT) == 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["anchor_camera:=cam_nope"], "'anchor_camera' 'cam_nope' is not in 'cameras'"),
+    (["model_file:=/nonexistent/model.pt"], "model file not found: /nonexistent/model.pt"),
+    (["cameras:=[cam_front, cam_back]", "anchor_camera:=cam_front"],
+     "names 2 cameras but model 'tiny_random' expects 6"),
+])
+def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args, message):
+    procs.start_node(*node_args(model_file, *args))
+    rc = procs.procs["node"].wait(timeout=60)
+    assert rc == 1 and message in procs.log("node"), procs.log("node")

@@ -7,7 +7,7 @@ import pytest
 from shapely.geometry import LineString, Polygon
 
 from maptr_ros.data import map_gt
-from maptr_ros.data.nuscenes import NuScenesSamples, main as nuscenes_main
+from maptr_ros.data.nuscenes import NuScenesSamples, main as nuscenes_main, official_patch
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.eval import cli, formats
 
@@ -100,7 +100,10 @@ def test_rotated_samples_match_rules_on_raw_geometry(fx, ds, scene, idx):
     s = ds.sample(token)
     x, y, heading = fx["lidar_poses"][token]
     np.testing.assert_allclose(s["lidar2global"][:2, 3], [x, y], atol=1e-9)
-    patch = map_gt.patch_from_lidar2global(s["lidar2global"])
+    assert map_gt.patch_from_lidar2global(s["lidar2global"]).angle_deg == pytest.approx(heading - 90.0)
+    # the reader takes the angle through a quaternion like the official converter: the same
+    # patch to 1e-12 deg, but GEOS results can differ in degenerate vertices, so use that one
+    patch = official_patch(s["lidar2global"])
     assert patch.angle_deg == pytest.approx(heading - 90.0)
     m, polys, lines = _map_geometries()
     lanes = [map_gt.LaneRecord(r["token"], _discretise(m["arcline_path_3"][r["token"]][0]),

@@ -14,7 +14,6 @@ file; every message before the damage is still returned.
 from __future__ import annotations
 
 import heapq
-import io as _io
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,6 +123,7 @@ class _McapFile:
         self.path, self.problems, self.strict = path, problems, strict
         self.topics: dict[str, str] = {}
         self._scanned: list[BagMessage] | None = None
+        self._counts: dict = {}
         self.custom_data: dict[str, str] = {}
         reason = None
         try:
@@ -141,6 +141,11 @@ class _McapFile:
             return
         for channel in summary.channels.values():
             self._register(channel.topic, summary.schemas.get(channel.schema_id))
+        self._counts = {}
+        if summary.statistics is not None:
+            for cid, n in summary.statistics.channel_message_counts.items():
+                topic = summary.channels[cid].topic if cid in summary.channels else None
+                self._counts[topic] = self._counts.get(topic, 0) + n
 
     def _problem(self, text: str, messages=None) -> None:
         if self.strict:
@@ -162,38 +167,26 @@ class _McapFile:
         self.topics.setdefault(topic, msgtype)
         return msgtype
 
-    def _scan(self, reason: str | None) -> None:
+    def _scan(self, reason: str | None, indexed: bool = False) -> None:
         """Read records in file order until the damage; keep everything before it.
 
         Used for files without an index (interrupted recordings, truncated or corrupt files,
         writers that write no summary)."""
-        from mcap.records import Channel, Message, Schema
-        from mcap.stream_reader import StreamReader
+        from .salvage import Damage, scan_file
 
-        schemas, channels, messages = {}, {}, []
-        damage = None
-        with self.path.open("rb") as f:
-            reader = StreamReader(_io.BufferedReader(f), skip_magic=False)
-            try:
-                for record in reader.records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        channels[record.id] = (record.topic,
-                                               self._register(record.topic, schemas.get(record.schema_id)))
-                    elif isinstance(record, Message) and record.channel_id in channels:
-                        topic, msgtype = channels[record.channel_id]
-                        messages.append(BagMessage(topic, msgtype, record.log_time, bytes(record.data)))
-            except BagError:
-                raise
-            except Exception as exc:  # noqa: BLE001 - any damage ends the readable part
-                damage = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        try:
+            schemas, channels, raw, damage = scan_file(self.path)
+        except Damage as exc:
+            raise BagError(f"{self.path}: {exc}") from exc
+        types = {cid: self._register(c.topic, schemas.get(c.schema_id)) for cid, c in channels.items()}
+        messages = [BagMessage(channels[cid].topic, types[cid], t, data) for cid, t, data in raw]
         messages.sort(key=lambda m: m.log_time)
+        if damage is None and indexed:
+            damage = reason
         if damage is not None:
-            index = "no index at the end, " if reason else ""
-            self._problem(f"{self.path}: truncated or corrupt ({index}reading stopped at "
-                          f"{damage}); kept the {len(messages)} messages before the damage",
-                          messages)
+            index = "" if indexed or not reason else "no index at the end; "
+            self._problem(f"{self.path}: truncated or corrupt ({index}{damage}); kept the "
+                          f"{len(messages)} messages before the damage", messages)
         self._scanned = messages
 
     def messages(self, topics: set | None, start: int | None, stop: int | None) -> Iterator[BagMessage]:
@@ -207,21 +200,28 @@ class _McapFile:
 
         count = 0
         with self.path.open("rb") as f:
-            reader = SeekingReader(f)
-            it = reader.iter_messages(topics=sorted(topics) if topics is not None else None,
-                                      start_time=start, end_time=stop, log_time_order=True)
+            it = SeekingReader(f).iter_messages(
+                topics=sorted(topics) if topics is not None else None, start_time=start,
+                end_time=stop, log_time_order=True)
             while True:
                 try:
-                    schema, channel, record = next(it)
+                    _, channel, record = next(it)
                 except StopIteration:
-                    return
-                except Exception as exc:  # noqa: BLE001 - a damaged chunk
-                    self._problem(f"{self.path}: corrupt ({type(exc).__name__}: {exc}); kept the "
-                                  f"{count} messages before the damage")
+                    break
+                except Exception as exc:  # noqa: BLE001 - a damaged chunk: read record by record
+                    self._scan(f"{type(exc).__name__}: {exc}", indexed=True)
+                    rest = [m for m in self._scanned if (topics is None or m.topic in topics) and
+                            (start is None or m.log_time >= start) and (stop is None or m.log_time < stop)]
+                    yield from rest[count:]
                     return
                 count += 1
                 yield BagMessage(channel.topic, self.topics[channel.topic], record.log_time,
                                  bytes(record.data))
+        if start is None and stop is None and self._counts:
+            expected = sum(n for t, n in self._counts.items() if topics is None or t in topics)
+            if count < expected:
+                self._problem(f"{self.path}: corrupt (the index lists {expected} messages, "
+                              f"{count} were readable); kept those")
 
 
 class _RosbagsStorage:

@@ -293,6 +293,9 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
             ros.publish(topic, data)
         time.sleep(0.3)
         wall0, perf0 = time.time_ns(), time.perf_counter()
+        static = adapter.static_message(start)
+        if static is not None:
+            writer.write(T.TF_STATIC, M.TF_MESSAGE, wall0, static)
         first = start
         end = stop
         bar = tqdm(total=None, desc="replay", unit="msg", disable=not opt.progress)

@@ -1,7 +1,7 @@
 """Dense ground truth of the auxiliary losses (MAPTRV2_OFFICIAL.md §4.4): BEV and PV line masks.
 
-Both take the DESIGN.md ``vectors`` (list of dict(cls, pts (n,2)) in the lidar frame, metres);
-all classes go into one channel.
+Both take the DESIGN.md ``vectors`` (list of dict(cls, pts (n,2)) in the lidar frame, metres;
+(cls, pts) tuples work too); all classes go into one channel.
 """
 from __future__ import annotations
 
@@ -14,19 +14,33 @@ PV_NUM_POINTS = 200
 
 
 def _points(vec) -> np.ndarray:
-    pts = np.asarray(vec["pts"] if isinstance(vec, dict) else vec, dtype=np.float64)
+    """Points (n,2) of a vector given as dict(cls, pts), a (cls, pts) tuple or a bare (n,2) array."""
+    if isinstance(vec, dict):
+        vec = vec["pts"]
+    elif isinstance(vec, tuple) and len(vec) in (2, 3):
+        vec = vec[-1]
+    pts = np.asarray(vec, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] < 2:
         raise ValueError(f"a vector's points must be (n, 2|3), got shape {pts.shape}")
     return pts[:, :2]
 
 
 def resample_by_arc_length(pts: np.ndarray, num: int) -> np.ndarray:
-    """``num`` points (num,2) equally spaced in arc length along the polyline ``pts`` (n,2), ends
-    included (what shapely ``interpolate`` at ``linspace(0, length, num)`` gives)."""
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    """``num`` points (num,D) equally spaced in arc length (over the first two coordinates) along the
+    polyline ``pts`` (n,D), ends included (what shapely ``interpolate`` at ``linspace(0, length, num)``
+    gives for D = 2)."""
+    pts = np.asarray(pts, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     t = np.linspace(0.0, s[-1], num)
-    return np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], axis=1)
+    return np.stack([np.interp(t, s, pts[:, k]) for k in range(pts.shape[1])], axis=1)
+
+
+def resample_by_step(pts: np.ndarray, step: float) -> np.ndarray:
+    """The polyline ``pts`` (n,D) resampled at a constant spacing of at most ``step`` (ends kept)."""
+    pts = np.asarray(pts, dtype=np.float64)
+    length = np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1).sum()
+    return resample_by_arc_length(pts, max(int(np.ceil(length / step)), 1) + 1)
 
 
 def bev_mask(vectors, bev_h: int = 200, bev_w: int = 100, pc_range=DEFAULT_PC_RANGE,

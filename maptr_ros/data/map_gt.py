@@ -86,31 +86,25 @@ def patch_from_lidar2global(lidar2global: np.ndarray, height: float = PATCH_HEIG
 # ------------------------------------------------------------------------------------------
 # geometry helpers
 
-def _line_parts(geom: BaseGeometry) -> list[LineString]:
-    """LineStrings of a geometry (points and polygons dropped), in GEOS order."""
+def _parts(geom: BaseGeometry, kind: type) -> list:
+    """Geometries of one ``kind`` (LineString or Polygon) inside a geometry, in GEOS order."""
     if geom is None or geom.is_empty:
         return []
-    if isinstance(geom, LineString):  # LinearRing is a LineString
-        return [LineString(geom.coords)]
-    if hasattr(geom, "geoms"):
-        out: list[LineString] = []
-        for g in geom.geoms:
-            out.extend(_line_parts(g))
-        return out
-    return []
+    if isinstance(geom, kind):
+        return [LineString(geom.coords)] if kind is LineString else [geom]  # a LinearRing -> LineString
+    out: list = []
+    for g in getattr(geom, "geoms", ()):
+        out.extend(_parts(g, kind))
+    return out
+
+
+def _line_parts(geom: BaseGeometry) -> list[LineString]:
+    """LineStrings of a geometry (points and polygons dropped)."""
+    return _parts(geom, LineString)
 
 
 def _polygon_parts(geom: BaseGeometry) -> list[Polygon]:
-    if geom is None or geom.is_empty:
-        return []
-    if isinstance(geom, Polygon):
-        return [geom]
-    if hasattr(geom, "geoms"):
-        out: list[Polygon] = []
-        for g in geom.geoms:
-            out.extend(_polygon_parts(g))
-        return out
-    return []
+    return _parts(geom, Polygon)
 
 
 def _as_2d(geom: BaseGeometry) -> BaseGeometry:
@@ -118,18 +112,22 @@ def _as_2d(geom: BaseGeometry) -> BaseGeometry:
     return force_2d(geom)
 
 
+def _clip(geoms: Iterable[BaseGeometry], patch: Patch, kind: type, valid_only: bool) -> list:
+    """Each geometry ∩ patch (global coords), to the local frame, its parts of ``kind``."""
+    patch_poly = patch.polygon
+    out: list = []
+    for geom in geoms:
+        if geom is None or geom.is_empty or (valid_only and not geom.is_valid):
+            continue
+        cut = _as_2d(geom).intersection(patch_poly)
+        if not cut.is_empty:
+            out.extend(_parts(patch.to_local(cut), kind))
+    return out
+
+
 def _clip_polygons(polygons: Iterable[Polygon], patch: Patch) -> list[Polygon]:
     """Valid polygons ∩ patch, to the local frame (invalid polygons are skipped, as officially)."""
-    patch_poly = patch.polygon
-    out: list[Polygon] = []
-    for poly in polygons:
-        if poly is None or poly.is_empty or not poly.is_valid:
-            continue
-        cut = _as_2d(poly).intersection(patch_poly)
-        if cut.is_empty:
-            continue
-        out.extend(_polygon_parts(patch.to_local(cut)))
-    return out
+    return _clip(polygons, patch, Polygon, valid_only=True)
 
 
 def _rings_to_instances(union: BaseGeometry, local_box: Polygon) -> list[LineString]:
@@ -164,16 +162,7 @@ def _local_box(patch: Patch, margin: float) -> Polygon:
 
 def divider_instances(lines: Iterable[LineString], patch: Patch) -> list[LineString]:
     """Dividers: each line ∩ patch in the local frame; multi-lines split into their parts."""
-    patch_poly = patch.polygon
-    out: list[LineString] = []
-    for line in lines:
-        if line is None or line.is_empty:
-            continue
-        cut = _as_2d(line).intersection(patch_poly)
-        if cut.is_empty:
-            continue
-        out.extend(_line_parts(patch.to_local(cut)))
-    return out
+    return _clip(lines, patch, LineString, valid_only=False)
 
 
 def ped_crossing_instances(polygons: Iterable[Polygon], patch: Patch) -> list[LineString]:

@@ -49,6 +49,16 @@ def _pose_matrix(rotation, translation) -> np.ndarray:
     return T
 
 
+def official_patch(lidar2global: np.ndarray) -> map_gt.Patch:
+    """The patch exactly as the official converter computes its angle (through a quaternion and
+    ``quaternion_yaw``, in degrees as ``yaw / pi * 180``)."""
+    from nuscenes.eval.common.utils import quaternion_yaw
+    from pyquaternion import Quaternion
+    T = np.asarray(lidar2global, dtype=np.float64)
+    angle = quaternion_yaw(Quaternion(matrix=T)) / np.pi * 180
+    return map_gt.Patch(float(T[0, 3]), float(T[1, 3]), float(angle))
+
+
 class _LayerIndex:
     """Shapely geometries of one map layer (record order) with an STR tree over them."""
 
@@ -120,7 +130,7 @@ class NuScenesMapGT:
 
     def vectors(self, lidar2global: np.ndarray, class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS) -> list[dict]:
         """Sample ``vectors`` around a LiDAR pose (lidar2global (4,4))."""
-        patch = map_gt.patch_from_lidar2global(lidar2global)
+        patch = official_patch(lidar2global)
         poly = patch.polygon
 
         def pick(index: _LayerIndex):

@@ -15,7 +15,7 @@ Speed: the distance matrix does not depend on the threshold, and only pairs whos
 distance can reach the largest threshold matter (a pair farther than that is never the reason a
 prediction is a TP, and never the nearest eligible GT of one that is). So pairs are pruned with
 two exact lower bounds (point boxes, then boxes of 5-point chunks), exact distances are computed
-in batches, and shapely buffers are built only for the few pairs left.
+in batches, and shapely buffers are built only for the lines of the few pairs left.
 """
 from __future__ import annotations
 
@@ -28,9 +28,10 @@ import shapely
 NUM_SAMPLE_PTS = 100
 BUFFER_WIDTH = 2.0
 DEFAULT_THRESHOLDS = (0.5, 1.0, 1.5)
-_CHUNK = 5            # points per chunk in the chunk-box lower bound (100 = 20 chunks x 5)
-_PAIR_BATCH = 4096    # pairs per batch of exact distance computation
-_BOUND_SLACK = 1e-6   # metres of slack on the lower bounds against rounding
+MITRE_LIMIT = 5.0
+_CHUNK_LEVELS = (4, 20)  # chunk-box lower bounds, coarse then fine
+_PAIR_BATCH = 64         # pairs per batch of exact distances (B x 100 x 100 floats)
+_BOUND_SLACK = 1e-6      # metres of slack on the lower bounds against rounding
 
 
 # ------------------------------------------------------------------------------------------
@@ -57,31 +58,56 @@ def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS) -> np
     return out
 
 
-def _resample_equal(pts: np.ndarray, num: int) -> np.ndarray:
-    """pts (M, n, 2) -> (M, num, 2)."""
+def _resample_equal(pts: np.ndarray, num: int, chunk: int = 8192) -> np.ndarray:
+    """pts (M, n, 2) -> (M, num, 2), in chunks of rows."""
+    if len(pts) > chunk:
+        return np.concatenate([_resample_equal(pts[s:s + chunk], num) for s in range(0, len(pts), chunk)])
+    M, n, _ = pts.shape
     d = np.diff(pts, axis=1)                                     # (M, n-1, 2)
     seg = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (M, n-1)
     cum_end = np.cumsum(seg, axis=1)
     length = cum_end[:, -1]
     targets = _linspace_rows(length, num)                         # (M, num)
     # index of the first segment whose cumulative end is > target (n-1 = past the end)
-    k = (cum_end[:, None, :] <= targets[:, :, None]).sum(-1)     # (M, num)
-    n_seg = seg.shape[1]
+    k = _count_le(cum_end, targets, length / (num - 1))           # (M, num)
+    n_seg = n - 1
     past = k >= n_seg
     kk = np.minimum(k, n_seg - 1)
-    rows = np.arange(len(pts))[:, None]
-    cum_start = np.concatenate([np.zeros((len(pts), 1)), cum_end[:, :-1]], axis=1)
-    seg_len = seg[rows, kk]
+    flat = (np.arange(M)[:, None] * n_seg + kk).ravel()           # segment index into (M*(n-1))
+    cum_start = np.concatenate([np.zeros((M, 1)), cum_end[:, :-1]], axis=1).ravel()
     with np.errstate(divide="ignore", invalid="ignore"):
-        frac = (targets - cum_start[rows, kk]) / seg_len
-    p0 = pts[rows, kk]
-    p1 = pts[rows, kk + 1]
-    res = (p1 - p0) * frac[..., None] + p0
-    res = np.where((frac <= 0)[..., None] | ~np.isfinite(frac)[..., None], p0, res)
-    res = np.where((frac >= 1)[..., None], p1, res)
-    res = np.where(past[..., None], pts[:, -1][:, None, :], res)
-    res = np.where((targets <= 0)[..., None], pts[:, 0][:, None, :], res)
+        frac = ((targets.ravel() - cum_start[flat]) / seg.ravel()[flat])
+    p0 = pts[:, :-1].reshape(-1, 2)[flat]
+    p1 = pts[:, 1:].reshape(-1, 2)[flat]
+    res = (p1 - p0) * frac[:, None] + p0
+    low = ~(frac > 0)          # frac <= 0 or not finite
+    res[low] = p0[low]
+    high = frac >= 1
+    res[high] = p1[high]
+    res = res.reshape(M, num, 2)
+    past_r, past_c = np.nonzero(past)
+    res[past_r, past_c] = pts[past_r, -1]
+    zr, zc = np.nonzero(targets <= 0)
+    res[zr, zc] = pts[zr, 0]
     return res
+
+
+def _count_le(cum: np.ndarray, targets: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """k[r, j] = #{i : cum[r, i] <= targets[r, j]} for rows of non-decreasing cum and
+    targets = linspace rows of spacing ``step``; exact comparisons, O(M (n + num))."""
+    M, num = targets.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        j = np.ceil(cum / step[:, None])
+    j = np.where(np.isfinite(j), j, 0).clip(0, num).astype(np.int64)   # first guess of searchsorted
+    rows = np.arange(M)[:, None]
+    padded = np.concatenate([targets, np.full((M, 1), np.inf)], axis=1)  # t[num] = +inf
+    for _ in range(2):  # fix the guess: the first j with t[j] >= cum
+        back = (j > 0) & (padded[rows, np.maximum(j - 1, 0)] >= cum)
+        j -= back
+        fwd = padded[rows, j] < cum
+        j += fwd
+    counts = np.bincount((rows * (num + 1) + j).ravel(), minlength=M * (num + 1)).reshape(M, num + 1)
+    return np.cumsum(counts, axis=1)[:, :num]
 
 
 def _linspace_rows(length: np.ndarray, num: int) -> np.ndarray:
@@ -98,12 +124,16 @@ def _linspace_rows(length: np.ndarray, num: int) -> np.ndarray:
 def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Chamfer distance of paired point sets: a (B, n, 2), b (B, m, 2) -> (B,).
 
-    ``(mean_k min_l |a_k - b_l| + mean_l min_k |a_k - b_l|) / 2`` in metres.
+    ``(mean_k min_l |a_k - b_l| + mean_l min_k |a_k - b_l|) / 2`` in metres (Euclidean, the
+    arithmetic of ``scipy.spatial.distance.cdist``).
     """
-    dx = a[:, :, None, 0] - b[:, None, :, 0]
+    d2 = a[:, :, None, 0] - b[:, None, :, 0]
+    d2 *= d2
     dy = a[:, :, None, 1] - b[:, None, :, 1]
-    d2 = dx * dx + dy * dy                          # (B, n, m)
-    ab = np.sqrt(d2.min(axis=2)).mean(axis=1)
+    dy *= dy
+    d2 += dy                                        # (B, n, m) squared distances
+    row = d2.min(axis=2)                            # (B, n)
+    ab = np.sqrt(row).mean(axis=1)
     ba = np.sqrt(d2.min(axis=1)).mean(axis=1)
     return (ba + ab) / 2.0
 
@@ -120,10 +150,10 @@ def _box_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(gx * gx + gy * gy)
 
 
-def _chunk_boxes(lines: np.ndarray) -> np.ndarray:
-    """lines (N, 100, 2) -> boxes of consecutive 5-point chunks (N, 20, 4)."""
+def _chunk_boxes(lines: np.ndarray, chunks: int) -> np.ndarray:
+    """lines (N, P, 2) -> boxes of ``chunks`` runs of P / chunks consecutive points (N, chunks, 4)."""
     n, p, _ = lines.shape
-    c = lines.reshape(n, p // _CHUNK, _CHUNK, 2)
+    c = lines.reshape(n, chunks, p // chunks, 2)
     return np.concatenate([c.min(axis=2), c.max(axis=2)], axis=2)
 
 
@@ -137,40 +167,63 @@ def _chamfer_lower_bound(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     return (g.min(axis=2).mean(axis=1) + g.min(axis=1).mean(axis=1)) / 2.0
 
 
-def _near_pairs(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray,
-                max_dist: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Of the candidate pairs (pi, gi), those with Chamfer distance <= max_dist, and the distance."""
-    limit = max_dist + _BOUND_SLACK
-    # 1) a directed mean <= 2*max_dist needs some point pair within 2*max_dist: box gap bound
-    keep = _box_gap(_boxes(pred)[pi], _boxes(gt)[gi]) <= 2.0 * max_dist + _BOUND_SLACK
-    pi, gi = pi[keep], gi[keep]
-    # 2) chunk-box lower bound
-    cp, cg = _chunk_boxes(pred), _chunk_boxes(gt)
+def _prune(pred, gt, pi, gi, limit, chunks):
+    """Pairs whose chunk-box lower bound allows a distance <= limit."""
+    cp, cg = _chunk_boxes(pred, chunks), _chunk_boxes(gt, chunks)
     keep = np.zeros(len(pi), dtype=bool)
-    for s in range(0, len(pi), _PAIR_BATCH):
-        sl = slice(s, s + _PAIR_BATCH)
-        keep[sl] = _chamfer_lower_bound(cp[pi[sl]], cg[gi[sl]]) <= limit
-    pi, gi = pi[keep], gi[keep]
-    # 3) exact distances
-    cd = np.empty(len(pi), dtype=np.float64)
-    batch = max(1, _PAIR_BATCH // 8)
+    batch = max(1, (1 << 20) // (chunks * chunks))
     for s in range(0, len(pi), batch):
         sl = slice(s, s + batch)
+        keep[sl] = _chamfer_lower_bound(cp[pi[sl]], cg[gi[sl]]) <= limit
+    return pi[keep], gi[keep]
+
+
+def _near_pairs(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray, max_dist: float):
+    """Of the candidate pairs (pi, gi), those with Chamfer distance <= max_dist.
+
+    -> (pi, gi, distance).
+    """
+    limit = max_dist + _BOUND_SLACK
+    # a directed mean <= 2*max_dist needs some point pair within 2*max_dist: box gap bound
+    keep = _box_gap(_boxes(pred)[pi], _boxes(gt)[gi]) <= 2.0 * max_dist + _BOUND_SLACK
+    pi, gi = pi[keep], gi[keep]
+    for chunks in _CHUNK_LEVELS:
+        if pred.shape[1] % chunks == 0:
+            pi, gi = _prune(pred, gt, pi, gi, limit, chunks)
+    cd = np.empty(len(pi), dtype=np.float64)
+    for s in range(0, len(pi), _PAIR_BATCH):
+        sl = slice(s, s + _PAIR_BATCH)
         cd[sl] = chamfer_distance(pred[pi[sl]], gt[gi[sl]])
     keep = cd <= max_dist
     return pi[keep], gi[keep], cd[keep]
 
 
+def _buffer_all(lines: np.ndarray) -> np.ndarray:
+    """2 m flat-cap mitre buffers of lines (N, P, 2) -> (N,) shapely polygons (2 threads; GEOS
+    releases the GIL)."""
+    def work(part):
+        return shapely.buffer(shapely.linestrings(part), BUFFER_WIDTH, cap_style="flat",
+                              join_style="mitre", mitre_limit=MITRE_LIMIT)
+    if len(lines) < 2000:
+        return work(lines)
+    from concurrent.futures import ThreadPoolExecutor
+    half = len(lines) // 2
+    with ThreadPoolExecutor(2) as pool:
+        parts = list(pool.map(work, [lines[:half], lines[half:]]))
+    return np.concatenate(parts)
+
+
 def _buffers_intersect(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray) -> np.ndarray:
-    """Eligibility of pairs: 2 m flat-cap mitre buffers of the resampled lines intersect -> (len(pi),) bool."""
+    """Eligibility of pairs: do the 2 m flat-cap mitre buffers of the resampled lines intersect?
+
+    Always decided by GEOS (for tiny zig-zag lines its flat-cap buffer need not even contain
+    the line, so no geometric shortcut is exact); buffers only for lines in the pairs given.
+    """
     if not len(pi):
         return np.zeros(0, dtype=bool)
     up, inv_p = np.unique(pi, return_inverse=True)
     ug, inv_g = np.unique(gi, return_inverse=True)
-    bp = shapely.buffer(shapely.linestrings(pred[up]), BUFFER_WIDTH, cap_style="flat",
-                        join_style="mitre", mitre_limit=5.0)
-    bg = shapely.buffer(shapely.linestrings(gt[ug]), BUFFER_WIDTH, cap_style="flat",
-                        join_style="mitre", mitre_limit=5.0)
+    bp, bg = _buffer_all(pred[up]), _buffer_all(gt[ug])
     return np.asarray(shapely.intersects(bp[inv_p], bg[inv_g]), dtype=bool)
 
 
@@ -328,8 +381,8 @@ def evaluate(gts: Mapping[str, list], preds: Mapping[str, list], class_names: Se
     Returns ``{"AP": {class: {thr: ap}}, "AP_class": {class: ap}, "mAP": float,
     "num_gts": {class: int}, "num_dets": {class: int}}``.
     """
-    if num_sample_pts % _CHUNK:
-        raise ValueError(f"num_sample_pts must be a multiple of {_CHUNK}")
+    if num_sample_pts < 2:
+        raise ValueError("num_sample_pts must be at least 2")
     _check_tokens(gts, preds)
     tokens = list(gts)
     gt_list = [[(int(c), np.asarray(p, dtype=np.float64)) for c, p in gts[t]] for t in tokens]

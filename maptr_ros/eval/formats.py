@@ -79,23 +79,28 @@ def _type(path: str, where: str, vec: dict) -> int:
         raise ValueError(f"{path}: {where} has no integer 'type' (class id)") from None
 
 
-def read_gt_json(path: str) -> tuple[dict, dict]:
-    """-> (gts ``{token: [(cls, pts (n, 2))]}``, names ``{cls: cls_name}`` seen in the file)."""
-    data = _load(path, "GTs")
-    gts, names = {}, {}
-    for token, vectors in _entries(path, data, "GTs"):
+def _vectors(path: str, data: dict, top_key: str, what: str):
+    """-> per sample (token, [(where, vec, cls), ...]) with every vector checked to be an object
+    holding an integer class id."""
+    for token, vectors in _entries(path, data, top_key):
         items = []
         for j, vec in enumerate(vectors):
-            where = f"GT vector {j} of sample {token!r}"
+            where = f"{what} vector {j} of sample {token!r}"
             if not isinstance(vec, dict):
                 raise ValueError(f"{path}: {where} is not an object")
-            cls = _type(path, where, vec)
+            items.append((where, vec, _type(path, where, vec)))
+        yield token, items
+
+
+def read_gt_json(path: str) -> tuple[dict, dict]:
+    """-> (gts ``{token: [(cls, pts (n, 2))]}``, names ``{cls: cls_name}`` seen in the file)."""
+    gts, names = {}, {}
+    for token, items in _vectors(path, _load(path, "GTs"), "GTs", "GT"):
+        for _, vec, cls in items:
             name = vec.get("cls_name")
-            if name is not None:
-                if names.setdefault(cls, name) != name:
-                    raise ValueError(f"{path}: class id {cls} is named both {names[cls]!r} and {name!r}")
-            items.append((cls, _points(path, where, vec, 2)))
-        gts[token] = items
+            if name is not None and names.setdefault(cls, name) != name:
+                raise ValueError(f"{path}: class id {cls} is named both {names[cls]!r} and {name!r}")
+        gts[token] = [(cls, _points(path, where, vec, 2)) for where, vec, cls in items]
     return gts, names
 
 
@@ -104,21 +109,16 @@ def read_results_json(path: str) -> tuple[dict, dict]:
     (the metric skips them, like the official code)."""
     data = _load(path, "results")
     preds = {}
-    for token, vectors in _entries(path, data, "results"):
-        items = []
-        for j, vec in enumerate(vectors):
-            where = f"result vector {j} of sample {token!r}"
-            if not isinstance(vec, dict):
-                raise ValueError(f"{path}: {where} is not an object")
-            cls = _type(path, where, vec)
+    for token, items in _vectors(path, data, "results", "result"):
+        out = []
+        for where, vec, cls in items:
             try:
                 score = float(vec["confidence_level"])
             except (KeyError, TypeError, ValueError):
                 raise ValueError(f"{path}: {where} has no numeric 'confidence_level'") from None
-            items.append((cls, score, _points(path, where, vec, 0)))
-        preds[token] = items
-    meta = data.get("meta") or {}
-    return preds, meta
+            out.append((cls, score, _points(path, where, vec, 0)))
+        preds[token] = out
+    return preds, data.get("meta") or {}
 
 
 def _vector_json(cls: int, pts: np.ndarray, class_names: Sequence[str]) -> dict:

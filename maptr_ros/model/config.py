@@ -14,9 +14,10 @@ Named configurations (``get_config(name)``):
 ``r18_realtime``
     Our choice (no official MapTRv2-R18 config exists): the MapTRv2 head on ResNet-18 C5 at image
     scale 0.2 (1600x900 -> 320x180, padded 320x192), FPN/embedding 256, 8 heads, BEV 100x50
-    (0.6 m cells, LSS pooled on 0.3 m and downsampled by 2), 40 depth bins of 0.85 m,
-    ASPP mid 96, 6 decoder layers, 50 + 300 queries (K = 6), the MapTR-nano image scale and
-    backbone with the v2 head, as the paper's "MapTRv2-R18" row describes.
+    pooled directly on 0.6 m cells (no stride-2 downsample block: at 256 channels its three 3x3
+    convs on a 0.3 m grid would cost ~18 GMAC per frame, more than the backbone), 40 depth bins of
+    0.85 m, ASPP mid 96, 6 decoupled decoder layers, 50 + 300 queries (K = 6): the MapTR-nano
+    image scale and backbone with the full v2 head, as the paper's "MapTRv2-R18" row describes.
 ``tiny``
     Trained from scratch on the synthetic world on 2 CPU cores. Input 1600x900 x 0.16 = 256x144
     (padded 256x160); a ResNet-18-layout backbone of base width 32 with three stages only, so the
@@ -215,8 +216,8 @@ def _r50_nusc_centerline() -> ModelConfig:
 def _r18_realtime() -> ModelConfig:
     return ModelConfig(
         name="r18_realtime", img_scale=0.2, input_size=(320, 180),
-        voxel_size=(0.3, 0.3, 20.0), dbound=(1.0, 35.0, 0.85), bev_h=100, bev_w=50,
-        backbone_depth=18, frozen_stages=-1, norm_eval=False)
+        voxel_size=(0.6, 0.6, 20.0), dbound=(1.0, 35.0, 0.85), lss_downsample=1,
+        bev_h=100, bev_w=50, backbone_depth=18, frozen_stages=-1, norm_eval=False)
 
 
 def _tiny() -> ModelConfig:

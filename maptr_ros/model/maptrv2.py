@@ -117,11 +117,13 @@ class MapTRv2(nn.Module):
         pts = points.view(points.shape[0], b, num_vec, self.cfg.num_pts, self.cfg.code_size)
         return cls, pts
 
-    def forward(self, img, intrinsics, cam2ego, lidar2ego, img_aug) -> Dict[str, torch.Tensor]:
+    def forward(self, img, intrinsics, cam2ego, lidar2ego, img_aug,
+                dense: Optional[bool] = None) -> Dict[str, torch.Tensor]:
         """Returns a dict:
         ``cls`` (L,B,V,C) logits and ``pts`` (L,B,V,P,code) in [0,1] for the one-to-one queries;
         ``cls_one2many`` / ``pts_one2many`` (L,B,T,·) only in training with one-to-many on;
-        ``bev_seg`` (B,1,bev_h,bev_w), ``pv_seg`` (B,N,1,fH,fW) logits (when configured);
+        ``bev_seg`` (B,1,bev_h,bev_w), ``pv_seg`` (B,N,1,fH,fW) logits when configured and
+        ``dense`` (default: in training only; inference skips the seg heads);
         ``depth_logits`` (B,N,D,fH,fW); ``bev`` (B,C,bev_h,bev_w) the BEV feature.
         """
         cfg = self.cfg
@@ -136,9 +138,10 @@ class MapTRv2(nn.Module):
         if use_many:
             out["cls_one2many"] = cls[:, :, v1:]
             out["pts_one2many"] = pts[:, :, v1:]
-        if self.seg_head is not None:
+        dense = self.training if dense is None else dense
+        if dense and self.seg_head is not None:
             out["bev_seg"] = self.seg_head(bev)
-        if self.pv_seg_head is not None:
+        if dense and self.pv_seg_head is not None:
             b, n = feats.shape[:2]
             pv = self.pv_seg_head(feats.flatten(0, 1))
             out["pv_seg"] = pv.view(b, n, *pv.shape[1:])

@@ -103,15 +103,31 @@ class CalibrationSource:
         return out
 
     # ------------------------------------------------------------------ per frame set
-    def intrinsics(self, camera: str, image_hw) -> np.ndarray:
-        """K (3, 3) for an image of size ``image_hw``; raises on a size mismatch."""
+    def full_size(self, camera: str):
+        """(W, H) of the camera's images as sent (CameraInfo, else the rig), None if unknown."""
+        info = self.info.get(camera)
+        if info is not None and info.width and info.height:
+            return info.width, info.height
+        if info is None and camera in self.rig_k:
+            return self.rig_size[1], self.rig_size[0]
+        return None
+
+    def intrinsics(self, camera: str, image_hw, reduction: int = 1) -> np.ndarray:
+        """K (3, 3) for an image of size ``image_hw`` decoded at 1/``reduction`` of the sent size;
+        raises on a size mismatch."""
         h, w = image_hw
         info = self.info.get(camera)
         if info is not None:
-            if info.width and info.height and (info.width, info.height) != (w, h):
-                raise WrongImageSizeError(f"{camera}: image is {w}x{h} but camera_info says "
+            if info.width and info.height and \
+                    (-(-info.width // reduction), -(-info.height // reduction)) != (w, h):
+                sent = f"{w}x{h}" if reduction == 1 else f"{w}x{h} at 1/{reduction}"
+                raise WrongImageSizeError(f"{camera}: image is {sent} but camera_info says "
                                           f"{info.width}x{info.height}")
-            return info.k
+            if reduction == 1:
+                return info.k
+            k = info.k.copy()
+            k[:2] /= reduction
+            return k
         if camera not in self.rig_k:
             raise MissingCameraInfoError(f"no camera_info for {camera}")
         rh, rw = self.rig_size
@@ -131,12 +147,14 @@ class CalibrationSource:
                 raise
             return np.asarray(rig_value, dtype=np.float64)
 
-    def calib(self, stamp_ns: int, stamps_ns: dict, image_hw: dict, image_frames: dict) -> tuple:
+    def calib(self, stamp_ns: int, stamps_ns: dict, image_hw: dict, image_frames: dict,
+              reductions: dict | None = None) -> tuple:
         """Calibration dict for the pipeline and ``T_output_lidar``.
 
         Args:
             stamp_ns: the anchor stamp (ego time every camera is compensated to).
             stamps_ns, image_hw, image_frames: camera -> stamp, (H, W), header frame id.
+            reductions: camera -> decode reduction of its image (default 1).
 
         Returns:
             (dict(intrinsics (N,3,3), cam2ego (N,4,4), lidar2ego (4,4)), T_output_lidar (4,4))
@@ -149,7 +167,7 @@ class CalibrationSource:
             self.tf.has_frame(self.base) and self.tf.can_transform(self.fixed, self.base, None)
         ks, c2e = [], []
         for cam in self.cameras:
-            ks.append(self.intrinsics(cam, image_hw[cam]))
+            ks.append(self.intrinsics(cam, image_hw[cam], (reductions or {}).get(cam, 1)))
             frame = self.camera_frame(cam, image_frames.get(cam, ""))
             mount = self._static_or_rig(self.base, frame, self.rig_c2e.get(cam))
             if compensate and stamps_ns[cam] != stamp_ns:

@@ -75,6 +75,12 @@ class NodeStats:
         with self._lock:
             self._stages[name].append(float(seconds))
 
+    def last(self, stage: str) -> float:
+        """The latest value (seconds) of a stage, 0 if none yet."""
+        with self._lock:
+            values = self._stages.get(stage)
+            return values[-1] if values else 0.0
+
     def published(self) -> None:
         with self._lock:
             self.counts["published"] += 1

@@ -55,14 +55,30 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data) -> np.nd
     return cv2.cvtColor(np.ascontiguousarray(img), conversion)
 
 
-def decode_compressed(fmt: str, data) -> np.ndarray:
-    """JPEG/PNG bytes -> BGR uint8 (H, W, 3).
+_REDUCED_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2,
+                  4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def reduction_for(width: int, height: int, min_width: int, min_height: int) -> int:
+    """Largest JPEG decode reduction (1, 2, 4 or 8) keeping the image >= ``min_width x min_height``."""
+    for r in (8, 4, 2):
+        if -(-width // r) >= min_width and -(-height // r) >= min_height:
+            return r
+    return 1
+
+
+def decode_compressed(fmt: str, data, reduction: int = 1) -> np.ndarray:
+    """JPEG/PNG bytes -> BGR uint8 (H, W, 3), optionally decoded at 1/``reduction`` size.
 
     Args:
         fmt: ``sensor_msgs/CompressedImage.format`` (e.g. ``"jpeg"``, ``"bgr8; jpeg compressed
             bgr8"``, ``"png"``; empty = guess from the bytes).
         data: the compressed bytes (any buffer).
+        reduction: 1, 2, 4 or 8: JPEGs are then decoded directly at ceil(W / reduction) x
+            ceil(H / reduction) (DCT scaling: several times faster than a full decode + resize).
     """
+    if reduction not in _REDUCED_FLAGS:
+        raise ValueError(f"reduction must be 1, 2, 4 or 8, got {reduction}")
     f = fmt.lower()
     if f and not any(name in f for name in COMPRESSED_FORMATS):
         raise ImageDecodeError(f"unsupported compressed format '{fmt}' (supported: jpeg, png)")
@@ -71,18 +87,20 @@ def decode_compressed(fmt: str, data) -> np.ndarray:
     buf = np.frombuffer(data, np.uint8)
     if buf.size == 0:
         raise ImageDecodeError("compressed image has no data")
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    img = cv2.imdecode(buf, _REDUCED_FLAGS[reduction])
     if img is None:
         raise ImageDecodeError(f"undecodable {fmt or 'compressed'} image ({buf.size} bytes)")
     return img
 
 
-def decode_image_msg(msg) -> np.ndarray:
-    """``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` -> BGR uint8 (H, W, 3)."""
+def decode_image_msg(msg, reduction: int = 1) -> np.ndarray:
+    """``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` -> BGR uint8 (H, W, 3).
+
+    ``reduction`` applies to compressed images only (raw images come back at full size)."""
     if hasattr(msg, "encoding"):
         return decode_raw(msg.encoding, msg.height, msg.width, msg.step, msg.data)
     if hasattr(msg, "format"):
-        return decode_compressed(msg.format, msg.data)
+        return decode_compressed(msg.format, msg.data, reduction)
     raise ImageDecodeError(f"not an image message: {type(msg).__name__}")
 
 

@@ -30,16 +30,15 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from maptr_ros.pipeline import MapPipeline, NonFiniteOutputError, transform_elements
+from maptr_ros.pipeline import MapPipeline
 
-from .calibration import (CalibrationSource, MissingCameraInfoError, WrongImageSizeError,
-                          camera_info_from_msg)
+from .calibration import CalibrationSource, camera_info_from_msg
 from .camera_sync import CameraSync, FrameSet
-from .convert import elements_to_markers, elements_to_msg, time_to_ns
+from .convert import time_to_ns
 from .diagnostics import NodeStats, stats_to_msg
-from .image_codec import ImageDecodeError, decode_image_msg
+from .frame_processor import FrameSetProcessor
 from .node_params import declare_params
-from .tf_buffer import MissingTransformError, StaleTransformError, TransformBuffer
+from .tf_buffer import TransformBuffer
 
 
 class MapNode(Node):
@@ -90,9 +89,9 @@ class MapNode(Node):
                                max_pending=p.max_pending_sets)
         static_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(TFMessage, "/tf", lambda m: self.tf.add_tf_message(m, False), 100)
-        self.create_subscription(TFMessage, "/tf_static",
-                                 lambda m: self.tf.add_tf_message(m, True), static_qos)
+        self.create_subscription(TFMessage, "/tf", lambda m: self._on_tf(m, False), 100)
+        self.create_subscription(TFMessage, "/tf_static", lambda m: self._on_tf(m, True),
+                                 static_qos)
         for cam in p.cameras:
             self.create_subscription(CameraInfo, p.topic(p.camera_info_topic, cam),
                                      lambda m, c=cam: self._on_camera_info(c, m),
@@ -115,6 +114,7 @@ class MapNode(Node):
             topic = p.topic(template, cam)
             self._image_subs.append(self.create_subscription(
                 msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos))
+        self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
         self._stop = False
         self._worker = threading.Thread(target=self._work, name="map_node_inference", daemon=True)
         self._worker.start()
@@ -130,11 +130,18 @@ class MapNode(Node):
         if self._worker is not None:
             self._worker.join(timeout=10.0)
             self._worker = None
+            self.processor.close()
         for sub in self._image_subs:
             self.destroy_subscription(sub)
         self._image_subs = []
 
     # ------------------------------------------------------------------ callbacks (tiny)
+    def _on_tf(self, msg, static: bool) -> None:
+        bad = len(msg.transforms) - self.tf.add_tf_message(msg, static)
+        if bad:
+            self._fault("bad_input", f"{bad} invalid transform(s) on {'/tf_static' if static else '/tf'}"
+                                     " (empty frame, zero quaternion or NaN)")
+
     def _on_camera_info(self, camera: str, msg) -> None:
         try:
             self.calib.set_camera_info(camera, camera_info_from_msg(msg))
@@ -194,60 +201,24 @@ class MapNode(Node):
                 self._mailbox = None
             try:
                 self._process(fs, received)
-            except Exception as exc:  # noqa: BLE001 - the node must survive anything
+            except Exception as exc:  # noqa: BLE001 - the node must survive anything (publishing)
                 self._fault("inference", f"{type(exc).__name__}: {exc}")
                 self.get_logger().debug(traceback.format_exc())
 
     def _process(self, fs: FrameSet, received: float) -> None:
-        p = self.params
+        self.stats.stage("queue_wait", time.monotonic() - received)
         t0 = time.perf_counter()
-        images, sizes, frames = [], {}, {}
-        for cam in p.cameras:
-            msg = fs.items[cam]
-            try:
-                img = decode_image_msg(msg)
-            except ImageDecodeError as exc:
-                self._fault("decode", f"{cam}: {exc}")
-                return
-            images.append(img)
-            sizes[cam] = img.shape[:2]
-            frames[cam] = msg.header.frame_id
+        out = self.processor(fs.stamp_ns, fs.stamps_ns, fs.items)
+        if out is None:
+            return
         t1 = time.perf_counter()
-        try:
-            calib, lidar2out = self.calib.calib(fs.stamp_ns, fs.stamps_ns, sizes, frames)
-        except WrongImageSizeError as exc:
-            return self._fault("wrong_size", str(exc))
-        except MissingCameraInfoError as exc:
-            return self._fault("missing_camera_info", str(exc))
-        except StaleTransformError as exc:
-            return self._fault("stale_transform", str(exc))
-        except MissingTransformError as exc:
-            return self._fault("missing_transform", str(exc))
+        self.pub_elements.publish(out[0])
+        self.pub_markers.publish(out[1])
         t2 = time.perf_counter()
-        try:
-            result = self.pipeline.run(images, calib)
-        except NonFiniteOutputError as exc:
-            return self._fault("nonfinite_output", str(exc))
-        except ValueError as exc:
-            return self._fault("bad_input", str(exc))
-        t3 = time.perf_counter()
-        elements = transform_elements(lidar2out, result.elements)
-        stamp = fs.items[p.anchor_camera].header.stamp
-        pipe = self.pipeline
-        msg = elements_to_msg(elements, stamp, p.output_frame, pipe.class_names,
-                              pipe.model_name, float(pipe.thresholds.min()))
-        markers = elements_to_markers(elements, stamp, p.output_frame, p.marker_lifetime_s,
-                                      p.marker_line_width)
-        self.pub_elements.publish(msg)
-        self.pub_markers.publish(markers)
-        t4 = time.perf_counter()
         self.stats.published()
-        for name, seconds in (("decode_images", t1 - t0), ("calibration", t2 - t1),
-                              ("publish", t4 - t3), ("end_to_end", time.monotonic() - received),
-                              ("node_overhead", (t4 - t0) - result.timings["model"])):
-            self.stats.stage(name, seconds)
-        for name, seconds in result.timings.items():
-            self.stats.stage(f"pipeline_{name}", seconds)
+        self.stats.stage("publish", t2 - t1)
+        self.stats.stage("end_to_end", time.monotonic() - received)
+        self.stats.stage("node_overhead", (t2 - t0) - self.stats.last("pipeline_model"))
 
 
 def main(args=None) -> int:

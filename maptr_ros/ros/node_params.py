@@ -24,6 +24,8 @@ class NodeParams:
     compressed: bool = True                          # CompressedImage (True) or Image (False)
     image_topic: str = "/{camera}/image_raw/compressed"   # {camera} = camera name
     raw_image_topic: str = "/{camera}/image_raw"
+    jpeg_reduced_decode: bool = True                 # decode JPEGs at 1/2, 1/4, 1/8 when the model
+                                                     # input is that much smaller (much faster)
     camera_info_topic: str = "/{camera}/camera_info"
     model_file: str = ""                             # "" = the shipped default weights
     device: str = "cpu"                              # cpu | cuda | cuda:N

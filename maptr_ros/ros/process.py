@@ -61,6 +61,7 @@ def resolve_executable(package: str, executable: str) -> Path:
     """
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
+    os.environ.setdefault("AMENT_PREFIX_PATH", ament_prefix())   # the venv route sources nothing
     try:
         prefix = get_package_prefix(package)
     except PackageNotFoundError as exc:

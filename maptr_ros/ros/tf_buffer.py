@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from maptr_ros.data.rig import quaternion_to_matrix  # (w, x, y, z) order
+
 
 class TransformError(LookupError):
     """A lookup that cannot be answered."""
@@ -35,13 +37,9 @@ class StaleTransformError(TransformError):
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) -> 3x3 rotation matrix."""
-    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    """Unit quaternion (x, y, z, w) (ROS order) -> 3x3 rotation matrix."""
+    x, y, z, w = q
+    return quaternion_to_matrix((w, x, y, z))
 
 
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def save_pictures(out_dir: str, preds: dict, gts: dict, class_names, count: int, thr: float) -> list:
+def save_pictures(out_dir: str, preds: dict, gts: dict, cfg, count: int, thr: float) -> list:
     """BEV pictures (GT vs predictions) of ``count`` evenly spread samples, if the viz module exists."""
     try:
         from ..viz import bev as viz_bev
@@ -50,9 +50,9 @@ def save_pictures(out_dir: str, preds: dict, gts: dict, class_names, count: int,
     paths = []
     for k in np.linspace(0, len(tokens) - 1, min(count, len(tokens))).round().astype(int):
         tok = tokens[k]
-        pred = [(c, s, p) for c, s, p in preds[tok] if s >= thr]
         path = os.path.join(out_dir, f"bev_{k:04d}.png")
-        viz_bev.save_bev_png(path, gts[tok], pred, class_names=class_names, title=tok)
+        viz_bev.save_bev_png(path, gts[tok], preds[tok], class_names=list(cfg.class_names), title=tok,
+                             score_threshold=thr, pc_range=cfg.pc_range)
         paths.append(path)
     return paths
 
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     with open(os.path.join(a.out, "metrics.md"), "w") as f:
         f.write(table + "\n")
     print(table)
-    pics = save_pictures(a.out, preds, gts, names, a.pictures, a.score_threshold)
+    pics = save_pictures(a.out, preds, gts, cfg, a.pictures, a.score_threshold)
     print(f"{len(ds)} frames; results: {os.path.join(a.out, 'results.json')}; {len(pics)} pictures")
     return 0
 

@@ -4,18 +4,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..data.dense_gt import resample_by_step
 from .elements import as_elements, class_color
 
 NEAR_Z = 0.2  # metres in front of the camera
-
-
-def _densify(pts: np.ndarray, step: float = 0.5) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(pts[:, :2], axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 0:
-        return pts
-    t = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)) + 1, 2))
-    return np.stack([np.interp(t, s, pts[:, k]) for k in range(pts.shape[1])], axis=1)
 
 
 def project_polyline(pts: np.ndarray, lidar2img: np.ndarray, ground_z: float) -> list:
@@ -24,7 +16,7 @@ def project_polyline(pts: np.ndarray, lidar2img: np.ndarray, ground_z: float) ->
     pts = np.asarray(pts, np.float64)
     if pts.shape[1] == 2:
         pts = np.c_[pts, np.full(len(pts), ground_z)]
-    pts = _densify(pts)
+    pts = resample_by_step(pts, 0.5)
     p = np.c_[pts, np.ones(len(pts))] @ lidar2img.T
     vis = p[:, 2] > NEAR_Z
     runs, start = [], None

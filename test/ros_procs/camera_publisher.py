@@ -74,6 +74,9 @@ def main(argv=None):
     ap.add_argument("--map-tf-until", type=int, default=1 << 30)
     ap.add_argument("--map-tf-gap", default="", help="FIRST:LAST frames without /tf")
     ap.add_argument("--cam-offset-ms", type=float, default=0.0)
+    ap.add_argument("--cycle", type=int, default=0,
+                    help="reuse the encoded images of frame i %% N (0: every frame new); keeps the "
+                         "publisher cheap at full resolution")
     ap.add_argument("--log", default="")
     args = ap.parse_args(argv)
     rclpy.init()
@@ -92,6 +95,7 @@ def main(argv=None):
     pub_static = node.create_publisher(TFMessage, "/tf_static", static_qos)
     log = open(args.log, "w") if args.log else None
     statics_sent = set()
+    cache: dict = {}
     try:
         while not all(p.get_subscription_count() for p in pub_img.values()):
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -122,17 +126,25 @@ def main(argv=None):
                 cam_stamp = ns_to_time(stamp_ns(i, args.rate) + int(k * args.cam_offset_ms * 1e6))
                 info.header.stamp, info.header.frame_id = cam_stamp, c
                 pub_info[c].publish(info)
-                img = frame_image(k, i, rig.width, rig.height)
-                if _active(wrong, c, i):
-                    img = np.ascontiguousarray(img[::2, ::2])
+                content = i % args.cycle if args.cycle else i
+                if (k, content) not in cache:
+                    img = frame_image(k, content, rig.width, rig.height)
+                    if _active(wrong, c, i):
+                        img = np.ascontiguousarray(img[::2, ::2])
+                    payload = encode_raw_fields(img, args.raw) if args.raw else \
+                        encode_compressed(img, "jpeg", 90)
+                    if args.cycle and not _active(wrong, c, i):
+                        cache[(k, content)] = payload
+                else:
+                    payload = cache[(k, content)]
                 if args.raw:
-                    fields = encode_raw_fields(img, args.raw)
+                    fields = dict(payload)
                     if _active(bad_enc, c, i):
                         fields.update(encoding="16UC1", step=fields["width"] * 2,
                                       data=fields["data"][: fields["width"] * 2 * fields["height"]])
                     msg = Image(**fields)
                 else:
-                    data = encode_compressed(img, "jpeg", 90)
+                    data = payload
                     if _active(corrupt, c, i):
                         data = b"\xff\xd8\xff\xe0" + bytes(len(data) // 2)
                     msg = CompressedImage(format="jpeg", data=data)

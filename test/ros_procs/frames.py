@@ -31,6 +31,6 @@ def frame_image(cam_index: int, index: int, width: int, height: int) -> np.ndarr
     cols = (np.arange(width) + 7 * index + 40 * cam_index) % 64 < 6
     img[horizon + height // 8:, cols] = 250
     rng = np.random.default_rng(cam_index * 100_003 + index)
-    noise = rng.integers(0, 24, (height // 4, width // 4, 1), dtype=np.uint8)
+    noise = rng.integers(0, 24, (-(-height // 4), -(-width // 4), 1), dtype=np.uint8)
     img += np.kron(noise, np.ones((4, 4, 1), np.uint8))[:height, :width]
     return img

@@ -26,6 +26,8 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--points", action="store_true", help="also record element points")
+    ap.add_argument("--diagnostics-only", action="store_true",
+                    help="subscribe to /diagnostics only (nobody listens to the map)")
     args = ap.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node("test_map_listener")
@@ -55,8 +57,9 @@ def main(argv=None):
     def on_diag(m):
         write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})
 
-    node.create_subscription(MapElementArray, "/map/elements", on_elements, 10)
-    node.create_subscription(MarkerArray, "/map/markers", on_markers, 10)
+    if not args.diagnostics_only:
+        node.create_subscription(MapElementArray, "/map/elements", on_elements, 10)
+        node.create_subscription(MarkerArray, "/map/markers", on_markers, 10)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     end = time.monotonic() + args.duration
     try:

@@ -1,4 +1,4 @@
 """The synthetic nuScenes-like world: layouts, drives, rendering and the dataset of samples."""
-from .dataset import Scene, SyntheticDataset, make_scene
+from .dataset import WORLD_VERSION, Scene, SyntheticDataset, make_scene
 
-__all__ = ["Scene", "SyntheticDataset", "make_scene"]
+__all__ = ["WORLD_VERSION", "Scene", "SyntheticDataset", "make_scene"]

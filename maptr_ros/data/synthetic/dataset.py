@@ -16,7 +16,10 @@ from .layout import Layout, generate_layout
 from .trajectory import END_MARGIN, FRAME_RATE_HZ, place_vehicles, plan_route, sample_drive
 
 SPLITS = {"train": 0x7472414E, "val": 0x76414C31}
+# Bumped whenever the generated geometry or the rendering changes, so frame caches can tell.
+WORLD_VERSION = 2
 _BASE_TIME_US = 1_700_000_000_000_000
+ARM_LENGTH = 200.0  # length of every road arm [m]
 
 
 @dataclass
@@ -62,16 +65,24 @@ def _vectorise(layout: Layout, lidar2global: np.ndarray, with_centerline: bool) 
 
 
 def make_scene(seed: int, split: str, index: int, frames: int, kind: str | None = None) -> Scene:
-    """Scene ``index`` of ``split``: layout, drive of ``frames`` poses at 12 Hz and vehicles."""
+    """Scene ``index`` of ``split``: layout, drive of ``frames`` poses at 12 Hz and vehicles.
+
+    The layout comes from the stream (seed, split, index, 0) alone, so it does not depend on
+    ``frames`` (up to 80 frames; longer drives need longer roads); the drive and the vehicles have
+    streams of their own."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r} (expected one of {sorted(SPLITS)})")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), SPLITS[split], int(index)]))
+
+    def stream(k: int) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([int(seed), SPLITS[split], int(index), k]))
+
     name = f"syn-{split}-{int(seed)}-{int(index):05d}"
-    drive = 12.0 * max(frames - 1, 1) / FRAME_RATE_HZ
-    layout = generate_layout(rng, name, kind, min_arm_length=max(120.0, drive + 2 * END_MARGIN + 40.0))
+    drive = 12.0 * max(frames - 1, 1) / FRAME_RATE_HZ  # at the top speed
+    layout = generate_layout(stream(0), name, kind, min_arm_length=max(ARM_LENGTH, drive + 2 * END_MARGIN + 40.0))
+    rng = stream(1)
     route, junction_s = plan_route(layout, rng)
     poses = sample_drive(route, junction_s, frames, rng)
-    vehicles = place_vehicles(layout, poses, rng)
+    vehicles = place_vehicles(layout, poses, stream(2))
     return Scene(name, layout, poses, vehicles)
 
 

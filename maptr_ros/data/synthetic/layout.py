@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from shapely.geometry import LineString, MultiPolygon, Polygon
-from shapely.ops import unary_union
+from shapely.ops import substring, unary_union
+
+from ..dense_gt import resample_by_step
 
 STEP = 0.5  # spacing of reference polylines [m]
 
@@ -24,7 +26,8 @@ STEP = 0.5  # spacing of reference polylines [m]
 @dataclass
 class Divider:
     """A painted divider: ``line`` is its centre (the GT), ``style`` 'dashed' | 'solid' | 'double',
-    ``color`` 'white' | 'yellow', ``width`` of one painted line [m], dash ``period``/``dash`` [m]."""
+    ``color`` 'white' | 'yellow', ``width`` of one painted line [m], dash ``period``/``dash`` and the
+    arc length ``phase`` where the first dash starts [m]."""
 
     line: LineString
     style: str
@@ -32,6 +35,7 @@ class Divider:
     width: float = 0.15
     dash: float = 3.0
     period: float = 9.0
+    phase: float = 0.0
     is_road_divider: bool = False
 
 
@@ -105,12 +109,6 @@ class Arm:
         b = self.offset_points(d1, s0, s1)
         return Polygon(np.concatenate([a, b[::-1]]))
 
-    def frame_at(self, s: float):
-        """(point (2,), tangent (2,), normal (2,)) of the reference at arc length s."""
-        i = int(np.clip(round(s / STEP), 0, len(self.ref) - 1))
-        n = self.normal[i]
-        return self.ref[i], np.array([n[1], -n[0]]), n
-
 
 @dataclass
 class Layout:
@@ -125,9 +123,7 @@ class Layout:
     lanes: dict
     center: np.ndarray
     style: dict
-
-    def lane_polygons(self) -> list:
-        return [lane.polygon for lane in self.lanes.values()]
+    buildings: list = field(default_factory=list)
 
 
 def _reference(origin, heading, length, rng, curvy: bool) -> tuple:
@@ -162,19 +158,17 @@ def _dash_polygons(line: np.ndarray, width: float, dash: float, period: float, p
 
 
 def _substring(ls: LineString, a: float, b: float):
-    from shapely.ops import substring
-
     if b - a < 1e-3:
         return None
     seg = substring(ls, a, b)
     return seg if isinstance(seg, LineString) and seg.length > 1e-3 else None
 
 
-def divider_paint(div: Divider, phase: float = 0.0) -> list:
+def divider_paint(div: Divider) -> list:
     """Polygons (list) of the paint of one divider."""
     pts = np.asarray(div.line.coords)
     if div.style == "dashed":
-        return _dash_polygons(pts, div.width, div.dash, div.period, phase)
+        return _dash_polygons(pts, div.width, div.dash, div.period, div.phase)
     if div.style == "double":
         gap = 0.5 * div.width + 0.06
         return [div.line.offset_curve(side * gap).buffer(div.width / 2, cap_style="flat") for side in (-1, 1)]
@@ -188,26 +182,23 @@ def _bezier(p0, t0, p3, t3, n: int = 200) -> np.ndarray:
     c1, c2 = p0 + t0 * L, p3 - t3 * L
     u = np.linspace(0.0, 1.0, n)[:, None]
     pts = (1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * c1 + 3 * (1 - u) * u ** 2 * c2 + u ** 3 * p3
-    return resample_polyline(pts, STEP)
+    return resample_by_step(pts, STEP)
 
 
-def resample_polyline(pts: np.ndarray, step: float) -> np.ndarray:
-    """Polyline (K,2) resampled at constant arc-length spacing (last point kept)."""
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    n = max(int(np.ceil(s[-1] / step)), 1)
-    si = np.linspace(0.0, s[-1], n + 1)
-    return np.stack([np.interp(si, s, pts[:, 0]), np.interp(si, s, pts[:, 1])], axis=1)
+
+_GROUND_COLORS = [np.array(c, dtype=np.float64) for c in (
+    (40, 120, 60), (30, 95, 50), (60, 140, 90),   # grass (BGR)
+    (50, 95, 140), (70, 120, 160), (40, 75, 110),  # dirt / sand
+)]
 
 
 def _style(rng) -> dict:
     """Paint and texture parameters of one layout."""
     return {
-        "asphalt": rng.uniform(60, 110) * np.array([1.0, 1.0, 1.0]) + rng.uniform(-6, 6, 3),
-        "kerb": rng.uniform(150, 200) * np.array([1.0, 1.0, 1.0]) + rng.uniform(-8, 8, 3),
+        "asphalt": rng.uniform(50, 100) * np.array([1.0, 1.0, 1.0]) + rng.uniform(-6, 6, 3),
+        "kerb": rng.uniform(170, 215) * np.array([1.0, 1.0, 1.0]) + rng.uniform(-8, 8, 3),
         "sidewalk": rng.uniform(120, 175) * np.array([1.0, 1.0, 1.0]) + rng.uniform(-10, 10, 3),
-        "ground": [np.array([40, 110, 70]), np.array([70, 120, 120]), np.array([60, 90, 110])][rng.integers(3)]
-        + rng.uniform(-20, 20, 3),
+        "ground": _GROUND_COLORS[rng.integers(len(_GROUND_COLORS))] + rng.uniform(-15, 15, 3),
         "white": rng.uniform(200, 245) * np.array([1.0, 1.0, 1.0]),
         "yellow": np.array([30, 175, 220]) + rng.uniform(-20, 20, 3),
         "kerb_width": rng.uniform(0.25, 0.45),
@@ -226,14 +217,14 @@ def _arm_markings(arm: Arm, s0: float, s1: float, rng, style: dict, center_style
     out = []
     cstyle, ccolor = center_style
     w_center = rng.uniform(0.12, 0.2)
-    out.append(Divider(LineString(arm.offset_points(0.0, s0, s1)), cstyle, ccolor, w_center,
-                       is_road_divider=True))
     dash, period = style["dash"], style["period"]
+    out.append(Divider(LineString(arm.offset_points(0.0, s0, s1)), cstyle, ccolor, w_center, dash, period,
+                       phase=rng.uniform(0.0, period), is_road_divider=True))
     for fwd, n in ((True, arm.n_fwd), (False, arm.n_bwd)):
         for k in range(1, n):
             d = -k * arm.lane_width if fwd else k * arm.lane_width
             out.append(Divider(LineString(arm.offset_points(d, s0, s1)), "dashed", "white",
-                               rng.uniform(0.12, 0.18), dash, period))
+                               rng.uniform(0.12, 0.18), dash, period, phase=rng.uniform(0.0, period)))
     return out
 
 
@@ -347,7 +338,46 @@ def generate_layout(rng: np.random.Generator, name: str, kind: str | None = None
         drivable = unary_union([road] + connectors)
     if isinstance(drivable, Polygon):
         drivable = MultiPolygon([drivable])
-    return Layout(name, kind, arms, drivable, dividers, crossings, lanes, center, style)
+    layout = Layout(name, kind, arms, drivable, dividers, crossings, lanes, center, style)
+    if rng.random() < 0.65:
+        layout.buildings = _buildings(layout, rng)
+    return layout
+
+
+@dataclass
+class Building:
+    """A building block: ground footprint ``corners`` (4,2) (global), ``height`` [m], BGR ``color``."""
+
+    corners: np.ndarray
+    height: float
+    color: tuple
+
+
+def _buildings(layout: Layout, rng) -> list:
+    """Blocks along both sides of every arm, set back from the sidewalk, never on a road."""
+    st = layout.style
+    keep_out = layout.drivable.buffer(st["kerb_width"] + st["sidewalk_width"] + 1.0)
+    setback = rng.uniform(1.0, 8.0)
+    base = rng.uniform(70, 200, 3)
+    out, placed = [], []
+    for arm in layout.arms:
+        for side in (-1, 1):
+            edge = (arm.d_left if side > 0 else arm.d_right) + side * (st["kerb_width"] + st["sidewalk_width"])
+            s = rng.uniform(0.0, 15.0)
+            while s < arm.length - 5.0:
+                length = rng.uniform(10.0, 30.0)
+                depth = rng.uniform(8.0, 16.0)
+                d0 = edge + side * (setback + rng.uniform(0.0, 2.0))
+                d1 = d0 + side * depth
+                s1 = min(s + length, arm.length)
+                corners = np.array([arm.offset_points(d, ss, ss)[0] for d, ss in ((d0, s), (d0, s1), (d1, s1), (d1, s))])
+                foot = Polygon(corners)
+                if foot.is_valid and not foot.intersects(keep_out) and not any(foot.intersects(p) for p in placed):
+                    color = tuple(float(c) for c in np.clip(base + rng.uniform(-50, 50, 3), 30, 235))
+                    out.append(Building(corners, float(rng.uniform(4.0, 18.0)), color))
+                    placed.append(foot)
+                s = s1 + rng.uniform(2.0, 25.0)
+    return out
 
 
 def _connect(arms: list, lanes: dict, lane_width: float) -> None:

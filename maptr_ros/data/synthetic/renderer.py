@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from ..rig import Rig
@@ -42,7 +42,9 @@ class CameraMaps:
 
     def zbuf(self) -> np.ndarray:
         """A fresh depth buffer (H,W) float32: the ground depth, inf for the sky."""
-        return np.where(self.ground_depth > 0, self.ground_depth, np.float32(np.inf)).astype(np.float32)
+        if not hasattr(self, "_zbuf0"):
+            self._zbuf0 = np.where(self.ground_depth > 0, self.ground_depth, np.float32(np.inf)).astype(np.float32)
+        return self._zbuf0.copy()
 
 
 @dataclass(frozen=True)
@@ -140,8 +142,8 @@ def paint_layers(layout: Layout) -> _Paint:
     layers.append((st["kerb"], _rings(layout.drivable.buffer(st["kerb_width"]))))
     layers.append((st["asphalt"], _rings(layout.drivable)))
     white, yellow = [], []
-    for k, div in enumerate(layout.dividers):
-        (yellow if div.color == "yellow" else white).extend(divider_paint(div, phase=(k * 1.7) % div.period))
+    for div in layout.dividers:
+        (yellow if div.color == "yellow" else white).extend(divider_paint(div))
     for c in layout.crossings:
         white.extend(c.stripes)
     for color, polys in ((st["white"], white), (st["yellow"], yellow)):
@@ -243,7 +245,7 @@ class Renderer:
         self.ss = supersample if supersample is not None else (2 if image_scale < 0.5 else 1)
         self.noise = noise
         eff = image_scale * self.ss
-        near_res = 0.03 if eff >= 0.6 else 0.07
+        near_res = min(0.07, 0.03 / min(eff, 1.0) ** 0.75)  # coarser textures for small images
         self.near = TextureGrid(NEAR_RANGE, near_res, 0)
         self.far = TextureGrid(FAR_RANGE, 0.25 if eff >= 0.6 else 0.4, self.near.size)
         self.atlas_shape = (max(self.near.size, self.far.size), self.near.size + self.far.size, 3)
@@ -323,7 +325,7 @@ class Renderer:
         noise = cv2.warpAffine(self._noise_tiles, T, (m, m), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                borderMode=cv2.BORDER_REPLICATE)
         noise = cv2.resize(noise, (2 * m, 2 * m), interpolation=cv2.INTER_LINEAR)[:n, :n]
-        gain = np.clip(128.0 * (1.0 + st["texture_gain"] * noise), 0, 255).astype(np.uint8)
+        gain = cv2.convertScaleAbs(noise, alpha=128.0 * st["texture_gain"], beta=128.0)
         view[:] = cv2.multiply(view, cv2.merge([gain, gain, gain]), scale=1.0 / 128.0)
 
     def render(self, layout: Layout, ego2global: np.ndarray, vehicles: list, rng: np.random.Generator,
@@ -336,7 +338,11 @@ class Renderer:
         self._draw_texture(atlas, self.near, layout, ego2global, shadows)
         self._draw_texture(atlas, self.far, layout, ego2global, shadows)
         global2ego = rigid_inverse(ego2global)
-        boxes = [(np.c_[c, np.ones(8)] @ global2ego.T, col) for v in vehicles for c, col in _vehicle_boxes(v)]
+        solids = [b for v in vehicles for b in _vehicle_boxes(v)]
+        ego_xy = ego2global[:2, 3]
+        solids += [(np.c_[np.r_[b.corners, b.corners], np.repeat([0.0, b.height], 4)], np.asarray(b.color, np.float32))
+                   for b in layout.buildings if np.linalg.norm(b.corners.mean(axis=0) - ego_xy) < FAR_RANGE]
+        boxes = [(np.c_[c, np.ones(8)] @ global2ego.T, col) for c, col in solids]
         sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), 0.6])
         sun /= np.linalg.norm(sun)
         images, depths = [], []

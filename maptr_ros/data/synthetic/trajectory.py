@@ -8,8 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 
-from .layout import Layout, STEP, resample_polyline
+from ..dense_gt import resample_by_step
+from .layout import STEP, Layout
 
 FRAME_RATE_HZ = 12.0
 END_MARGIN = 40.0  # routes stay this far from the ends of the arms [m]
@@ -31,14 +33,15 @@ def _smoothstep(u):
     return u * u * (3 - 2 * u)
 
 
-def _lane_change_offsets(s: np.ndarray, d0: float, d1: float, rng, span: float) -> np.ndarray:
-    """Offsets along s: d0, then a smooth change to d1 somewhere in the middle of [s.min(), s.max()]."""
+def _lane_change_offsets(u: np.ndarray, d0: float, d1: float, rng, u_lo: float, u_hi: float) -> np.ndarray:
+    """Lateral offsets at distances ``u`` along the driving direction: d0, then one smooth change to
+    d1 that starts and ends inside [u_lo, u_hi]."""
     if d0 == d1:
-        return np.full(len(s), d0)
-    lo, hi = s.min(), s.max()
+        return np.full(len(u), d0)
+    span = u_hi - u_lo
     length = min(rng.uniform(25.0, 45.0), 0.8 * span)
-    start = rng.uniform(lo + 0.1 * span, max(lo + 0.1 * span, hi - length - 0.1 * span))
-    return d0 + (d1 - d0) * _smoothstep((s - start) / length)
+    start = rng.uniform(u_lo, u_hi - length)
+    return d0 + (d1 - d0) * _smoothstep((u - start) / length)
 
 
 def _maybe_neighbour(i: int, n: int, rng, p: float = 0.5) -> int:
@@ -57,7 +60,8 @@ def plan_route(layout: Layout, rng) -> tuple:
         i0 = _maybe_neighbour(i1, n, rng)
         s = np.arange(len(arm.ref)) * STEP
         keep = (s >= END_MARGIN) & (s <= arm.length - END_MARGIN)
-        d = _lane_change_offsets(s[keep], arm.lane_offset(fwd, i0), arm.lane_offset(fwd, i1), rng, s[keep].ptp())
+        u = s[keep] - s[keep][0] if fwd else s[keep][-1] - s[keep]  # distance driven
+        d = _lane_change_offsets(u, arm.lane_offset(fwd, i0), arm.lane_offset(fwd, i1), rng, 0.0, u.max())
         pts = arm.ref[keep] + arm.normal[keep] * d[:, None]
         return (pts if fwd else pts[::-1]), None
     connectors = [lane for lane in layout.lanes.values() if lane.is_connector]
@@ -72,17 +76,15 @@ def plan_route(layout: Layout, rng) -> tuple:
     nb = int(round((arm_b.length - END_MARGIN) / STEP)) + 1
     sa = np.arange(na) * STEP
     sb = np.arange(nb) * STEP
-    da = _lane_change_offsets(sa[::-1], arm_a.lane_offset(False, i0), arm_a.lane_offset(False, i_end), rng,
-                              sa.ptp())[::-1]
-    db = _lane_change_offsets(sb, arm_b.lane_offset(True, j0), arm_b.lane_offset(True, j1), rng, sb.ptp())
-    # a lane change on the inbound arm must be finished before the junction: force the end offset
-    da[: int(15 / STEP)] = arm_a.lane_offset(False, i_end)
-    db[: int(15 / STEP)] = arm_b.lane_offset(True, j0)
+    # lane changes end 15 m before the junction (inbound: driving towards s = 0) and start 15 m after it
+    da = _lane_change_offsets(sa[-1] - sa, arm_a.lane_offset(False, i0), arm_a.lane_offset(False, i_end), rng,
+                              0.0, sa[-1] - 15.0)
+    db = _lane_change_offsets(sb, arm_b.lane_offset(True, j0), arm_b.lane_offset(True, j1), rng, 15.0, sb[-1])
     part_a = (arm_a.ref[:na] + arm_a.normal[:na] * da[:, None])[::-1]
     part_b = arm_b.ref[:nb] + arm_b.normal[:nb] * db[:, None]
     conn_pts = np.asarray(conn.line.coords)
     pts = np.concatenate([part_a[:-1], conn_pts, part_b[1:]])
-    return resample_polyline(pts, STEP), (na - 1) * STEP
+    return resample_by_step(pts, STEP), (na - 1) * STEP
 
 
 def _curvature(pts: np.ndarray) -> np.ndarray:
@@ -103,7 +105,8 @@ def sample_drive(route: np.ndarray, junction_s, n_frames: int, rng, hz: float = 
     total = s_route[-1]
     kappa = _moving_average(_curvature(route), 9)
     v0 = rng.uniform(3.0, 12.0)
-    v_max = np.maximum(_moving_average(np.minimum(v0, np.sqrt(2.0 / np.maximum(kappa, 1e-6))), 41), 1.5)
+    v_turn = minimum_filter1d(np.minimum(v0, np.sqrt(2.0 / np.maximum(kappa, 1e-6))), 41, mode="nearest")
+    v_max = np.maximum(_moving_average(v_turn, 41), 1.5)  # <= 2 m/s^2 lateral, smooth braking
     # distance of the drive with v0 as an upper bound
     dist = v0 * (n_frames - 1) / hz
     if junction_s is None:

@@ -1,0 +1,94 @@
+"""Per-stage inference latency of MapTRv2 configs on this machine (6 cameras, batch 1).
+
+    .venv/bin/python bench/model_latency.py [--configs tiny r18_realtime r50_nusc] [--runs 5]
+        [--threads 2] [--precisions fp32 bf16]
+
+Stages: backbone+neck, PV-to-BEV (LSS), map decoder, decode (top-k + metres). Each number is the
+median over ``--runs`` after one warm-up. The machine's measured matmul throughput (fp32 and bf16)
+is printed in the same run so timings can be compared across machines. Numbers are printed, not
+asserted. Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import statistics
+import time
+
+import torch
+
+from maptr_ros.data.rig import nuscenes_rig
+from maptr_ros.model import build_model, decode, get_config
+
+
+def matmul_gflops(dtype, n=1024, reps=10) -> float:
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    a @ b
+    t = time.perf_counter()
+    for _ in range(reps):
+        a @ b
+    return 2 * n ** 3 * reps / (time.perf_counter() - t) / 1e9
+
+
+def example_batch(cfg, n_cams=6):
+    """Random images at the config's padded size with the nuScenes rig geometry (nominal K)."""
+    rig = nuscenes_rig()
+    w, h = cfg.padded_size
+    s = cfg.img_scale
+    return {
+        "img": torch.randn(1, n_cams, 3, h, w),
+        "intrinsics": torch.tensor(rig.intrinsics[None, :n_cams], dtype=torch.float32),
+        "cam2ego": torch.tensor(rig.cam2ego[None, :n_cams], dtype=torch.float32),
+        "lidar2ego": torch.tensor(rig.lidar2ego[None], dtype=torch.float32),
+        "img_aug": torch.diag(torch.tensor([s, s, 1.0, 1.0])).expand(1, n_cams, 4, 4).clone(),
+    }
+
+
+@torch.no_grad()
+def time_stages(model, batch, precision: str):
+    """One inference, split into stages; returns {stage: seconds}."""
+    cfg = model.cfg
+    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
+    times = {}
+    with ctx:
+        t0 = time.perf_counter()
+        feats = model.extract_img_feat(batch["img"])
+        t1 = time.perf_counter()
+        bev, _ = model.lss(feats, batch["img"].shape[-2:], batch["intrinsics"], batch["cam2ego"],
+                           batch["lidar2ego"], batch["img_aug"])
+        t2 = time.perf_counter()
+        cls, pts = model.decode_queries(bev, cfg.num_vec_one2one, None)
+        t3 = time.perf_counter()
+    decode(cls[-1], pts[-1], cfg)
+    t4 = time.perf_counter()
+    times.update({"backbone+neck": t1 - t0, "pv_to_bev": t2 - t1, "decoder": t3 - t2,
+                  "decode": t4 - t3, "total": t4 - t0})
+    return times
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--configs", nargs="+", default=["tiny", "r18_realtime", "r50_nusc"])
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {args.threads} threads")
+    for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
+        print(f"matmul 1024^3 {name}: {matmul_gflops(dt):.1f} GFLOP/s")
+    stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
+    print(f"\n{'config':14s} {'prec':5s} " + " ".join(f"{s:>14s}" for s in stages) + "   (ms, median)")
+    for name in args.configs:
+        cfg = get_config(name)
+        model = build_model(cfg).eval()
+        batch = example_batch(cfg)
+        for precision in args.precisions:
+            time_stages(model, batch, precision)                     # warm-up
+            runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
+            med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}
+            print(f"{name:14s} {precision:5s} " + " ".join(f"{med[s]:14.1f}" for s in stages), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,190 @@
+"""``maptr-draw-bag OUT``: pictures of a recorded replay.
+
+For the frames of the recording (every ground-truth or output stamp):
+
+* ``bev_<i>.png``: ground truth next to the node's output in bird's-eye view (lidar frame,
+  perception range), for every ``--every``-th frame and the last one;
+* ``cameras_<i>.png``: the six camera images with the output projected onto them (images and
+  calibration from the input bag named in the recording, or ``--input``);
+* ``replay.mp4`` (``.avi`` where no MP4 encoder exists): every frame, cameras and BEV side by side.
+
+Frames without an output (dropped by the node) show the ground truth and say so.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import messages as M
+from . import topics as T
+from .inputs import BagInputs, load_transforms
+from .io import BagReader
+from .remap import Adapter
+from .score import read_recording
+
+VIDEO_FPS = 12.0
+
+
+def _lidar_mover(out_bag: Path, lidar_frame: str):
+    """(frame, stamp) -> T_lidar_frame from the recording's transforms (rig pose as fallback)."""
+    from maptr_ros.data.rig import nuscenes_rig
+    from maptr_ros.ros.tf_buffer import TransformError
+
+    tf = load_transforms(BagReader(out_bag))
+    fallback = np.linalg.inv(nuscenes_rig().lidar2ego)
+    warned = []
+
+    def mover(frame: str, stamp: int) -> np.ndarray:
+        try:
+            return tf.lookup(lidar_frame, frame, stamp)
+        except TransformError as exc:
+            if frame.lower() == T.BASE_FRAME:
+                if not warned:
+                    warned.append(1)
+                    print(f"WARNING: {exc}; drawing with the nuScenes rig's lidar pose", file=sys.stderr)
+                return fallback
+            raise
+    return mover
+
+
+def _replay_params(custom: dict):
+    """Node parameters the replay ran with (defaults + what the recording's metadata says)."""
+    params = T.node_params()
+    if custom.get("maptr.cameras"):
+        params.cameras = json.loads(custom["maptr.cameras"])
+    if custom.get("maptr.anchor_camera"):
+        params.anchor_camera = custom["maptr.anchor_camera"]
+    if custom.get("maptr.sync_slop_s"):
+        params.sync_slop_s = float(custom["maptr.sync_slop_s"])
+    template = custom.get("maptr.image_topic", "")
+    if "{camera}" in template:
+        params.compressed = template.endswith("/compressed")
+        setattr(params, "image_topic" if params.compressed else "raw_image_topic", template)
+    return params
+
+
+def _replay_adapter(custom: dict) -> dict:
+    return dict(remap=json.loads(custom.get("maptr.remap", "[]") or "[]"),
+                conventional=custom.get("maptr.conventional_names") == "True",
+                static_from_tf=custom.get("maptr.static_from_tf") == "True")
+
+
+def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_lidar: dict):
+    """{stamp: camera tile (BGR)} with the output (or the GT where none) drawn on the images."""
+    from maptr_ros.viz.cameras import draw_on_cameras
+    from maptr_ros.viz.tile import tile_cameras
+
+    params = _replay_params(custom)
+    reader = BagReader(input_bag)
+    a = _replay_adapter(custom)
+    adapter = Adapter.for_bag(reader, a["remap"], a["conventional"], a["static_from_tf"])
+    inputs = BagInputs(reader, params, adapter)
+    topics = [t for t, m in reader.topics.items() if m in (M.COMPRESSED_IMAGE, M.IMAGE, M.CAMERA_INFO)
+              or m == M.TF_MESSAGE]
+    out = {}
+    for kind, fs in inputs.stream(topics=topics):
+        if kind != "set" or fs.stamp_ns not in stamps:
+            continue
+        try:
+            images, sizes, frames = inputs.decode_images(fs)
+            calib, _ = inputs.calibrate(fs, sizes, frames)
+        except (ValueError, LookupError) as exc:
+            print(f"WARNING: frame {fs.stamp_ns}: {exc}", file=sys.stderr)
+            continue
+        elements = preds_lidar.get(fs.stamp_ns)
+        drawn = draw_on_cameras(images, calib["intrinsics"], calib["cam2ego"], calib["lidar2ego"],
+                                elements if elements is not None else gt_lidar.get(fs.stamp_ns, []))
+        out[fs.stamp_ns] = tile_cameras(drawn, [c.upper() for c in params.cameras], width=480)
+    return out
+
+
+def _video_writer(path: Path, size):
+    for suffix, codec in ((".mp4", "mp4v"), (".avi", "MJPG")):
+        p = path.with_suffix(suffix)
+        w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*codec), VIDEO_FPS, size)
+        if w.isOpened():
+            return w, p
+        w.release()
+    raise RuntimeError(f"{path}: OpenCV can write neither MP4 nor AVI video here")
+
+
+def draw_bag(out_bag, out_dir, input_bag=None, every: int = 12, video: bool = True,
+             cameras: bool = True, score_threshold: float | None = None, progress: bool = True) -> dict:
+    """Write the pictures of a recording into ``out_dir``; returns {"png": [...], "video": path}."""
+    from tqdm import tqdm
+
+    from maptr_ros.viz.bev import draw_bev
+    from maptr_ros.viz.tile import save_png, side_by_side
+
+    out_bag, out_dir = Path(out_bag), Path(out_dir)
+    rec = read_recording(out_bag)
+    stamps = sorted(set(rec.gt) | set(rec.preds))
+    if not stamps:
+        raise ValueError(f"{out_bag}: neither {T.GT} nor {T.ELEMENTS} messages to draw")
+    params = T.node_params()
+    mover = _lidar_mover(out_bag, params.lidar_frame)
+    gt_lidar = {s: [(c, M.transform_points(mover(rec.gt_frame, s), p)) for c, p in items]
+                for s, items in rec.gt.items()}
+    preds_lidar = {s: [(c, sc, M.transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
+                   for s, items in rec.preds.items()}
+    names = tuple(rec.pred_classes or rec.gt_classes)
+    thr = 0.0 if score_threshold is None else score_threshold
+    selected = set(stamps[::max(1, every)]) | {stamps[-1]}
+    input_bag = input_bag or rec.custom.get("maptr.input_bag")
+    tiles = {}
+    if cameras and input_bag and Path(input_bag).exists():
+        tiles = camera_pictures(input_bag, rec.custom, set(stamps) if video else selected,
+                                preds_lidar, gt_lidar)
+    elif cameras:
+        print(f"WARNING: input bag {input_bag!r} not found: no camera pictures", file=sys.stderr)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pngs, writer, video_path, size = [], None, None, None
+    t0 = stamps[0]
+    for i, s in enumerate(tqdm(stamps, desc="pictures", unit="frame", disable=not progress)):
+        status = "" if s in rec.preds else "  NO OUTPUT (dropped)"
+        bev = draw_bev(gt_lidar.get(s), preds_lidar.get(s, []), thr,
+                       f"frame {i}  t = {(s - t0) / 1e9:.2f} s{status}", class_names=names)
+        if s in selected:
+            pngs.append(save_png(str(out_dir / f"bev_{i:04d}.png"), bev))
+            if s in tiles:
+                pngs.append(save_png(str(out_dir / f"cameras_{i:04d}.png"), tiles[s]))
+        if video:
+            frame = side_by_side(tiles[s], bev) if s in tiles else bev
+            if writer is None:
+                size = (frame.shape[1] // 2 * 2, frame.shape[0] // 2 * 2)
+                writer, video_path = _video_writer(out_dir / "replay.mp4", size)
+            writer.write(cv2.resize(frame, size, interpolation=cv2.INTER_AREA))
+    if writer is not None:
+        writer.release()
+    return {"png": pngs, "video": str(video_path) if video_path else None, "frames": len(stamps)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="maptr-draw-bag", description=__doc__.split("\n\n")[0])
+    p.add_argument("bag", help="output bag of maptr-replay")
+    p.add_argument("--out-dir", default=None, help="picture folder (default: <bag>_pictures)")
+    p.add_argument("--input", default=None, help="input bag (default: the one the replay played)")
+    p.add_argument("--every", type=int, default=12, help="PNG of every N-th frame (default 12)")
+    p.add_argument("--no-video", dest="video", action="store_false")
+    p.add_argument("--no-cameras", dest="cameras", action="store_false")
+    p.add_argument("--score-threshold", type=float, default=None,
+                   help="draw outputs with at least this score (default: all recorded)")
+    a = p.parse_args(argv)
+    out_dir = a.out_dir or f"{str(a.bag).rstrip('/')}_pictures"
+    try:
+        info = draw_bag(a.bag, out_dir, a.input, a.every, a.video, a.cameras, a.score_threshold)
+    except ValueError as exc:
+        print(f"maptr-draw-bag: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {len(info['png'])} PNGs to {out_dir}" +
+          (f" and the video {info['video']}" if info["video"] else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,211 @@
+"""``maptr-convert-nuscenes --dataroot D --version V --scenes ... OUT``: nuScenes scenes as rosbag2 MCAP bags.
+
+One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own timestamps:
+
+* ``/<cam>/image_raw/compressed``: every camera sample_data of the scene (key frames and sweeps,
+  about 12 Hz; ``--keyframes-only`` for 2 Hz), the original JPEG bytes, frame id = lower-case
+  channel (``cam_front``);
+* ``/<cam>/camera_info``: the calibrated intrinsics (plumb_bob, no distortion, P = [K | 0]);
+* ``/tf_static`` (transient local): ``base_link -> <cam>`` and ``base_link -> lidar_top``;
+* ``/tf``: ``map -> base_link`` at every camera and LiDAR sample_data, from its own ego pose
+  (what ego-motion compensation between the cameras needs);
+* ``/map/gt`` at each key frame: the map ground truth of the official rules
+  (:mod:`maptr_ros.data.nuscenes`, LiDAR-centred patch), stamped like the key frame's anchor camera
+  image and expressed in the output frame at that time (``base_link`` at the anchor camera's ego
+  pose, the frame of the node's outputs), so outputs and ground truth pair by stamp.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import messages as M
+from . import topics as T
+from .demo_bag import gt_message, static_transforms
+from .io import BagWriter
+
+LIDAR = "LIDAR_TOP"
+
+
+def _pose_matrix(rotation_wxyz, translation) -> np.ndarray:
+    """4x4 of a nuScenes pose record (quaternion w, x, y, z and translation)."""
+    from maptr_ros.data.rig import make_transform, quaternion_to_matrix
+
+    return make_transform(quaternion_to_matrix(rotation_wxyz), translation)
+
+
+@dataclass
+class _Event:
+    """One message to write: time (ns), kind and what it needs."""
+
+    stamp_ns: int
+    order: int          # ties: tf before camera_info before image before gt
+    kind: str
+    data: dict
+
+
+def _sample_datas(nusc, first_token: str, scene_token: str, keyframes_only: bool) -> list:
+    """The sample_data chain of one channel inside one scene (time order)."""
+    out, token = [], first_token
+    while token:
+        sd = nusc.get("sample_data", token)
+        if nusc.get("sample", sd["sample_token"])["scene_token"] != scene_token:
+            break
+        if sd["is_key_frame"] or not keyframes_only:
+            out.append(sd)
+        token = sd["next"]
+    return out
+
+
+def scene_events(samples, scene: dict, output_frame: str, anchor_channel: str,
+                 keyframes_only: bool = False) -> tuple[list, dict]:
+    """All messages of one scene as events (sorted) and the calibration for ``/tf_static``."""
+    nusc = samples.nusc
+    first = nusc.get("sample", scene["first_sample_token"])
+    cams = list(T.CAMERA_ORDER)
+    channels = [c.upper() for c in cams]
+    events, calib = [], {"cam2ego": [], "frames": cams}
+    for cam, ch in zip(cams, channels):
+        if ch not in first["data"]:
+            raise ValueError(f"{samples.dataroot}: scene {scene['name']} has no {ch} images")
+        sds = _sample_datas(nusc, first["data"][ch], scene["token"], keyframes_only)
+        cs = nusc.get("calibrated_sensor", sds[0]["calibrated_sensor_token"])
+        calib["cam2ego"].append(_pose_matrix(cs["rotation"], cs["translation"]))
+        for sd in sds:
+            cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+            pose = nusc.get("ego_pose", sd["ego_pose_token"])
+            ns = int(sd["timestamp"]) * 1000
+            events.append(_Event(ns, 0, "tf", {"pose": _pose_matrix(pose["rotation"], pose["translation"])}))
+            events.append(_Event(ns, 1, "info", {"cam": cam, "k": np.asarray(cs["camera_intrinsic"]),
+                                                 "w": int(sd["width"]), "h": int(sd["height"])}))
+            events.append(_Event(ns, 2, "image", {"cam": cam, "path": Path(samples.dataroot) / sd["filename"],
+                                                  "key": bool(sd["is_key_frame"])}))
+    lidar_sds = _sample_datas(nusc, first["data"][LIDAR], scene["token"], keyframes_only)
+    cs = nusc.get("calibrated_sensor", lidar_sds[0]["calibrated_sensor_token"])
+    calib["lidar2ego"] = _pose_matrix(cs["rotation"], cs["translation"])
+    for sd in lidar_sds:
+        pose = nusc.get("ego_pose", sd["ego_pose_token"])
+        events.append(_Event(int(sd["timestamp"]) * 1000, 0, "tf",
+                             {"pose": _pose_matrix(pose["rotation"], pose["translation"])}))
+    token = scene["first_sample_token"]
+    while token:
+        c = samples.calibration(token)
+        i = [n.upper() for n in c["cam_names"]].index(anchor_channel)
+        anchor_ns = int(c["cam_timestamps"][i]) * 1000
+        ego_at_anchor = c["cam_ego2global"][i]
+        lidar2global = c["lidar2global"]
+        if output_frame == T.MAP_FRAME:
+            out_from_lidar = lidar2global
+        else:
+            out_from_lidar = np.linalg.inv(ego_at_anchor) @ lidar2global
+            if output_frame == T.LIDAR_FRAME:
+                out_from_lidar = np.linalg.inv(c["lidar2ego"]) @ out_from_lidar
+            elif output_frame != T.BASE_FRAME:
+                raise ValueError(f"output frame must be {T.BASE_FRAME}, {T.LIDAR_FRAME} or {T.MAP_FRAME}")
+        vectors = samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids)
+        events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar,
+                                                  "token": token}))
+        token = nusc.get("sample", token)["next"]
+    events.sort(key=lambda e: (e.stamp_ns, e.order))
+    return events, calib
+
+
+def write_scene_bag(samples, scene: dict, out: Path, output_frame: str, anchor_channel: str,
+                    keyframes_only: bool = False, progress: bool = True) -> dict:
+    """Convert one scene into the bag ``out``; returns counts."""
+    from tqdm import tqdm
+
+    from maptr_ros.model.config import CLASS_NAMES
+
+    events, calib = scene_events(samples, scene, output_frame, anchor_channel, keyframes_only)
+    custom = {"maptr.source": "nuscenes", "maptr.version": samples.version,
+              "maptr.scene": scene["name"], "maptr.output_frame": output_frame,
+              "maptr.anchor_camera": anchor_channel.lower()}
+    counts = {"images": 0, "gt": 0, "skipped_images": 0}
+    last_tf = None
+    with BagWriter(out, custom) as bag:
+        t0 = events[0].stamp_ns
+        bag.write(T.TF_STATIC, M.TF_MESSAGE, t0,
+                  static_transforms(t0, calib["frames"], calib["cam2ego"], calib["lidar2ego"]))
+        for e in tqdm(events, desc=scene["name"], unit="msg", disable=not progress):
+            d = e.data
+            if e.kind == "tf":
+                if last_tf == e.stamp_ns:
+                    continue
+                last_tf = e.stamp_ns
+                bag.write(T.TF, M.TF_MESSAGE, e.stamp_ns, M.tf_message(
+                    [M.transform_stamped(e.stamp_ns, T.MAP_FRAME, T.BASE_FRAME, d["pose"])]))
+            elif e.kind == "info":
+                bag.write(T.info_topic(d["cam"]), M.CAMERA_INFO, e.stamp_ns,
+                          M.camera_info(e.stamp_ns, d["cam"], d["k"], d["w"], d["h"]))
+            elif e.kind == "image":
+                if not d["path"].is_file():
+                    if d["key"]:
+                        raise FileNotFoundError(f"{d['path']}: key-frame image missing")
+                    counts["skipped_images"] += 1
+                    continue
+                bag.write(T.image_topic(d["cam"]), M.COMPRESSED_IMAGE, e.stamp_ns,
+                          M.compressed_image(e.stamp_ns, d["cam"], d["path"].read_bytes(), "jpeg"))
+                counts["images"] += 1
+            else:
+                bag.write(T.GT, "maptr_msgs/msg/MapElementArray", e.stamp_ns,
+                          gt_message(e.stamp_ns, d["vectors"], d["T"], output_frame, CLASS_NAMES))
+                counts["gt"] += 1
+    if counts["skipped_images"]:
+        print(f"WARNING: {scene['name']}: {counts['skipped_images']} sweep images are not in "
+              f"{samples.dataroot} (sweeps not downloaded?); use --keyframes-only", file=sys.stderr)
+    return counts
+
+
+def convert(dataroot: str, version: str, scenes, out_dir, output_frame: str | None = None,
+            keyframes_only: bool = False, progress: bool = True) -> dict:
+    """Convert ``scenes`` (names; all when empty) into ``out_dir/<scene>/`` bags."""
+    from maptr_ros.data.nuscenes import NuScenesSamples
+
+    params = T.node_params()
+    frame = output_frame or params.output_frame
+    samples = NuScenesSamples(dataroot, version, split="all", load_images=False)
+    by_name = {s["name"]: s for s in samples.nusc.scene}
+    names = list(scenes) or sorted(by_name)
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise ValueError(f"{dataroot} ({version}): unknown scene(s) {unknown}; scenes there: "
+                         f"{sorted(by_name)}")
+    out_dir = Path(out_dir)
+    results = {}
+    for name in names:
+        results[name] = write_scene_bag(samples, by_name[name], out_dir / name, frame,
+                                        params.anchor_camera.upper(), keyframes_only, progress)
+        print(f"wrote {out_dir / name}: {results[name]['images']} images, {results[name]['gt']} "
+              f"ground-truth frames")
+    return results
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="maptr-convert-nuscenes", description=__doc__.split("\n\n")[0])
+    p.add_argument("--dataroot", required=True, help="nuScenes root (holds <version>/ and maps/)")
+    p.add_argument("--version", default="v1.0-mini", help="table version (default v1.0-mini)")
+    p.add_argument("--scenes", nargs="*", default=[], help="scene names (default: all)")
+    p.add_argument("--output-frame", default=None,
+                   help="frame of /map/gt (default: output_frame of config/map_node.yaml)")
+    p.add_argument("--keyframes-only", action="store_true", help="only the 2 Hz key frames")
+    p.add_argument("out", nargs="?", help="folder for the bags (one sub-folder per scene)")
+    a = p.parse_args(argv)
+    if a.out is None and a.scenes:   # "--scenes A B OUT": the last word is the output folder
+        a.out = a.scenes.pop()
+    if a.out is None:
+        p.error("the output folder OUT is required")
+    try:
+        convert(a.dataroot, a.version, a.scenes, a.out, a.output_frame, a.keyframes_only)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"maptr-convert-nuscenes: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

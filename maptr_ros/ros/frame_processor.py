@@ -1,0 +1,118 @@
+"""One synchronised frame set -> ``MapElementArray`` + ``MarkerArray``: what the node's worker does.
+
+Decode the N images (a thread pool; JPEGs at a reduced size when the model input allows), build
+the calibration (:class:`CalibrationSource`), run :class:`MapPipeline`, move the elements into the
+output frame and convert them. Any fault of the set is classified (:data:`FAULT_OF_EXCEPTION`),
+reported through ``on_fault(kind, message)`` and the set is skipped (``None``). Stage latencies go
+to :class:`NodeStats`. Used by ``map_node`` and usable by offline tools with the node's
+parameters, so both produce the same output for the same inputs.
+"""
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+from maptr_ros.pipeline import NonFiniteOutputError, transform_elements
+
+from .calibration import MissingCameraInfoError, WrongImageSizeError
+from .convert import elements_to_markers, elements_to_msg, ns_to_time
+from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
+from .tf_buffer import MissingTransformError, StaleTransformError
+
+# Exception of one frame set -> fault kind (first match; subclasses before their bases).
+FAULT_OF_EXCEPTION = (
+    (ImageDecodeError, "decode"), (WrongImageSizeError, "wrong_size"),
+    (MissingCameraInfoError, "missing_camera_info"), (StaleTransformError, "stale_transform"),
+    (MissingTransformError, "missing_transform"), (NonFiniteOutputError, "nonfinite_output"),
+    (ValueError, "bad_input"),
+)
+
+
+def fault_kind(exc: BaseException) -> str | None:
+    """The fault kind of an exception (None: unexpected, a bug or an environment problem)."""
+    return next((k for t, k in FAULT_OF_EXCEPTION if isinstance(exc, t)), None)
+
+
+def _decode_or_error(msg, reduction: int):
+    """Decode in a pool thread (OpenCV releases the GIL); a decode error is returned, not raised."""
+    try:
+        return decode_image_msg(msg, reduction)
+    except ImageDecodeError as exc:
+        return exc
+
+
+class FrameSetProcessor:
+    """Frame set -> output messages, with the node's parameters.
+
+    Args:
+        params: :class:`maptr_ros.ros.node_params.NodeParams`.
+        calib: the :class:`CalibrationSource` fed with CameraInfo and transforms.
+        pipeline: a :class:`maptr_ros.pipeline.MapPipeline`.
+        stats: :class:`NodeStats` receiving stage latencies.
+        on_fault: ``(kind, message)`` callback for a skipped set (default: ``stats.fault``).
+        workers: image decoding threads (default: min(cameras, CPU count)).
+    """
+
+    def __init__(self, params, calib, pipeline, stats, on_fault=None, workers: int | None = None):
+        self.p, self.calib, self.pipeline, self.stats = params, calib, pipeline, stats
+        self.on_fault = on_fault or stats.fault
+        n = workers or min(len(params.cameras), os.cpu_count() or 1)
+        self._pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="map_decode")
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False)
+
+    def reduction(self, camera: str) -> int:
+        """JPEG decode reduction for a camera: the model input size must stay covered."""
+        size = self.calib.full_size(camera)
+        if not (self.p.compressed and self.p.jpeg_reduced_decode and size):
+            return 1
+        return reduction_for(*size, *self.pipeline.cfg.input_size)
+
+    def __call__(self, stamp_ns: int, stamps_ns: dict, image_msgs: dict):
+        """(MapElementArray, MarkerArray) for one set, or None (fault reported).
+
+        Args:
+            stamp_ns: the anchor stamp (the outputs' stamp).
+            stamps_ns: camera -> stamp of its image.
+            image_msgs: camera -> ``sensor_msgs/Image`` or ``CompressedImage``.
+        """
+        try:
+            return self._process(stamp_ns, stamps_ns, image_msgs)
+        except Exception as exc:  # noqa: BLE001 - classified; unexpected ones as "inference"
+            kind = fault_kind(exc)
+            self.on_fault(kind or "inference", str(exc) if kind else f"{type(exc).__name__}: {exc}")
+            return None
+
+    def _process(self, stamp_ns, stamps_ns, image_msgs):
+        p, pipe = self.p, self.pipeline
+        t0 = time.perf_counter()
+        reductions = {cam: self.reduction(cam) for cam in p.cameras}
+        decoded = self._pool.map(_decode_or_error, [image_msgs[c] for c in p.cameras],
+                                 [reductions[c] for c in p.cameras])
+        images, sizes, frames = [], {}, {}
+        for cam, img in zip(p.cameras, decoded):
+            if isinstance(img, ImageDecodeError):
+                raise ImageDecodeError(f"{cam}: {img}")
+            images.append(img)
+            sizes[cam] = img.shape[:2]
+            frames[cam] = image_msgs[cam].header.frame_id
+        t1 = time.perf_counter()
+        calib, lidar2out = self.calib.calib(stamp_ns, stamps_ns, sizes, frames, reductions)
+        t2 = time.perf_counter()
+        result = pipe.run(images, calib)
+        t3 = time.perf_counter()
+        elements = transform_elements(lidar2out, result.elements)
+        stamp = ns_to_time(stamp_ns)
+        msg = elements_to_msg(elements, stamp, p.output_frame, pipe.class_names, pipe.model_name,
+                              float(pipe.thresholds.min()))
+        markers = elements_to_markers(elements, stamp, p.output_frame, p.marker_lifetime_s,
+                                      p.marker_line_width)
+        t4 = time.perf_counter()
+        for name, seconds in (("decode_images", t1 - t0), ("calibration", t2 - t1),
+                              ("to_messages", t4 - t3)):
+            self.stats.stage(name, seconds)
+        for name, seconds in result.timings.items():
+            self.stats.stage(f"pipeline_{name}", seconds)
+        return msg, markers

@@ -1,0 +1,201 @@
+"""Replays through real DDS into map_node (started via the ament index), offline replays, scoring
+and pictures of the recordings. A random-weight tiny model keeps inference cheap; thresholds 0
+make it publish elements."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maptr_ros.bag import messages as M
+from maptr_ros.bag import topics as T
+from maptr_ros.bag.demo_bag import write_demo_bag
+from maptr_ros.bag.io import BagReader, BagWriter
+from maptr_ros.bag.offline import replay_offline
+from maptr_ros.bag.replay import ReplayOptions
+from maptr_ros.bag.score import score_bag
+
+FRAMES = 12
+SCALE = 0.1
+NODE_PARAMS = ["torch_threads:=1", "score_threshold.default:=0.0", "score_threshold.divider:=0.0",
+               "score_threshold.ped_crossing:=0.0", "score_threshold.boundary:=0.0"]
+
+
+def _tool(name):
+    exe = Path(sys.prefix) / "lib" / "maptr_ros" / name
+    assert exe.exists(), f"{exe} missing: run scripts/setup.sh"
+    return str(exe)
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    import torch
+
+    from maptr_ros.model import build_model, get_config
+    from maptr_ros.model.checkpoint import save_model_file
+
+    torch.manual_seed(0)
+    cfg = get_config("tiny")
+    path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
+    save_model_file(str(path), build_model(cfg), cfg)
+    return path
+
+
+@pytest.fixture(scope="module")
+def demo_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bags") / "demo"
+    write_demo_bag(path, frames=FRAMES, image_scale=SCALE, progress=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def offline(demo_bag, model_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("offline") / "rec"
+    opt = ReplayOptions(model_file=str(model_file), node_params=NODE_PARAMS, progress=False)
+    return out, replay_offline(demo_bag, out, opt)
+
+
+def _outputs(bag) -> dict:
+    """stamp -> (frame, [(cls, score, pts)]) of /map/elements."""
+    out = {}
+    for m in BagReader(bag).messages([T.ELEMENTS]):
+        msg = m.decode()
+        out[M.stamp_ns(msg.header)] = (msg.header.frame_id, M.elements_of(msg))
+    return out
+
+
+def _same_elements(a, b):
+    assert a[0] == b[0]
+    assert [(c, round(s, 5)) for c, s, _ in a[1]] == [(c, round(s, 5)) for c, s, _ in b[1]]
+    for (_, _, pa), (_, _, pb) in zip(a[1], b[1]):
+        np.testing.assert_allclose(pa, pb, atol=1e-4)
+
+
+def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_file, offline, tmp_path):
+    out, summary = offline
+    assert summary["sets_complete"] == summary["outputs"] == FRAMES
+    assert summary["sets_incomplete"] == 0 and not summary["faults"]
+    outputs = _outputs(out)
+    gt_stamps = [M.stamp_ns(m.decode().header) for m in BagReader(demo_bag).messages([T.GT])]
+    assert sorted(outputs) == gt_stamps
+    assert all(frame == T.BASE_FRAME and len(els) > 0 for frame, els in outputs.values())
+    reader = BagReader(out)
+    markers = [m.decode() for m in reader.messages([T.MARKERS])]
+    assert len(markers) == FRAMES and all(mk.markers[0].action == 3 for mk in markers)  # DELETEALL
+    diag = [m.decode() for m in reader.messages([T.DIAGNOSTICS])]
+    assert len(diag) == 1
+    report = score_bag(out)
+    assert report["mode"] == "offline" and report["accuracy"]["frames_with_output"] == FRAMES
+    assert 0.0 <= report["accuracy"]["all_frames"]["mAP"] <= 1.0
+    # a second run gives byte-identical outputs
+    again = tmp_path / "again"
+    replay_offline(demo_bag, again, ReplayOptions(model_file=str(model_file),
+                                                  node_params=NODE_PARAMS, progress=False))
+    first = [m.data for m in BagReader(out).messages([T.ELEMENTS])]
+    assert [m.data for m in BagReader(again).messages([T.ELEMENTS])] == first
+
+
+def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline, tmp_path, ros_env):
+    """maptr-demo: bag -> map_node (ament index) over DDS -> recording -> score -> pictures."""
+    out_dir = tmp_path / "demo"
+    argv = [_tool("maptr-demo"), "--out-dir", str(out_dir), "--frames", str(FRAMES),
+            "--image-scale", str(SCALE), "--rate", "0.5", "--model-file", str(model_file),
+            "--domain-id", ros_env["ROS_DOMAIN_ID"]] + \
+        [x for p in NODE_PARAMS for x in ("--node-param", p)]
+    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert str(out_dir) in run.stdout
+    rec = out_dir / "recording"
+    assert "map_node exited with code 0" in run.stderr
+    # same synthetic drive as the module's bag
+    assert [m.data for m in BagReader(out_dir / "demo_bag").messages([T.GT])] == \
+        [m.data for m in BagReader(demo_bag).messages([T.GT])]
+    report = json.loads((out_dir / "score.json").read_text())
+    tim = report["timing"]
+    assert tim["live"] and tim["anchor_sets_sent"] == FRAMES
+    assert tim["outputs"] >= 1
+    assert tim["outputs_not_matching"] == 0 and tim["duplicate_outputs"] == 0   # stamps match
+    assert tim["unaccounted_sets"] == 0                # every set processed or counted as dropped
+    assert tim["node"]["published"] == tim["outputs"]
+    assert tim["latency_ms"]["count"] == tim["outputs"] and tim["latency_ms"]["mean"] > 0
+    # the node computes what the offline pipeline computes
+    live, ref = _outputs(rec), _outputs(offline[0])
+    for stamp, value in live.items():
+        _same_elements(value, ref[stamp])
+    assert len(list(BagReader(rec).messages([T.MARKERS]))) == len(live)
+    # pictures: PNGs and a video of every frame
+    pics = out_dir / "pictures"
+    bev = sorted(pics.glob("bev_*.png"))
+    cams = sorted(pics.glob("cameras_*.png"))
+    assert len(bev) >= 2 and len(cams) == len(bev)
+    import cv2
+
+    img = cv2.imread(str(cams[0]))
+    assert img is not None and img.std() > 5
+    video = next(pics.glob("replay.*"))
+    cap = cv2.VideoCapture(str(video))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == FRAMES
+
+
+def _upper_case_copy(src, dst):
+    """The bag as other nuScenes converters write it: /CAM_FRONT/image_rect_compressed,
+    upper-case sensor frames, every transform on /tf at every frame (no /tf_static)."""
+    static = []
+    with BagWriter(dst) as w:
+        for m in BagReader(src).messages():
+            msg = m.decode()
+            if m.topic == T.TF_STATIC:
+                static = list(msg.transforms)
+                continue
+            if m.topic == T.TF:
+                stamp = M.stamp_ns(msg.transforms[0].header)
+                tfs = list(msg.transforms) + [
+                    M.transform_stamped(stamp, ts.header.frame_id, ts.child_frame_id.upper(),
+                                        _matrix(ts)) for ts in static]
+                w.write(T.TF, M.TF_MESSAGE, m.log_time, M.tf_message(tfs))
+            elif m.msgtype in (M.COMPRESSED_IMAGE, M.CAMERA_INFO):
+                cam = m.topic.strip("/").split("/")[0]
+                msg.header.frame_id = cam.upper()
+                topic = f"/{cam.upper()}/" + ("image_rect_compressed" if m.msgtype == M.COMPRESSED_IMAGE
+                                              else "camera_info")
+                w.write(topic, m.msgtype, m.log_time, msg)
+            else:
+                w.write_raw(m.topic, m.msgtype, m.log_time, m.data)
+
+
+def _matrix(ts):
+    from maptr_ros.ros.tf_buffer import make_transform
+
+    t, r = ts.transform.translation, ts.transform.rotation
+    return make_transform((t.x, t.y, t.z), (r.x, r.y, r.z, r.w))
+
+
+def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp_path, ros_env):
+    upper = tmp_path / "upper"
+    _upper_case_copy(demo_bag, upper)
+    assert "/CAM_FRONT/image_rect_compressed" in BagReader(upper).topics
+    assert T.TF_STATIC not in BagReader(upper).topics
+    # without adaptation the node's topics are not there: a clear error
+    with pytest.raises(ValueError, match="--conventional-names"):
+        replay_offline(upper, tmp_path / "plain", ReplayOptions(model_file=str(model_file),
+                                                               progress=False))
+    out = tmp_path / "rec"
+    argv = [_tool("maptr-replay"), str(upper), "--out", str(out), "--conventional-names",
+            "--static-from-tf", "--start-node", "--model-file", str(model_file), "--rate", "0.5",
+            "--domain-id", ros_env["ROS_DOMAIN_ID"], "--no-progress"] + \
+        [x for p in NODE_PARAMS for x in ("--node-param", p)]
+    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = json.loads(run.stdout[run.stdout.index("{"):])
+    assert summary["anchor_sets_published"] == FRAMES and summary["node_exit_code"] == 0
+    live, ref = _outputs(out), _outputs(offline[0])
+    assert live and set(live) <= set(ref)
+    for stamp, value in live.items():
+        _same_elements(value, ref[stamp])
+    tim = score_bag(out)["timing"]
+    assert tim["unaccounted_sets"] == 0 and tim["outputs_not_matching"] == 0
+    # the recording holds the adapted transforms: static mounts on /tf_static, lower case
+    static = [m.decode() for m in BagReader(out).messages([T.TF_STATIC])]
+    assert static and {ts.child_frame_id for ts in static[0].transforms} >= set(T.CAMERA_ORDER)

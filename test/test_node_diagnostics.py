@@ -1,0 +1,39 @@
+"""NodeStats -> DiagnosticArray: levels, rates, stage latencies, faults, waiting list."""
+import time
+
+from maptr_ros.ros.camera_sync import CameraSync
+from maptr_ros.ros.diagnostics import NodeStats, diagnostics_to_dict, stats_to_msg
+from maptr_ros.ros.convert import ns_to_time
+
+
+def test_snapshot_to_message_and_back():
+    stats = NodeStats(["a", "b"])
+    for _ in range(5):
+        stats.frame("a")
+        time.sleep(0.01)
+    stats.stage("pipeline_model", 0.1)
+    stats.stage("pipeline_model", 0.3)
+    stats.count("dropped", 2)
+    sync = CameraSync(["a", "b"], "a", slop_ns=1)
+    sync.add("a", 0, None)
+    sync.add("b", 100, None)                        # set 0 given up: b missing
+    stats.set_sync(sync.stats)
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "map_node", ns_to_time(0)))
+    inputs, inf, faults = d["map_node: inputs"], d["map_node: inference"], d["map_node: faults"]
+    assert float(inputs["rate_hz/a"]) > 10 and inputs["rate_hz/b"] == "0.00"
+    assert inputs["level"] == 1 and inputs["message"] == "no frames from b"
+    assert inputs["sets_incomplete"] == "1" and inputs["missing/b"] == "1"
+    assert inf["latency_ms/pipeline_model"] == "200.00"
+    assert inf["latency_max_ms/pipeline_model"] == "300.00"
+    assert inf["dropped"] == "2" and inf["level"] == 1 and inf["message"] == "no output"
+    assert faults["level"] == 0 and faults["message"] == "no faults"
+
+    stats.set_waiting(["camera_info of b"])
+    stats.fault("decode", "b: undecodable jpeg image (10 bytes)")
+    stats.published()
+    stats.published()
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "map_node", ns_to_time(0)))
+    assert d["map_node: inputs"]["message"] == "waiting for camera_info of b"
+    assert d["map_node: faults"]["decode"] == "1" and d["map_node: faults"]["level"] == 1
+    assert d["map_node: faults"]["last/decode"].startswith("b: undecodable")
+    assert d["map_node: inference"]["published"] == "2"
