@@ -145,7 +145,7 @@ def main(argv=None):
           f"({len(outs)} outputs, {result['dropped']} sets dropped by the latest-frame policy)")
     print("  node stages (mean ms, from /diagnostics):")
     for k in ("queue_wait", "decode_images", "calibration", "pipeline_preprocess", "pipeline_model",
-              "pipeline_decode", "publish", "node_overhead", "end_to_end"):
+              "pipeline_decode", "to_messages", "publish", "node_overhead", "end_to_end"):
         if k in stages:
             print(f"    {k:22s} {stages[k]:8.1f}")
     ov = stages.get("node_overhead", float("nan"))

@@ -93,8 +93,14 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
     again = tmp_path / "again"
     replay_offline(demo_bag, again, ReplayOptions(model_file=str(model_file),
                                                   node_params=NODE_PARAMS, progress=False))
-    first = [m.data for m in BagReader(out).messages([T.ELEMENTS])]
-    assert [m.data for m in BagReader(again).messages([T.ELEMENTS])] == first
+    # a second run gives the same outputs (compared decoded: CDR padding bytes are arbitrary)
+    first, second = _outputs(out), _outputs(again)
+    assert sorted(first) == sorted(second)
+    for stamp, (frame, elements) in first.items():
+        assert frame == second[stamp][0]
+        assert [(c, s) for c, s, _ in elements] == [(c, s) for c, s, _ in second[stamp][1]]
+        for (_, _, a), (_, _, b) in zip(elements, second[stamp][1]):
+            assert np.array_equal(a, b)
 
 
 def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline, tmp_path, ros_env):

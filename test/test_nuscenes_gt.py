@@ -159,6 +159,8 @@ def test_splits_and_no_images(fx):
     assert train.tokens == fx["sample_tokens"]["scene-0061"]
     assert val.tokens == fx["sample_tokens"]["scene-0103"]
     assert train[0]["images"] is None and len(train[0:2]) == 2
+    gt = val.ground_truth(1)
+    assert gt["images"] is None and gt["token"] == val.tokens[1] and len(gt["vectors"]) > 0
     with pytest.raises(ValueError, match="unknown split"):
         NuScenesSamples(fx["dataroot"], fx["version"], split="nope", nusc=train.nusc)
     with pytest.raises(ValueError, match="no nuScenes tables"):

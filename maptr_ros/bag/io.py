@@ -201,8 +201,8 @@ class _McapFile:
         count = 0
         with self.path.open("rb") as f:
             it = SeekingReader(f).iter_messages(
-                topics=sorted(topics) if topics is not None else None, start_time=start,
-                end_time=stop, log_time_order=True)
+                topics=sorted(topics) if topics is not None else None, starting_at=start,
+                ending_before=stop, log_time_order=True)
             while True:
                 try:
                     _, channel, record = next(it)

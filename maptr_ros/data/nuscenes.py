@@ -243,14 +243,23 @@ class NuScenesSamples(Sequence):
 
     def vectors(self, token: str) -> list[dict]:
         """GT vectors of a sample (official rules, LiDAR-yaw frame)."""
-        calib = self.calibration(token)
-        return self.map_gt(calib["location"]).vectors(calib["lidar2global"], self.class_ids)
+        return self._with_vectors(token)["vectors"]
 
     def sample(self, token: str) -> dict:
         """The full sample dict of one sample token."""
+        s = self._with_vectors(token)
+        s["images"] = [_read_image(p) for p in s["image_paths"]] if self.load_images else None
+        return s
+
+    def ground_truth(self, i: int) -> dict:
+        """Sample ``i`` without reading its images (``images`` is None), like the synthetic dataset's."""
+        s = self._with_vectors(self.tokens[i])
+        s["images"] = None
+        return s
+
+    def _with_vectors(self, token: str) -> dict:
         s = self.calibration(token)
         s["vectors"] = self.map_gt(s["location"]).vectors(s["lidar2global"], self.class_ids)
-        s["images"] = [_read_image(p) for p in s["image_paths"]] if self.load_images else None
         return s
 
     def write_gt_json(self, path: str, class_names: Sequence[str] = CLASS_NAMES[:3], progress: bool = True) -> None:

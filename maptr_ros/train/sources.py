@@ -28,12 +28,12 @@ class DataConfig:
 def open_split(data: DataConfig, split: str, cfg: ModelConfig):
     """-> (samples: a sequence of DESIGN.md sample dicts, source: JSON-able description)."""
     if data.source == "synthetic":
-        from ..data.synthetic import SyntheticDataset
+        from ..data.synthetic import WORLD_VERSION, SyntheticDataset
 
         scenes = data.train_scenes if split == "train" else data.val_scenes
         frames = data.train_frames_per_scene if split == "train" else data.val_frames_per_scene
         source = {"source": "synthetic", "split": split, "num_scenes": scenes, "frames_per_scene": frames,
-                  "seed": data.seed, "image_scale": cfg.img_scale}
+                  "seed": data.seed, "image_scale": cfg.img_scale, "world_version": WORLD_VERSION}
         return SyntheticDataset(split=split, num_scenes=scenes, frames_per_scene=frames, seed=data.seed,
                                 image_scale=cfg.img_scale), source
     if data.source == "nuscenes":

@@ -4,8 +4,8 @@ The ground is flat (ego z = 0) and the rig is fixed to the ego, so every pixel's
 ground at a fixed ego-frame point: those points, their depths and the sky / haze weights are
 computed once per rig (``CameraMaps``). Per frame only an ego-centred top-down ground texture is
 painted (grass/dirt, sidewalk, kerb band, asphalt, markings, vehicle shadows; world-fixed noise) and
-looked up with one ``cv2.remap`` per camera. Box vehicles are drawn on top with a z-buffer.
-Small images are rendered ``supersample`` times larger and area-averaged down.
+looked up with one ``cv2.remap`` per camera. Box vehicles and buildings are drawn on top with a
+z-buffer (``boxes``). Small images are rendered ``supersample`` times larger and area-averaged down.
 """
 from __future__ import annotations
 
@@ -17,13 +17,12 @@ from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from ..rig import Rig
+from .boxes import SHIFT, building_box, draw_boxes, footprint, vehicle_boxes
 from .layout import Layout, divider_paint
-from .trajectory import Vehicle
 
 NEAR_RANGE = 34.0  # half size of the fine ground texture [m]
 FAR_RANGE = 150.0  # half size of the coarse ground texture; beyond it the ground is haze [m]
 MAX_DEPTH = 150.0
-_SHIFT = 3  # fixed-point bits for cv2.fillPoly
 
 
 @dataclass
@@ -126,15 +125,8 @@ def _rings(geom) -> list:
     return out
 
 
-@dataclass
-class _Paint:
-    """The painted layers of a layout (global frame): list of (BGR colour, rings)."""
-
-    layers: list
-
-
-def paint_layers(layout: Layout) -> _Paint:
-    """Colour layers of ``layout`` in paint order, as rings in the global frame."""
+def paint_layers(layout: Layout) -> list:
+    """Colour layers of ``layout`` in paint order: list of (BGR colour, rings in the global frame)."""
     st = layout.style
     layers = []
     if st["sidewalk_width"] > 0:
@@ -149,89 +141,7 @@ def paint_layers(layout: Layout) -> _Paint:
     for color, polys in ((st["white"], white), (st["yellow"], yellow)):
         if polys:
             layers.append((color, _rings(unary_union(polys))))
-    return _Paint(layers)
-
-
-def _vehicle_boxes(v: Vehicle) -> list:
-    """Body and cabin boxes of a vehicle: list of (8,3) corners in the global frame and colour."""
-    L, W, H = v.size
-    c, s = np.cos(v.yaw), np.sin(v.yaw)
-    R = np.array([[c, -s], [s, c]])
-    out = []
-    truck = L > 6.5
-    parts = [((0.0, L, W, 0.0, 0.55 * H), v.color)]
-    if truck:
-        parts.append(((0.0, L, W, 0.55 * H, H), tuple(0.8 * np.asarray(v.color) + 40)))
-    else:
-        parts.append(((-0.08 * L, 0.55 * L, 0.88 * W, 0.55 * H, H), (55.0, 50.0, 45.0)))
-    for (cx, l, w, z0, z1), color in parts:
-        xy = np.array([[cx + l / 2, w / 2], [cx - l / 2, w / 2], [cx - l / 2, -w / 2], [cx + l / 2, -w / 2]]) @ R.T
-        xy += [v.x, v.y]
-        corners = np.concatenate([np.c_[xy, np.full(4, z0)], np.c_[xy, np.full(4, z1)]])
-        out.append((corners, np.asarray(color, dtype=np.float32)))
-    return out
-
-
-# faces of a box given corners 0-3 bottom (ccw from above), 4-7 top
-_FACES = ((0, 1, 2, 3), (4, 7, 6, 5), (0, 3, 7, 4), (1, 0, 4, 5), (2, 1, 5, 6), (3, 2, 6, 7))
-
-
-def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
-    """Sutherland-Hodgman clip of a camera-frame polygon (K,3) to z >= near."""
-    out = []
-    n = len(poly)
-    for i in range(n):
-        a, b = poly[i], poly[(i + 1) % n]
-        ina, inb = a[2] >= near, b[2] >= near
-        if ina:
-            out.append(a)
-        if ina != inb:
-            t = (near - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
-    return np.array(out) if len(out) >= 3 else np.zeros((0, 3))
-
-
-def draw_boxes(boxes_cam: list, K: np.ndarray, zbuf: np.ndarray, rays: np.ndarray, image=None,
-               light=None) -> None:
-    """Z-buffered drawing of boxes (list of ((8,3) camera-frame corners, BGR colour)) into ``zbuf``
-    (H,W) float32 (inf = empty) and, when given, ``image`` (H,W,3) float32."""
-    H, W = zbuf.shape
-    faces = np.array(_FACES)
-    for corners, color in boxes_cam:
-        z = corners[:, 2]
-        if z.max() < 0.05:
-            continue
-        if z.min() > 0.05:  # entirely in front: cull against the image rectangle
-            u = corners[:, 0] / z * K[0, 0] + K[0, 2]
-            v = corners[:, 1] / z * K[1, 1] + K[1, 2]
-            if u.max() < 0 or u.min() > W - 1 or v.max() < 0 or v.min() > H - 1:
-                continue
-        pts = corners[faces]  # (6,4,3)
-        normals = np.cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
-        outward = np.einsum("fk,fk->f", normals, pts.mean(axis=1) - corners.mean(axis=0))
-        normals[outward < 0] *= -1
-        offsets = np.einsum("fk,fk->f", normals, pts[:, 0])
-        for f in np.flatnonzero(offsets < 0):  # faces turned towards the camera at the origin
-            poly = _clip_near(pts[f])
-            if len(poly) == 0:
-                continue
-            uv = poly[:, :2] / poly[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-            x0, y0 = np.floor(np.maximum(uv.min(axis=0), 0)).astype(int)
-            x1, y1 = np.ceil(np.minimum(uv.max(axis=0), [W - 1, H - 1])).astype(int)
-            if x1 < x0 or y1 < y0:
-                continue
-            mask = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
-            cv2.fillConvexPoly(mask, np.round((uv - [x0, y0]) * (1 << _SHIFT)).astype(np.int32), 1,
-                               lineType=cv2.LINE_8, shift=_SHIFT)
-            denom = rays[y0:y1 + 1, x0:x1 + 1] @ normals[f].astype(np.float32)
-            depth = np.float32(offsets[f]) / np.where(np.abs(denom) > 1e-9, denom, np.float32(1e-9))
-            sub = zbuf[y0:y1 + 1, x0:x1 + 1]
-            hit = (mask > 0) & (depth > 0) & (depth < sub)
-            sub[hit] = depth[hit]
-            if image is not None:
-                shade = 0.55 + 0.45 * abs(float(normals[f] @ light)) if light is not None else 1.0
-                image[y0:y1 + 1, x0:x1 + 1][hit] = color * shade
+    return layers
 
 
 class Renderer:
@@ -268,7 +178,7 @@ class Renderer:
         self._pixel_noise = noise_rng.standard_normal(W * H * 3 + 4096).astype(np.float32)
 
     # ----------------------------------------------------------------------------------------------
-    def _paint(self, layout: Layout) -> _Paint:
+    def _paint(self, layout: Layout) -> list:
         if self._paint_cache[0] is not layout:
             self._paint_cache = (layout, paint_layers(layout))
         return self._paint_cache[1]
@@ -303,14 +213,14 @@ class Renderer:
         view = atlas[:n, grid.col0:grid.col0 + n]
         st = layout.style
         view[:] = np.clip(st["ground"], 0, 255).astype(np.uint8)
-        scale = float(1 << _SHIFT)
+        scale = float(1 << SHIFT)
         offset = np.array([grid.col0, 0.0])
-        layers = list(self._paint(layout).layers) + [(st["asphalt"] * 0.35, shadows)]
+        layers = list(self._paint(layout)) + [(st["asphalt"] * 0.35, shadows)]
         for color, rings in layers:
             if not rings:
                 continue
             pts = [np.round(((r @ M[:, :2].T + M[:, 2]) - offset) * scale).astype(np.int32) for r in rings]
-            cv2.fillPoly(view, pts, tuple(float(c) for c in color), lineType=cv2.LINE_AA, shift=_SHIFT)
+            cv2.fillPoly(view, pts, tuple(float(c) for c in color), lineType=cv2.LINE_AA, shift=SHIFT)
         # world-fixed multiplicative texture noise (uint8, 128 = 1.0), warped at half resolution with
         # one noise pixel per two texture pixels
         P = self._noise_period
@@ -334,14 +244,13 @@ class Renderer:
         the frame at ``ego2global`` (4,4)."""
         st = layout.style
         atlas = np.zeros(self.atlas_shape, np.uint8)
-        shadows = [_footprint(v, 1.05, 1.1) for v in vehicles]
+        shadows = [footprint(v, 1.05, 1.1) for v in vehicles]
         self._draw_texture(atlas, self.near, layout, ego2global, shadows)
         self._draw_texture(atlas, self.far, layout, ego2global, shadows)
         global2ego = rigid_inverse(ego2global)
-        solids = [b for v in vehicles for b in _vehicle_boxes(v)]
-        ego_xy = ego2global[:2, 3]
-        solids += [(np.c_[np.r_[b.corners, b.corners], np.repeat([0.0, b.height], 4)], np.asarray(b.color, np.float32))
-                   for b in layout.buildings if np.linalg.norm(b.corners.mean(axis=0) - ego_xy) < FAR_RANGE]
+        solids = [b for v in vehicles for b in vehicle_boxes(v)]
+        solids += [building_box(b) for b in layout.buildings
+                   if np.linalg.norm(b.corners.mean(axis=0) - ego2global[:2, 3]) < FAR_RANGE]
         boxes = [(np.c_[c, np.ones(8)] @ global2ego.T, col) for c, col in solids]
         sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), 0.6])
         sun /= np.linalg.norm(sun)
@@ -370,11 +279,3 @@ class Renderer:
                 zbuf[~(zbuf < MAX_DEPTH)] = 0.0
                 depths.append(zbuf)
         return images, (np.stack(depths) if with_depth else None)
-
-
-def _footprint(v: Vehicle, grow_length: float = 1.0, grow_width: float = 1.0) -> np.ndarray:
-    """Ground rectangle (4,2) of a vehicle in the global frame, optionally grown."""
-    L, W = v.size[0] * grow_length, v.size[1] * grow_width
-    c, s = np.cos(v.yaw), np.sin(v.yaw)
-    corners = np.array([[L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2], [L / 2, -W / 2]])
-    return corners @ np.array([[c, s], [-s, c]]) + [v.x, v.y]
