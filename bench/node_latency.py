@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import signal
 import statistics
@@ -41,6 +42,7 @@ from maptr_ros.ros.image_codec import decode_compressed, reduction_for  # noqa: 
 from maptr_ros.ros.process import local_dds_env  # noqa: E402
 from ros_procs.frames import frame_image, make_rig  # noqa: E402
 from ros_procs.launch import RosProcesses  # noqa: E402
+from ros_procs.model_file import write_random_model  # noqa: E402
 
 
 def _pct(values, q):
@@ -81,12 +83,8 @@ def main(argv=None):
     model_file = args.model_file or (str(DEFAULT_MODEL_FILE) if Path(DEFAULT_MODEL_FILE).is_file() else "")
     thr = args.score_threshold
     if not model_file:
-        from maptr_ros.model import build_model, get_config, save_model_file
-
-        torch.manual_seed(0)
-        cfg = get_config("tiny")
         model_file = str(tmp / "tiny_random.pt")
-        save_model_file(model_file, build_model(cfg), cfg)
+        write_random_model(model_file)
         thr = 0.0 if thr is None else thr
         print(f"no model file given and no shipped weights: random tiny model {model_file}")
     rig, cams = make_rig(args.scale)
@@ -134,9 +132,11 @@ def main(argv=None):
         dropped=int(inf["dropped"]), node_stage_ms=stages, node_exit_code=rc,
         elements_per_frame=statistics.median(len(r["class_ids"]) for r in outs))
     print()
+    result["load_average_1min"] = os.getloadavg()[0]
     print(f"model {model_name}, {len(cams)} cameras {rig.width}x{rig.height} JPEG at {args.rate} Hz "
           f"({frames_in} frames), torch threads {args.torch_threads}, "
-          f"{result['elements_per_frame']:.0f} elements/frame")
+          f"{result['elements_per_frame']:.0f} elements/frame; {os.cpu_count()} CPUs, load average "
+          f"{result['load_average_1min']:.1f}")
     print(f"  bare model forward            {result['bare_model_ms']:8.1f} ms   "
           f"(whole pipeline {result['bare_pipeline_ms']:.1f} ms)")
     print(f"  end to end (sent -> received) {result['e2e_ms_median']:8.1f} ms median, "

@@ -24,7 +24,7 @@ def _step(i: int, n: int, text: str) -> None:
 
 def run_demo(out_dir: Path, frames: int = 48, image_scale: float = 0.5, rate: float = 0.25,
              model_file: str | None = None, seed: int = 0, offline: bool = False,
-             node_params=(), domain_id: int | None = None) -> dict:
+             node_params=(), domain_id: int | None = None, kind: str | None = "crossing") -> dict:
     """Run the four steps into ``out_dir``; returns the score report."""
     from maptr_ros.bag.demo_bag import write_demo_bag
     from maptr_ros.bag.draw import draw_bag
@@ -35,7 +35,7 @@ def run_demo(out_dir: Path, frames: int = 48, image_scale: float = 0.5, rate: fl
     bag, rec, pictures = out_dir / "demo_bag", out_dir / "recording", out_dir / "pictures"
     n = 4
     _step(1, n, f"making the demo bag: {frames} frames of a synthetic drive -> {bag}")
-    write_demo_bag(bag, frames=frames, seed=seed, image_scale=image_scale)
+    write_demo_bag(bag, frames=frames, seed=seed, image_scale=image_scale, kind=kind)
     opt = ReplayOptions(rate=rate, start_node=not offline, model_file=model_file,
                         node_params=list(node_params), offline=offline, domain_id=domain_id)
     if offline:
@@ -70,6 +70,8 @@ def main(argv=None) -> int:
                    help="replay speed (default 0.25: 3 frame sets/s for a CPU)")
     p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
     p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
+    p.add_argument("--kind", default="crossing", choices=("road", "tjunction", "crossing"),
+                   help="road layout of the drive (default: crossing)")
     p.add_argument("--offline", action="store_true",
                    help="run the pipeline in-process instead of through the ROS node")
     p.add_argument("--node-param", dest="node_params", action="append", default=[],
@@ -85,7 +87,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     try:
         report = run_demo(out_dir, a.frames, a.image_scale, a.rate, a.model_file, a.seed,
-                          a.offline, a.node_params, a.domain_id)
+                          a.offline, a.node_params, a.domain_id, a.kind)
     except (RuntimeError, TimeoutError, ValueError, FileNotFoundError) as exc:
         print(f"\nmaptr-demo failed: {exc}", file=sys.stderr)
         return 1

@@ -58,10 +58,15 @@ log "colcon build: maptr_ros ${PKGS[*]}"
   --cmake-args -DBUILD_TESTING=OFF > "$ROOT/log/colcon_build.txt" 2>&1 \
   || { cat "$ROOT/log/colcon_build.txt"; log "colcon build failed"; exit 1; }
 
+# colcon's symlink (develop) install adds build/maptr_ros to sys.path only through setup.bash;
+# the venv route sources nothing, so a .pth file puts the package (and its metadata) on the path.
+SITE="$("$VPY" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
+echo "$ROOT/build/maptr_ros" > "$SITE/maptr_ros_develop.pth"
+
 # The maptr-* tools also go on the venv's PATH (ros2 run maptr_ros <tool> finds them in lib/).
 for exe in "$VENV"/lib/maptr_ros/maptr-*; do
   [ -e "$exe" ] && ln -sf "$exe" "$VENV/bin/$(basename "$exe")"
 done
-"$VPY" -c 'import rclpy, maptr_msgs.msg, tf2_msgs.msg, torch, maptr_ros' \
+(cd / && "$VPY" -c 'import rclpy, maptr_msgs.msg, tf2_msgs.msg, torch, maptr_ros, importlib.metadata as m; m.version("maptr_ros")') \
   || { log "import check failed"; exit 1; }
 log "ready: source nothing; run tools from $VENV/bin (export AMENT_PREFIX_PATH=$VENV for ament lookups)"

@@ -194,8 +194,11 @@ SCENES = {
 }
 
 
-def make_nuscenes_fixture(root: Path, image_scale: float = 0.1) -> dict:
+def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sample: int = 0) -> dict:
     """Write the dataset under ``root``; images are 1600x900 * image_scale with matching intrinsics.
+
+    ``sweeps_per_sample``: non-key-frame sample_data (``sweeps/``) per channel between two key
+    frames, poses and times interpolated (their ``sample_token`` is the next key frame's).
 
     Returns dict(version, dataroot, location, scene_names, sample_tokens {scene: [tokens]},
     lidar_poses {token: (x, y, ego heading deg)}, cam_names, image_size (w, h), expected_sample0).
@@ -235,6 +238,36 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1) -> dict:
     sample_tokens, lidar_poses = {}, {}
     t0 = 1532402927000000
     colours = np.linspace(40, 220, len(CAM_NAMES)).astype(np.uint8)
+
+    def sensor_record(scene, ch, sd_tok, sample_tok, pose, ts, key):
+        """One sample_data (+ its ego pose and file) of channel ``ch``; LiDAR at ``pose``, time ts."""
+        x, y, heading = pose
+        dt = CAM_DT_US.get(ch, 0)
+        hr = math.radians(heading)
+        ex, ey = _ego_pose(x, y, heading)
+        ex, ey = ex + SPEED * dt * 1e-6 * math.cos(hr), ey + SPEED * dt * 1e-6 * math.sin(hr)
+        pose_tok = _tok("ego_pose", sd_tok)
+        tables["ego_pose"].append({"token": pose_tok, "timestamp": ts + dt, "rotation": _quat_yaw(hr),
+                                   "translation": [ex, ey, 0.0]})
+        folder = "samples" if key else "sweeps"
+        if ch == "LIDAR_TOP":
+            fname = f"{folder}/LIDAR_TOP/{scene}__LIDAR_TOP__{ts}.pcd.bin"
+            pts = np.zeros((16, 5), np.float32)
+            pts[:, 0], pts[:, 1], pts[:, 2] = np.linspace(-5, 5, 16), 8.0, -1.8
+            (root / folder / "LIDAR_TOP").mkdir(parents=True, exist_ok=True)
+            pts.tofile(root / fname)
+            fmt, sw, sh = "pcd", 0, 0
+        else:
+            fname = f"{folder}/{ch}/{scene}__{ch}__{ts + dt}.jpg"
+            (root / folder / ch).mkdir(parents=True, exist_ok=True)
+            img = np.full((h, w, 3), colours[CAM_NAMES.index(ch)], np.uint8)
+            img[:, : max(1, w // 10)] = (0, 0, 255)  # a red left edge: orientation check
+            cv2.imwrite(str(root / fname), img)
+            fmt, sw, sh = "jpg", w, h
+        return {"token": sd_tok, "sample_token": sample_tok, "ego_pose_token": pose_tok,
+                "calibrated_sensor_token": calib_tok[ch], "timestamp": ts + dt, "fileformat": fmt,
+                "is_key_frame": key, "height": sh, "width": sw, "filename": fname, "prev": "", "next": ""}
+
     for si, (scene, poses) in enumerate(SCENES.items()):
         scene_tok = _tok("scene", scene)
         toks = [_tok("sample", scene, i) for i in range(len(poses))]
@@ -242,40 +275,26 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1) -> dict:
         tables["scene"].append({"token": scene_tok, "log_token": log_tok, "nbr_samples": len(poses),
                                 "first_sample_token": toks[0], "last_sample_token": toks[-1],
                                 "name": scene, "description": "maptr_ros test fixture"})
-        for i, (x, y, heading) in enumerate(poses):
-            ts = t0 + si * 100_000_000 + i * 500_000
-            lidar_poses[toks[i]] = (x, y, heading)
-            tables["sample"].append({"token": toks[i], "timestamp": ts, "scene_token": scene_tok,
+        stamps = [t0 + si * 100_000_000 + i * 500_000 for i in range(len(poses))]
+        for i, pose in enumerate(poses):
+            lidar_poses[toks[i]] = pose
+            tables["sample"].append({"token": toks[i], "timestamp": stamps[i], "scene_token": scene_tok,
                                      "prev": toks[i - 1] if i else "", "next": toks[i + 1] if i + 1 < len(poses) else ""})
-            for ch in channels:
-                dt = CAM_DT_US.get(ch, 0)
-                hr = math.radians(heading)
-                ex, ey = _ego_pose(x, y, heading)
-                ex, ey = ex + SPEED * dt * 1e-6 * math.cos(hr), ey + SPEED * dt * 1e-6 * math.sin(hr)
-                pose_tok = _tok("ego_pose", scene, i, ch)
-                tables["ego_pose"].append({"token": pose_tok, "timestamp": ts + dt,
-                                           "rotation": _quat_yaw(hr), "translation": [ex, ey, 0.0]})
-                sd_tok = _tok("sample_data", scene, i, ch)
-                if ch == "LIDAR_TOP":
-                    fname = f"samples/LIDAR_TOP/{scene}_{i}__LIDAR_TOP__{ts}.pcd.bin"
-                    pts = np.zeros((16, 5), np.float32)
-                    pts[:, 0], pts[:, 1], pts[:, 2] = np.linspace(-5, 5, 16), 8.0, -1.8
-                    (root / "samples" / "LIDAR_TOP").mkdir(parents=True, exist_ok=True)
-                    pts.tofile(root / fname)
-                    fmt, sw, sh = "pcd", 0, 0
-                else:
-                    fname = f"samples/{ch}/{scene}_{i}__{ch}__{ts + dt}.jpg"
-                    (root / "samples" / ch).mkdir(parents=True, exist_ok=True)
-                    img = np.full((h, w, 3), colours[CAM_NAMES.index(ch)], np.uint8)
-                    img[:, : max(1, w // 10)] = (0, 0, 255)  # a red left edge: orientation check
-                    cv2.imwrite(str(root / fname), img)
-                    fmt, sw, sh = "jpg", w, h
-                tables["sample_data"].append({
-                    "token": sd_tok, "sample_token": toks[i], "ego_pose_token": pose_tok,
-                    "calibrated_sensor_token": calib_tok[ch], "timestamp": ts + dt, "fileformat": fmt,
-                    "is_key_frame": True, "height": sh, "width": sw, "filename": fname,
-                    "prev": _tok("sample_data", scene, i - 1, ch) if i else "",
-                    "next": _tok("sample_data", scene, i + 1, ch) if i + 1 < len(poses) else ""})
+        for ch in channels:
+            chain = []
+            for i, pose in enumerate(poses):
+                chain.append(sensor_record(scene, ch, _tok("sample_data", scene, i, ch), toks[i], pose, stamps[i], True))
+                if i + 1 == len(poses):
+                    break
+                for k in range(1, sweeps_per_sample + 1):  # sweeps: poses and times in between
+                    f = k / (sweeps_per_sample + 1)
+                    mid = tuple(a + f * (b - a) for a, b in zip(pose, poses[i + 1]))
+                    ts = int(stamps[i] + f * (stamps[i + 1] - stamps[i]))
+                    chain.append(sensor_record(scene, ch, _tok("sample_data", scene, i, ch, "sweep", k),
+                                               toks[i + 1], mid, ts, False))
+            for a_rec, b_rec in zip(chain[:-1], chain[1:]):
+                a_rec["next"], b_rec["prev"] = b_rec["token"], a_rec["token"]
+            tables["sample_data"].extend(chain)
     (root / VERSION).mkdir(parents=True, exist_ok=True)
     for name, rows in tables.items():
         with open(root / VERSION / f"{name}.json", "w") as fh:

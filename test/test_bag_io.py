@@ -18,7 +18,7 @@ FRAMES = 12
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     path = tmp_path_factory.mktemp("demo") / "bag"
-    info = write_demo_bag(path, frames=FRAMES, image_scale=0.1, progress=False)
+    info = write_demo_bag(path, frames=FRAMES, image_scale=0.1, kind="crossing", progress=False)
     return path, info
 
 
@@ -66,18 +66,20 @@ def test_demo_bag_contents(demo):
 
 
 def test_demo_bag_gt_matches_the_synthetic_world(demo):
-    """GT points are the sample's lidar-frame vectors moved into base_link by lidar2ego."""
+    """GT points are the sample's lidar-frame vectors moved into base_link by lidar2ego, on the ground."""
     from maptr_ros.data.synthetic import SyntheticDataset
 
     path, info = demo
     sample = SyntheticDataset(split="val", num_scenes=1, frames_per_scene=FRAMES, seed=0,
-                              image_scale=0.1, with_depth=False)[3]
+                              image_scale=0.1, with_depth=False, kind="crossing")[3]
     gt = [m.decode() for m in BagReader(path).messages([T.GT])][3]
     assert len(gt.elements) == len(sample["vectors"])
     for e, v in zip(gt.elements, sample["vectors"]):
         pts = np.array([(p.x, p.y, p.z) for p in e.points])
         assert e.class_id == v["cls"]
-        np.testing.assert_allclose(pts, M.transform_points(sample["lidar2ego"], v["pts"]), atol=1e-9)
+        expected = M.transform_points(sample["lidar2ego"], v["pts"])
+        np.testing.assert_allclose(pts[:, :2], expected[:, :2], atol=1e-9)
+        assert np.all(pts[:, 2] == 0.0)          # on the ground plane, like the node's outputs
         assert e.closed == (v["cls"] == 1) and e.directed == (v["cls"] == 3)
 
 
@@ -133,7 +135,9 @@ def test_ground_truth_as_predictions_scores_100(demo, tmp_path):
     _gt_copy_bag(path, tmp_path / "shifted", shift=1.0)    # 1 m sideways
     shifted = score_bag(tmp_path / "shifted")["accuracy"]["all_frames"]
     assert shifted["mAP"] < 0.9
-    assert all(per["0.5"] <= per["1"] <= per["1.5"] for per in shifted["AP"].values())
+    for per in shifted["AP"].values():
+        by_thr = [v for _, v in sorted((float(t), v) for t, v in per.items())]
+        assert by_thr == sorted(by_thr)             # a looser threshold never scores lower
 
 
 def test_bag_written_with_mcap_ros2_support(demo, tmp_path):
@@ -164,8 +168,17 @@ def test_bag_written_with_mcap_ros2_support(demo, tmp_path):
             w.write_message("/CAM_FRONT/image_rect_compressed", img_schema,
                             {"header": d["header"], "format": "jpeg", "data": b"\xff\xd8\xff"},
                             log_time=stamp, publish_time=stamp)
+        # a type no type store knows: decoded from the bag's own schema text
+        probe = w.register_msgdef("probe_msgs/msg/Probe", "std_msgs/Header header\nfloat64[] values\n"
+                                  + "=" * 80 + "\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\n"
+                                  "string frame_id\n" + "=" * 80 + "\nMSG: builtin_interfaces/Time\n"
+                                  "int32 sec\nuint32 nanosec\n")
+        w.write_message("/probe", probe, {"header": d["header"], "values": [1.5, -2.0]},
+                        log_time=stamp, publish_time=stamp)
         w.finish()
     reader = BagReader(out, strict=True)
+    probe_msg = next(reader.messages(["/probe"])).decode()
+    assert list(probe_msg.values) == [1.5, -2.0] and probe_msg.header.frame_id == T.BASE_FRAME
     assert reader.topics[T.GT] == ELEMENT_ARRAY
     assert reader.topics["/CAM_FRONT/image_rect_compressed"] == M.COMPRESSED_IMAGE
     back = [m.decode() for m in reader.messages([T.GT])]
@@ -215,3 +228,28 @@ def test_truncated_and_corrupt_bags(demo, tmp_path):
         BagReader(junk)
     with pytest.raises(BagError, match="no such bag"):
         BagReader(tmp_path / "missing")
+
+
+def test_sqlite3_rosbag2_and_topic_adaptation(demo, tmp_path):
+    """rosbag2 sqlite3 storage is read too; camera topics of other converters map to ours."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from maptr_ros.bag.remap import conventional_topic, parse_remaps
+
+    path, _ = demo
+    src = [m for m in BagReader(path).messages([T.GT, T.TF])]
+    with Writer(tmp_path / "db", version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        conns = {t: w.add_connection(t, mt, typestore=typestore()) for t, mt in
+                 ((T.GT, ELEMENT_ARRAY), (T.TF, M.TF_MESSAGE))}
+        for m in src:
+            w.write(conns[m.topic], m.log_time, m.data)
+    back = BagReader(tmp_path / "db").read()
+    assert [(m.topic, m.log_time, m.data) for m in back] == [(m.topic, m.log_time, m.data) for m in src]
+    assert conventional_topic("/CAM_FRONT/image_rect_compressed", M.COMPRESSED_IMAGE) == \
+        "/cam_front/image_raw/compressed"
+    assert conventional_topic("/CAM_BACK/camera_info", M.CAMERA_INFO) == "/cam_back/camera_info"
+    assert conventional_topic("/CAM_BACK/raw", M.IMAGE) == "/cam_back/image_raw"
+    assert conventional_topic("/tf", M.TF_MESSAGE) == "/tf"
+    assert parse_remaps(["/a:=/b"]) == {"/a": "/b"}
+    with pytest.raises(ValueError, match="OLD:=NEW"):
+        parse_remaps(["/a=/b"])

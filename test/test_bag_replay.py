@@ -46,7 +46,7 @@ def model_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def demo_bag(tmp_path_factory):
     path = tmp_path_factory.mktemp("bags") / "demo"
-    write_demo_bag(path, frames=FRAMES, image_scale=SCALE, progress=False)
+    write_demo_bag(path, frames=FRAMES, image_scale=SCALE, kind="crossing", progress=False)
     return path
 
 

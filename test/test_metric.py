@@ -133,6 +133,12 @@ def test_zero_length_prediction_never_tp():
     gts = {"s": [(0, _line([0, 0], [0, 0.5]))]}
     preds = {"s": [(0, 0.9, _line([0, 0.2], [0, 0.2]))]}  # CD ~0.15 but an empty buffer
     assert evaluate(gts, preds, ONE)["AP_class"]["divider"] == 0.0
+    # a zero-length GT counts in the recall but can never be matched either
+    gts = {"s": [(0, _line([0, 0], [0, 5])), (0, _line([3, 3], [3, 3]))]}
+    preds = {"s": [(0, 0.9, _line([0, 0], [0, 5])), (0, 0.8, _line([3, 3], [3, 3.01]))]}
+    res = evaluate(gts, preds, ONE)
+    assert res["num_gts"]["divider"] == 2
+    assert res["AP"]["divider"] == pytest.approx({0.5: 0.5, 1.0: 0.5, 1.5: 0.5})
 
 
 def test_prediction_of_100_points_not_resampled_and_short_ones_skipped():
@@ -286,3 +292,30 @@ def test_cli_bad_file(tmp_path, capsys):
     _, _, _, gt_path, _ = _write_pair(tmp_path)
     assert cli.main(["--gt", str(gt_path), "--pred", str(bad)]) == 2
     assert "broken.json" in capsys.readouterr().err
+
+
+def test_matches_reference_on_map_like_scenes_near_thresholds():
+    # long smooth lines and offset copies whose distances straddle 0.5 / 1.0 / 1.5 m and the
+    # 4 m buffer reach: exercises every pruning bound of the fast path
+    rng = np.random.default_rng(11)
+    names = ("divider", "ped_crossing", "boundary")
+    gts, preds = {}, {}
+    for i in range(8):
+        g = []
+        for _ in range(6):
+            s = np.linspace(0, rng.uniform(5, 50), int(rng.integers(2, 12)))[:, None]
+            ang = rng.uniform(0, np.pi) + rng.normal(0, 0.02) * s
+            pts = rng.uniform(-10, 10, 2) + np.cumsum(np.concatenate([np.zeros((1, 1)), np.diff(s, axis=0)]) *
+                                                       np.concatenate([np.cos(ang), np.sin(ang)], 1), 0)
+            g.append((int(rng.integers(0, 3)), pts))
+        p = []
+        for c, pts in g:
+            for off in rng.uniform(0, 2.2, size=3):
+                shift = off * np.array([np.cos(rng.uniform(0, 2 * np.pi)), np.sin(rng.uniform(0, 2 * np.pi))])
+                line = resample_lines([pts], 20)[0] + shift + rng.normal(0, 0.05, (20, 2))
+                p.append((c if rng.random() < 0.9 else int(rng.integers(0, 3)), float(rng.random()), line))
+        gts[f"m{i}"], preds[f"m{i}"] = g, p
+    res = evaluate(gts, preds, names)
+    ref = _ref_evaluate(gts, preds, names)
+    np.testing.assert_allclose(_as_matrix(res, names), ref, atol=0)
+    assert 0.05 < ref[0].mean() < ref[2].mean() < 0.999  # thresholds matter here

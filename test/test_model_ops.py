@@ -171,3 +171,67 @@ def test_self_attention_modes_equal_explicit_per_axis_attention(mode):
                     ref[vi, :, bi] = _mha_ref(layer.attn_pts.attn, inter[vi, :, bi], ps[vi, :, bi])
             ref = layer.norm_pts(ref)
     torch.testing.assert_close(got, ref.view(v * p, b, c), rtol=1e-5, atol=1e-5)
+
+
+def test_grid_mask_one_mask_for_all_images():
+    from maptr_ros.model.grid_mask import grid_mask
+
+    x = torch.ones(4, 3, 64, 96)
+    rng = np.random.default_rng(0)
+    out = grid_mask(x, rng, prob=1.0)
+    assert set(out.unique().tolist()) <= {0.0, 1.0}
+    assert torch.equal(out, out[:1, :1].expand_as(out))         # same mask everywhere
+    zero = (out[0, 0] == 0).float().mean().item()
+    assert 0.05 < zero < 0.6                                    # grid squares removed, stripes kept
+    assert torch.equal(grid_mask(x, rng, prob=0.0), x)
+
+
+def test_backbone_frozen_stages_and_norm_eval():
+    from maptr_ros.model.backbone import ResNet
+
+    net = ResNet(18, 16, num_stages=4, frozen_stages=1, norm_eval=True).train()
+    assert not any(p.requires_grad for p in net.layer1.parameters())
+    assert not net.conv1.weight.requires_grad and net.layer2[0].conv1.weight.requires_grad
+    assert all(not m.training for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d))
+    before = net.layer3[0].bn1.running_mean.clone()
+    net(torch.randn(2, 3, 64, 64))
+    assert torch.equal(before, net.layer3[0].bn1.running_mean)       # frozen statistics
+    free = ResNet(18, 16, num_stages=3).train()
+    assert free.stride == 16 and free.out_channels == 64 and not hasattr(free, "layer4")
+    free(torch.randn(2, 3, 64, 64))
+    assert free.layer1[0].bn1.num_batches_tracked.item() == 1
+    # torchvision's parameter names and shapes (resnet18 minus fc)
+    names = {k: tuple(v.shape) for k, v in ResNet(18).state_dict().items()}
+    assert names["layer2.0.downsample.0.weight"] == (128, 64, 1, 1)
+    assert names["layer4.1.bn2.running_var"] == (512,) and "layer1.0.downsample.0.weight" not in names
+
+
+def test_fold_batchnorm_keeps_outputs():
+    from maptr_ros.model import build_model
+    from maptr_ros.model.fuse import fold_batchnorm
+
+    cfg = get_config("tiny")
+    model = build_model(cfg)
+    for m in model.modules():          # non-trivial running statistics
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+    model.eval()
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 3, 64, 96, generator=g)
+    feats = torch.randn(1, 2, cfg.embed_dims, 4, 6, generator=g)
+    geo = (torch.eye(3).expand(1, 2, 3, 3) * 100 + torch.tensor([[0, 0, 40], [0, 0, 30], [0, 0, 0.]])).clone()
+    geo[..., 2, 2] = 1
+    cam = torch.eye(4).expand(1, 2, 4, 4)
+    args = (feats, (64, 96), geo, cam, torch.eye(4)[None], torch.eye(4).expand(1, 2, 4, 4))
+    with torch.no_grad():
+        ref_bb, ref_lss = model.img_backbone(x), model.lss(*args)
+        fold_batchnorm(model)
+        assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in model.img_backbone.modules())
+        torch.testing.assert_close(model.img_backbone(x), ref_bb, rtol=1e-4, atol=1e-4)
+        got = model.lss(*args)
+    torch.testing.assert_close(got[1], ref_lss[1], rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(got[0], ref_lss[0], rtol=1e-4, atol=1e-4)
+    with pytest.raises(ValueError, match="eval"):
+        fold_batchnorm(build_model(cfg).train())

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from maptr_ros.model import build_model, get_config, save_model_file
+from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline, transform_points
 from ros_procs.frames import frame_image, make_rig, stamp_ns
 from ros_procs.launch import RosProcesses
+from ros_procs.model_file import write_random_model
 
 RATE = 12.0
 CLASSES = ["divider", "ped_crossing", "boundary"]
@@ -20,10 +21,8 @@ CLASSES = ["divider", "ped_crossing", "boundary"]
 
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
-    torch.manual_seed(0)
-    cfg = get_config("tiny")
     path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
-    save_model_file(str(path), build_model(cfg), cfg)
+    write_random_model(path)
     return path
 
 
@@ -126,7 +125,8 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
     """Raw rgb8 input, cameras 8 ms apart (ego motion compensated through ``map``); a transform
     that appears late, a wrong encoding, a wrong size, a /tf gap (stale transforms) and a camera
     that stops. SIGTERM ends the node with code 0."""
-    procs.start_node(*node_args(model_file, "compressed:=false", "tf_tolerance_s:=0.15"))
+    procs.start_node(*node_args(model_file, "compressed:=false", "tf_tolerance_s:=0.15",
+                                "tf_cache_s:=10"))                 # an int for a float is fine
     procs.start_listener()
     procs.start_publisher("--raw", "rgb8", "--frames", "120", "--tf-from", "cam_back:24",
                           "--bad-encoding", "cam_front_right:36:47",
@@ -186,6 +186,7 @@ def test_no_inference_without_subscribers(procs, model_file):
     (["model_file:=/nonexistent/model.pt"], "model file not found: /nonexistent/model.pt"),
     (["cameras:=[cam_front, cam_back]", "anchor_camera:=cam_front"],
      "names 2 cameras but model 'tiny_random' expects 6"),
+    (["sync_slop_s:=fast"], "parameter 'sync_slop_s' must be a float, got 'fast'"),
 ])
 def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args, message):
     procs.start_node(*node_args(model_file, *args))

@@ -186,3 +186,23 @@ def test_gt_json_and_perfect_predictions_score_one(fx, tmp_path, capsys):
     out = tmp_path / "m.json"
     assert cli.main(["--gt", str(gt_path), "--pred", str(tmp_path / "pred.json"), "--out", str(out)]) == 0
     assert json.loads(out.read_text())["mAP"] == pytest.approx(1.0)
+
+
+def test_fixture_sweeps_chain_in_time_order(tmp_path):
+    from nuscenes.nuscenes import NuScenes
+    info = make_nuscenes_fixture(tmp_path / "nusc", image_scale=0.05, sweeps_per_sample=2)
+    nusc = NuScenes(info["version"], info["dataroot"], verbose=False)
+    first = nusc.get("sample", info["sample_tokens"]["scene-0061"][0])
+    for ch in ("CAM_FRONT", "LIDAR_TOP"):
+        chain, tok = [], first["data"][ch]
+        while tok:
+            sd = nusc.get("sample_data", tok)
+            chain.append(sd)
+            tok = sd["next"]
+        assert [sd["is_key_frame"] for sd in chain] == [True, False, False] * 2 + [True]
+        stamps = [sd["timestamp"] for sd in chain]
+        assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    ds = NuScenesSamples(info["dataroot"], info["version"], scenes=["scene-0061"], nusc=nusc)
+    s = ds[1]
+    assert s["images"][0].shape == (45, 80, 3)
+    np.testing.assert_allclose(s["lidar2global"][:2, 3], info["lidar_poses"][s["token"]][:2], atol=1e-9)

@@ -4,19 +4,17 @@ import pytest
 import torch
 
 from maptr_ros.data.rig import nuscenes_rig
-from maptr_ros.model import build_model, decode, get_config, preprocess, save_model_file
+from maptr_ros.model import build_model, decode, preprocess
 from maptr_ros.pipeline import (MapPipeline, NonFiniteOutputError, resolve_thresholds,
                                 transform_elements, transform_points)
+from ros_procs.model_file import write_random_model
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    torch.manual_seed(0)
     torch.set_num_threads(2)
-    cfg = get_config("tiny")
-    model = build_model(cfg).eval()
     path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
-    save_model_file(str(path), model, cfg)
+    model, cfg = write_random_model(path)
     rig = nuscenes_rig().scaled(0.2)
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 255, (rig.height, rig.width, 3), dtype=np.uint8) for _ in range(6)]

@@ -122,3 +122,24 @@ def test_two_process_ddp_gloo(one_frame, tmp_path):
     assert p0.shape == fresh.shape
     log = [json.loads(x) for x in open(os.path.join(tc.out_dir, "log.jsonl"))]
     assert [r["iter"] for r in log] == [1, 2]   # only rank 0 writes
+
+
+def test_parallel_cache_equals_serial(tmp_path):
+    from maptr_ros.data.synthetic import SyntheticDataset
+    from maptr_ros.train.datasets import build_cache
+
+    cfg = small_config()
+    samples = SyntheticDataset("val", num_scenes=1, frames_per_scene=2, seed=11, image_scale=cfg.img_scale)
+    a = FrameDataset(build_cache(samples, cfg, str(tmp_path / "a"), {"t": 1}, workers=1))
+    b = FrameDataset(build_cache(samples, cfg, str(tmp_path / "b"), {"t": 1}, workers=2))
+    for i in range(2):
+        x, y = a[i], b[i]
+        assert x["token"] == y["token"]
+        for k in ("images", "min_depth", "bev_mask", "pv_mask", "intrinsics"):
+            assert np.array_equal(x[k], y[k]), k
+    # a complete cache with the same identity is reused, another identity rebuilds it
+    mtime = os.path.getmtime(tmp_path / "a" / "info.json")
+    build_cache(samples, cfg, str(tmp_path / "a"), {"t": 1})
+    assert os.path.getmtime(tmp_path / "a" / "info.json") == mtime
+    with pytest.raises(FileNotFoundError):
+        FrameDataset(str(tmp_path / "missing"))

@@ -27,15 +27,28 @@ from .io import BagWriter
 DEFAULT_START_NS = 1_704_067_200_000_000_000
 
 
+def ground_drop(lidar2ego: np.ndarray) -> np.ndarray:
+    """Moves 2-D map points from the lidar plane (z_lidar = 0) down to the ground (z_ego = 0),
+    as the node does with its outputs."""
+    drop = np.eye(4)
+    drop[2, 3] = -float(np.asarray(lidar2ego)[2, 3])
+    return drop
+
+
 def output_from_lidar(frame: str, lidar2ego: np.ndarray, ego2global: np.ndarray) -> np.ndarray:
-    """``T_frame_lidar`` (4x4) for an output frame of ``lidar_top``, ``base_link`` or ``map``."""
+    """``T_frame_lidar`` (4x4) for an output frame of ``lidar_top``, ``base_link`` or ``map``,
+    with the points put on the ground plane (:func:`ground_drop`)."""
+    lidar2ego = np.asarray(lidar2ego, dtype=np.float64)
     if frame == T.LIDAR_FRAME:
-        return np.eye(4)
-    if frame == T.BASE_FRAME:
-        return np.asarray(lidar2ego, dtype=np.float64)
-    if frame == T.MAP_FRAME:
-        return np.asarray(ego2global, dtype=np.float64) @ lidar2ego
-    raise ValueError(f"output frame must be {T.LIDAR_FRAME}, {T.BASE_FRAME} or {T.MAP_FRAME}, got '{frame}'")
+        out = np.eye(4)
+    elif frame == T.BASE_FRAME:
+        out = lidar2ego
+    elif frame == T.MAP_FRAME:
+        out = np.asarray(ego2global, dtype=np.float64) @ lidar2ego
+    else:
+        raise ValueError(f"output frame must be {T.LIDAR_FRAME}, {T.BASE_FRAME} or {T.MAP_FRAME}, "
+                         f"got '{frame}'")
+    return out @ ground_drop(lidar2ego)
 
 
 def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, class_names):
@@ -54,7 +67,8 @@ def static_transforms(stamp_ns: int, cam_frames, cam2ego, lidar2ego) -> object:
 
 def write_demo_bag(out: str | Path, frames: int = 48, seed: int = 0, image_scale: float = 1.0,
                    split: str = "val", output_frame: str | None = None, jpeg_quality: int = 90,
-                   start_ns: int = DEFAULT_START_NS, progress: bool = True) -> dict:
+                   start_ns: int = DEFAULT_START_NS, kind: str | None = None,
+                   progress: bool = True) -> dict:
     """Render ``frames`` frames of one synthetic drive into the bag ``out``.
 
     Returns a summary dict (frames, stamps_ns, cameras, image size, output frame).
@@ -66,10 +80,11 @@ def write_demo_bag(out: str | Path, frames: int = 48, seed: int = 0, image_scale
 
     frame = output_frame or T.node_params().output_frame
     data = SyntheticDataset(split=split, num_scenes=1, frames_per_scene=frames, seed=seed,
-                            image_scale=image_scale, with_depth=False)
+                            image_scale=image_scale, with_depth=False, kind=kind)
     if len(data) < frames:
         raise ValueError(f"the synthetic world gave {len(data)} frames, {frames} asked for")
     custom = {"maptr.source": "synthetic", "maptr.split": split, "maptr.seed": seed,
+              "maptr.kind": kind or "any",
               "maptr.frames": frames, "maptr.image_scale": image_scale,
               "maptr.output_frame": frame}
     stamps, t_first, size = [], None, None
@@ -109,9 +124,11 @@ def main(argv=None) -> int:
     p.add_argument("--output-frame", default=None,
                    help="frame of /map/gt (default: output_frame of config/map_node.yaml)")
     p.add_argument("--jpeg-quality", type=int, default=90)
+    p.add_argument("--kind", default=None, choices=("road", "tjunction", "crossing"),
+                   help="road layout (default: the synthetic world picks one)")
     a = p.parse_args(argv)
     info = write_demo_bag(a.out, a.frames, a.seed, a.image_scale, a.split, a.output_frame,
-                          a.jpeg_quality)
+                          a.jpeg_quality, kind=a.kind)
     w, h = info["image_size"]
     print(f"wrote {a.out}: {info['frames']} frames x 6 cameras ({w}x{h}), /map/gt in "
           f"'{info['output_frame']}'")

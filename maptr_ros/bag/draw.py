@@ -133,6 +133,7 @@ def draw_bag(out_bag, out_dir, input_bag=None, every: int = 12, video: bool = Tr
     preds_lidar = {s: [(c, sc, M.transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
                    for s, items in rec.preds.items()}
     names = tuple(rec.pred_classes or rec.gt_classes)
+    gt_lidar = {s: [(c, p) for c, p in items if c < len(names)] for s, items in gt_lidar.items()}
     thr = 0.0 if score_threshold is None else score_threshold
     selected = set(stamps[::max(1, every)]) | {stamps[-1]}
     input_bag = input_bag or rec.custom.get("maptr.input_bag")

@@ -47,9 +47,11 @@ class BagInputs:
         reader: the bag.
         params: :class:`maptr_ros.ros.node_params.NodeParams`.
         adapter: topic / frame adaptation (none by default).
+        ground_plane: outputs of a 2-D model go to the ground plane (as the node does for them).
     """
 
-    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None):
+    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None,
+                 ground_plane: bool = True):
         from maptr_ros.ros.calibration import CalibrationSource
         from maptr_ros.ros.camera_sync import CameraSync
 
@@ -73,7 +75,7 @@ class BagInputs:
             rig = load_rig_yaml(params.rig_file)
         self.calib = CalibrationSource(params.cameras, self.tf, params.base_frame, params.lidar_frame,
                                        params.fixed_frame, params.output_frame,
-                                       params.motion_compensation, rig)
+                                       params.motion_compensation, rig, ground_plane=ground_plane)
         self.sync = CameraSync(params.cameras, params.anchor_camera, int(params.sync_slop_s * 1e9),
                                max_pending=params.max_pending_sets)
         self.bad_camera_info: list[str] = []

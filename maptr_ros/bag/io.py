@@ -124,6 +124,7 @@ class _McapFile:
         self.topics: dict[str, str] = {}
         self._scanned: list[BagMessage] | None = None
         self._counts: dict = {}
+        self.time_range: tuple[int, int] | None = None    # first and last log time (ns)
         self.custom_data: dict[str, str] = {}
         reason = None
         try:
@@ -141,8 +142,10 @@ class _McapFile:
             return
         for channel in summary.channels.values():
             self._register(channel.topic, summary.schemas.get(channel.schema_id))
-        self._counts = {}
         if summary.statistics is not None:
+            st = summary.statistics
+            if st.message_count:
+                self.time_range = (st.message_start_time, st.message_end_time)
             for cid, n in summary.statistics.channel_message_counts.items():
                 topic = summary.channels[cid].topic if cid in summary.channels else None
                 self._counts[topic] = self._counts.get(topic, 0) + n
@@ -188,6 +191,8 @@ class _McapFile:
             self._problem(f"{self.path}: truncated or corrupt ({index}{damage}); kept the "
                           f"{len(messages)} messages before the damage", messages)
         self._scanned = messages
+        if messages:
+            self.time_range = (messages[0].log_time, messages[-1].log_time)
 
     def messages(self, topics: set | None, start: int | None, stop: int | None) -> Iterator[BagMessage]:
         if self._scanned is not None:
@@ -309,6 +314,13 @@ class BagReader:
     def read(self, topics: Iterable[str] | None = None) -> list[BagMessage]:
         """All messages of ``topics`` as a list (time order)."""
         return list(self.messages(topics))
+
+    def time_range(self) -> tuple[int, int] | None:
+        """(first, last) log time in ns from the files' indexes (None when unknown)."""
+        ranges = [getattr(p, "time_range", None) for p in self._parts]
+        if not ranges or any(r is None for r in ranges):
+            return None
+        return min(r[0] for r in ranges), max(r[1] for r in ranges)
 
     def topics_of_type(self, *msgtypes: str) -> list[str]:
         """Topics carrying one of ``msgtypes``, sorted."""

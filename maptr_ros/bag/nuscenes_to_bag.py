@@ -12,7 +12,8 @@ One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own
 * ``/map/gt`` at each key frame: the map ground truth of the official rules
   (:mod:`maptr_ros.data.nuscenes`, LiDAR-centred patch), stamped like the key frame's anchor camera
   image and expressed in the output frame at that time (``base_link`` at the anchor camera's ego
-  pose, the frame of the node's outputs), so outputs and ground truth pair by stamp.
+  pose, the frame of the node's outputs, on the ground plane like the node's outputs), so
+  outputs and ground truth pair by stamp.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from . import messages as M
 from . import topics as T
-from .demo_bag import gt_message, static_transforms
+from .demo_bag import ground_drop, gt_message, static_transforms
 from .io import BagWriter
 
 LIDAR = "LIDAR_TOP"
@@ -107,6 +108,7 @@ def scene_events(samples, scene: dict, output_frame: str, anchor_channel: str,
             elif output_frame != T.BASE_FRAME:
                 raise ValueError(f"output frame must be {T.BASE_FRAME}, {T.LIDAR_FRAME} or {T.MAP_FRAME}")
         vectors = samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids)
+        out_from_lidar = out_from_lidar @ ground_drop(c["lidar2ego"])
         events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar,
                                                   "token": token}))
         token = nusc.get("sample", token)["next"]

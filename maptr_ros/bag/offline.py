@@ -1,16 +1,14 @@
 """``maptr-replay --offline``: the node's processing, in-process, over every frame set of a bag.
 
 The same pieces as ``map_node`` (its parameters, :class:`~maptr_ros.ros.camera_sync.CameraSync`,
-:class:`~maptr_ros.ros.tf_buffer.TransformBuffer`, :class:`~maptr_ros.ros.calibration.CalibrationSource`,
-:class:`~maptr_ros.pipeline.MapPipeline` and the message conversion), without DDS and without a
+:class:`~maptr_ros.ros.tf_buffer.TransformBuffer`, :class:`~maptr_ros.ros.calibration.CalibrationSource`
+and its :class:`~maptr_ros.ros.frame_processor.FrameSetProcessor`), without DDS and without a
 latest-frame policy: every complete frame set is processed, in stamp order, so the result is
 deterministic. All transforms of the bag are known from the start. Outputs are written at their
 input stamp; the output bag has the layout of a live replay (without ``/replay/published``) and
 ends with one ``/diagnostics`` message holding the counters.
 """
 from __future__ import annotations
-
-import time
 
 import yaml
 
@@ -44,70 +42,22 @@ def apply_node_params(params, items) -> None:
 
 def build_pipeline(params):
     """MapPipeline with the node's model, device, precision and per-class thresholds."""
-    from maptr_ros.pipeline import MapPipeline, resolve_thresholds
+    from maptr_ros.pipeline import MapPipeline
 
     pipe = MapPipeline(params.model_file or None, device=params.device, precision=params.precision,
-                       score_threshold=params.score_threshold_default,
                        max_elements=params.max_elements or None)
-    pipe.thresholds = resolve_thresholds(params.thresholds(pipe.class_names), pipe.class_names)
+    pipe.set_thresholds(params.thresholds(pipe.cfg.class_names))
     return pipe
 
 
-class _Processor:
-    """One frame set -> (MapElementArray, MarkerArray) CDR bytes, or None (counted like the node)."""
-
-    def __init__(self, params, inputs, pipeline, stats):
-        self.p, self.inputs, self.pipe, self.stats = params, inputs, pipeline, stats
-
-    def __call__(self, fs):
-        from rclpy.serialization import serialize_message
-
-        from maptr_ros.pipeline import NonFiniteOutputError, transform_elements
-        from maptr_ros.ros.calibration import MissingCameraInfoError, WrongImageSizeError
-        from maptr_ros.ros.convert import elements_to_markers, elements_to_msg, ns_to_time
-        from maptr_ros.ros.image_codec import ImageDecodeError
-        from maptr_ros.ros.tf_buffer import MissingTransformError, StaleTransformError
-
-        p = self.p
-        t0 = time.perf_counter()
-        try:
-            images, sizes, frames = self.inputs.decode_images(fs)
-        except ImageDecodeError as exc:
-            return self.stats.fault("decode", str(exc))
-        missing = self.inputs.calib.missing(frames)
-        self.stats.set_waiting(missing)
-        if missing:
-            return self.stats.count("waiting")
-        t1 = time.perf_counter()
-        kinds = {WrongImageSizeError: "wrong_size", MissingCameraInfoError: "missing_camera_info",
-                 StaleTransformError: "stale_transform", MissingTransformError: "missing_transform",
-                 NonFiniteOutputError: "nonfinite_output"}
-        try:
-            calib, lidar2out = self.inputs.calibrate(fs, sizes, frames)
-            result = self.pipe.run(images, calib)
-        except (ValueError, LookupError, NonFiniteOutputError) as exc:
-            return self.stats.fault(kinds.get(type(exc), "bad_input"), str(exc))
-        elements = transform_elements(lidar2out, result.elements)
-        stamp = ns_to_time(fs.stamp_ns)
-        msg = elements_to_msg(elements, stamp, p.output_frame, self.pipe.class_names,
-                              self.pipe.model_name, float(self.pipe.thresholds.min()))
-        markers = elements_to_markers(elements, stamp, p.output_frame, p.marker_lifetime_s,
-                                      p.marker_line_width)
-        self.stats.published()
-        self.stats.stage("decode_images", t1 - t0)
-        for name, seconds in result.timings.items():
-            self.stats.stage(f"pipeline_{name}", seconds)
-        self.stats.stage("end_to_end", time.perf_counter() - t0)
-        return serialize_message(msg), serialize_message(markers)
-
-
 def replay_offline(bag, out, opt: ReplayOptions) -> dict:
-    """Run the pipeline over every frame set of ``bag``; write the output bag ``out``."""
+    """Run the node's processing over every frame set of ``bag``; write the output bag ``out``."""
     from rclpy.serialization import serialize_message
     from tqdm import tqdm
 
     from maptr_ros.ros.convert import ns_to_time
     from maptr_ros.ros.diagnostics import NodeStats, stats_to_msg
+    from maptr_ros.ros.frame_processor import FrameSetProcessor
 
     params = T.node_params(opt.params_file)
     apply_node_params(params, opt.node_params)
@@ -119,11 +69,12 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
         torch.set_num_threads(params.torch_threads)
     reader = BagReader(bag)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
-    inputs = BagInputs(reader, params, adapter)
+    pipeline = build_pipeline(params)
+    inputs = BagInputs(reader, params, adapter, ground_plane=pipeline.cfg.code_size == 2)
     copies = copied_topics(inputs.played)
     _, start, stop = played_window(reader, opt)
     stats = NodeStats(params.cameras)
-    process = _Processor(params, inputs, build_pipeline(params), stats)
+    process = FrameSetProcessor(params, inputs.calib, pipeline, stats)
 
     writer = BagWriter(out, custom_data(bag, opt, "offline", params))
     last = start
@@ -140,11 +91,18 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
                 if item.topic in inputs.image_cam:
                     stats.frame(inputs.image_cam[item.topic])
                 continue
-            out_msgs = process(item)
             bar.update(1)
-            if out_msgs:
-                writer.write_raw(T.ELEMENTS, M.ELEMENT_ARRAY, item.stamp_ns, out_msgs[0])
-                writer.write_raw(T.MARKERS, M.MARKER_ARRAY, item.stamp_ns, out_msgs[1])
+            images = {cam: m.decode() for cam, m in item.items.items()}
+            missing = inputs.calib.missing({c: m.header.frame_id for c, m in images.items()})
+            stats.set_waiting(missing)
+            if missing:
+                stats.count("waiting")
+                continue
+            result = process(item.stamp_ns, item.stamps_ns, images)
+            if result is not None:
+                stats.published()
+                writer.write_raw(T.ELEMENTS, M.ELEMENT_ARRAY, item.stamp_ns, serialize_message(result[0]))
+                writer.write_raw(T.MARKERS, M.MARKER_ARRAY, item.stamp_ns, serialize_message(result[1]))
         bar.close()
         for text in inputs.bad_camera_info:
             stats.fault("bad_input", text)
@@ -153,6 +111,7 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
         writer.write_raw(T.DIAGNOSTICS, M.DIAGNOSTIC_ARRAY, last,
                          serialize_message(stats_to_msg(snap, "map_node", ns_to_time(last))))
     finally:
+        process.close()
         writer.close()
     counts = snap["counts"]
     return {"mode": "offline", "out": str(out), "sets_complete": inputs.sync.stats.complete,

@@ -298,7 +298,12 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
             writer.write(T.TF_STATIC, M.TF_MESSAGE, wall0, static)
         first = start
         end = stop
-        bar = tqdm(total=None, desc="replay", unit="msg", disable=not opt.progress)
+        span = reader.time_range()
+        last = min(stop, span[1]) if span and stop else (span[1] if span else None)
+        total = round((last - first) / 1e9, 2) if last else None
+        bar = tqdm(total=total, desc="replay", unit="bag s", disable=not opt.progress,
+                   bar_format="{l_bar}{bar}| {n:.2f}/{total_fmt} bag s [{elapsed}<{remaining}]")
+        shown = 0.0
         for m in reader.messages(start=start, stop=stop):
             due = (m.log_time - first) / 1e9 / opt.rate
             delay = perf0 + due - time.perf_counter()
@@ -326,7 +331,10 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
                 with lock:
                     writer.write_raw(a.topic, a.msgtype, wall_due, a.data)
             end = m.log_time
-            bar.update(1)
+            progressed = round((m.log_time - first) / 1e9, 2)
+            if progressed > shown:
+                bar.update(progressed - shown)
+                shown = progressed
         bar.close()
         played_s = (end - first) / 1e9 if end else 0.0
         # drain: until every anchor set has an output or the node has been quiet for drain_s

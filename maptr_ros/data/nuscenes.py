@@ -87,7 +87,7 @@ class NuScenesMapGT:
                              "download the nuScenes map expansion into maps/expansion/") from None
         self._lines = {name: self._line_index(name) for name in LINE_LAYERS}
         self._polys = {name: self._polygon_index(name) for name in ("ped_crossing", "road_segment", "lane")}
-        self._center = {name: self._polygon_index(name) for name in CENTERLINE_LAYERS}
+        self._center = {"lane_connector": self._polygon_index("lane_connector"), "lane": self._polys["lane"]}
         self._discrete: dict[str, np.ndarray] = {}
 
     def _line_index(self, layer: str) -> _LayerIndex:

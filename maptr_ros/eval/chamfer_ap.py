@@ -14,8 +14,9 @@ score (again the default ``argsort``), precision/recall accumulate in float32, a
 Speed: the distance matrix does not depend on the threshold, and only pairs whose Chamfer
 distance can reach the largest threshold matter (a pair farther than that is never the reason a
 prediction is a TP, and never the nearest eligible GT of one that is). So pairs are pruned with
-two exact lower bounds (point boxes, then boxes of 5-point chunks), exact distances are computed
-in batches, and shapely buffers are built only for the lines of the few pairs left.
+exact lower bounds (the gap of the line boxes, then of boxes of 25- and of 5-point runs), exact
+distances are computed in batches, and shapely buffers are built only for the lines of the few
+pairs left. The result is identical to the per-pair official computation.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ NUM_SAMPLE_PTS = 100
 BUFFER_WIDTH = 2.0
 DEFAULT_THRESHOLDS = (0.5, 1.0, 1.5)
 MITRE_LIMIT = 5.0
-_CHUNK_LEVELS = (4, 20)  # chunk-box lower bounds, coarse then fine
+_CHUNK_LEVELS = (4, 20)  # chunk-box lower bounds (chunks per line), coarse then fine
 _PAIR_BATCH = 64         # pairs per batch of exact distances (B x 100 x 100 floats)
 _BOUND_SLACK = 1e-6      # metres of slack on the lower bounds against rounding
 
@@ -138,11 +139,6 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (ba + ab) / 2.0
 
 
-def _boxes(lines: np.ndarray) -> np.ndarray:
-    """lines (N, P, 2) -> axis-aligned boxes (N, 4) = (xmin, ymin, xmax, ymax)."""
-    return np.concatenate([lines.min(axis=1), lines.max(axis=1)], axis=1)
-
-
 def _box_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance between boxes a (..., 4) and b (..., 4) (0 when they overlap)."""
     gx = np.maximum(0.0, np.maximum(a[..., 0] - b[..., 2], b[..., 0] - a[..., 2]))
@@ -150,11 +146,28 @@ def _box_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(gx * gx + gy * gy)
 
 
-def _chunk_boxes(lines: np.ndarray, chunks: int) -> np.ndarray:
-    """lines (N, P, 2) -> boxes of ``chunks`` runs of P / chunks consecutive points (N, chunks, 4)."""
+def _merge_boxes(boxes: np.ndarray, groups: int) -> np.ndarray:
+    """Boxes (N, K, 4) -> (N, groups, 4), each the union of K / groups consecutive boxes."""
+    n, k, _ = boxes.shape
+    b = boxes.reshape(n, groups, k // groups, 4)
+    out = b[:, :, 0].copy()
+    for j in range(1, k // groups):
+        np.minimum(out[..., :2], b[:, :, j, :2], out=out[..., :2])
+        np.maximum(out[..., 2:], b[:, :, j, 2:], out=out[..., 2:])
+    return out
+
+
+def _box_pyramid(lines: np.ndarray) -> dict:
+    """Boxes of runs of consecutive points: {chunks: (N, chunks, 4) (xmin, ymin, xmax, ymax)}
+    for the levels of ``_CHUNK_LEVELS`` that divide the point count, and 1 (whole line)."""
     n, p, _ = lines.shape
-    c = lines.reshape(n, chunks, p // chunks, 2)
-    return np.concatenate([c.min(axis=2), c.max(axis=2)], axis=2)
+    levels = sorted({c for c in _CHUNK_LEVELS if p % c == 0} | {1}, reverse=True)
+    points = np.concatenate([lines, lines], axis=2).reshape(n, p, 4)   # a point is its own box
+    out, cur = {}, points
+    for c in levels:
+        cur = _merge_boxes(cur, c)
+        out[c] = cur
+    return out
 
 
 def _chamfer_lower_bound(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
@@ -167,11 +180,11 @@ def _chamfer_lower_bound(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     return (g.min(axis=2).mean(axis=1) + g.min(axis=1).mean(axis=1)) / 2.0
 
 
-def _prune(pred, gt, pi, gi, limit, chunks):
-    """Pairs whose chunk-box lower bound allows a distance <= limit."""
-    cp, cg = _chunk_boxes(pred, chunks), _chunk_boxes(gt, chunks)
+def _prune(cp, cg, pi, gi, limit):
+    """Pairs whose chunk-box lower bound (chunk boxes cp (P, K, 4), cg (G, K, 4)) allows <= limit."""
+    k = cp.shape[1]
     keep = np.zeros(len(pi), dtype=bool)
-    batch = max(1, (1 << 20) // (chunks * chunks))
+    batch = max(1, (1 << 20) // (k * k))
     for s in range(0, len(pi), batch):
         sl = slice(s, s + batch)
         keep[sl] = _chamfer_lower_bound(cp[pi[sl]], cg[gi[sl]]) <= limit
@@ -184,12 +197,12 @@ def _near_pairs(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray
     -> (pi, gi, distance).
     """
     limit = max_dist + _BOUND_SLACK
+    bp, bg = _box_pyramid(pred), _box_pyramid(gt)
     # a directed mean <= 2*max_dist needs some point pair within 2*max_dist: box gap bound
-    keep = _box_gap(_boxes(pred)[pi], _boxes(gt)[gi]) <= 2.0 * max_dist + _BOUND_SLACK
+    keep = _box_gap(bp[1][pi, 0], bg[1][gi, 0]) <= 2.0 * max_dist + _BOUND_SLACK
     pi, gi = pi[keep], gi[keep]
-    for chunks in _CHUNK_LEVELS:
-        if pred.shape[1] % chunks == 0:
-            pi, gi = _prune(pred, gt, pi, gi, limit, chunks)
+    for chunks in sorted(c for c in bp if c > 1):  # coarse to fine
+        pi, gi = _prune(bp[chunks], bg[chunks], pi, gi, limit)
     cd = np.empty(len(pi), dtype=np.float64)
     for s in range(0, len(pi), _PAIR_BATCH):
         sl = slice(s, s + _PAIR_BATCH)
@@ -255,9 +268,9 @@ class _ClassData:
 
 
 def _class_data(gts: list, preds: list, cls: int, num: int) -> _ClassData:
-    pred_lines, pred_keep_100, scores, pred_sample, ranks = [], [], [], [], []
+    """Gather, in dataset order, the predictions (>= 2 points) and GTs of class ``cls``."""
+    pred_lines, scores, pred_sample, ranks = [], [], [], []
     gt_lines, gt_sample, gt_local = [], [], []
-    base = 0
     for si, (g_items, p_items) in enumerate(zip(gts, preds)):
         s_scores = []
         for c, score, pts in p_items:

@@ -3,7 +3,8 @@
     maptr-eval --gt nuscenes_map_anns_val.json --pred results.json [--out metrics.json]
 
 Samples pair by ``sample_token`` (any token present in only one file is an error listing it);
-the GT file order is the dataset order. Prints a class x threshold table and writes the
+the GT file order is the dataset order (it fixes score-tie order). The official code zips the two
+lists by position instead, which is the same whenever both files list the samples in one order. Prints a class x threshold table and writes the
 metrics (also under the official ``NuscMap_chamfer/...`` keys) as JSON.
 """
 from __future__ import annotations
@@ -28,7 +29,7 @@ def format_table(metrics: dict) -> str:
     """Per-class x threshold AP table with the class AP and the mAP."""
     names = list(metrics["AP"])
     thrs = list(metrics["AP"][names[0]]) if names else []
-    head = f"{'class':<14}{'gts':>7}{'dets':>8}" + "".join(f"{'AP@' + format(t, 'g'):>9}" for t in thrs) + f"{'AP':>9}"
+    head = f"{'class':<14}{'gts':>7}{'dets':>8}" + "".join(f"{'AP@' + str(t):>9}" for t in thrs) + f"{'AP':>9}"
     lines = [head, "-" * len(head)]
     for n in names:
         lines.append(f"{n:<14}{metrics['num_gts'][n]:>7}{metrics['num_dets'][n]:>8}"
@@ -43,7 +44,7 @@ def metrics_json(metrics: dict) -> dict:
     out = {
         "mAP": metrics["mAP"],
         "AP_class": metrics["AP_class"],
-        "AP": {n: {format(t, "g"): v for t, v in per.items()} for n, per in metrics["AP"].items()},
+        "AP": {n: {str(t): v for t, v in per.items()} for n, per in metrics["AP"].items()},
         "num_gts": metrics["num_gts"],
         "num_dets": metrics["num_dets"],
     }

@@ -15,17 +15,20 @@ def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
     value (B, H*W, heads, d) [row-major, index r*W + c]; spatial_hw (H, W);
     sampling_locations (B, Q, heads, P, 2) normalised (x over W, y over H) in [0, 1];
     attention_weights (B, Q, heads, P) -> (B, Q, heads*d).
-    Bilinear ``grid_sample(2*loc - 1, align_corners=False, padding_mode='zeros')``.
+    Bilinear ``grid_sample(2*loc - 1, align_corners=False, padding_mode='zeros')``, computed in
+    float32 (or float64) even under autocast (bf16 locations would be off by ~0.2 BEV cells).
     """
     b, _, heads, d = value.shape
     h, w = spatial_hw
     _, q, _, p, _ = sampling_locations.shape
-    v = value.permute(0, 2, 3, 1).reshape(b * heads, d, h, w)
-    grid = (2 * sampling_locations - 1).permute(0, 2, 1, 3, 4).reshape(b * heads, q, p, 2)
-    sampled = F.grid_sample(v, grid.to(v.dtype), mode="bilinear", padding_mode="zeros",
-                            align_corners=False)                               # (B*h, d, Q, P)
-    wts = attention_weights.permute(0, 2, 1, 3).reshape(b * heads, 1, q, p).to(sampled.dtype)
-    out = (sampled * wts).sum(-1)                                               # (B*h, d, Q)
+    dt = torch.promote_types(value.dtype, torch.float32)
+    with torch.autocast(value.device.type, enabled=False):
+        v = value.to(dt).permute(0, 2, 3, 1).reshape(b * heads, d, h, w)
+        grid = (2 * sampling_locations.to(dt) - 1).permute(0, 2, 1, 3, 4).reshape(b * heads, q, p, 2)
+        sampled = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros",
+                                align_corners=False)                           # (B*h, d, Q, P)
+        wts = attention_weights.to(dt).permute(0, 2, 1, 3).reshape(b * heads, 1, q, p)
+        out = (sampled * wts).sum(-1)                                           # (B*h, d, Q)
     return out.view(b, heads * d, q).transpose(1, 2)
 
 
@@ -70,7 +73,7 @@ class BEVDeformableAttention(nn.Module):
         off = self.sampling_offsets(q).view(b, nq, self.num_heads, self.num_points, 2)
         wts = self.attention_weights(q).view(b, nq, self.num_heads, self.num_points).softmax(-1)
         normalizer = off.new_tensor([w, h])
-        loc = reference[:, :, None, None, :2].to(off.dtype) + off / normalizer
+        loc = reference[:, :, None, None, :2].float() + off.float() / normalizer.float()
         out = self.output_proj(deformable_sample(v, (h, w), loc, wts))
         return identity + self.dropout(out.transpose(0, 1))
 

@@ -115,7 +115,8 @@ class MapDecoder(nn.Module):
         for layer, reg in zip(self.layers, reg_branches):
             x = layer(x, pos, ref[..., :2], bev, bev_hw, num_vec, group_mask)
             h = x.transpose(0, 1)                                               # (B, V*P, C)
-            pts = torch.sigmoid(reg(h) + inverse_sigmoid(ref))
+            # refinement in float32 (under bf16 autocast the points would lose ~0.2 m)
+            pts = torch.sigmoid(reg(h).float() + inverse_sigmoid(ref.float()))
             hidden.append(h)
             points.append(pts)
             ref = pts.detach()

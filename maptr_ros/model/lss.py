@@ -158,14 +158,16 @@ def voxel_indices(points, lower, dx, nx):
 def bev_pool(feats, cell, valid, num_cells: int):
     """Sum pooling: feats (B, M, C), cell (B, M) int64, valid (B, M) -> (B, num_cells, C) float32.
 
-    Accumulates in float32 whatever the feature dtype (bf16 sums of many rays lose precision).
+    One ``index_add_`` over all rays; invalid rays go to a spare cell that is cut off afterwards
+    (no masked copy of the (B*M, C) features). Accumulates in float32 whatever the feature dtype
+    (bf16 sums of many rays lose precision).
     """
     b, m, c = feats.shape
     offset = torch.arange(b, device=feats.device).view(b, 1) * num_cells
-    flat = (cell + offset)[valid]
-    out = feats.new_zeros(b * num_cells, c, dtype=torch.float32)
-    out.index_add_(0, flat, feats[valid].float())
-    return out.view(b, num_cells, c)
+    flat = torch.where(valid, cell + offset, torch.full_like(cell, b * num_cells))
+    out = feats.new_zeros(b * num_cells + 1, c, dtype=torch.float32)
+    out.index_add_(0, flat.reshape(-1), feats.reshape(b * m, c).float())
+    return out[:-1].view(b, num_cells, c)
 
 
 class LSSTransform(nn.Module):
@@ -179,7 +181,6 @@ class LSSTransform(nn.Module):
     def __init__(self, cfg):
         super().__init__()
         c = cfg.embed_dims
-        self.cfg_dbound = tuple(cfg.dbound)
         r, v = cfg.pc_range, cfg.voxel_size
         bounds = [(r[i], r[i + 3], v[i]) for i in range(3)]
         # float32 as in the official code, so the truncating index matches bit for bit
@@ -223,7 +224,8 @@ class LSSTransform(nn.Module):
         ctx = x[:, self.D:self.D + self.C]
         # (B*N, D, fH, fW, C) lifted features
         lifted = prob.unsqueeze(-1) * ctx.permute(0, 2, 3, 1).unsqueeze(1)
-        with torch.no_grad():
+        # geometry in float32 even under autocast (bf16 would move 35 m rays by ~0.1 m)
+        with torch.no_grad(), torch.autocast(feats.device.type, enabled=False):
             geom = self.geometry((img_hw[0], img_hw[1]), (fh, fw), intrinsics.float(),
                                  cam2ego.float(), lidar2ego.float(), img_aug.float())
             cell, valid = voxel_indices(geom, self.lower, self.dx, self.nx)

@@ -52,9 +52,17 @@ def _points(arr: np.ndarray) -> list:
     return [Point(x=x, y=y, z=z) for x, y, z in a.tolist()]
 
 
+def element_points(elements) -> list:
+    """``geometry_msgs/Point`` lists of every element, to share between the two output messages."""
+    return [_points(e.points) for e in elements]
+
+
 def elements_to_msg(elements, stamp: Time, frame_id: str, class_names, model_name: str = "",
-                    score_threshold: float = 0.0) -> MapElementArray:
-    """Elements -> ``maptr_msgs/MapElementArray`` (header stamp = the input stamp)."""
+                    score_threshold: float = 0.0, points=None) -> MapElementArray:
+    """Elements -> ``maptr_msgs/MapElementArray`` (header stamp = the input stamp).
+
+    ``points``: :func:`element_points` of ``elements`` when already built."""
+    points = element_points(elements) if points is None else points
     out = MapElementArray()
     out.header = Header(stamp=stamp, frame_id=frame_id)
     out.model_name = model_name
@@ -62,33 +70,35 @@ def elements_to_msg(elements, stamp: Time, frame_id: str, class_names, model_nam
     out.score_threshold = float(score_threshold)
     out.elements = [
         MapElement(class_id=int(e.class_id), class_name=e.class_name, score=float(e.score),
-                   points=_points(e.points), closed=bool(e.closed), directed=bool(e.directed),
+                   points=pts, closed=bool(e.closed), directed=bool(e.directed),
                    instance_id=int(getattr(e, "instance_id", 0)))
-        for e in elements
+        for e, pts in zip(elements, points)
     ]
     return out
 
 
 def elements_to_markers(elements, stamp: Time, frame_id: str, lifetime_s: float = 0.2,
-                        line_width: float = 0.15) -> MarkerArray:
+                        line_width: float = 0.15, points=None) -> MarkerArray:
     """Elements -> ``MarkerArray``: a DELETEALL, then one LINE_STRIP per element.
 
     Namespace = class name, colour per class (alpha = score, at least 0.3), closed polygons get
-    their first point repeated at the end, ``lifetime_s`` 0 = forever.
+    their first point repeated at the end, ``lifetime_s`` 0 = forever. ``points``:
+    :func:`element_points` of ``elements`` when already built.
     """
+    points = element_points(elements) if points is None else points
     header = Header(stamp=stamp, frame_id=frame_id)
     markers = [Marker(header=header, action=Marker.DELETEALL)]
     lifetime = seconds_to_duration(lifetime_s)
     counters: dict = {}
-    for e in elements:
-        pts = np.asarray(e.points, dtype=np.float64)
-        if e.closed and len(pts) > 2 and not np.allclose(pts[0], pts[-1]):
-            pts = np.concatenate([pts, pts[:1]], axis=0)
+    for e, pts in zip(elements, points):
+        arr = e.points
+        if e.closed and len(arr) > 2 and not np.allclose(arr[0], arr[-1]):
+            pts = pts + pts[:1]
         r, g, b, _ = class_colour(int(e.class_id), e.class_name)
         idx = counters.get(e.class_name, 0)
         counters[e.class_name] = idx + 1
         m = Marker(header=header, ns=e.class_name, id=idx, type=Marker.LINE_STRIP,
-                   action=Marker.ADD, lifetime=lifetime, points=_points(pts),
+                   action=Marker.ADD, lifetime=lifetime, points=pts,
                    color=ColorRGBA(r=r, g=g, b=b, a=max(0.3, min(1.0, float(e.score)))))
         m.pose.orientation.w = 1.0
         m.scale.x = float(line_width)

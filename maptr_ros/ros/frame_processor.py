@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from maptr_ros.pipeline import NonFiniteOutputError, transform_elements
 
 from .calibration import MissingCameraInfoError, WrongImageSizeError
-from .convert import elements_to_markers, elements_to_msg, ns_to_time
+from .convert import element_points, elements_to_markers, elements_to_msg, ns_to_time
 from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
 from .tf_buffer import MissingTransformError, StaleTransformError
 
@@ -105,10 +105,11 @@ class FrameSetProcessor:
         t3 = time.perf_counter()
         elements = transform_elements(lidar2out, result.elements)
         stamp = ns_to_time(stamp_ns)
+        points = element_points(elements)
         msg = elements_to_msg(elements, stamp, p.output_frame, pipe.class_names, pipe.model_name,
-                              float(pipe.thresholds.min()))
+                              float(pipe.thresholds.min()), points)
         markers = elements_to_markers(elements, stamp, p.output_frame, p.marker_lifetime_s,
-                                      p.marker_line_width)
+                                      p.marker_line_width, points)
         t4 = time.perf_counter()
         for name, seconds in (("decode_images", t1 - t0), ("calibration", t2 - t1),
                               ("to_messages", t4 - t3)):

@@ -56,6 +56,7 @@ class MapNode(Node):
         self._image_subs = []
         self._frames: dict = {}               # camera -> last image header frame id
         self._ready = False
+        self._last_log: dict = {}             # fault kind -> monotonic time of its last log line
 
     # ------------------------------------------------------------------ lifecycle
     def configure(self) -> None:
@@ -86,7 +87,8 @@ class MapNode(Node):
                                        p.fixed_frame, p.output_frame, p.motion_compensation, rig,
                                        ground_plane=self.pipeline.cfg.code_size == 2)
         self.sync = CameraSync(p.cameras, p.anchor_camera, int(p.sync_slop_s * 1e9),
-                               max_pending=p.max_pending_sets)
+                               max_pending=p.max_pending_sets,
+                               history=p.max_pending_sets + 2)   # bounded image memory
         static_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(TFMessage, "/tf", lambda m: self._on_tf(m, False), 100)
@@ -185,9 +187,13 @@ class MapNode(Node):
         self.pub_diag.publish(msg)
 
     def _fault(self, kind: str, message: str) -> None:
+        """Count a skipped set and log it, throttled per fault kind."""
         self.stats.fault(kind, message)
-        self.get_logger().warning(f"{kind}: {message} (skipped)",
-                                  throttle_duration_sec=self.params.log_throttle_s)
+        now = time.monotonic()
+        if now - self._last_log.get(kind, -1e9) >= self.params.log_throttle_s:
+            self._last_log[kind] = now
+            self.get_logger().warning(f"{kind}: {message} (skipped; "
+                                      f"{self.stats.faults[kind]} so far)")
 
     # ------------------------------------------------------------------ worker thread
     def _work(self) -> None:

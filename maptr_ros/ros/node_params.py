@@ -80,20 +80,44 @@ class NodeParams:
         return template.replace("{camera}", camera)
 
 
+def _coerce(name: str, value, default):
+    """A parameter value as the type of its default (ints accepted for floats: ``-p x:=0``)."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"parameter '{name}' must be true or false, got {value!r}")
+        return value
+    if isinstance(default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(default, list) and isinstance(value, (list, tuple)):
+        return [str(v) for v in value]
+    if type(value) is not type(default):
+        raise ValueError(f"parameter '{name}' must be a {type(default).__name__}, got {value!r}")
+    return value
+
+
 def declare_params(node) -> NodeParams:
-    """Declare every field on ``node`` (defaults from :class:`NodeParams`) and read them back."""
+    """Declare every field on ``node`` (defaults from :class:`NodeParams`) and read them back.
+
+    Raises:
+        ValueError: a parameter of the wrong type or an inconsistent combination.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    loose = ParameterDescriptor(dynamic_typing=True)
+
+    def declare(name, default):
+        return _coerce(name, node.declare_parameter(name, default, loose).value, default)
+
     defaults = NodeParams()
     values = {}
     for f in dataclasses.fields(NodeParams):
         if f.name == "score_thresholds":
-            values[f.name] = {c: node.declare_parameter(f"score_threshold.{c}", v).value
+            values[f.name] = {c: declare(f"score_threshold.{c}", v)
                               for c, v in defaults.score_thresholds.items()}
         elif f.name == "score_threshold_default":
-            values[f.name] = node.declare_parameter("score_threshold.default",
-                                                    defaults.score_threshold_default).value
+            values[f.name] = declare("score_threshold.default", defaults.score_threshold_default)
         else:
-            values[f.name] = node.declare_parameter(f.name, getattr(defaults, f.name)).value
-    values["cameras"] = list(values["cameras"])
+            values[f.name] = declare(f.name, getattr(defaults, f.name))
     params = NodeParams(**values)
     params.validate()
     return params

@@ -53,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dataroot", default=d.dataroot, help="nuScenes directory")
     g.add_argument("--version", default=d.version, help="nuScenes version")
     g.add_argument("--cache-root", default=d.cache_root, help="where prepared frames are cached")
+    g.add_argument("--cache-workers", type=int, default=d.cache_workers, help="processes preparing the cache")
     g.add_argument("--no-augment", action="store_true", help="no photometric jitter")
     g = p.add_argument_group("optimisation")
     g.add_argument("--epochs", type=int, default=t.epochs)
@@ -102,7 +103,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         overrides["pv_seg"] = False
     data = DataConfig(source=a.dataset, train_scenes=a.train_scenes, train_frames_per_scene=a.train_frames_per_scene,
                       val_scenes=a.val_scenes, val_frames_per_scene=a.val_frames_per_scene, seed=a.data_seed,
-                      dataroot=a.dataroot, version=a.version, cache_root=a.cache_root)
+                      dataroot=a.dataroot, version=a.version, cache_root=a.cache_root,
+                      cache_workers=a.cache_workers)
     optim = OptimConfig(lr=a.lr, weight_decay=a.weight_decay, backbone_lr_mult=a.backbone_lr_mult,
                         warmup_iters=a.warmup_iters, warmup_ratio=a.warmup_ratio, min_lr_ratio=a.min_lr_ratio,
                         grad_clip=a.grad_clip)

@@ -54,11 +54,32 @@ def _resize_sample(sample: dict, cfg: ModelConfig) -> tuple:
     return np.stack(images), np.stack(ks)
 
 
+_WORK = {}
+
+
+def _prepare_frame(i: int) -> tuple:
+    """Render / read frame i of the samples set up in ``_WORK`` -> (row arrays, meta)."""
+    s = _WORK["samples"][i]
+    cfg = _WORK["cfg"]
+    images, ks = _resize_sample(s, cfg)
+    row = {"images": images, **dense_targets(s, cfg)}
+    meta = {"token": s["token"], "scene": s.get("scene", ""), "intrinsics": ks,
+            "cam2ego": np.asarray(s["cam2ego"], np.float64), "lidar2ego": np.asarray(s["lidar2ego"], np.float64),
+            "vectors": [{"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64)} for v in s["vectors"]]}
+    return row, meta
+
+
+def _init_worker(samples, cfg):
+    torch.set_num_threads(1)
+    _WORK.update(samples=samples, cfg=cfg)
+
+
 def build_cache(samples: Sequence[dict], cfg: ModelConfig, cache_dir: str, source: dict,
-                desc: str = "caching frames") -> str:
+                desc: str = "caching frames", workers: int = 1) -> str:
     """Prepare every sample of ``samples`` (a sequence of DESIGN.md sample dicts) into ``cache_dir``.
 
-    Reuses a complete cache whose ``info.json`` matches; rebuilds anything else. Returns cache_dir.
+    Reuses a complete cache whose ``info.json`` matches; rebuilds anything else (``workers``
+    processes render / read frames in parallel). Returns cache_dir.
     """
     info = cache_info(source, cfg)
     info_path = os.path.join(cache_dir, "info.json")
@@ -72,24 +93,30 @@ def build_cache(samples: Sequence[dict], cfg: ModelConfig, cache_dir: str, sourc
     num = len(samples)
     if num == 0:
         raise ValueError(f"{cache_dir}: the data source {source} has no samples")
-    w, h = cfg.input_size
     arrays, meta = {}, []
-    for i in tqdm(range(num), desc=desc, unit="frame", dynamic_ncols=True):
-        s = samples[i]
-        images, ks = _resize_sample(s, cfg)
-        dense = dense_targets(s, cfg)
-        row = {"images": images, **dense}
-        if not arrays:
+    if workers > 1:
+        import multiprocessing as mp
+
+        pool = mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(samples, cfg))
+        rows = pool.imap(_prepare_frame, range(num), chunksize=4)
+    else:
+        pool = None
+        _init_worker(samples, cfg)
+        rows = map(_prepare_frame, range(num))
+    try:
+        for i, (row, m) in enumerate(tqdm(rows, total=num, desc=desc, unit="frame", dynamic_ncols=True)):
+            if not arrays:
+                for k in _ARRAYS:
+                    arrays[k] = np.lib.format.open_memmap(os.path.join(cache_dir, f"{k}.npy"), mode="w+",
+                                                          dtype=row[k].dtype, shape=(num,) + row[k].shape)
             for k in _ARRAYS:
-                arrays[k] = np.lib.format.open_memmap(os.path.join(cache_dir, f"{k}.npy"), mode="w+",
-                                                      dtype=row[k].dtype, shape=(num,) + row[k].shape)
-        for k in _ARRAYS:
-            arrays[k][i] = row[k]
-        meta.append({"token": s["token"], "scene": s.get("scene", ""), "intrinsics": ks,
-                     "cam2ego": np.asarray(s["cam2ego"], np.float64),
-                     "lidar2ego": np.asarray(s["lidar2ego"], np.float64),
-                     "vectors": [{"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64)}
-                                 for v in s["vectors"]]})
+                arrays[k][i] = row[k]
+            meta.append(m)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+        _WORK.clear()
     for a in arrays.values():
         a.flush()
     with open(os.path.join(cache_dir, "meta.pkl"), "wb") as f:

@@ -23,6 +23,7 @@ class DataConfig:
     dataroot: str = ""
     version: str = "v1.0-trainval"
     cache_root: str = "runs/cache"
+    cache_workers: int = 1          # processes preparing the frame cache
 
 
 def open_split(data: DataConfig, split: str, cfg: ModelConfig):

@@ -164,7 +164,8 @@ class Trainer:
         cache = cache_dir_for(self.tc.data, split, self.cfg)
         if self.dist.main:
             samples, source = open_split(self.tc.data, split, self.cfg)
-            build_cache(samples, self.cfg, cache, source, desc=f"caching {split} frames")
+            build_cache(samples, self.cfg, cache, source, desc=f"caching {split} frames",
+                        workers=self.tc.data.cache_workers)
         self.dist.barrier()
         return FrameDataset(cache)
 
@@ -196,9 +197,18 @@ class Trainer:
             with open(self.log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
 
-    def evaluate(self, model, val: FrameDataset, limit: Optional[int], state: dict) -> dict:
-        metrics = evaluate_model(model, val, self.cfg, batch_size=self.tc.batch_size, device=self.device,
-                                 bf16=self.tc.bf16, progress=self.tc.progress, limit=limit)
+    def evaluate(self, model, val: FrameDataset, limit: Optional[int], state: dict) -> Optional[dict]:
+        """Score the model on ``limit`` val frames (all when None); a failing evaluation is logged
+        and returns None, so that it never ends a long run."""
+        try:
+            metrics = evaluate_model(model, val, self.cfg, batch_size=self.tc.batch_size, device=self.device,
+                                     bf16=self.tc.bf16, progress=self.tc.progress, limit=limit)
+        except Exception as e:  # noqa: BLE001 - reported, training goes on
+            import traceback
+
+            traceback.print_exc()
+            self.log({"type": "eval_error", "iter": state["iter"], "error": f"{type(e).__name__}: {e}"})
+            return None
         self.log({"type": "eval", "iter": state["iter"], "epoch": state["epoch"], "mAP": metrics["mAP"],
                   "AP_class": metrics["AP_class"], "AP": metrics["AP"], "num_frames": metrics["num_frames"],
                   "time": time.time()})
@@ -299,7 +309,8 @@ class Trainer:
                 if val is not None and every > 0 and ep < tc.epochs and int(ep / every) != int((ep - 1) / every):
                     if self.dist.main:
                         m = self.evaluate(model, val, tc.eval_frames or None, state)
-                        tqdm.write(f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames")
+                        if m is not None:
+                            tqdm.write(f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames")
                     self.dist.barrier()
                 continue
             break
@@ -309,9 +320,10 @@ class Trainer:
         if self.dist.main:
             if val is not None and tc.final_eval:
                 metrics = self.evaluate(model, val, None, state)
-                with open(os.path.join(tc.out_dir, "final_metrics.json"), "w") as f:
-                    json.dump(metrics, f, indent=1)
-                print(format_table(metrics))
+                if metrics is not None:
+                    with open(os.path.join(tc.out_dir, "final_metrics.json"), "w") as f:
+                        json.dump(metrics, f, indent=1)
+                    print(format_table(metrics))
             if tc.export:
                 from ..model import save_model_file
 
