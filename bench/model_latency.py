@@ -5,7 +5,8 @@
 
 Stages: backbone+neck, PV-to-BEV (LSS), map decoder, decode (top-k + metres). Each number is the
 median over ``--runs`` after one warm-up. The machine's measured matmul throughput (fp32 and bf16)
-is printed in the same run so timings can be compared across machines. Numbers are printed, not
+is printed in the same run so timings can be compared across machines. Models are prepared with
+``prepare_for_inference`` (BatchNorm folded, channels-last convolutions) unless ``--no-prepare``. Numbers are printed, not
 asserted. Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
 """
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, get_config
+from maptr_ros.model.fuse import prepare_for_inference
 
 
 def matmul_gflops(dtype, n=1024, reps=10) -> float:
@@ -48,16 +50,19 @@ def example_batch(cfg, n_cams=6):
 def time_stages(model, batch, precision: str):
     """One inference, split into stages; returns {stage: seconds}."""
     cfg = model.cfg
-    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
+    low = precision in ("bf16", "bf16all")
+    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if low else contextlib.nullcontext()
+    model.head_autocast = precision == "bf16all"
     times = {}
     with ctx:
         t0 = time.perf_counter()
         feats = model.extract_img_feat(batch["img"])
         t1 = time.perf_counter()
-        bev, _ = model.lss(feats, batch["img"].shape[-2:], batch["intrinsics"], batch["cam2ego"],
-                           batch["lidar2ego"], batch["img_aug"])
-        t2 = time.perf_counter()
-        cls, pts = model.decode_queries(bev, cfg.num_vec_one2one, None)
+        with model.head_precision():
+            bev, _ = model.lss(feats, batch["img"].shape[-2:], batch["intrinsics"], batch["cam2ego"],
+                               batch["lidar2ego"], batch["img_aug"])
+            t2 = time.perf_counter()
+            cls, pts = model.decode_queries(bev, cfg.num_vec_one2one, None)
         t3 = time.perf_counter()
     decode(cls[-1], pts[-1], cfg)
     t4 = time.perf_counter()
@@ -69,12 +74,18 @@ def time_stages(model, batch, precision: str):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "r18_realtime", "r50_nusc"])
-    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16", "bf16all"],
+                    help="fp32; bf16 = autocast on backbone+neck, head in float32 (the official "
+                         "mixed-precision policy); bf16all = autocast everywhere")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-prepare", action="store_true",
+                    help="time the plain model (default: BN folded, channels-last convs)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {args.threads} threads")
+    print(f"torch {torch.__version__}, {args.threads} threads, "
+          f"{'plain model' if args.no_prepare else 'prepare_for_inference (BN folded, NHWC)'}, "
+          "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model")
     for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
         print(f"matmul 1024^3 {name}: {matmul_gflops(dt):.1f} GFLOP/s")
     stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
@@ -82,6 +93,8 @@ def main(argv=None):
     for name in args.configs:
         cfg = get_config(name)
         model = build_model(cfg).eval()
+        if not args.no_prepare:
+            prepare_for_inference(model)
         batch = example_batch(cfg)
         for precision in args.precisions:
             time_stages(model, batch, precision)                     # warm-up

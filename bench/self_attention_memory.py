@@ -7,7 +7,8 @@ The MapTRv2 paper's table "memory vs number of instance queries": vanilla self-a
 all N x 20 queries against the decoupled (inter-instance + intra-instance) and inter-only modes,
 with the r50_nusc decoder (256 dims, 8 heads, 6 layers, BEV 200x100, batch 1): forward and
 backward of decoder + heads. Each measurement runs in a forked process; peak memory is the growth
-of the process's peak resident set during the step (``ru_maxrss``), time the median of 3 steps.
+of the process's peak resident set during the first step (``ru_maxrss``), time the median of
+the next ``--repeats`` steps.
 ``--explicit`` materialises the attention weights (``need_weights=True``, as the original mmcv
 code did); by default PyTorch's fused attention is used, which does not store the N*P x N*P
 matrix, so the vanilla mode's memory grows far less than in the paper while its time still grows
@@ -32,7 +33,7 @@ def _explicit_forward(self, x, pos, attn_mask=None):
     return x + self.proj_drop(out)
 
 
-def _measure(mode, n, layers, threads, explicit, queue):
+def _measure(mode, n, layers, threads, explicit, repeats, queue):
     torch.set_num_threads(threads)
     from maptr_ros.model import build_model, get_config
     from maptr_ros.model import attention
@@ -54,18 +55,18 @@ def _measure(mode, n, layers, threads, explicit, queue):
     step()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base
     times = []
-    for _ in range(3):
+    for _ in range(repeats):
         t = time.perf_counter()
         step()
         times.append(time.perf_counter() - t)
     queue.put((peak / 1024.0, statistics.median(times)))
 
 
-def measure(mode, n, layers, threads, explicit):
+def measure(mode, n, layers, threads, explicit, repeats=3):
     """(peak MB, seconds) of one decoder training step in a fresh forked process."""
     ctx = mp.get_context("fork")
     q = ctx.Queue()
-    p = ctx.Process(target=_measure, args=(mode, n, layers, threads, explicit, q))
+    p = ctx.Process(target=_measure, args=(mode, n, layers, threads, explicit, repeats, q))
     p.start()
     result = q.get()
     p.join()
@@ -78,13 +79,14 @@ def main(argv=None):
     ap.add_argument("--layers", type=int, default=6)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--explicit", action="store_true", help="materialise attention weights")
+    ap.add_argument("--repeats", type=int, default=3, help="timed steps (median) after the first")
     args = ap.parse_args(argv)
     print(f"decoder training step, r50_nusc dims, {args.layers} layers, 20 points, "
           f"{'explicit' if args.explicit else 'fused'} attention, {args.threads} threads")
     head = " ".join(f"{m + ' MB':>14s}" for m in MODES) + " ".join(f"{m + ' s':>12s}" for m in MODES)
     print(f"{'N':>5s} {head} {'mem van/dec':>12s} {'time van/dec':>13s}")
     for n in args.queries:
-        res = {m: measure(m, n, args.layers, args.threads, args.explicit) for m in MODES}
+        res = {m: measure(m, n, args.layers, args.threads, args.explicit, args.repeats) for m in MODES}
         mem = " ".join(f"{res[m][0]:14.1f}" for m in MODES)
         tim = " ".join(f"{res[m][1]:12.3f}" for m in MODES)
         r_mem = res["vanilla"][0] / max(res["decoupled"][0], 1e-6)

@@ -11,6 +11,7 @@ from maptr_ros.bag.demo_bag import write_demo_bag
 from maptr_ros.bag.io import BagError, BagReader, BagWriter
 from maptr_ros.bag.score import format_report, score_bag
 from maptr_ros.bag.typestore import ELEMENT_ARRAY, typestore
+from maptr_ros.pipeline import transform_points
 
 FRAMES = 12
 
@@ -77,7 +78,7 @@ def test_demo_bag_gt_matches_the_synthetic_world(demo):
     for e, v in zip(gt.elements, sample["vectors"]):
         pts = np.array([(p.x, p.y, p.z) for p in e.points])
         assert e.class_id == v["cls"]
-        expected = M.transform_points(sample["lidar2ego"], v["pts"])
+        expected = transform_points(sample["lidar2ego"], v["pts"])
         np.testing.assert_allclose(pts[:, :2], expected[:, :2], atol=1e-9)
         assert np.all(pts[:, 2] == 0.0)          # on the ground plane, like the node's outputs
         assert e.closed == (v["cls"] == 1) and e.directed == (v["cls"] == 3)
@@ -253,3 +254,19 @@ def test_sqlite3_rosbag2_and_topic_adaptation(demo, tmp_path):
     assert parse_remaps(["/a:=/b"]) == {"/a": "/b"}
     with pytest.raises(ValueError, match="OLD:=NEW"):
         parse_remaps(["/a=/b"])
+
+
+def test_folder_of_several_mcap_files_reads_in_time_order(demo, tmp_path):
+    path, _ = demo
+    full = BagReader(path).read()
+    split = tmp_path / "split"
+    split.mkdir()
+    with BagWriter(tmp_path / "odd") as a, BagWriter(tmp_path / "even") as b:
+        for i, m in enumerate(full):
+            (a if i % 2 else b).write_raw(m.topic, m.msgtype, m.log_time, m.data)
+    shutil.copy(next((tmp_path / "odd").glob("*.mcap")), split / "part_1.mcap")
+    shutil.copy(next((tmp_path / "even").glob("*.mcap")), split / "part_0.mcap")
+    merged = BagReader(split).read()
+    assert sorted((m.log_time, m.topic, m.data) for m in merged) == \
+        sorted((m.log_time, m.topic, m.data) for m in full)
+    assert [m.log_time for m in merged] == sorted(m.log_time for m in full)

@@ -10,6 +10,7 @@ from maptr_ros.bag import messages as M
 from maptr_ros.bag import topics as T
 from maptr_ros.bag.inputs import load_transforms
 from maptr_ros.bag.io import BagReader
+from maptr_ros.pipeline import transform_points
 
 sys.path.insert(0, str(Path(__file__).parent))
 from nuscenes_fixture import make_nuscenes_fixture  # noqa: E402
@@ -93,7 +94,7 @@ def test_ground_truth_at_key_frames(converted):
         assert [c for c, _, _ in got] == [v["cls"] for v in expected]
         for (_, score, pts), v in zip(got, expected):
             assert score == 1.0
-            np.testing.assert_allclose(M.transform_points(lidar_from_base, pts)[:, :2], v["pts"], atol=1e-6)
+            np.testing.assert_allclose(transform_points(lidar_from_base, pts)[:, :2], v["pts"], atol=1e-6)
     # sample 0 is the hand-computed one of the fixture
     assert len(gts[0].elements) == len(info["expected_sample0"])
 

@@ -21,6 +21,8 @@ FRAMES = 12
 SCALE = 0.1
 NODE_PARAMS = ["torch_threads:=1", "score_threshold.default:=0.0", "score_threshold.divider:=0.0",
                "score_threshold.ped_crossing:=0.0", "score_threshold.boundary:=0.0"]
+# reliable image transport: every set the replay sends reaches the node (exact accounting)
+LIVE_PARAMS = NODE_PARAMS + ["image_qos:=reliable"]
 
 
 def _tool(name):
@@ -109,7 +111,7 @@ def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline,
     argv = [_tool("maptr-demo"), "--out-dir", str(out_dir), "--frames", str(FRAMES),
             "--image-scale", str(SCALE), "--rate", "0.5", "--model-file", str(model_file),
             "--domain-id", ros_env["ROS_DOMAIN_ID"]] + \
-        [x for p in NODE_PARAMS for x in ("--node-param", p)]
+        [x for p in LIVE_PARAMS for x in ("--node-param", p)]
     run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=240)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert str(out_dir) in run.stdout
@@ -191,7 +193,7 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     argv = [_tool("maptr-replay"), str(upper), "--out", str(out), "--conventional-names",
             "--static-from-tf", "--start-node", "--model-file", str(model_file), "--rate", "0.5",
             "--domain-id", ros_env["ROS_DOMAIN_ID"], "--no-progress"] + \
-        [x for p in NODE_PARAMS for x in ("--node-param", p)]
+        [x for p in LIVE_PARAMS for x in ("--node-param", p)]
     run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = json.loads(run.stdout[run.stdout.index("{"):])
@@ -205,3 +207,20 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     # the recording holds the adapted transforms: static mounts on /tf_static, lower case
     static = [m.decode() for m in BagReader(out).messages([T.TF_STATIC])]
     assert static and {ts.child_frame_id for ts in static[0].transforms} >= set(T.CAMERA_ORDER)
+
+
+def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):
+    out = tmp_path / "window"
+    opt = ReplayOptions(model_file=str(model_file), node_params=NODE_PARAMS, progress=False,
+                        start_s=0.2, stop_s=0.5)
+    summary = replay_offline(demo_bag, out, opt)
+    gt = sorted(M.stamp_ns(m.decode().header) for m in BagReader(demo_bag).messages([T.GT]))
+    inside = [s for s in gt if gt[0] + 0.2e9 <= s < gt[0] + 0.5e9]
+    assert summary["outputs"] == len(inside) == 3          # frames 3, 4, 5 (12 Hz) in [0.2 s, 0.5 s)
+    window = _outputs(out)
+    assert sorted(window) == inside
+    ref = _outputs(offline[0])
+    for stamp, value in window.items():
+        _same_elements(value, ref[stamp])
+    with pytest.raises(ValueError, match="--stop"):
+        replay_offline(demo_bag, tmp_path / "bad", ReplayOptions(start_s=1.0, stop_s=0.5))

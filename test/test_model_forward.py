@@ -114,17 +114,21 @@ def test_one2one_outputs_unaffected_by_one2many_group():
     torch.testing.assert_close(with_many["pts"], alone["pts"], rtol=1e-5, atol=1e-6)
 
 
-def test_bf16_autocast_close_to_fp32():
+@pytest.mark.parametrize("head_autocast", [False, True])
+def test_bf16_autocast_close_to_fp32(head_autocast):
     cfg = get_config("tiny")
     torch.manual_seed(0)
     model = build_model(cfg).eval()
+    model.head_autocast = head_autocast          # default False: only backbone + neck in bf16
     batch = _batch(1, 6, (64, 128), seed=9)
     with torch.no_grad():
         ref = model(**batch)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             low = model(**batch)
-    assert torch.isfinite(low["pts"].float()).all()
-    err = (low["pts"].float() - ref["pts"]).abs()
+    assert low["cls"].dtype == (torch.bfloat16 if head_autocast else torch.float32)
+    assert low["pts"].dtype == torch.float32      # the refinement always runs in float32
+    assert torch.isfinite(low["pts"]).all()
+    err = (low["pts"] - ref["pts"]).abs()
     assert err.max() < 0.05 and err.mean() < 0.01, (err.max(), err.mean())
     cls_err = (low["cls"].float().sigmoid() - ref["cls"].sigmoid()).abs().max()
     assert cls_err < 0.05, cls_err
@@ -137,3 +141,30 @@ def test_image_size_must_fit_the_feature_stride():
     batch["img"] = torch.randn(1, 1, 3, 64, 120)
     with pytest.raises(ValueError, match="multiple of 16"):
         model(**batch)
+
+
+def test_prepare_for_inference_keeps_outputs():
+    import copy
+
+    from maptr_ros.model.fuse import prepare_for_inference
+
+    cfg = get_config("tiny")
+    model = build_model(cfg).eval()
+    fast = prepare_for_inference(copy.deepcopy(model))
+    assert fast.channels_last and fast.lss.channels_last
+    batch = _batch(1, 6, (64, 128), seed=11)
+    with torch.no_grad():
+        ref, got = model(**batch), fast(**batch)
+    torch.testing.assert_close(got["pts"], ref["pts"], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(got["cls"], ref["cls"], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("mode", ["vanilla", "inter"])
+def test_other_self_attention_modes_train_with_one2many(mode):
+    cfg = get_config("tiny", self_attn_mode=mode, num_layers=1, num_vec_one2one=8,
+                     num_vec_one2many=16, max_num=8)
+    model = build_model(cfg).train()
+    out = model(**_batch(1, 2, (32, 64)))
+    assert out["pts_one2many"].shape == (1, 1, 16, cfg.num_pts, 2)
+    assert not hasattr(model.decoder.layers[0], "attn_pts")
+    (out["cls"].sum() + out["pts_one2many"].sum()).backward()

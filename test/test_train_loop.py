@@ -26,9 +26,9 @@ def small_config(**kw):
 
 def train_config(tmp_path, frames=1, **kw):
     data = DataConfig(train_scenes=1, train_frames_per_scene=frames, val_scenes=1, val_frames_per_scene=1,
-                      seed=3, cache_root=str(tmp_path / "cache"))
+                      seed=7, cache_root=str(tmp_path / "cache"))
     base = dict(out_dir=str(tmp_path / "run"), model="tiny", model_overrides=dict(SMALL), data=data,
-                optim=OptimConfig(lr=3e-3, warmup_iters=10, backbone_lr_mult=1.0), epochs=1000, batch_size=1,
+                optim=OptimConfig(lr=5e-3, warmup_iters=10, backbone_lr_mult=1.0), epochs=1000, batch_size=1,
                 augment=False, eval_every=0, final_eval=False, threads=1, log_every=5, progress=False,
                 ckpt_minutes=60)
     base.update(kw)
@@ -72,7 +72,7 @@ def test_gradients_reach_every_parameter(one_frame):
 
 def test_overfit_one_frame(one_frame, tmp_path):
     tr, ds = one_frame
-    tc = train_config(tmp_path, max_iters=150)
+    tc = train_config(tmp_path, max_iters=100)
     tc.data = tr.tc.data
     result = Trainer(tc).run()
     log = [json.loads(x) for x in open(os.path.join(tc.out_dir, "log.jsonl"))]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from maptr_ros.pipeline import transform_points
 from maptr_ros.ros.image_codec import encode_compressed
 
 from . import messages as M
@@ -53,7 +54,7 @@ def output_from_lidar(frame: str, lidar2ego: np.ndarray, ego2global: np.ndarray)
 
 def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, class_names):
     """/map/gt message: GT vectors (lidar frame, (n,2)) moved into ``frame``; score 1."""
-    elements = [(v["cls"], 1.0, M.transform_points(out_from_lidar, v["pts"]))
+    elements = [(v["cls"], 1.0, transform_points(out_from_lidar, v["pts"]))
                 for v in vectors if int(v["cls"]) < len(class_names)]
     return M.element_array(stamp_ns, frame, elements, class_names, model_name="ground_truth")
 

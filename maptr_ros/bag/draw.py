@@ -20,6 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from maptr_ros.pipeline import transform_points
+
 from . import messages as M
 from . import topics as T
 from .inputs import BagInputs, load_transforms
@@ -128,9 +130,9 @@ def draw_bag(out_bag, out_dir, input_bag=None, every: int = 12, video: bool = Tr
         raise ValueError(f"{out_bag}: neither {T.GT} nor {T.ELEMENTS} messages to draw")
     params = T.node_params()
     mover = _lidar_mover(out_bag, params.lidar_frame)
-    gt_lidar = {s: [(c, M.transform_points(mover(rec.gt_frame, s), p)) for c, p in items]
+    gt_lidar = {s: [(c, transform_points(mover(rec.gt_frame, s), p)) for c, p in items]
                 for s, items in rec.gt.items()}
-    preds_lidar = {s: [(c, sc, M.transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
+    preds_lidar = {s: [(c, sc, transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
                    for s, items in rec.preds.items()}
     names = tuple(rec.pred_classes or rec.gt_classes)
     gt_lidar = {s: [(c, p) for c, p in items if c < len(names)] for s, items in gt_lidar.items()}

@@ -114,6 +114,11 @@ def _normalise_type(name: str) -> str:
     return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
 
 
+def _wanted(m: BagMessage, topics, start, stop) -> bool:
+    return (topics is None or m.topic in topics) and (start is None or m.log_time >= start) \
+        and (stop is None or m.log_time < stop)
+
+
 class _McapFile:
     """One ``.mcap`` file: indexed reading when its summary is intact, a linear scan otherwise."""
 
@@ -125,7 +130,6 @@ class _McapFile:
         self._scanned: list[BagMessage] | None = None
         self._counts: dict = {}
         self.time_range: tuple[int, int] | None = None    # first and last log time (ns)
-        self.custom_data: dict[str, str] = {}
         reason = None
         try:
             with path.open("rb") as f:
@@ -155,8 +159,9 @@ class _McapFile:
             err = BagError(text)
             err.messages = messages or []
             raise err
-        self.problems.append(text)
-        print(f"WARNING: {text}", file=sys.stderr)
+        if text not in self.problems:
+            self.problems.append(text)
+            print(f"WARNING: {text}", file=sys.stderr)
 
     def _register(self, topic: str, schema) -> str:
         if schema is None:
@@ -196,10 +201,7 @@ class _McapFile:
 
     def messages(self, topics: set | None, start: int | None, stop: int | None) -> Iterator[BagMessage]:
         if self._scanned is not None:
-            for m in self._scanned:
-                if (topics is None or m.topic in topics) and (start is None or m.log_time >= start) \
-                        and (stop is None or m.log_time < stop):
-                    yield m
+            yield from (m for m in self._scanned if _wanted(m, topics, start, stop))
             return
         from mcap.reader import SeekingReader
 
@@ -215,9 +217,7 @@ class _McapFile:
                     break
                 except Exception as exc:  # noqa: BLE001 - a damaged chunk: read record by record
                     self._scan(f"{type(exc).__name__}: {exc}", indexed=True)
-                    rest = [m for m in self._scanned if (topics is None or m.topic in topics) and
-                            (start is None or m.log_time >= start) and (stop is None or m.log_time < stop)]
-                    yield from rest[count:]
+                    yield from [m for m in self._scanned if _wanted(m, topics, start, stop)][count:]
                     return
                 count += 1
                 yield BagMessage(channel.topic, self.topics[channel.topic], record.log_time,
@@ -321,7 +321,3 @@ class BagReader:
         if not ranges or any(r is None for r in ranges):
             return None
         return min(r[0] for r in ranges), max(r[1] for r in ranges)
-
-    def topics_of_type(self, *msgtypes: str) -> list[str]:
-        """Topics carrying one of ``msgtypes``, sorted."""
-        return sorted(t for t, m in self.topics.items() if m in msgtypes)

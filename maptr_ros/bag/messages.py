@@ -107,14 +107,6 @@ def elements_of(msg) -> list[tuple[int, float, np.ndarray]]:
     return out
 
 
-def transform_points(matrix: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to (n,3) points (or (n,2) points with z = 0)."""
-    p = np.asarray(pts, dtype=np.float64)
-    if p.shape[1] == 2:
-        p = np.concatenate([p, np.zeros((len(p), 1))], axis=1)
-    return p @ matrix[:3, :3].T + matrix[:3, 3]
-
-
 def cdr_header_stamp_ns(data: bytes) -> int:
     """Stamp (ns) of a CDR message whose first field is a ``std_msgs/Header``, without decoding it."""
     import struct

@@ -68,11 +68,11 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
 
         torch.set_num_threads(params.torch_threads)
     reader = BagReader(bag)
+    _, start, stop = played_window(reader, opt)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
     pipeline = build_pipeline(params)
     inputs = BagInputs(reader, params, adapter, ground_plane=pipeline.cfg.code_size == 2)
     copies = copied_topics(inputs.played)
-    _, start, stop = played_window(reader, opt)
     stats = NodeStats(params.cameras)
     process = FrameSetProcessor(params, inputs.calib, pipeline, stats)
 

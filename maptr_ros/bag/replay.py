@@ -32,8 +32,8 @@ from pathlib import Path
 
 from . import messages as M
 from . import topics as T
-from .io import BagReader, BagWriter
 from .inputs import IMAGE_TYPES, input_topics
+from .io import BagReader, BagWriter
 from .remap import Adapter
 from .typestore import ELEMENT_ARRAY
 
@@ -245,10 +245,88 @@ def _preroll(reader: BagReader, adapter: Adapter, sources: dict, start: int) -> 
     return out
 
 
-def replay_live(bag, out, opt: ReplayOptions) -> dict:
-    """Play ``bag`` into a node through DDS and record its outputs into the bag ``out``."""
+@dataclass
+class _Playback:
+    """What the timed playback needs and counts."""
+
+    reader: BagReader
+    adapter: Adapter
+    sources: dict          # bag topic -> type of the played topics
+    copies: set            # played topics also written to the recording
+    anchor_topic: str
+    images: int = 0
+    anchors: int = 0
+    played_s: float = 0.0
+
+
+def _play(pb: _Playback, ros: _RosSide, writer: BagWriter, lock: threading.Lock, start: int,
+          stop: int | None, rate: float, progress: bool) -> None:
+    """Publish every message of the window at its time / ``rate``; log images, copy small topics."""
     from tqdm import tqdm
 
+    wall0, perf0 = time.time_ns(), time.perf_counter()
+    static = pb.adapter.static_message(start)
+    if static is not None:
+        writer.write(T.TF_STATIC, M.TF_MESSAGE, wall0, static)
+    span = pb.reader.time_range()
+    last = min(stop, span[1]) if span and stop else (span[1] if span else None)
+    bar = tqdm(total=round((last - start) / 1e9, 2) if last else None, desc="replay",
+               disable=not progress,
+               bar_format="{l_bar}{bar}| {n:.2f}/{total_fmt} bag s [{elapsed}<{remaining}]")
+    shown, end = 0.0, start
+    for m in pb.reader.messages(start=start, stop=stop):
+        due = (m.log_time - start) / 1e9 / rate
+        delay = perf0 + due - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        wall_due = wall0 + int(due * 1e9)
+        end = m.log_time
+        progressed = round((m.log_time - start) / 1e9, 2)
+        if progressed > shown:
+            bar.update(progressed - shown)
+            shown = progressed
+        if m.topic == T.GT:
+            with lock:
+                writer.write_raw(T.GT, m.msgtype, wall_due, m.data)
+            continue
+        a = pb.adapter.apply(m) if m.topic in pb.sources else None
+        if a is None:
+            continue
+        ros.publish(a.topic, a.data)
+        if a.msgtype in IMAGE_TYPES:
+            log = M.header(M.cdr_header_stamp_ns(a.data), a.topic)
+            with lock:
+                writer.write(T.REPLAY_LOG, M.HEADER, time.time_ns(), log)
+            pb.images += 1
+            pb.anchors += a.topic == pb.anchor_topic
+        elif a.topic in pb.copies:
+            with lock:
+                writer.write_raw(a.topic, a.msgtype, wall_due, a.data)
+    bar.close()
+    pb.played_s = (end - start) / 1e9
+
+
+def _drain(ros: _RosSide, proc, anchors: int, drain_s: float, diagnostics_period_s: float) -> None:
+    """Wait until every anchor set has an output or the node has been quiet for ``drain_s``;
+    then for one more ``/diagnostics`` so the node's final counters are recorded."""
+    def alive():
+        return proc is None or proc.poll() is None
+
+    t_end = time.monotonic()
+    while ros.received[T.ELEMENTS] < anchors and alive():
+        if time.monotonic() - max(t_end, ros.last_output or t_end) > drain_s:
+            break
+        time.sleep(0.05)
+    n_diag = ros.received[T.DIAGNOSTICS]
+    deadline = time.monotonic() + diagnostics_period_s + 2.0
+    while ros.received[T.DIAGNOSTICS] == n_diag and time.monotonic() < deadline and alive():
+        time.sleep(0.05)
+
+
+def replay_live(bag, out, opt: ReplayOptions) -> dict:
+    """Play ``bag`` into a node through DDS and record its outputs into the bag ``out``."""
+    if opt.rate <= 0:
+        raise ValueError(f"--rate must be > 0, got {opt.rate}")
     params = T.node_params(opt.params_file)
     reader = BagReader(bag)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
@@ -259,17 +337,14 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     images = sorted(t for t, m in played.items() if m in IMAGE_TYPES)
     if not images:
         raise ValueError(f"{bag}: no image topics to play (topics: {sorted(reader.topics)})")
-    anchor_topic = params.topic(params.image_topic if params.compressed else params.raw_image_topic,
-                                params.anchor_camera)
-    expected = {params.topic(params.image_topic if params.compressed else params.raw_image_topic, c)
-                for c in params.cameras}
+    template = params.image_topic if params.compressed else params.raw_image_topic
+    expected = {params.topic(template, c) for c in params.cameras}
     if not expected & set(images):
         print(f"WARNING: none of the node's image topics ({sorted(expected)}) is in the bag "
               f"(played: {images}); use --remap or --conventional-names", file=sys.stderr)
-    copies = copied_topics(played)
-    t0, start, stop = played_window(reader, opt)
-    if opt.rate <= 0:
-        raise ValueError(f"--rate must be > 0, got {opt.rate}")
+    _, start, stop = played_window(reader, opt)
+    pb = _Playback(reader, adapter, sources, copied_topics(played),
+                   params.topic(template, params.anchor_camera))
 
     env = None
     if opt.start_node or opt.domain_id is not None:
@@ -283,7 +358,6 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     log_path = out / "node.log"
     proc = start_node_process(opt, log_path, env) if opt.start_node else None
     ros = None
-    counts = {"images": 0, "anchors": 0}
     try:
         ros = _RosSide(played, writer, lock)
         print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...",
@@ -292,69 +366,10 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         for topic, data in _preroll(reader, adapter, sources, start):
             ros.publish(topic, data)
         time.sleep(0.3)
-        wall0, perf0 = time.time_ns(), time.perf_counter()
-        static = adapter.static_message(start)
-        if static is not None:
-            writer.write(T.TF_STATIC, M.TF_MESSAGE, wall0, static)
-        first = start
-        end = stop
-        span = reader.time_range()
-        last = min(stop, span[1]) if span and stop else (span[1] if span else None)
-        total = round((last - first) / 1e9, 2) if last else None
-        bar = tqdm(total=total, desc="replay", unit="bag s", disable=not opt.progress,
-                   bar_format="{l_bar}{bar}| {n:.2f}/{total_fmt} bag s [{elapsed}<{remaining}]")
-        shown = 0.0
-        for m in reader.messages(start=start, stop=stop):
-            due = (m.log_time - first) / 1e9 / opt.rate
-            delay = perf0 + due - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            wall_due = wall0 + int(due * 1e9)
-            if m.topic == T.GT:
-                with lock:
-                    writer.write_raw(T.GT, m.msgtype, wall_due, m.data)
-                continue
-            if m.topic not in sources:
-                continue
-            a = adapter.apply(m)
-            if a is None:
-                continue
-            ros.publish(a.topic, a.data)
-            if a.msgtype in IMAGE_TYPES:
-                sent = time.time_ns()
-                log = M.header(M.cdr_header_stamp_ns(a.data), a.topic)
-                with lock:
-                    writer.write(T.REPLAY_LOG, M.HEADER, sent, log)
-                counts["images"] += 1
-                counts["anchors"] += a.topic == anchor_topic
-            elif a.topic in copies:
-                with lock:
-                    writer.write_raw(a.topic, a.msgtype, wall_due, a.data)
-            end = m.log_time
-            progressed = round((m.log_time - first) / 1e9, 2)
-            if progressed > shown:
-                bar.update(progressed - shown)
-                shown = progressed
-        bar.close()
-        played_s = (end - first) / 1e9 if end else 0.0
-        # drain: until every anchor set has an output or the node has been quiet for drain_s
-        t_end = time.monotonic()
-        while ros.received[T.ELEMENTS] < counts["anchors"]:
-            quiet_since = max(t_end, ros.last_output or t_end)
-            if time.monotonic() - quiet_since > opt.drain_s:
-                break
-            if proc is not None and proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        # one more /diagnostics so the node's final counters are in the bag
-        n_diag = ros.received[T.DIAGNOSTICS]
-        deadline = time.monotonic() + params.diagnostics_period_s + 2.0
-        while ros.received[T.DIAGNOSTICS] == n_diag and time.monotonic() < deadline:
-            if proc is not None and proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        summary = {"mode": "live", "out": str(out), "played_s": played_s,
-                   "images_published": counts["images"], "anchor_sets_published": counts["anchors"],
+        _play(pb, ros, writer, lock, start, stop, opt.rate, opt.progress)
+        _drain(ros, proc, pb.anchors, opt.drain_s, params.diagnostics_period_s)
+        summary = {"mode": "live", "out": str(out), "played_s": pb.played_s,
+                   "images_published": pb.images, "anchor_sets_published": pb.anchors,
                    "outputs": ros.received[T.ELEMENTS], "markers": ros.received[T.MARKERS],
                    "diagnostics": ros.received[T.DIAGNOSTICS]}
     finally:
@@ -366,6 +381,9 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         writer.close()
     if proc is not None:
         summary["node_exit_code"] = code
+        if code != 0:
+            raise RuntimeError(f"map_node exited with code {code} (recording kept in {out}); "
+                               f"its log ({log_path}):\n{_log_tail(log_path)}")
     return summary
 
 
@@ -382,7 +400,9 @@ def main(argv=None) -> int:
                    help="rename a topic (repeatable)")
     p.add_argument("--conventional-names", action="store_true",
                    help="camera topics to /<cam>/image_raw/compressed, /<cam>/camera_info and "
-                        "frame ids to lower case (bags of other nuScenes converters)")
+                        "frame ids to lower case (bags of other nuScenes converters; where such a "
+                        "bag has no lidar_top transform add --node-param "
+                        "rig_file:=config/rig_nuscenes.yaml)")
     p.add_argument("--static-from-tf", action="store_true",
                    help="publish constant /tf transforms once on /tf_static")
     p.add_argument("--offline", action="store_true",

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from maptr_ros.pipeline import transform_points
+
 from . import messages as M
 from . import topics as T
 from .io import BagReader
@@ -110,7 +112,7 @@ def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
     for s in sorted(rec.gt):
         items = rec.preds.get(s, [])
         moved = mover(s) if items else None
-        preds[str(s)] = [(c, score, M.transform_points(moved, p)[:, :2]) for c, score, p in items]
+        preds[str(s)] = [(c, score, transform_points(moved, p)[:, :2]) for c, score, p in items]
     out = {"classes": names, "frames": len(gts), "frames_with_output": sum(s in rec.preds for s in rec.gt)}
     if not gts:
         return out
@@ -180,7 +182,14 @@ def latency_and_drops(rec: Recording) -> dict:
     node["faults"] = {k: num(k) for k in SET_FAULTS if num(k)}
     accounted = matched + node["dropped"] + node["waiting"] + node["no_subscribers"] + \
         node["sets_incomplete"] + sum(node["faults"].values())
-    return {"live": True, "latency_ms": _percentiles(latencies),
+    node_latency = {}
+    for key, value in d.items():
+        if key.startswith("latency_ms/"):
+            try:
+                node_latency[key.split("/", 1)[1]] = float(value)
+            except ValueError:
+                pass
+    return {"live": True, "latency_ms": _percentiles(latencies), "node_latency_ms": node_latency,
             "anchor_sets_sent": len(anchors), "outputs": len(rec.preds),
             "outputs_matching_sent_sets": matched,
             "outputs_not_matching": len(rec.preds) - matched,
@@ -193,8 +202,8 @@ def latency_and_drops(rec: Recording) -> dict:
 def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
     """Everything ``maptr-score-bag`` reports, as a JSON-able dict."""
     rec = read_recording(path, gt_path)
-    if not rec.gt:
-        raise ValueError(f"{gt_path or path}: no {T.GT} messages to score against")
+    if not rec.gt and not rec.preds:
+        raise ValueError(f"{gt_path or path}: neither {T.GT} nor {T.ELEMENTS} messages")
     report = {"bag": str(path), "mode": rec.custom.get("maptr.mode", "unknown"),
               "input_bag": rec.custom.get("maptr.input_bag"), "gt_frame": rec.gt_frame,
               "output_frame": rec.pred_frame, "problems": rec.problems}
@@ -210,6 +219,8 @@ def format_report(report: dict) -> str:
     acc, tim = report["accuracy"], report["timing"]
     lines = [f"bag {report['bag']} ({report['mode']}): {acc['frames']} ground-truth frames, "
              f"{acc['frames_with_output']} with an output"]
+    if not acc["frames"]:
+        lines.append(f"no {T.GT} in the recording (give --gt BAG): accuracy not measured")
     if "all_frames" in acc:
         m = acc["all_frames"]
         table = {"AP": {n: {float(t): v for t, v in per.items()} for n, per in m["AP"].items()},
@@ -226,6 +237,10 @@ def format_report(report: dict) -> str:
             lines.append(f"latency (frame set sent -> output received) over {lat['count']} outputs: "
                          f"mean {lat['mean']:.1f} ms, p50 {lat['p50']:.1f}, p90 {lat['p90']:.1f}, "
                          f"max {lat['max']:.1f} ms")
+        stages = tim.get("node_latency_ms", {})
+        if stages:
+            lines.append("node's own mean stage latencies (ms): " + ", ".join(
+                f"{k} {v:.1f}" for k, v in sorted(stages.items())))
         node = tim["node"]
         lines.append(f"frame sets: {tim['anchor_sets_sent']} sent, "
                      f"{tim['outputs_matching_sent_sets']} with an output, "

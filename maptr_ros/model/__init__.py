@@ -10,6 +10,7 @@ from .checkpoint import (DEFAULT_MODEL_FILE, ModelFileError, load_model_file, re
                          save_model_file)
 from .config import CAM_NAMES, CLASS_NAMES, CONFIG_NAMES, ModelConfig, get_config
 from .decode import Prediction, decode, denormalize_points, normalize_points
+from .fuse import prepare_for_inference
 from .maptrv2 import MapTRv2, build_model, group_attention_mask
 from .preprocess import collate, lidar2img, preprocess, preprocess_sample
 
@@ -17,5 +18,5 @@ __all__ = [
     "CAM_NAMES", "CLASS_NAMES", "CONFIG_NAMES", "DEFAULT_MODEL_FILE", "MapTRv2", "ModelConfig",
     "ModelFileError", "Prediction", "build_model", "collate", "decode", "denormalize_points",
     "get_config", "group_attention_mask", "lidar2img", "load_model_file", "normalize_points",
-    "preprocess", "preprocess_sample", "read_model_file", "save_model_file",
+    "prepare_for_inference", "preprocess", "preprocess_sample", "read_model_file", "save_model_file",
 ]

@@ -29,7 +29,7 @@ def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
                                 align_corners=False)                           # (B*h, d, Q, P)
         wts = attention_weights.to(dt).permute(0, 2, 1, 3).reshape(b * heads, 1, q, p)
         out = (sampled * wts).sum(-1)                                           # (B*h, d, Q)
-    return out.view(b, heads * d, q).transpose(1, 2)
+    return out.view(b, heads * d, q).transpose(1, 2).to(value.dtype)
 
 
 class BEVDeformableAttention(nn.Module):

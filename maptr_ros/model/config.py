@@ -24,7 +24,9 @@ Named configurations (``get_config(name)``):
     feature stride is 16 (10x16 feature per camera: more LSS rays than stride 32); embeddings 64,
     4 heads, FFN 128, 3 decoder layers; depth bins 1..35 m step 1 (34); LSS pooled on a 0.3 m grid
     (200x100) then downsampled by 2 -> BEV 100x50 (0.6 m cells); 40 one-to-one queries and a
-    one-to-many group of 120 (T = 3x, K = 3); ASPP mid 32, two depth BasicBlocks; no GridMask.
+    one-to-many group of 120 (T = 3x, K = 3); ASPP mid 32, two depth BasicBlocks; no GridMask and
+    no dropout (small data, short schedule); BN trainable, nothing frozen (no pretrained weights).
+    Forward + backward of one 6-camera sample is about 0.3 s on 2 idle CPU cores.
 """
 from __future__ import annotations
 

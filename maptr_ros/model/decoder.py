@@ -33,19 +33,24 @@ class FFN(nn.Module):
         return x + self.layers(x)
 
 
-def _inter(x, num_vec, fn):
-    """Apply ``fn`` on (V, P*B, C): attention across instances at each point index."""
-    vp, b, c = x.shape
-    p = vp // num_vec
-    return fn(x.reshape(num_vec, p * b, c)).reshape(vp, b, c)
+def to_inter(t, num_vec):
+    """(V*P, B, C) -> (V, P*B, C): sequence = instances, batch = (point index, sample)."""
+    vp, b, c = t.shape
+    return t.reshape(num_vec, (vp // num_vec) * b, c)
 
 
-def _intra(x, num_vec, fn):
-    """Apply ``fn`` on (P, V*B, C): attention across the points of each instance."""
-    vp, b, c = x.shape
+def to_intra(t, num_vec):
+    """(V*P, B, C) -> (P, V*B, C): sequence = points of one instance, batch = (instance, sample)."""
+    vp, b, c = t.shape
     p = vp // num_vec
-    y = x.view(num_vec, p, b, c).transpose(0, 1).reshape(p, num_vec * b, c)
-    return fn(y).view(p, num_vec, b, c).transpose(0, 1).reshape(vp, b, c)
+    return t.reshape(num_vec, p, b, c).transpose(0, 1).reshape(p, num_vec * b, c)
+
+
+def from_intra(t, num_vec):
+    """Inverse of :func:`to_intra`: (P, V*B, C) -> (V*P, B, C)."""
+    p, vb, c = t.shape
+    b = vb // num_vec
+    return t.reshape(p, num_vec, b, c).transpose(0, 1).reshape(num_vec * p, b, c)
 
 
 class DecoderLayer(nn.Module):
@@ -77,14 +82,12 @@ class DecoderLayer(nn.Module):
                 mask = group_mask.repeat_interleave(p, 0).repeat_interleave(p, 1)
             x = self.attn_inst(x, pos, mask)
         else:
-            pb = x.shape[1] * (x.shape[0] // num_vec)
-            pos_i = pos.reshape(num_vec, pb, -1)
-            x = _inter(x, num_vec, lambda t: self.attn_inst(t, pos_i, group_mask))
+            x = self.attn_inst(to_inter(x, num_vec), to_inter(pos, num_vec), group_mask)
+            x = x.reshape(pos.shape)
         x = self.norm_inst(x)
         if self.mode == "decoupled":
-            p = x.shape[0] // num_vec
-            pos_p = pos.view(num_vec, p, x.shape[1], -1).transpose(0, 1).reshape(p, -1, x.shape[2])
-            x = self.norm_pts(_intra(x, num_vec, lambda t: self.attn_pts(t, pos_p)))
+            x = self.attn_pts(to_intra(x, num_vec), to_intra(pos, num_vec))
+            x = self.norm_pts(from_intra(x, num_vec))
         x = self.norm_cross(self.cross_attn(x, pos, ref, bev, bev_hw))
         return self.norm_ffn(self.ffn(x))
 

@@ -1,6 +1,11 @@
-"""Inference-time folding of BatchNorm into the preceding convolution (same outputs, fewer passes)."""
+"""Inference-time preparation: BatchNorm folding and channels-last convolutions (same outputs).
+
+Channels-last (NHWC) matters for bf16 on CPUs with AMX: oneDNN's bf16 convolutions run about
+twice as fast in NHWC; in fp32 it makes little difference.
+"""
 from __future__ import annotations
 
+import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
@@ -18,4 +23,20 @@ def fold_batchnorm(model: nn.Module) -> nn.Module:
             if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
                 parent._modules[prev] = fuse_conv_bn_eval(conv, bn)
                 parent._modules[name] = nn.Identity()
+    return model
+
+
+def prepare_for_inference(model: nn.Module, channels_last: bool = True) -> nn.Module:
+    """Eval mode, BatchNorm folded, convolutions in channels-last layout. In place; returns ``model``.
+
+    Only for inference: the folded model has no BatchNorm parameters, so its ``state_dict`` no
+    longer fits a model file (keep the original model for saving or training).
+    """
+    model.eval()
+    fold_batchnorm(model)
+    if channels_last:
+        model.to(memory_format=torch.channels_last)
+        for m in model.modules():
+            if hasattr(m, "channels_last"):
+                m.channels_last = True
     return model

@@ -203,6 +203,7 @@ class LSSTransform(nn.Module):
         else:
             self.downsample = nn.Identity()
         self._frustums: Dict[tuple, torch.Tensor] = {}
+        self.channels_last = False      # BEV convs in NHWC (set by fuse.prepare_for_inference)
 
     def frustum(self, img_hw, feat_hw, device):
         key = (tuple(img_hw), tuple(feat_hw), str(device))
@@ -217,6 +218,8 @@ class LSSTransform(nn.Module):
 
     def forward(self, feats, img_hw, intrinsics, cam2ego, lidar2ego, img_aug):
         b, n, c, fh, fw = feats.shape
+        if not torch.is_autocast_enabled(feats.device.type):   # e.g. bf16 neck, fp32 head
+            feats = feats.to(self.depth_net.context_conv.weight.dtype)
         mlp = mlp_input(intrinsics, cam2ego, img_aug).reshape(b * n, -1).to(feats.dtype)
         x = self.depth_net(feats.reshape(b * n, c, fh, fw), mlp)
         depth_logits = x[:, :self.D]
@@ -231,6 +234,8 @@ class LSSTransform(nn.Module):
             cell, valid = voxel_indices(geom, self.lower, self.dx, self.nx)
         nxy = self.nx[0] * self.nx[1]
         pooled = bev_pool(lifted.reshape(b, -1, self.C), cell.view(b, -1), valid.view(b, -1), nxy)
-        bev = pooled.view(b, self.nx[1], self.nx[0], self.C).permute(0, 3, 1, 2).contiguous()
+        bev = pooled.view(b, self.nx[1], self.nx[0], self.C).permute(0, 3, 1, 2)   # (B,C,Y,X)
+        bev = bev.contiguous(memory_format=torch.channels_last if self.channels_last
+                             else torch.contiguous_format)
         bev = self.downsample(bev)
         return bev, depth_logits.reshape(b, n, self.D, fh, fw)

@@ -1,6 +1,7 @@
 """MapTRv2: surround images -> BEV (LSS) -> hierarchical queries -> map decoder -> vectors."""
 from __future__ import annotations
 
+import contextlib
 from typing import Dict, Optional
 
 import numpy as np
@@ -64,6 +65,8 @@ class MapTRv2(nn.Module):
         self.seg_head = seg_head(c) if cfg.bev_seg else None
         self.pv_seg_head = seg_head(c) if cfg.pv_seg else None
         self._rng = np.random.default_rng()
+        self.channels_last = False      # NHWC image convs (set by fuse.prepare_for_inference)
+        self.head_autocast = False      # False: LSS + decoder + heads in float32 under autocast
         self.init_weights()
 
     def init_weights(self):
@@ -85,6 +88,8 @@ class MapTRv2(nn.Module):
         x = img.flatten(0, 1)
         if self.training and self.cfg.use_grid_mask:
             x = grid_mask(x, self._rng)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         x = self.img_neck(self.img_backbone(x))
         return x.view(b, n, *x.shape[1:])
 
@@ -96,11 +101,13 @@ class MapTRv2(nn.Module):
         emb = emb.flatten(0, 1)
         return emb[:, c:], emb[:, :c]
 
-    def bev_features(self, img, intrinsics, cam2ego, lidar2ego, img_aug):
-        """-> (img_feats (B,N,C,fH,fW), bev (B,C,bev_h,bev_w), depth_logits (B,N,D,fH,fW))."""
-        feats = self.extract_img_feat(img)
-        bev, depth = self.lss(feats, img.shape[-2:], intrinsics, cam2ego, lidar2ego, img_aug)
-        return feats, bev, depth
+    def head_precision(self, device_type: str = "cpu"):
+        """Context for everything after the image neck: autocast off (float32), as the official
+        model runs its head with ``force_fp32`` under mixed precision; ``self.head_autocast = True``
+        lets autocast reach the head too."""
+        if self.head_autocast:
+            return contextlib.nullcontext()
+        return torch.autocast(device_type, enabled=False)
 
     def decode_queries(self, bev: torch.Tensor, num_vec: int, group_mask: Optional[torch.Tensor]):
         """bev (B,C,H,W) -> (cls (L,B,V,C_cls), pts (L,B,V,P,code))."""
@@ -128,7 +135,14 @@ class MapTRv2(nn.Module):
         """
         cfg = self.cfg
         check_inputs(img, intrinsics, cam2ego, lidar2ego, img_aug, cfg.feat_down_sample)
-        feats, bev, depth = self.bev_features(img, intrinsics, cam2ego, lidar2ego, img_aug)
+        feats = self.extract_img_feat(img)
+        with self.head_precision(img.device.type):
+            bev, depth = self.lss(feats, img.shape[-2:], intrinsics, cam2ego, lidar2ego, img_aug)
+            return self._decode_all(feats, bev, depth, dense)
+
+    def _decode_all(self, feats, bev, depth, dense):
+        """Queries, seg heads and the output dict (see ``forward``)."""
+        cfg = self.cfg
         v1 = cfg.num_vec_one2one
         use_many = self.training and cfg.one2many and cfg.num_vec_one2many > 0
         num_vec = cfg.num_vec_total if use_many else v1
@@ -143,7 +157,7 @@ class MapTRv2(nn.Module):
             out["bev_seg"] = self.seg_head(bev)
         if dense and self.pv_seg_head is not None:
             b, n = feats.shape[:2]
-            pv = self.pv_seg_head(feats.flatten(0, 1))
+            pv = self.pv_seg_head(feats.flatten(0, 1).to(bev.dtype))
             out["pv_seg"] = pv.view(b, n, *pv.shape[1:])
         return out
 

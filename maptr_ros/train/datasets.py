@@ -150,6 +150,12 @@ class FrameDataset(torch.utils.data.Dataset):
             item[k] = np.array(a[j])
         return item
 
+    def with_gt(self, num_classes: int) -> "FrameDataset":
+        """Only the frames with at least one GT element of the first ``num_classes`` classes
+        (the official ``filter_empty_gt`` of training)."""
+        keep = [j for j in self.indices if any(int(v["cls"]) < num_classes for v in self.meta[j]["vectors"])]
+        return FrameDataset(self.cache_dir, keep)
+
     def subset(self, n: int) -> "FrameDataset":
         """The first n frames spread evenly over the dataset (for quick periodic evaluation)."""
         n = min(n, len(self))

@@ -19,6 +19,8 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
+from ..model.decode import denormalize_points as denormalize_pts
+from ..model.decode import normalize_points as normalize_pts
 from .matcher import MatchConfig, hungarian_match
 
 
@@ -48,20 +50,6 @@ class LossConfig:
 
     def match_config(self) -> MatchConfig:
         return MatchConfig(self.match_cls_weight, self.match_pts_weight, self.focal_alpha, self.focal_gamma)
-
-
-def normalize_pts(pts: torch.Tensor, pc_range: Sequence[float]) -> torch.Tensor:
-    """Metres (..., 2) -> [0, 1] map coordinates: x_n = (x - x0) / (x1 - x0), same for y."""
-    lo = pts.new_tensor([pc_range[0], pc_range[1]])
-    size = pts.new_tensor([pc_range[3] - pc_range[0], pc_range[4] - pc_range[1]])
-    return (pts - lo) / size
-
-
-def denormalize_pts(pts_n: torch.Tensor, pc_range: Sequence[float]) -> torch.Tensor:
-    """[0, 1] map coordinates (..., 2) -> metres."""
-    lo = pts_n.new_tensor([pc_range[0], pc_range[1]])
-    size = pts_n.new_tensor([pc_range[3] - pc_range[0], pc_range[4] - pc_range[1]])
-    return pts_n * size + lo
 
 
 def reduce_mean(x: torch.Tensor) -> torch.Tensor:

@@ -18,30 +18,10 @@ from typing import Sequence
 
 import numpy as np
 
+from ..data.dense_gt import resample_by_arc_length as resample_polyline  # (n,2) -> (num,2), arc length
+
 PAD_VALUE = -10000.0
 MODES = ("v2", "fixed")
-
-
-def resample_polyline(pts: np.ndarray, num: int) -> np.ndarray:
-    """Points at ``linspace(0, length, num)`` of arc length along a polyline.
-
-    pts: (n, 2) vertices, n >= 1 -> (num, 2) float64 (same as shapely ``LineString.interpolate``).
-    """
-    pts = np.asarray(pts, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[0] < 1:
-        raise ValueError(f"polyline must be (n, 2) with n >= 1, got shape {pts.shape}")
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    if cum[-1] <= 0.0:
-        return np.repeat(pts[:1], num, axis=0)
-    d = np.linspace(0.0, cum[-1], num)
-    # index of the segment each distance falls in; zero-length segments are skipped naturally
-    idx = np.clip(np.searchsorted(cum, d, side="right") - 1, 0, len(seg) - 1)
-    seg_len = seg[idx]
-    t = np.where(seg_len > 0, (d - cum[idx]) / np.where(seg_len > 0, seg_len, 1.0), 0.0)
-    out = pts[idx] + t[:, None] * (pts[idx + 1] - pts[idx])
-    out[-1] = pts[-1]
-    return out
 
 
 def element_orders(pts: np.ndarray, cls: int, num_pts: int = 20, max_orders: int = 19,

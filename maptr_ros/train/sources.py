@@ -1,6 +1,7 @@
 """Where training frames come from: the synthetic world or nuScenes (through the devkit)."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from ..model.config import ModelConfig
@@ -42,10 +43,36 @@ def open_split(data: DataConfig, split: str, cfg: ModelConfig):
             raise ValueError("nuScenes training needs --dataroot (the nuScenes directory)")
         from ..data import nuscenes as nusc_data
 
-        samples = nusc_data.NuScenesSamples(data.dataroot, data.version, split=split)
+        samples = LidarDepthSamples(nusc_data.NuScenesSamples(data.dataroot, data.version, split=split))
         source = {"source": "nuscenes", "split": split, "dataroot": data.dataroot, "version": data.version}
         return samples, source
     raise ValueError(f"unknown data source {data.source!r}; expected one of {SOURCES}")
+
+
+class LidarDepthSamples(Sequence):
+    """nuScenes samples with the depth GT of the official pipeline added (``depth`` (N,H,W) from the
+    key frame's LIDAR_TOP points projected into every camera through ``cam2lidar``)."""
+
+    def __init__(self, samples):
+        self.samples = samples
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> dict:
+        from nuscenes.utils.data_classes import LidarPointCloud
+
+        from .targets import lidar_depth_maps
+
+        s = self.samples[i]
+        if s.get("depth") is None and s.get("lidar_path") and s.get("images") is not None:
+            try:
+                pc = LidarPointCloud.from_file(s["lidar_path"])
+            except (OSError, ValueError) as e:
+                raise ValueError(f"{s['lidar_path']}: cannot read the LiDAR points of sample {s['token']}: {e}")
+            s["depth"] = lidar_depth_maps(pc.points[:3].T, s["cam2lidar"], s["intrinsics"],
+                                          s["images"][0].shape[:2])
+        return s
 
 
 def cache_dir_for(data: DataConfig, split: str, cfg: ModelConfig) -> str:

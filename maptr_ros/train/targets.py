@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Sequence
 
-import cv2
 import numpy as np
 import torch
 
@@ -25,23 +24,54 @@ NO_DEPTH = 1e5
 def min_pool_depth(depth: np.ndarray, cfg: ModelConfig) -> np.ndarray:
     """Per feature cell, the smallest non-zero depth (0 where a cell has none).
 
-    depth (N, H, W) metres at the image's own size -> (N, fh, fw) float32 on the padded network
-    input grid (nearest-neighbour resize to ``cfg.input_size``, zero padding, stride blocks).
+    depth (N, H, W) metres at the image's own size (dense or sparse) -> (N, fh, fw) float32 on the
+    padded network input grid. A pixel (r, c) belongs to the cell of its centre after the resize to
+    ``cfg.input_size``; the padding rows / columns have no depth.
     """
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 3:
         raise ValueError(f"depth must be (N, H, W), got shape {depth.shape}")
+    n, h0, w0 = depth.shape
     w, h = cfg.input_size
     pw, ph = cfg.padded_size
     s = cfg.feat_down_sample
-    out = np.zeros((depth.shape[0], ph // s, pw // s), np.float32)
-    for i, d in enumerate(depth):
-        if d.shape != (h, w):
-            d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
-        pad = np.zeros((ph, pw), np.float32)
-        pad[:h, :w] = d
-        pad = np.where(pad > 0, pad, NO_DEPTH).reshape(ph // s, s, pw // s, s).min(axis=(1, 3))
-        out[i] = np.where(pad < NO_DEPTH, pad, 0.0)
+    if (h0, w0) == (h, w):      # at the input size: plain block minimum
+        pad = np.full((n, ph, pw), NO_DEPTH, np.float32)
+        pad[:, :h, :w] = np.where(depth > 0, depth, NO_DEPTH)
+        out = pad.reshape(n, ph // s, s, pw // s, s).min(axis=(2, 4))
+    else:
+        out = np.full((n, ph // s, pw // s), NO_DEPTH, np.float32)
+        rows = (np.floor((np.arange(h0) + 0.5) * h / h0).astype(np.int64)) // s
+        cols = (np.floor((np.arange(w0) + 0.5) * w / w0).astype(np.int64)) // s
+        for i, d in enumerate(depth):
+            v, u = np.nonzero(d > 0)
+            np.minimum.at(out[i], (rows[v], cols[u]), d[v, u])
+    return np.where(out < NO_DEPTH, out, 0.0).astype(np.float32)
+
+
+def lidar_depth_maps(points: np.ndarray, cam2lidar: np.ndarray, intrinsics: np.ndarray, image_hw: tuple,
+                     dmin: float = 1.0, dmax: float = 35.0) -> np.ndarray:
+    """Sparse depth images from LiDAR points (the official ``CustomPointToMultiViewDepth``).
+
+    points (n, 3+) in the LiDAR frame; cam2lidar (N, 4, 4); intrinsics (N, 3, 3) for images of
+    size image_hw = (H, W) -> (N, H, W) float32: per pixel (rounded projection) the nearest point's
+    depth in [dmin, dmax), 0 elsewhere.
+    """
+    h, w = image_hw
+    pts = np.concatenate([np.asarray(points, np.float64)[:, :3], np.ones((len(points), 1))], axis=1)
+    out = np.zeros((len(cam2lidar), h, w), np.float32)
+    for i, (c2l, k) in enumerate(zip(np.asarray(cam2lidar, np.float64), np.asarray(intrinsics, np.float64))):
+        cam = (np.linalg.inv(c2l) @ pts.T)[:3]
+        d = cam[2]
+        keep = (d >= dmin) & (d < dmax)
+        uv = (k @ cam[:, keep])
+        u = np.round(uv[0] / uv[2]).astype(np.int64)
+        v = np.round(uv[1] / uv[2]).astype(np.int64)
+        d = d[keep]
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v, d = u[inside], v[inside], d[inside]
+        order = np.argsort(-d)            # far first, so the nearest point is written last
+        out[i, v[order], u[order]] = d[order]
     return out
 
 

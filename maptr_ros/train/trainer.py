@@ -222,7 +222,9 @@ class Trainer:
         from ..model import build_model
 
         tc, cfg = self.tc, self.cfg
-        train = self.prepare_split("train")
+        train = self.prepare_split("train").with_gt(cfg.num_classes)
+        if len(train) == 0:
+            raise ValueError(f"{train.cache_dir}: no training frame has a map element of {cfg.class_names}")
         val = self.prepare_split("val") if (tc.eval_every > 0 or tc.final_eval) else None
         model = build_model(cfg).to(self.device)
         model.train()
