@@ -77,7 +77,7 @@ def main(argv=None):
     ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16", "bf16all"],
                     help="fp32; bf16 = autocast on backbone+neck, head in float32 (the official "
                          "mixed-precision policy); bf16all = autocast everywhere")
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-prepare", action="store_true",
                     help="time the plain model (default: BN folded, channels-last convs)")
@@ -89,7 +89,9 @@ def main(argv=None):
     for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
         print(f"matmul 1024^3 {name}: {matmul_gflops(dt):.1f} GFLOP/s")
     stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
-    print(f"\n{'config':14s} {'prec':5s} " + " ".join(f"{s:>14s}" for s in stages) + "   (ms, median)")
+    print(f"\n{'config':14s} {'prec':8s} " + " ".join(f"{s:>14s}" for s in stages)
+          + "   (ms: median of runs, then [min] - the min shows the idle-machine speed when "
+            "other processes share the cores)")
     for name in args.configs:
         cfg = get_config(name)
         model = build_model(cfg).eval()
@@ -100,8 +102,9 @@ def main(argv=None):
             time_stages(model, batch, precision)                     # warm-up
             runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
             med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}
-            print(f"{name:14s} {precision:5s} " + " ".join(f"{med[s]:14.1f}" for s in stages), flush=True)
-
+            low = {s: min(r[s] for r in runs) * 1e3 for s in stages}
+            print(f"{name:14s} {precision:8s} " + " ".join(f"{med[s]:14.1f}" for s in stages))
+            print(f"{'':14s} {'[min]':8s} " + " ".join(f"{low[s]:14.1f}" for s in stages), flush=True)
 
 if __name__ == "__main__":
     main()

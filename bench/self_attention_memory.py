@@ -80,18 +80,44 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--explicit", action="store_true", help="materialise attention weights")
     ap.add_argument("--repeats", type=int, default=3, help="timed steps (median) after the first")
+    ap.add_argument("--png", default=None, help="also draw memory and time vs N into this PNG")
     args = ap.parse_args(argv)
     print(f"decoder training step, r50_nusc dims, {args.layers} layers, 20 points, "
           f"{'explicit' if args.explicit else 'fused'} attention, {args.threads} threads")
     head = " ".join(f"{m + ' MB':>14s}" for m in MODES) + " ".join(f"{m + ' s':>12s}" for m in MODES)
     print(f"{'N':>5s} {head} {'mem van/dec':>12s} {'time van/dec':>13s}")
+    table = {}
     for n in args.queries:
         res = {m: measure(m, n, args.layers, args.threads, args.explicit, args.repeats) for m in MODES}
+        table[n] = res
         mem = " ".join(f"{res[m][0]:14.1f}" for m in MODES)
         tim = " ".join(f"{res[m][1]:12.3f}" for m in MODES)
         r_mem = res["vanilla"][0] / max(res["decoupled"][0], 1e-6)
         r_time = res["vanilla"][1] / max(res["decoupled"][1], 1e-9)
         print(f"{n:5d} {mem}{tim} {r_mem:12.2f} {r_time:13.2f}", flush=True)
+    if args.png:
+        plot(table, args.png, f"{args.layers} layers, {'explicit' if args.explicit else 'fused'} attention")
+
+
+def plot(table, path, subtitle):
+    """Memory and time against the number of instance queries, one line per mode."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ns = sorted(table)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for i, (ax, label) in enumerate(zip(axes, ("peak memory growth (MB)", "time per step (s)"))):
+        for mode in MODES:
+            ax.plot(ns, [table[n][mode][i] for n in ns], marker="o", label=mode)
+        ax.set_xlabel("instance queries N (x 20 points)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"decoder training step by self-attention mode ({subtitle})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
