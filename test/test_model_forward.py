@@ -24,6 +24,13 @@ def _batch(b, n, hw, seed=0, rig_scale=1.0):
     }
 
 
+def _small(**overrides):
+    """The tiny config on a coarse 1.2 m LSS grid (BEV 25 x 12): same code paths, less compute."""
+    kw = dict(voxel_size=(1.2, 1.2, 20.0), bev_h=25, bev_w=12)
+    kw.update(overrides)
+    return get_config("tiny", **kw)
+
+
 def _check_shapes(cfg, out, b, n, hw, train):
     L, V, P, C, code = cfg.num_layers, cfg.num_vec_one2one, cfg.num_pts, cfg.num_classes, cfg.code_size
     fh, fw = hw[0] // cfg.feat_down_sample, hw[1] // cfg.feat_down_sample
@@ -73,7 +80,7 @@ def test_official_dimensions_r50():
 
 @pytest.mark.parametrize("code_size,n_cams", [(2, 6), (3, 3)])
 def test_train_mode_tiny_any_cameras_and_code_size(code_size, n_cams):
-    cfg = get_config("tiny", code_size=code_size)
+    cfg = get_config("tiny", code_size=code_size) if code_size == 2 else _small(code_size=3)
     model = build_model(cfg).train()
     hw = (64, 128)
     out = model(**_batch(2, n_cams, hw))
@@ -85,7 +92,7 @@ def test_train_mode_tiny_any_cameras_and_code_size(code_size, n_cams):
 
 
 def test_eval_is_deterministic_and_batch_of_two_equals_two_of_one():
-    cfg = get_config("tiny")
+    cfg = _small()
     model = build_model(cfg).eval()
     batch = _batch(2, 6, (64, 128), seed=5)
     with torch.no_grad():
@@ -100,7 +107,7 @@ def test_eval_is_deterministic_and_batch_of_two_equals_two_of_one():
 
 
 def test_one2one_outputs_unaffected_by_one2many_group():
-    cfg = get_config("tiny", dropout=0.0)
+    cfg = _small(dropout=0.0)
     model = build_model(cfg).train()
     batch = _batch(1, 6, (64, 128), seed=7)
     with torch.no_grad():
@@ -116,7 +123,7 @@ def test_one2one_outputs_unaffected_by_one2many_group():
 
 @pytest.mark.parametrize("head_autocast", [False, True])
 def test_bf16_autocast_close_to_fp32(head_autocast):
-    cfg = get_config("tiny")
+    cfg = _small()
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     model.head_autocast = head_autocast          # default False: only backbone + neck in bf16
@@ -148,10 +155,12 @@ def test_prepare_for_inference_keeps_outputs():
 
     from maptr_ros.model.fuse import prepare_for_inference
 
-    cfg = get_config("tiny")
-    model = build_model(cfg).eval()
+    cfg = _small()
+    model = build_model(cfg).eval().set_channels_last(False)        # plain NCHW, BN unfolded
+    assert model.img_backbone.conv1.weight.is_contiguous()
     fast = prepare_for_inference(copy.deepcopy(model))
     assert fast.channels_last and fast.lss.channels_last
+    assert fast.img_backbone.conv1.weight.is_contiguous(memory_format=torch.channels_last)
     batch = _batch(1, 6, (64, 128), seed=11)
     with torch.no_grad():
         ref, got = model(**batch), fast(**batch)
@@ -161,7 +170,7 @@ def test_prepare_for_inference_keeps_outputs():
 
 @pytest.mark.parametrize("mode", ["vanilla", "inter"])
 def test_other_self_attention_modes_train_with_one2many(mode):
-    cfg = get_config("tiny", self_attn_mode=mode, num_layers=1, num_vec_one2one=8,
+    cfg = _small(self_attn_mode=mode, num_layers=1, num_vec_one2one=8,
                      num_vec_one2many=16, max_num=8)
     model = build_model(cfg).train()
     out = model(**_batch(1, 2, (32, 64)))

@@ -134,3 +134,19 @@ def test_model_file_round_trip_and_errors(tmp_path):
         load_model_file(tmp_path / "official_like.pth")
     with pytest.raises(FileNotFoundError, match="absent.pt"):
         load_model_file(tmp_path / "absent.pt")
+
+
+class _MmcvLikeMeta:
+    """Stands for the arbitrary objects (mmcv Config, ...) an official checkpoint's meta holds."""
+
+    def __init__(self):
+        self.config = "model = dict(type='MapTRv2')"
+
+
+def test_pickled_metadata_needs_trust(r50_state, tmp_path):
+    src = tmp_path / "official_meta.pth"
+    torch.save({"meta": _MmcvLikeMeta(), "state_dict": r50_state}, src)
+    with pytest.raises(ModelFileError, match="--trust-pickle"):
+        import_checkpoint(src, tmp_path / "o.pt")
+    out = import_checkpoint(src, tmp_path / "o.pt", trust_pickle=True)
+    assert load_model_file(out)[1].name == "r50_nusc"

@@ -1,11 +1,10 @@
 """Inference-time preparation: BatchNorm folding and channels-last convolutions (same outputs).
 
-Channels-last (NHWC) matters for bf16 on CPUs with AMX: oneDNN's bf16 convolutions run about
-twice as fast in NHWC; in fp32 it makes little difference.
+Channels-last (NHWC, the model's default layout) matters most for bf16 on CPUs with AMX, where
+oneDNN's bf16 convolutions run about twice as fast in NHWC.
 """
 from __future__ import annotations
 
-import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
@@ -34,9 +33,4 @@ def prepare_for_inference(model: nn.Module, channels_last: bool = True) -> nn.Mo
     """
     model.eval()
     fold_batchnorm(model)
-    if channels_last:
-        model.to(memory_format=torch.channels_last)
-        for m in model.modules():
-            if hasattr(m, "channels_last"):
-                m.channels_last = True
-    return model
+    return model.set_channels_last(channels_last)

@@ -203,7 +203,7 @@ class LSSTransform(nn.Module):
         else:
             self.downsample = nn.Identity()
         self._frustums: Dict[tuple, torch.Tensor] = {}
-        self.channels_last = False      # BEV convs in NHWC (set by fuse.prepare_for_inference)
+        self.channels_last = False      # BEV convs in NHWC (set by MapTRv2.set_channels_last)
 
     def frustum(self, img_hw, feat_hw, device):
         key = (tuple(img_hw), tuple(feat_hw), str(device))

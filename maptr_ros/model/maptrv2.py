@@ -65,9 +65,16 @@ class MapTRv2(nn.Module):
         self.seg_head = seg_head(c) if cfg.bev_seg else None
         self.pv_seg_head = seg_head(c) if cfg.pv_seg else None
         self._rng = np.random.default_rng()
-        self.channels_last = False      # NHWC image convs (set by fuse.prepare_for_inference)
         self.head_autocast = False      # False: LSS + decoder + heads in float32 under autocast
         self.init_weights()
+        self.set_channels_last(True)
+
+    def set_channels_last(self, enabled: bool = True) -> "MapTRv2":
+        """Conv weights and activations in NHWC (default) or NCHW. Same values; NHWC trains about
+        15% faster on CPU in float32 and runs bf16 convolutions about twice as fast."""
+        self.to(memory_format=torch.channels_last if enabled else torch.contiguous_format)
+        self.channels_last = self.lss.channels_last = enabled
+        return self
 
     def init_weights(self):
         """Official init: xavier-uniform on every LSS / decoder / reference matrix, then the

@@ -5,16 +5,20 @@ import json
 
 
 def read_log(path: str) -> tuple:
-    """-> (train records, eval records) of a ``log.jsonl``."""
-    train, evals = [], []
+    """-> (train records, eval records) of a ``log.jsonl``, by iteration; where a resumed run
+    logged an iteration again, the later record wins."""
+    train, evals = {}, {}
     with open(path) as f:
         for line in f:
             line = line.strip()
             if not line:
                 continue
             rec = json.loads(line)
-            (evals if rec.get("type") == "eval" else train).append(rec)
-    return train, evals
+            if rec.get("type") == "eval":
+                evals[rec["iter"]] = rec
+            elif rec.get("type") == "train":
+                train[rec["iter"]] = rec
+    return [train[k] for k in sorted(train)], [evals[k] for k in sorted(evals)]
 
 
 def plot_log(log_path: str, png_path: str) -> str:
@@ -44,6 +48,8 @@ def plot_log(log_path: str, png_path: str) -> str:
             ax_m.plot(it, [100 * r["AP_class"][c] for r in evals], ".--", label=c)
         ax_m.set_ylim(0, 100)
         ax_m.legend(fontsize=8)
+    if train:
+        ax_m.set_xlim(0, max(r["iter"] for r in train) * 1.02)
     ax_m.set_xlabel("iteration")
     ax_m.set_title("validation AP (official Chamfer metric)")
     ax_m.grid(alpha=0.3)
