@@ -6,7 +6,7 @@ import torch
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import CONFIG_NAMES, build_model, decode, get_config
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)   # robust when other processes share the cores
 
 
 def _batch(b, n, hw, seed=0, rig_scale=1.0):
@@ -25,8 +25,8 @@ def _batch(b, n, hw, seed=0, rig_scale=1.0):
 
 
 def _small(**overrides):
-    """The tiny config on a coarse 1.2 m LSS grid (BEV 25 x 12): same code paths, less compute."""
-    kw = dict(voxel_size=(1.2, 1.2, 20.0), bev_h=25, bev_w=12)
+    """The tiny config on a coarse 1.2 m LSS grid (BEV 25 x 13): same code paths, less compute."""
+    kw = dict(voxel_size=(1.2, 1.2, 20.0), bev_h=25, bev_w=13)
     kw.update(overrides)
     return get_config("tiny", **kw)
 

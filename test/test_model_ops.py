@@ -11,7 +11,7 @@ from maptr_ros.model.decoder import DecoderLayer
 from maptr_ros.model.lss import bev_pool, frustum_to_lidar, make_frustum, voxel_indices
 from maptr_ros.model.preprocess import lidar2img
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)   # robust when other processes share the cores
 
 
 def _bilinear_zero_pad(img, x, y):

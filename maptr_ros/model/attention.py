@@ -27,8 +27,9 @@ def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
         grid = (2 * sampling_locations.to(dt) - 1).permute(0, 2, 1, 3, 4).reshape(b * heads, q, p, 2)
         sampled = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros",
                                 align_corners=False)                           # (B*h, d, Q, P)
-        wts = attention_weights.to(dt).permute(0, 2, 1, 3).reshape(b * heads, 1, q, p)
-        out = (sampled * wts).sum(-1)                                           # (B*h, d, Q)
+        wts = attention_weights.to(dt).permute(0, 2, 1, 3).reshape(b * heads, 1, q, p, 1)
+        # weighted sum over the P points as a matmul: no (B*h, d, Q, P) product tensor
+        out = (sampled.unsqueeze(-2) @ wts).view(b * heads, d, q)                # (B*h, d, Q)
     return out.view(b, heads * d, q).transpose(1, 2).to(value.dtype)
 
 
@@ -66,7 +67,7 @@ class BEVDeformableAttention(nn.Module):
 
     def forward(self, query, query_pos, reference, value, spatial_hw):
         identity = query
-        q = (query + query_pos).transpose(0, 1)                                 # (B, Q, C)
+        q = (query + query_pos).transpose(0, 1).contiguous()                    # (B, Q, C)
         b, nq, _ = q.shape
         h, w = spatial_hw
         v = self.value_proj(value).view(b, h * w, self.num_heads, -1)

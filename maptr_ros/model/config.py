@@ -128,7 +128,8 @@ class ModelConfig:
         nx, ny, nz = self.lss_grid
         if nz != 1:
             bad(f"the LSS grid must have one z cell, got {nz} (voxel_size[2] must equal the z range)")
-        if (ny // self.lss_downsample, nx // self.lss_downsample) != (self.bev_h, self.bev_w):
+        d = self.lss_downsample           # a stride-2 conv with padding 1 gives ceil(n / 2)
+        if (-(-ny // d), -(-nx // d)) != (self.bev_h, self.bev_w):
             bad(f"bev (h={self.bev_h}, w={self.bev_w}) does not match the LSS grid {ny}x{nx} / "
                 f"downsample {self.lss_downsample}")
         if not 1 <= len(self.class_names) <= len(CLASS_NAMES) or \

@@ -43,14 +43,16 @@ def to_intra(t, num_vec):
     """(V*P, B, C) -> (P, V*B, C): sequence = points of one instance, batch = (instance, sample)."""
     vp, b, c = t.shape
     p = vp // num_vec
-    return t.reshape(num_vec, p, b, c).transpose(0, 1).reshape(p, num_vec * b, c)
+    # contiguous: with B = 1 the reshape is a strided view, and linear layers on it would fall
+    # back to a batched matmul that copies the weight once per point index
+    return t.reshape(num_vec, p, b, c).transpose(0, 1).reshape(p, num_vec * b, c).contiguous()
 
 
 def from_intra(t, num_vec):
     """Inverse of :func:`to_intra`: (P, V*B, C) -> (V*P, B, C)."""
     p, vb, c = t.shape
     b = vb // num_vec
-    return t.reshape(p, num_vec, b, c).transpose(0, 1).reshape(num_vec * p, b, c)
+    return t.reshape(p, num_vec, b, c).transpose(0, 1).reshape(num_vec * p, b, c).contiguous()
 
 
 class DecoderLayer(nn.Module):
@@ -102,7 +104,7 @@ class MapDecoder(nn.Module):
 
     forward(query, pos (V*P,B,C), ref0 (B,V*P,code) in [0,1], bev (B,H*W,C), bev_hw, num_vec,
     reg_branches [L callables (…,C)->(…,code)], group_mask) ->
-    (hidden (L, B, V*P, C), points (L, B, V*P, code)) with
+    (hidden: list (L) of (B, V*P, C), points (L, B, V*P, code)) with
     ``points_l = sigmoid(reg_l(h_l) + inverse_sigmoid(ref_l))`` and ``ref_{l+1} = points_l.detach()``.
     """
 
@@ -112,15 +114,15 @@ class MapDecoder(nn.Module):
 
     def forward(self, query, pos, ref, bev, bev_hw, num_vec: int,
                 reg_branches: List[Callable], group_mask: Optional[torch.Tensor] = None
-                ) -> Tuple[torch.Tensor, torch.Tensor]:
+                ) -> Tuple[List[torch.Tensor], torch.Tensor]:
         hidden, points = [], []
         x = query
         for layer, reg in zip(self.layers, reg_branches):
             x = layer(x, pos, ref[..., :2], bev, bev_hw, num_vec, group_mask)
-            h = x.transpose(0, 1)                                               # (B, V*P, C)
+            h = x.transpose(0, 1).contiguous()                                  # (B, V*P, C)
             # refinement in float32 (under bf16 autocast the points would lose ~0.2 m)
             pts = torch.sigmoid(reg(h).float() + inverse_sigmoid(ref.float()))
             hidden.append(h)
             points.append(pts)
             ref = pts.detach()
-        return torch.stack(hidden), torch.stack(points)
+        return hidden, torch.stack(points)

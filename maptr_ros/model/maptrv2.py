@@ -120,14 +120,14 @@ class MapTRv2(nn.Module):
         """bev (B,C,H,W) -> (cls (L,B,V,C_cls), pts (L,B,V,P,code))."""
         b, c, h, w = bev.shape
         query, pos = self.queries(num_vec)
+        ref0 = torch.sigmoid(self.reference_points(pos))[None].expand(b, -1, -1)  # (B, V*P, code)
         query = query[:, None].expand(-1, b, -1)
         pos = pos[:, None].expand(-1, b, -1)
-        ref0 = torch.sigmoid(self.reference_points(pos)).transpose(0, 1)        # (B, V*P, code)
         value = bev.flatten(2).transpose(1, 2)                                   # (B, H*W, C)
         hidden, points = self.decoder(query, pos, ref0, value, (h, w), num_vec,
                                       list(self.reg_branches), group_mask)
-        cls = torch.stack([class_scores(hidden[i], self.cls_branches[i], num_vec)
-                           for i in range(hidden.shape[0])])
+        cls = torch.stack([class_scores(h_l, branch, num_vec)
+                           for h_l, branch in zip(hidden, self.cls_branches)])
         pts = points.view(points.shape[0], b, num_vec, self.cfg.num_pts, self.cfg.code_size)
         return cls, pts
 
