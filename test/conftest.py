@@ -11,6 +11,12 @@ from maptr_ros.ros.process import local_dds_env  # noqa: E402
 _DOMAIN = 10 + (os.getpid() % 180)
 os.environ.update(local_dds_env(_DOMAIN))
 
+# Small tensor ops on 2 shared cores run far faster single-threaded (the node and the publisher
+# processes of the ROS tests compete for the same cores).
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
+
 
 @pytest.fixture
 def ros_env():

@@ -1,5 +1,4 @@
 """Whole-model forward: shapes for every config, determinism, batching, one-to-many isolation, bf16."""
-import numpy as np
 import pytest
 import torch
 
@@ -9,7 +8,7 @@ from maptr_ros.model import CONFIG_NAMES, build_model, decode, get_config
 torch.set_num_threads(1)   # robust when other processes share the cores
 
 
-def _batch(b, n, hw, seed=0, rig_scale=1.0):
+def _batch(b, n, hw, seed=0):
     """Random images with the nuScenes rig geometry (first n cameras), K at nominal size."""
     rig = nuscenes_rig()
     g = torch.Generator().manual_seed(seed)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from maptr_ros.model import ModelFileError, build_model, get_config, load_model_file, save_model_file
-from maptr_ros.model.import_official import (convert_state_dict, detect_config, import_checkpoint,
+from maptr_ros.model.import_official import (detect_config, import_checkpoint,
                                              is_dropped, main, official_to_ours)
 
 REF = Path("/work/shared/reference")

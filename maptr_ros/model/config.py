@@ -31,7 +31,7 @@ Named configurations (``get_config(name)``):
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Tuple
 
 CLASS_NAMES = ("divider", "ped_crossing", "boundary", "centerline")
