@@ -142,7 +142,7 @@ def build_map() -> dict:
     m.road_segment("side", (506, 511, 560, 519), da)
     n = m.lane("N", (500, 450, 506, 505), [_straight(503, 450, 90, 55)])
     n2 = m.lane("N2", (500, 515, 506, 600), [_straight(503, 515, 90, 85)])
-    s = m.lane("S", (494, 400, 500, 600), [_straight(497, 600, -90, 200)])
+    m.lane("S", (494, 400, 500, 600), [_straight(497, 600, -90, 200)])
     e = m.lane("E", (513, 511, 560, 519), [_straight(513, 515, 0, 47)])
     cs = m.lane("CS", (500, 505, 506, 515), [_straight(503, 505, 90, 10)], layer="lane_connector")
     cr = m.lane("CR", (500, 505, 513, 519), [_right_quarter(503, 505, 90, 10)], layer="lane_connector")

@@ -3,8 +3,6 @@ and pictures of the recordings. A random-weight tiny model keeps inference cheap
 make it publish elements."""
 import json
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +14,7 @@ from maptr_ros.bag.io import BagReader, BagWriter
 from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay import ReplayOptions
 from maptr_ros.bag.score import score_bag
+from maptr_ros.ros.process import resolve_executable
 
 FRAMES = 12
 SCALE = 0.1
@@ -26,23 +25,8 @@ LIVE_PARAMS = NODE_PARAMS + ["image_qos:=reliable"]
 
 
 def _tool(name):
-    exe = Path(sys.prefix) / "lib" / "maptr_ros" / name
-    assert exe.exists(), f"{exe} missing: run scripts/setup.sh"
-    return str(exe)
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory):
-    import torch
-
-    from maptr_ros.model import build_model, get_config
-    from maptr_ros.model.checkpoint import save_model_file
-
-    torch.manual_seed(0)
-    cfg = get_config("tiny")
-    path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
-    save_model_file(str(path), build_model(cfg), cfg)
-    return path
+    """``ros2 run maptr_ros <name>``, resolved through the ament index."""
+    return str(resolve_executable("maptr_ros", name))
 
 
 @pytest.fixture(scope="module")

@@ -13,17 +13,10 @@ from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline, transform_points
 from ros_procs.frames import frame_image, make_rig, stamp_ns
 from ros_procs.launch import RosProcesses
-from ros_procs.model_file import write_random_model
 
 RATE = 12.0
 CLASSES = ["divider", "ped_crossing", "boundary"]
 
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
-    write_random_model(path)
-    return path
 
 
 def node_args(model_file, *extra):

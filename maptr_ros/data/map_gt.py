@@ -32,7 +32,7 @@ from typing import Iterable, Sequence
 import networkx as nx
 import numpy as np
 from shapely import affinity, ops
-from shapely.geometry import LinearRing, LineString, MultiLineString, MultiPolygon, Polygon, box
+from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
 DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE = 0, 1, 2, 3
