@@ -10,7 +10,7 @@ import torch
 import torch.multiprocessing as mp
 
 from maptr_ros.model import build_model, get_config
-from maptr_ros.train.datasets import FrameDataset, TrainCollate, targets_to
+from maptr_ros.train.datasets import FrameDataset, TrainCollate
 from maptr_ros.train.evaluation import evaluate_model
 from maptr_ros.train.losses import LossConfig, total_loss
 from maptr_ros.train.sources import DataConfig

@@ -7,7 +7,7 @@ import torch
 
 from maptr_ros.train.losses import (LossConfig, depth_bin_targets, depth_loss, layer_set_loss,
                                     normalize_pts, set_loss)
-from maptr_ros.train.matcher import MatchConfig, hungarian_match, match_costs_numpy
+from maptr_ros.train.matcher import hungarian_match, match_costs_numpy
 from maptr_ros.train.permutations import PAD_VALUE, build_gt_orders, element_orders, resample_polyline
 
 PC = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)

@@ -69,5 +69,5 @@ def format_table(metrics: dict) -> str:
     for c in classes:
         lines.append(f"| {c} | " + " | ".join(f"{100 * ap[c][t]:.1f}" for t in thrs)
                      + f" | {100 * metrics['AP_class'][c]:.1f} |")
-    lines.append(f"| **mAP** | " + " | ".join("" for _ in thrs) + f" | **{100 * metrics['mAP']:.1f}** |")
+    lines.append("| **mAP** | " + " | ".join("" for _ in thrs) + f" | **{100 * metrics['mAP']:.1f}** |")
     return "\n".join(lines)
