@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import statistics
 import time
 
@@ -20,6 +21,7 @@ import torch
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, get_config
+from maptr_ros.model.cpu_allocator import tune_cpu_allocator
 from maptr_ros.model.fuse import prepare_for_inference
 
 
@@ -52,7 +54,6 @@ def time_stages(model, batch, precision: str):
     cfg = model.cfg
     low = precision in ("bf16", "bf16all")
     ctx = torch.autocast("cpu", dtype=torch.bfloat16) if low else contextlib.nullcontext()
-    model.head_autocast = precision == "bf16all"
     times = {}
     with ctx:
         t0 = time.perf_counter()
@@ -80,11 +81,17 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-prepare", action="store_true",
-                    help="time the plain model (default: BN folded, channels-last convs)")
+                    help="time the plain model (default: BN folded, channels-last convs, "
+                         "matrix weights stored in bf16 where autocast reaches)")
+    ap.add_argument("--no-allocator-tune", action="store_true",
+                    help="leave glibc malloc's thresholds at their defaults (default: "
+                         "tune_cpu_allocator, as MapPipeline does)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    tuned = False if args.no_allocator_tune else tune_cpu_allocator()
     print(f"torch {torch.__version__}, {args.threads} threads, "
-          f"{'plain model' if args.no_prepare else 'prepare_for_inference (BN folded, NHWC)'}, "
+          f"{'plain model' if args.no_prepare else 'prepare_for_inference'}, "
+          f"allocator {'tuned' if tuned else 'default'}; "
           "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model")
     for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
         print(f"matmul 1024^3 {name}: {matmul_gflops(dt):.1f} GFLOP/s")
@@ -94,11 +101,14 @@ def main(argv=None):
             "other processes share the cores)")
     for name in args.configs:
         cfg = get_config(name)
-        model = build_model(cfg).eval()
-        if not args.no_prepare:
-            prepare_for_inference(model)
+        base = build_model(cfg).eval()
         batch = example_batch(cfg)
         for precision in args.precisions:
+            model = copy.deepcopy(base)
+            model.head_autocast = precision == "bf16all"
+            if not args.no_prepare:
+                low = torch.bfloat16 if precision in ("bf16", "bf16all") else None
+                prepare_for_inference(model, autocast_dtype=low)
             time_stages(model, batch, precision)                     # warm-up
             runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
             med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}

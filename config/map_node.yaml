@@ -18,7 +18,7 @@
     # --- model --------------------------------------------------------------------------------
     model_file: ""                                    # "" = shipped weights maptr_ros/weights/tiny_synthetic.pt
     device: cpu                                       # cpu | cuda | cuda:N
-    precision: fp32                                   # fp32 | fp16 (cuda only) | bf16
+    precision: fp32                                   # fp32 | fp16 (cuda only) | bf16 | bf16all
     torch_threads: 0                                  # 0 = torch's default
     max_elements: 0                                   # top-k before thresholds (0 = model's max_num)
     score_threshold:                                  # per class; "default" for any other class

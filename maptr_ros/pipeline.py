@@ -11,6 +11,7 @@ a finiteness check on the network outputs and per-stage timings.
 from __future__ import annotations
 
 import contextlib
+import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +19,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16}
+PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16,
+              "bf16all": torch.bfloat16}
+"""precision -> autocast dtype. ``fp16`` / ``bf16``: backbone and neck in low precision, LSS,
+decoder and heads in float32 (the official mixed-precision policy); ``bf16all``: the whole network
+under bf16 autocast (the fastest on CPUs with AMX; sampling locations, BEV pooling, geometry and
+point refinement still run in float32)."""
 CLOSED_CLASSES = ("ped_crossing",)
 DIRECTED_CLASSES = ("centerline",)
 
@@ -124,7 +130,12 @@ class MapPipeline:
         model_file: a model file written by ``save_model_file`` (None = the shipped weights
             ``maptr_ros.model.checkpoint.DEFAULT_MODEL_FILE``).
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
-        precision: ``"fp32"``, ``"fp16"`` (CUDA only) or ``"bf16"`` (autocast).
+        precision: ``"fp32"``, ``"fp16"`` (CUDA only), ``"bf16"`` or ``"bf16all"`` (autocast,
+            see :data:`PRECISIONS`).
+
+    The model is prepared for inference once (BatchNorm folded, channels-last convolutions, matrix
+    weights stored in the autocast dtype), and on the CPU glibc's allocator is told to keep freed
+    memory (:func:`maptr_ros.model.cpu_allocator.tune_cpu_allocator`).
         score_threshold: one threshold for every class or {class name: threshold}.
         max_elements: top-k before thresholding (None = the config's ``max_num``).
     """
@@ -146,9 +157,10 @@ class MapPipeline:
     def from_model(cls, model, cfg, device: str = "cpu", precision: str = "fp32",
                    score_threshold=0.3, max_elements: int | None = None, name: str = "",
                    meta: dict | None = None) -> "MapPipeline":
-        """A pipeline around an in-memory model (benchmarks, training-time evaluation)."""
+        """A pipeline around a copy of an in-memory model (benchmarks, training-time evaluation);
+        ``model`` itself is left as it is."""
         self = cls.__new__(cls)
-        self._setup(model, cfg, meta or {}, name or cfg.name, device, precision, score_threshold,
+        self._setup(copy.deepcopy(model), cfg, meta or {}, name or cfg.name, device, precision, score_threshold,
                     max_elements)
         return self
 
@@ -167,7 +179,13 @@ class MapPipeline:
         self.class_names = tuple(cfg.class_names)
         self.thresholds = resolve_thresholds(score_threshold, self.class_names)
         self.max_elements = max_elements
-        self.model = model.to(self.device).eval()
+        from maptr_ros.model import prepare_for_inference
+        from maptr_ros.model.cpu_allocator import tune_cpu_allocator
+
+        if self.device.type == "cpu":
+            tune_cpu_allocator()
+        self.model = prepare_for_inference(model.to(self.device), autocast_dtype=PRECISIONS[precision],
+                                           head_autocast=precision == "bf16all")
 
     def set_thresholds(self, score_threshold) -> None:
         """Replace the score thresholds (one float or {class name: threshold, "default": thr})."""

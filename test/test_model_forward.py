@@ -167,6 +167,35 @@ def test_prepare_for_inference_keeps_outputs():
     torch.testing.assert_close(got["cls"], ref["cls"], rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("head_autocast", [False, True])
+def test_prepare_for_bf16_autocast_stores_bf16_weights_same_outputs(head_autocast):
+    import copy
+
+    from maptr_ros.model.fuse import prepare_for_inference
+
+    cfg = _small()
+    torch.manual_seed(1)
+    model = prepare_for_inference(build_model(cfg), head_autocast=head_autocast)
+    low = prepare_for_inference(copy.deepcopy(model), autocast_dtype=torch.bfloat16)
+    assert low.head_autocast == head_autocast
+    assert low.img_backbone.conv1.weight.dtype == torch.bfloat16
+    assert all(p.dtype == torch.bfloat16 for n, p in low.img_neck.named_parameters()
+               if n.endswith("conv.weight"))
+    head_dtype = torch.bfloat16 if head_autocast else torch.float32
+    layer = low.decoder.layers[0]
+    assert layer.attn_inst.attn.in_proj_weight.dtype == head_dtype
+    assert layer.cross_attn.value_proj.weight.dtype == head_dtype
+    assert low.reg_branches[0][0].weight.dtype == head_dtype
+    assert low.instance_embedding.weight.dtype == torch.float32      # embeddings stay float32
+    assert layer.norm_inst.weight.dtype == torch.float32              # norms too
+    batch = _batch(1, 6, (64, 128), seed=12)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        ref, got = model(**batch), low(**batch)
+    # autocast casts the float32 weights to the very values stored in bf16: same function
+    torch.testing.assert_close(got["pts"], ref["pts"], rtol=0, atol=1e-3)
+    torch.testing.assert_close(got["cls"].float(), ref["cls"].float(), rtol=0, atol=2e-2)
+
+
 @pytest.mark.parametrize("mode", ["vanilla", "inter"])
 def test_other_self_attention_modes_train_with_one2many(mode):
     cfg = _small(self_attn_mode=mode, num_layers=1, num_vec_one2one=8,

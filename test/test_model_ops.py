@@ -34,7 +34,8 @@ def test_deformable_sample_matches_loop_reference():
     value = torch.randn(b, h * w, heads, d, generator=g, dtype=torch.float64)
     loc = torch.rand(b, q, heads, p, 2, generator=g, dtype=torch.float64) * 1.4 - 0.2  # some outside
     wts = torch.rand(b, q, heads, p, generator=g, dtype=torch.float64)
-    got = deformable_sample(value, (h, w), loc, wts).numpy()
+    value_cf = value.permute(0, 2, 3, 1).reshape(b, heads * d, h * w)   # channel-first
+    got = deformable_sample(value_cf, (h, w), loc, wts).numpy()
     ref = np.zeros((b, q, heads * d))
     v = value.numpy()
     for bi in range(b):

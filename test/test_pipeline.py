@@ -97,3 +97,19 @@ def test_transform_points_and_elements():
 
     (moved,) = transform_elements(t, [Element(0, "divider", 0.5, np.zeros((2, 3)), False, False)])
     np.testing.assert_allclose(moved.points, [[1, 0, 2], [1, 0, 2]])
+
+
+@pytest.mark.parametrize("precision", ["bf16", "bf16all"])
+def test_bf16_precisions_find_the_fp32_elements_with_the_shipped_weights(precision):
+    from maptr_ros.data.synthetic.dataset import SyntheticDataset
+
+    ds = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, image_scale=0.16,
+                          with_depth=False)
+    sample = ds[0]
+    calib = {k: sample[k] for k in ("intrinsics", "cam2ego", "lidar2ego")}
+    ref = MapPipeline(None, score_threshold=0.4).run(sample["images"], calib).elements
+    low = MapPipeline(None, precision=precision, score_threshold=0.3).run(sample["images"], calib)
+    assert len(ref) >= 3
+    for e in ref:           # every confident fp32 element has a bf16 twin within 0.3 m
+        dists = [np.abs(f.points - e.points).max() for f in low.elements if f.class_id == e.class_id]
+        assert dists and min(dists) < 0.3, (e.class_name, e.score, min(dists, default=None))

@@ -12,25 +12,37 @@ from torch import nn
 def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
     """Single-level multi-scale deformable attention core (the official op's semantics).
 
-    value (B, H*W, heads, d) [row-major, index r*W + c]; spatial_hw (H, W);
-    sampling_locations (B, Q, heads, P, 2) normalised (x over W, y over H) in [0, 1];
-    attention_weights (B, Q, heads, P) -> (B, Q, heads*d).
+    value (B, heads*d, H*W) channel-first [head-major channels, row-major pixels r*W + c];
+    spatial_hw (H, W); sampling_locations (B, Q, heads, P, 2) normalised (x over W, y over H) in
+    [0, 1]; attention_weights (B, Q, heads, P) -> (B, Q, heads*d).
     Bilinear ``grid_sample(2*loc - 1, align_corners=False, padding_mode='zeros')``, computed in
     float32 (or float64) even under autocast (bf16 locations would be off by ~0.2 BEV cells).
     """
-    b, _, heads, d = value.shape
+    b, c, _ = value.shape
     h, w = spatial_hw
-    _, q, _, p, _ = sampling_locations.shape
+    _, q, heads, p, _ = sampling_locations.shape
+    d = c // heads
     dt = torch.promote_types(value.dtype, torch.float32)
     with torch.autocast(value.device.type, enabled=False):
-        v = value.to(dt).permute(0, 2, 3, 1).reshape(b * heads, d, h, w)
-        grid = (2 * sampling_locations.to(dt) - 1).permute(0, 2, 1, 3, 4).reshape(b * heads, q, p, 2)
+        v = value.to(dt).reshape(b * heads, d, h, w)                             # a view
+        # grid rows = the P points, columns = the Q queries: each point's samples are then a
+        # contiguous (B*h, d, Q) slice, summed in place (no (B*h, d, Q, P) product tensor)
+        grid = (2 * sampling_locations.to(dt) - 1).permute(0, 2, 3, 1, 4).reshape(b * heads, p, q, 2)
         sampled = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros",
-                                align_corners=False)                           # (B*h, d, Q, P)
-        wts = attention_weights.to(dt).permute(0, 2, 1, 3).reshape(b * heads, 1, q, p, 1)
-        # weighted sum over the P points as a matmul: no (B*h, d, Q, P) product tensor
-        out = (sampled.unsqueeze(-2) @ wts).view(b * heads, d, q)                # (B*h, d, Q)
-    return out.view(b, heads * d, q).transpose(1, 2).to(value.dtype)
+                                align_corners=False)                           # (B*h, d, P, Q)
+        wts = attention_weights.to(dt).permute(0, 2, 3, 1).reshape(b * heads, 1, p, q)
+        out = sampled[:, :, 0] * wts[:, :, 0]
+        for i in range(1, p):
+            out.addcmul_(sampled[:, :, i], wts[:, :, i])                         # (B*h, d, Q)
+    return out.view(b, c, q).transpose(1, 2).to(value.dtype)
+
+
+def project_channel_first(linear: nn.Linear, x):
+    """``linear(x)`` transposed: x (B, L, C_in) -> (B, C_out, L), computed as ``W @ x_b^T + b``
+    per sample, so no (L, C) result is ever transposed (a bf16 transpose copy of the 5000 x 256
+    BEV value costs more on the CPU than the projection itself)."""
+    out = [torch.addmm(linear.bias[:, None], linear.weight, xb.t()) for xb in x]
+    return out[0][None] if len(out) == 1 else torch.stack(out)
 
 
 class BEVDeformableAttention(nn.Module):
@@ -38,6 +50,8 @@ class BEVDeformableAttention(nn.Module):
 
     forward(query (Q,B,C), query_pos (Q,B,C), reference (B,Q,2) normalised, value (B,H*W,C),
     spatial_hw (H,W)) -> (Q,B,C) = query + dropout(output_proj(sampled)).
+    The value projection is computed transposed, ``W @ value^T`` (B, C, H*W), which is the
+    channel-first layout ``grid_sample`` reads, so the (B, H*W, C) projection is never permuted.
     """
 
     def __init__(self, embed_dims: int, num_heads: int, num_points: int = 4, dropout: float = 0.1):
@@ -70,7 +84,7 @@ class BEVDeformableAttention(nn.Module):
         q = (query + query_pos).transpose(0, 1).contiguous()                    # (B, Q, C)
         b, nq, _ = q.shape
         h, w = spatial_hw
-        v = self.value_proj(value).view(b, h * w, self.num_heads, -1)
+        v = project_channel_first(self.value_proj, value)                         # (B, C, H*W)
         off = self.sampling_offsets(q).view(b, nq, self.num_heads, self.num_points, 2)
         wts = self.attention_weights(q).view(b, nq, self.num_heads, self.num_points).softmax(-1)
         normalizer = off.new_tensor([w, h])
@@ -83,7 +97,11 @@ class SelfAttention(nn.Module):
     """mmcv ``MultiheadAttention``: ``q + dropout(MHA(q + pos, q + pos, q, attn_mask))``.
 
     forward(x (L, S, C), pos (L, S, C), attn_mask (L, L) bool or None, True = blocked).
-    The wrapped ``nn.MultiheadAttention`` is named ``attn`` (official parameter names).
+    The parameters live in an ``nn.MultiheadAttention`` named ``attn`` (official parameter names);
+    the forward computes the same function itself: q/k projected from ``x + pos`` in one matmul,
+    v from ``x``, then the fused attention kernel on (S, heads, L, d) tensors, which on CPU is
+    about twice as fast as ``nn.MultiheadAttention``'s (S*heads, L, d) call for the short
+    sequences of the decoupled decoder (L = 20 points, L = 50 instances).
     """
 
     def __init__(self, embed_dims: int, num_heads: int, dropout: float = 0.1):
@@ -92,6 +110,14 @@ class SelfAttention(nn.Module):
         self.proj_drop = nn.Dropout(dropout)
 
     def forward(self, x, pos, attn_mask: Optional[torch.Tensor] = None):
-        qk = x + pos
-        out = self.attn(qk, qk, x, attn_mask=attn_mask, need_weights=False)[0]
+        seq, batch, c = x.shape
+        heads = self.attn.num_heads
+        w, b = self.attn.in_proj_weight, self.attn.in_proj_bias
+        qk = F.linear(x + pos, w[:2 * c], b[:2 * c]).view(seq, batch, 2, heads, c // heads)
+        q, k = qk.permute(2, 1, 3, 0, 4).unbind(0)                           # (S, heads, L, d)
+        v = F.linear(x, w[2 * c:], b[2 * c:]).view(seq, batch, heads, c // heads).permute(1, 2, 0, 3)
+        keep = None if attn_mask is None else ~attn_mask                     # SDPA: True = attend
+        out = F.scaled_dot_product_attention(
+            q, k, v, attn_mask=keep, dropout_p=self.attn.dropout if self.training else 0.0)
+        out = self.attn.out_proj(out.permute(2, 0, 1, 3).reshape(seq, batch, c))
         return x + self.proj_drop(out)

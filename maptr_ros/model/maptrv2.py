@@ -124,6 +124,8 @@ class MapTRv2(nn.Module):
         query = query[:, None].expand(-1, b, -1)
         pos = pos[:, None].expand(-1, b, -1)
         value = bev.flatten(2).transpose(1, 2)                                   # (B, H*W, C)
+        if torch.is_autocast_enabled(bev.device.type):   # cast once, not in every layer
+            value = value.to(torch.get_autocast_dtype(bev.device.type))
         hidden, points = self.decoder(query, pos, ref0, value, (h, w), num_vec,
                                       list(self.reg_branches), group_mask)
         cls = torch.stack([class_scores(h_l, branch, num_vec)

@@ -29,7 +29,7 @@ class NodeParams:
     camera_info_topic: str = "/{camera}/camera_info"
     model_file: str = ""                             # "" = the shipped default weights
     device: str = "cpu"                              # cpu | cuda | cuda:N
-    precision: str = "fp32"                          # fp32 | fp16 (cuda) | bf16
+    precision: str = "fp32"                          # fp32 | fp16 (cuda) | bf16 | bf16all
     torch_threads: int = 0                           # 0 = torch's default
     score_threshold_default: float = 0.3             # classes without their own threshold
     score_thresholds: dict = field(default_factory=lambda: {c: 0.3 for c in CLASS_NAMES})
