@@ -1,6 +1,8 @@
 """One synchronised frame set -> ``MapElementArray`` + ``MarkerArray``: what the node's worker does.
 
-Decode the N images (a thread pool; JPEGs at a reduced size when the model input allows), build
+Decode the N images (a thread pool; JPEGs at a reduced size when the model input allows; the node
+starts a set's decoding with :meth:`FrameSetProcessor.start_decode` as soon as the set is complete,
+so it overlaps the previous set's inference), build
 the calibration (:class:`CalibrationSource`), run :class:`MapPipeline`, move the elements into the
 output frame and convert them. Any fault of the set is classified (:data:`FAULT_OF_EXCEPTION`),
 reported through ``on_fault(kind, message)`` and the set is skipped (``None``). Stage latencies go
@@ -70,27 +72,39 @@ class FrameSetProcessor:
             return 1
         return reduction_for(*size, *self.pipeline.cfg.input_size)
 
-    def __call__(self, stamp_ns: int, stamps_ns: dict, image_msgs: dict):
+    def start_decode(self, image_msgs: dict) -> list:
+        """Submit the set's images to the decoding pool now; returns the futures (camera order)
+        for ``__call__(..., decoding=)``. Cancel them with :meth:`cancel` if the set is dropped."""
+        return [self._pool.submit(_decode_or_error, image_msgs[c], self.reduction(c))
+                for c in self.p.cameras]
+
+    @staticmethod
+    def cancel(decoding: list) -> None:
+        """Cancel the decodes of a dropped set that have not started yet."""
+        for fut in decoding:
+            fut.cancel()
+
+    def __call__(self, stamp_ns: int, stamps_ns: dict, image_msgs: dict, decoding: list | None = None):
         """(MapElementArray, MarkerArray) for one set, or None (fault reported).
 
         Args:
             stamp_ns: the anchor stamp (the outputs' stamp).
             stamps_ns: camera -> stamp of its image.
             image_msgs: camera -> ``sensor_msgs/Image`` or ``CompressedImage``.
+            decoding: futures from :meth:`start_decode` for these messages (None: decode now).
         """
         try:
-            return self._process(stamp_ns, stamps_ns, image_msgs)
+            return self._process(stamp_ns, stamps_ns, image_msgs, decoding)
         except Exception as exc:  # noqa: BLE001 - classified; unexpected ones as "inference"
             kind = fault_kind(exc)
             self.on_fault(kind or "inference", str(exc) if kind else f"{type(exc).__name__}: {exc}")
             return None
 
-    def _process(self, stamp_ns, stamps_ns, image_msgs):
+    def _process(self, stamp_ns, stamps_ns, image_msgs, decoding):
         p, pipe = self.p, self.pipeline
         t0 = time.perf_counter()
         reductions = {cam: self.reduction(cam) for cam in p.cameras}
-        decoded = self._pool.map(_decode_or_error, [image_msgs[c] for c in p.cameras],
-                                 [reductions[c] for c in p.cameras])
+        decoded = [f.result() for f in (decoding or self.start_decode(image_msgs))]
         images, sizes, frames = [], {}, {}
         for cam, img in zip(p.cameras, decoded):
             if isinstance(img, ImageDecodeError):

@@ -6,9 +6,11 @@ A thin rclpy shell around :class:`maptr_ros.pipeline.MapPipeline`, in two phases
   ``/tf_static``, create the publishers and the diagnostics timer;
 * activate: subscribe to the images and start the inference worker.
 
-Callbacks only store messages: images go into :class:`CameraSync`; a completed set replaces the
-one waiting in a one-slot mailbox (latest-frame policy, a replaced set counts as dropped) and the
-worker thread decodes, calibrates, runs the pipeline and publishes. Every fault (undecodable image,
+Callbacks only store messages: images go into :class:`CameraSync`; a completed set starts decoding
+in the processor's thread pool (so decoding overlaps the inference of the set before) and replaces
+the one waiting in a one-slot mailbox (latest-frame policy: a replaced set counts as dropped and its
+pending decodes are cancelled); the worker thread waits for the decoded images, calibrates, runs
+the pipeline and publishes. Every fault (undecodable image,
 wrong size or encoding, missing camera, missing or stale transform, NaN output) is logged
 (throttled), counted on ``/diagnostics`` and skipped. SIGINT / SIGTERM end the process with code 0.
 """
@@ -49,7 +51,7 @@ class MapNode(Node):
         self.params = declare_params(self)
         self.stats = NodeStats(self.params.cameras)
         self.pipeline = None
-        self._mailbox = None                  # (FrameSet, received monotonic time) or None
+        self._mailbox = None                  # (FrameSet, decode futures, received time) or None
         self._cond = threading.Condition()
         self._stop = False
         self._worker = None
@@ -172,10 +174,13 @@ class MapNode(Node):
                 self.pub_markers.get_subscription_count() == 0:
             self.stats.count("no_subscribers")
             return
+        received = time.monotonic()
+        decoding = self.processor.start_decode(fs.items)
         with self._cond:
             if self._mailbox is not None:
                 self.stats.count("dropped")
-            self._mailbox = (fs, time.monotonic())
+                self.processor.cancel(self._mailbox[1])
+            self._mailbox = (fs, decoding, received)
             self._cond.notify()
 
     def _on_diagnostics_timer(self) -> None:
@@ -203,18 +208,18 @@ class MapNode(Node):
                     self._cond.wait(timeout=0.5)
                 if self._stop:
                     return
-                fs, received = self._mailbox
+                fs, decoding, received = self._mailbox
                 self._mailbox = None
             try:
-                self._process(fs, received)
+                self._process(fs, decoding, received)
             except Exception as exc:  # noqa: BLE001 - the node must survive anything (publishing)
                 self._fault("inference", f"{type(exc).__name__}: {exc}")
                 self.get_logger().debug(traceback.format_exc())
 
-    def _process(self, fs: FrameSet, received: float) -> None:
+    def _process(self, fs: FrameSet, decoding: list, received: float) -> None:
         self.stats.stage("queue_wait", time.monotonic() - received)
         t0 = time.perf_counter()
-        out = self.processor(fs.stamp_ns, fs.stamps_ns, fs.items)
+        out = self.processor(fs.stamp_ns, fs.stamps_ns, fs.items, decoding)
         if out is None:
             return
         t1 = time.perf_counter()
