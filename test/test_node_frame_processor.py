@@ -57,6 +57,24 @@ def test_outputs_and_reduced_decode(processor):
     assert {"decode_images", "calibration", "to_messages", "pipeline_model"} <= set(snap)
 
 
+def test_decoding_started_ahead_gives_the_same_output_and_can_be_cancelled(processor):
+    proc, msgs, faults, _, cams = processor
+    stamps = {c: STAMP for c in cams}
+    now, _ = proc(STAMP, stamps, msgs)
+    ahead = proc.start_decode(msgs)
+    assert len(ahead) == len(cams)
+    early, _ = proc(STAMP, stamps, msgs, ahead)
+    assert faults == [] and all(f.done() for f in ahead)
+    assert [(e.class_id, e.score) for e in early.elements] == [(e.class_id, e.score) for e in now.elements]
+    # a dropped set: its pending decodes are cancelled (those already running just finish)
+    sets = [proc.start_decode(msgs) for _ in range(4)]
+    for fut in sets[1:]:
+        proc.cancel(fut)
+    assert any(f.cancelled() for fut in sets[1:] for f in fut)     # 2 workers, 24 jobs queued
+    proc(STAMP, stamps, msgs, sets[0])
+    assert faults == []
+
+
 def test_faults_are_classified_and_skipped(processor):
     proc, msgs, faults, _, cams = processor
     stamps = {c: STAMP for c in cams}
