@@ -37,19 +37,27 @@ def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
     return out.view(b, c, q).transpose(1, 2).to(value.dtype)
 
 
-def project_channel_first(linear: nn.Linear, x):
-    """``linear(x)`` transposed: x (B, L, C_in) -> (B, C_out, L), computed as ``W @ x_b^T + b``
-    per sample, so no (L, C) result is ever transposed (a bf16 transpose copy of the 5000 x 256
-    BEV value costs more on the CPU than the projection itself)."""
-    out = [torch.addmm(linear.bias[:, None], linear.weight, xb.t()) for xb in x]
-    return out[0][None] if len(out) == 1 else torch.stack(out)
+def project_channel_first(linears, x):
+    """Several linear layers on the same input, transposed: x (B, L, C_in) -> list of
+    (B, C_out_i, L), ``W_i @ x_b^T + b_i`` per sample.
+
+    One matmul with the stacked weights (the map decoder projects its BEV value for all its layers
+    at once), and no (L, C) result is ever transposed: a bf16 transpose copy of the 5000 x 256 BEV
+    value costs more on the CPU than the projection itself.
+    """
+    w = torch.cat([lin.weight for lin in linears]) if len(linears) > 1 else linears[0].weight
+    b = torch.cat([lin.bias for lin in linears]) if len(linears) > 1 else linears[0].bias
+    out = [torch.addmm(b[:, None], w, xb.t()) for xb in x]
+    out = out[0][None] if len(out) == 1 else torch.stack(out)                  # (B, sum C_out, L)
+    return list(out.split([lin.out_features for lin in linears], dim=1))
 
 
 class BEVDeformableAttention(nn.Module):
     """``CustomMSDeformableAttention`` with one level.
 
     forward(query (Q,B,C), query_pos (Q,B,C), reference (B,Q,2) normalised, value (B,H*W,C),
-    spatial_hw (H,W)) -> (Q,B,C) = query + dropout(output_proj(sampled)).
+    spatial_hw (H,W), projected: value_proj(value) as (B,C,H*W) if already computed, else None)
+    -> (Q,B,C) = query + dropout(output_proj(sampled)).
     The value projection is computed transposed, ``W @ value^T`` (B, C, H*W), which is the
     channel-first layout ``grid_sample`` reads, so the (B, H*W, C) projection is never permuted.
     """
@@ -79,17 +87,24 @@ class BEVDeformableAttention(nn.Module):
             nn.init.xavier_uniform_(lin.weight)
             nn.init.zeros_(lin.bias)
 
-    def forward(self, query, query_pos, reference, value, spatial_hw):
+    def forward(self, query, query_pos, reference, value, spatial_hw, projected=None):
         identity = query
         q = (query + query_pos).transpose(0, 1).contiguous()                    # (B, Q, C)
         b, nq, _ = q.shape
         h, w = spatial_hw
-        v = project_channel_first(self.value_proj, value)                         # (B, C, H*W)
-        off = self.sampling_offsets(q).view(b, nq, self.num_heads, self.num_points, 2)
-        wts = self.attention_weights(q).view(b, nq, self.num_heads, self.num_points).softmax(-1)
-        normalizer = off.new_tensor([w, h])
-        loc = reference[:, :, None, None, :2].float() + off.float() / normalizer.float()
-        out = self.output_proj(deformable_sample(v, (h, w), loc, wts))
+        v = project_channel_first([self.value_proj], value)[0] if projected is None else projected
+        heads, pts = self.num_heads, self.num_points
+        f32 = dict(dtype=torch.float32, memory_format=torch.contiguous_format)
+        # offsets and weights laid out (B, heads, P, Q): what deformable_sample reads, so its
+        # reshapes are views, and the softmax over P runs on a strided axis (vectorised over Q:
+        # six times faster on the CPU than a softmax over a last axis of 4)
+        off = self.sampling_offsets(q).view(b, nq, heads, pts, 2).permute(0, 2, 3, 1, 4).to(**f32)
+        wts = self.attention_weights(q).view(b, nq, heads, pts).permute(0, 2, 3, 1).to(**f32)
+        wts = wts.softmax(2)
+        normalizer = torch.tensor([w, h], dtype=torch.float32, device=q.device)
+        loc = reference[:, None, None, :, :2].float() + off / normalizer       # (B, heads, P, Q, 2)
+        out = deformable_sample(v, (h, w), loc.permute(0, 3, 1, 2, 4), wts.permute(0, 3, 1, 2))
+        out = self.output_proj(out)
         return identity + self.dropout(out.transpose(0, 1))
 
 

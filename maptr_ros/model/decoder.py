@@ -17,7 +17,7 @@ from typing import Callable, List, Optional, Tuple
 import torch
 from torch import nn
 
-from .attention import BEVDeformableAttention, SelfAttention
+from .attention import BEVDeformableAttention, SelfAttention, project_channel_first
 
 
 class FFN(nn.Module):
@@ -59,7 +59,8 @@ class DecoderLayer(nn.Module):
     """One decoder layer.
 
     forward(x (V*P,B,C), pos (V*P,B,C), ref (B,V*P,2) normalised, bev (B,H*W,C), bev_hw,
-    num_vec V, group_mask (V,V) bool or None) -> (V*P,B,C).
+    num_vec V, group_mask (V,V) bool or None, bev_value: the cross-attention's projected value
+    (B,C,H*W) or None) -> (V*P,B,C).
     """
 
     def __init__(self, cfg):
@@ -76,7 +77,7 @@ class DecoderLayer(nn.Module):
         self.ffn = FFN(c, cfg.ffn_dims, drop)
         self.norm_ffn = nn.LayerNorm(c)
 
-    def forward(self, x, pos, ref, bev, bev_hw, num_vec: int, group_mask=None):
+    def forward(self, x, pos, ref, bev, bev_hw, num_vec: int, group_mask=None, bev_value=None):
         if self.mode == "vanilla":
             mask = None
             if group_mask is not None:
@@ -90,7 +91,7 @@ class DecoderLayer(nn.Module):
         if self.mode == "decoupled":
             x = self.attn_pts(to_intra(x, num_vec), to_intra(pos, num_vec))
             x = self.norm_pts(from_intra(x, num_vec))
-        x = self.norm_cross(self.cross_attn(x, pos, ref, bev, bev_hw))
+        x = self.norm_cross(self.cross_attn(x, pos, ref, bev, bev_hw, bev_value))
         return self.norm_ffn(self.ffn(x))
 
 
@@ -117,8 +118,10 @@ class MapDecoder(nn.Module):
                 ) -> Tuple[List[torch.Tensor], torch.Tensor]:
         hidden, points = [], []
         x = query
-        for layer, reg in zip(self.layers, reg_branches):
-            x = layer(x, pos, ref[..., :2], bev, bev_hw, num_vec, group_mask)
+        # every layer's value projection of the (fixed) BEV in one matmul
+        values = project_channel_first([layer.cross_attn.value_proj for layer in self.layers], bev)
+        for layer, reg, value in zip(self.layers, reg_branches, values):
+            x = layer(x, pos, ref[..., :2], bev, bev_hw, num_vec, group_mask, value)
             h = x.transpose(0, 1).contiguous()                                  # (B, V*P, C)
             # refinement in float32 (under bf16 autocast the points would lose ~0.2 m)
             pts = torch.sigmoid(reg(h).float() + inverse_sigmoid(ref.float()))
