@@ -1,13 +1,15 @@
 """Per-stage inference latency of MapTRv2 configs on this machine (6 cameras, batch 1).
 
     .venv/bin/python bench/model_latency.py [--configs tiny r18_realtime r50_nusc] [--runs 5]
-        [--threads 2] [--precisions fp32 bf16]
+        [--threads 2] [--precisions fp32 bf16 bf16all]
 
 Stages: backbone+neck, PV-to-BEV (LSS), map decoder, decode (top-k + metres). Each number is the
 median over ``--runs`` after one warm-up. The machine's measured matmul throughput (fp32 and bf16)
-is printed in the same run so timings can be compared across machines. Models are prepared with
-``prepare_for_inference`` (BatchNorm folded, channels-last convolutions) unless ``--no-prepare``. Numbers are printed, not
-asserted. Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
+is printed in the same run so timings can be compared across machines. Models are prepared as
+``MapPipeline`` prepares them (``prepare_for_inference``: BatchNorm folded, channels-last
+convolutions, matrix weights stored in bf16 where autocast reaches; glibc allocator tuned) unless
+``--no-prepare`` / ``--no-allocator-tune``. Numbers are printed, not asserted.
+Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
 """
 from __future__ import annotations
 
