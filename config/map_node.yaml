@@ -2,6 +2,8 @@
 # Deployment only: classes, dimensions and image normalisation travel with the model file.
 /**:
   ros__parameters:
+    autostart: true                                   # configure + activate at start; false: wait for
+                                                      # lifecycle transitions (ros2 lifecycle set ...)
     # --- inputs -------------------------------------------------------------------------------
     # Camera names in the model's camera order (nuScenes / MapTRv2: front, front right,
     # front left, back, back left, back right). "{camera}" in the topic templates is replaced

@@ -3,6 +3,7 @@ index like ``ros2 run``, a camera publisher process and a map listener process (
 shared-memory transport on a domain of its own. A tiny model with random weights (score thresholds
 0) makes every frame produce ``max_num`` elements."""
 import signal
+import time
 
 import cv2
 import numpy as np
@@ -12,7 +13,7 @@ import torch
 from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline, transform_points
 from ros_procs.frames import frame_image, make_rig, stamp_ns
-from ros_procs.launch import RosProcesses
+from ros_procs.launch import RosProcesses, lifecycle
 
 RATE = 12.0
 CLASSES = ["divider", "ped_crossing", "boundary"]
@@ -185,3 +186,59 @@ def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args,
     procs.start_node(*node_args(model_file, *args))
     rc = procs.procs["node"].wait(timeout=60)
     assert rc == 1 and message in procs.log("node"), procs.log("node")
+
+
+@pytest.mark.timeout(180)
+def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
+    """autostart:=false: nothing until configure (diagnostics) and activate (images, outputs);
+    deactivate stops the outputs, cleanup + configure + activate runs again, shutdown finalizes;
+    SIGINT still ends the process with 0."""
+    procs.start_node(*node_args(model_file, "autostart:=false"))
+    procs.start_listener()
+    procs.start_publisher("--frames", "100000")           # waits for image subscribers
+    assert lifecycle(ros_env, "get") == [{"step": "get", "state": "unconfigured"}]
+    assert not procs.records("listener") and not procs.records("publisher")
+
+    steps = lifecycle(ros_env, "configure")
+    assert steps == [{"step": "configure", "success": True, "state": "inactive"}]
+    procs.wait_for(lambda: any(r["topic"] == "diagnostics" for r in procs.records("listener")),
+                   30, "diagnostics once configured")
+    assert not procs.records("publisher")                 # no image subscription while inactive
+
+    assert lifecycle(ros_env, "activate")[0] == {"step": "activate", "success": True,
+                                                 "state": "active"}
+    procs.wait_for(lambda: len(published_after(procs, 0)) >= 3, 60, "outputs once active")
+
+    assert lifecycle(ros_env, "deactivate")[0]["state"] == "inactive"
+    n_pub, n_out = len(procs.records("publisher")), len(published_after(procs, 0))
+    n_diag = sum(r["topic"] == "diagnostics" for r in procs.records("listener"))
+    time.sleep(2.5)
+    assert len(published_after(procs, 0)) <= n_out + 1   # at most the set in flight
+    assert len(procs.records("publisher")) > n_pub        # images kept coming, were not used
+    assert sum(r["topic"] == "diagnostics" for r in procs.records("listener")) >= n_diag + 2
+
+    steps = lifecycle(ros_env, "cleanup", "configure", "activate")
+    assert [(s["step"], s["success"], s["state"]) for s in steps] == [
+        ("cleanup", True, "unconfigured"), ("configure", True, "inactive"),
+        ("activate", True, "active")]
+    n_out = len(published_after(procs, 0))
+    procs.wait_for(lambda: len(published_after(procs, 0)) >= n_out + 3, 60,
+                   "outputs after a second configure + activate")
+
+    assert lifecycle(ros_env, "shutdown")[0] == {"step": "shutdown", "success": True,
+                                                 "state": "finalized"}
+    assert procs.procs["node"].poll() is None
+    assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
+
+
+@pytest.mark.timeout(90)
+def test_failed_configure_leaves_the_node_unconfigured_and_alive(procs, model_file, ros_env):
+    procs.start_node(*node_args(model_file, "autostart:=false",
+                                "model_file:=/nonexistent/model.pt"))
+    steps = lifecycle(ros_env, "configure", "get")
+    assert steps == [{"step": "configure", "success": False, "state": "unconfigured"},
+                     {"step": "get", "state": "unconfigured"}]
+    assert "configure failed" in procs.log("node")
+    assert "model file not found: /nonexistent/model.pt" in procs.log("node")
+    assert procs.procs["node"].poll() is None
+    assert procs.stop("node", signal.SIGTERM) == 0, procs.log("node")

@@ -1,18 +1,27 @@
 """``ros2 run maptr_ros map_node``: surround camera images in, vectorized map elements out.
 
-A thin rclpy shell around :class:`maptr_ros.pipeline.MapPipeline`, in two phases:
+A thin managed (lifecycle) rclpy node around :class:`maptr_ros.pipeline.MapPipeline`:
 
-* configure: read parameters, load the model, subscribe to CameraInfo, ``/tf`` and
-  ``/tf_static``, create the publishers and the diagnostics timer;
-* activate: subscribe to the images and start the inference worker.
+* ``configure`` (unconfigured -> inactive): read the parameters, load the model, subscribe to
+  CameraInfo, ``/tf`` and ``/tf_static``, create the publishers and the diagnostics timer;
+* ``activate`` (inactive -> active): subscribe to the images, start the inference worker and
+  enable the ``/map/elements`` and ``/map/markers`` lifecycle publishers;
+* ``deactivate`` undoes ``activate``; ``cleanup`` undoes ``configure`` (parameters are read again
+  on the next ``configure``); ``shutdown`` from any state releases everything.
+
+With ``autostart`` (the default) the node configures and activates itself, so ``ros2 run`` alone
+runs it; a failed automatic configure ends the process with code 1 and the reason. With
+``autostart:=false`` it waits in ``unconfigured`` for ``ros2 lifecycle set /map_node configure``
+(or a launch file's lifecycle manager); a failed configure is logged and the node stays
+unconfigured, ready for another try.
 
 Callbacks only store messages: images go into :class:`CameraSync`; a completed set starts decoding
 in the processor's thread pool (so decoding overlaps the inference of the set before) and replaces
 the one waiting in a one-slot mailbox (latest-frame policy: a replaced set counts as dropped and its
 pending decodes are cancelled); the worker thread waits for the decoded images, calibrates, runs
-the pipeline and publishes. Every fault (undecodable image,
-wrong size or encoding, missing camera, missing or stale transform, NaN output) is logged
-(throttled), counted on ``/diagnostics`` and skipped. SIGINT / SIGTERM end the process with code 0.
+the pipeline and publishes. Every fault (undecodable image, wrong size or encoding, missing camera,
+missing or stale transform, NaN output) is logged (throttled), counted on ``/diagnostics`` and
+skipped. SIGINT / SIGTERM end the process with code 0.
 """
 from __future__ import annotations
 
@@ -25,7 +34,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from maptr_msgs.msg import MapElementArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -39,30 +49,83 @@ from .camera_sync import CameraSync, FrameSet
 from .convert import time_to_ns
 from .diagnostics import NodeStats, stats_to_msg
 from .frame_processor import FrameSetProcessor
-from .node_params import declare_params
+from .node_params import coerce_param, declare_params, read_params
 from .tf_buffer import TransformBuffer
 
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
-class MapNode(Node):
-    """The map node. ``configure()`` then ``activate()``; ``deactivate()`` stops the worker."""
+
+class MapNode(LifecycleNode):
+    """The map node: a lifecycle node (see the module docstring for the transitions)."""
 
     def __init__(self, **kwargs):
         super().__init__("map_node", **kwargs)
-        self.params = declare_params(self)
-        self.stats = NodeStats(self.params.cameras)
+        declare_params(self)
+        self.params = None
         self.pipeline = None
+        self.processor = None
         self._mailbox = None                  # (FrameSet, decode futures, received time) or None
         self._cond = threading.Condition()
         self._stop = False
         self._worker = None
         self._image_subs = []
+        self._entities = []                   # (destroy function, entity) made by configure
         self._frames: dict = {}               # camera -> last image header frame id
         self._ready = False
         self._last_log: dict = {}             # fault kind -> monotonic time of its last log line
 
-    # ------------------------------------------------------------------ lifecycle
-    def configure(self) -> None:
-        p = self.params
+    @property
+    def autostart(self) -> bool:
+        """The ``autostart`` parameter (ValueError if it is not a bool)."""
+        return coerce_param("autostart", self.get_parameter("autostart").value, True)
+
+    # ------------------------------------------------------------------ lifecycle transitions
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except Exception as exc:  # noqa: BLE001 - a configuration error: say it plainly
+            self.get_logger().error(f"configure failed: {type(exc).__name__}: {exc}")
+            self._release()
+            return FAILURE
+        return SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        ret = super().on_activate(state)            # enables the lifecycle publishers
+        if ret == SUCCESS:
+            self._activate()
+        return ret
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self._deactivate()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self.release()
+        return SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        self.get_logger().error(f"error in state '{state.label}': releasing everything")
+        self.release()
+        return SUCCESS
+
+    def release(self) -> None:
+        """Stop the worker and destroy everything configure and activate created (any state)."""
+        self._deactivate()
+        self._release()
+
+    # ------------------------------------------------------------------ what the transitions do
+    def _keep(self, destroy, entity):
+        self._entities.append((destroy, entity))
+        return entity
+
+    def _configure(self) -> None:
+        self.params = p = read_params(self)
+        self.stats = NodeStats(p.cameras)
+        self._ready, self._frames, self._last_log = False, {}, {}
         log = self.get_logger()
         if p.torch_threads > 0:
             import torch
@@ -93,21 +156,28 @@ class MapNode(Node):
                                history=p.max_pending_sets + 2)   # bounded image memory
         static_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(TFMessage, "/tf", lambda m: self._on_tf(m, False), 100)
-        self.create_subscription(TFMessage, "/tf_static", lambda m: self._on_tf(m, True),
-                                 static_qos)
+        sub = self.destroy_subscription
+        self._keep(sub, self.create_subscription(TFMessage, "/tf", lambda m: self._on_tf(m, False), 100))
+        self._keep(sub, self.create_subscription(TFMessage, "/tf_static",
+                                                 lambda m: self._on_tf(m, True), static_qos))
         for cam in p.cameras:
-            self.create_subscription(CameraInfo, p.topic(p.camera_info_topic, cam),
-                                     lambda m, c=cam: self._on_camera_info(c, m),
-                                     qos_profile_sensor_data)
+            self._keep(sub, self.create_subscription(
+                CameraInfo, p.topic(p.camera_info_topic, cam),
+                lambda m, c=cam: self._on_camera_info(c, m), qos_profile_sensor_data))
         out_qos = QoSProfile(depth=p.output_qos_depth, history=HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_elements = self.create_publisher(MapElementArray, "/map/elements", out_qos)
-        self.pub_markers = self.create_publisher(MarkerArray, "/map/markers", out_qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(p.diagnostics_period_s, self._on_diagnostics_timer)
+        lifecycle_pub = self.destroy_lifecycle_publisher
+        self.pub_elements = self._keep(lifecycle_pub, self.create_lifecycle_publisher(
+            MapElementArray, "/map/elements", out_qos))
+        self.pub_markers = self._keep(lifecycle_pub, self.create_lifecycle_publisher(
+            MarkerArray, "/map/markers", out_qos))
+        self.pub_diag = self._keep(self.destroy_publisher,
+                                   self.create_publisher(DiagnosticArray, "/diagnostics", 10))
+        self._keep(self.destroy_timer, self.create_timer(p.diagnostics_period_s,
+                                                         self._on_diagnostics_timer))
+        self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
 
-    def activate(self) -> None:
+    def _activate(self) -> None:
         p = self.params
         msg_type = CompressedImage if p.compressed else Image
         template = p.image_topic if p.compressed else p.raw_image_topic
@@ -118,7 +188,6 @@ class MapNode(Node):
             topic = p.topic(template, cam)
             self._image_subs.append(self.create_subscription(
                 msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos))
-        self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
         self._stop = False
         self._worker = threading.Thread(target=self._work, name="map_node_inference", daemon=True)
         self._worker.start()
@@ -127,17 +196,27 @@ class MapNode(Node):
             f"{p.topic(template, '<camera>')}), anchor {p.anchor_camera}, slop {p.sync_slop_s} s; "
             f"publishing /map/elements and /map/markers in '{p.output_frame}'")
 
-    def deactivate(self) -> None:
+    def _deactivate(self) -> None:
         with self._cond:
             self._stop = True
+            if self._mailbox is not None:
+                self.processor.cancel(self._mailbox[1])
+                self._mailbox = None
             self._cond.notify_all()
         if self._worker is not None:
             self._worker.join(timeout=10.0)
             self._worker = None
-            self.processor.close()
         for sub in self._image_subs:
             self.destroy_subscription(sub)
         self._image_subs = []
+
+    def _release(self) -> None:
+        for destroy, entity in reversed(self._entities):
+            destroy(entity)
+        self._entities = []
+        if self.processor is not None:
+            self.processor.close()
+        self.processor = self.pipeline = None
 
     # ------------------------------------------------------------------ callbacks (tiny)
     def _on_tf(self, msg, static: bool) -> None:
@@ -233,26 +312,34 @@ class MapNode(Node):
 
 
 def main(args=None) -> int:
-    """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM."""
+    """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM, 1 when the
+    automatic configure / activate fails."""
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()
     code = 0
     try:
         node = MapNode()
-        node.configure()
-        node.activate()
         executor.add_node(node)
+        if node.autostart:
+            for name, trigger in (("configure", node.trigger_configure),
+                                  ("activate", node.trigger_activate)):
+                if trigger() != SUCCESS:
+                    node.get_logger().fatal(f"map_node: autostart: {name} failed (see above); "
+                                            "exiting")
+                    raise SystemExit(1)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # noqa: BLE001 - a configuration error: say it plainly, exit 1
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    except Exception as exc:  # noqa: BLE001 - e.g. an error creating the node: say it, exit 1
         msg = f"map_node: {type(exc).__name__}: {exc}"
         (node.get_logger().fatal(msg) if node else print(msg, file=sys.stderr))
         code = 1
     finally:
         if node is not None:
-            node.deactivate()
+            node.release()
             executor.remove_node(node)
             node.destroy_node()
         executor.shutdown()

@@ -20,6 +20,8 @@ CAMERAS = ("cam_front", "cam_front_right", "cam_front_left", "cam_back", "cam_ba
 class NodeParams:
     """Every parameter of ``map_node`` (names = ROS parameter names)."""
 
+    autostart: bool = True                           # configure + activate at start (False: wait
+                                                     # for lifecycle transitions, e.g. ros2 lifecycle)
     cameras: list = field(default_factory=lambda: list(CAMERAS))   # model camera order
     compressed: bool = True                          # CompressedImage (True) or Image (False)
     image_topic: str = "/{camera}/image_raw/compressed"   # {camera} = camera name
@@ -80,7 +82,7 @@ class NodeParams:
         return template.replace("{camera}", camera)
 
 
-def _coerce(name: str, value, default):
+def coerce_param(name: str, value, default):
     """A parameter value as the type of its default (ints accepted for floats: ``-p x:=0``)."""
     if isinstance(default, bool):
         if not isinstance(value, bool):
@@ -95,29 +97,49 @@ def _coerce(name: str, value, default):
     return value
 
 
-def declare_params(node) -> NodeParams:
-    """Declare every field on ``node`` (defaults from :class:`NodeParams`) and read them back.
+def _ros_names():
+    """(dataclass field, ROS parameter name or None for the per-class thresholds) pairs."""
+    for f in dataclasses.fields(NodeParams):
+        if f.name == "score_thresholds":
+            yield f.name, None
+        elif f.name == "score_threshold_default":
+            yield f.name, "score_threshold.default"
+        else:
+            yield f.name, f.name
+
+
+def declare_params(node) -> None:
+    """Declare every field of :class:`NodeParams` on ``node`` with its default (any type accepted
+    here; :func:`read_params` checks the types)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    loose = ParameterDescriptor(dynamic_typing=True)
+    defaults = NodeParams()
+    for field_name, ros_name in _ros_names():
+        if ros_name is None:
+            for c, v in defaults.score_thresholds.items():
+                node.declare_parameter(f"score_threshold.{c}", v, loose)
+        else:
+            node.declare_parameter(ros_name, getattr(defaults, field_name), loose)
+
+
+def read_params(node) -> NodeParams:
+    """The declared parameters' current values as a validated :class:`NodeParams`.
 
     Raises:
         ValueError: a parameter of the wrong type or an inconsistent combination.
     """
-    from rcl_interfaces.msg import ParameterDescriptor
-
-    loose = ParameterDescriptor(dynamic_typing=True)
-
-    def declare(name, default):
-        return _coerce(name, node.declare_parameter(name, default, loose).value, default)
+    def read(name, default):
+        return coerce_param(name, node.get_parameter(name).value, default)
 
     defaults = NodeParams()
     values = {}
-    for f in dataclasses.fields(NodeParams):
-        if f.name == "score_thresholds":
-            values[f.name] = {c: declare(f"score_threshold.{c}", v)
-                              for c, v in defaults.score_thresholds.items()}
-        elif f.name == "score_threshold_default":
-            values[f.name] = declare("score_threshold.default", defaults.score_threshold_default)
+    for field_name, ros_name in _ros_names():
+        if ros_name is None:
+            values[field_name] = {c: read(f"score_threshold.{c}", v)
+                                  for c, v in defaults.score_thresholds.items()}
         else:
-            values[f.name] = declare(f.name, getattr(defaults, f.name))
+            values[field_name] = read(ros_name, getattr(defaults, field_name))
     params = NodeParams(**values)
     params.validate()
     return params

@@ -20,9 +20,10 @@ class RosProcesses:
     def __init__(self, env: dict, workdir: Path):
         self.env, self.workdir = env, Path(workdir)
         self.procs: dict = {}
+        self._logs: dict = {}
 
     def _start(self, name, argv):
-        log = open(self.workdir / f"{name}.log", "w")
+        self._logs[name] = log = open(self.workdir / f"{name}.log", "w")
         self.procs[name] = subprocess.Popen(argv, env=self.env, stdout=log,
                                             stderr=subprocess.STDOUT, start_new_session=True)
         return self.procs[name]
@@ -84,3 +85,15 @@ class RosProcesses:
         for name, p in self.procs.items():
             if p.poll() is None:
                 self.stop(name, signal.SIGTERM, timeout=5.0)
+        for log in self._logs.values():
+            log.close()
+
+
+def lifecycle(env: dict, *steps: str, node: str = "map_node", timeout: float = 60.0) -> list:
+    """Run ``lifecycle_client.py`` (``get`` / transition labels) and return its JSON records."""
+    out = subprocess.run([sys.executable, str(HERE / "lifecycle_client.py"), "--node", node,
+                          "--timeout", str(timeout), *steps], env=env, capture_output=True,
+                         text=True, timeout=timeout * (len(steps) + 1) + 30)
+    if out.returncode != 0:
+        raise AssertionError(f"lifecycle client failed ({out.returncode}): {out.stderr[-2000:]}")
+    return [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]

@@ -1,0 +1,55 @@
+"""Test helper process: drive a lifecycle node through its services, one JSON line per step.
+
+    lifecycle_client.py --node map_node get configure activate deactivate cleanup shutdown
+
+``get`` prints the current state; a transition label calls ``<node>/change_state`` and then prints
+``{"step", "success", "state"}``. What ``ros2 lifecycle set`` does, without ros2cli (not on PyPI).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import rclpy
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+
+
+def call(node, client, request, timeout):
+    if not client.wait_for_service(timeout_sec=timeout):
+        raise SystemExit(f"service {client.srv_name} not available after {timeout} s")
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    if not future.done():
+        raise SystemExit(f"service {client.srv_name} did not answer within {timeout} s")
+    return future.result()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--node", default="map_node")
+    ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("steps", nargs="+")
+    args = ap.parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("test_lifecycle_client")
+    get_state = node.create_client(GetState, f"/{args.node}/get_state")
+    change_state = node.create_client(ChangeState, f"/{args.node}/change_state")
+    try:
+        for step in args.steps:
+            rec = {"step": step}
+            if step != "get":
+                resp = call(node, change_state,
+                            ChangeState.Request(transition=Transition(label=step)), args.timeout)
+                rec["success"] = bool(resp.success)
+            rec["state"] = call(node, get_state, GetState.Request(), args.timeout).current_state.label
+            print(json.dumps(rec), flush=True)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
