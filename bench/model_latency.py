@@ -27,13 +27,29 @@ from maptr_ros.model.cpu_allocator import tune_cpu_allocator
 from maptr_ros.model.fuse import prepare_for_inference
 
 
-def matmul_gflops(dtype, n=1024, reps=10) -> float:
+def matmul_gflops(dtype, n=1024, reps=10, trials=5) -> float:
+    """This machine's n^3 matmul throughput: the best of ``trials`` timings of ``reps`` products
+    (the best, because other processes on a shared machine only ever slow it down)."""
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     a @ b
-    t = time.perf_counter()
-    for _ in range(reps):
-        a @ b
-    return 2 * n ** 3 * reps / (time.perf_counter() - t) / 1e9
+    best = float("inf")
+    for _ in range(trials):
+        t = time.perf_counter()
+        for _ in range(reps):
+            a @ b
+        best = min(best, time.perf_counter() - t)
+    return 2 * n ** 3 * reps / best / 1e9
+
+
+@torch.no_grad()
+def count_gflop(model, batch) -> float:
+    """GFLOP of one inference (convolutions, matmuls, attention: what FlopCounterMode counts)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        model(**batch)
+    return counter.get_total_flops() / 1e9
 
 
 def example_batch(cfg, n_cams=6):
@@ -95,16 +111,21 @@ def main(argv=None):
           f"{'plain model' if args.no_prepare else 'prepare_for_inference'}, "
           f"allocator {'tuned' if tuned else 'default'}; "
           "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model")
+    peak = {}
     for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
-        print(f"matmul 1024^3 {name}: {matmul_gflops(dt):.1f} GFLOP/s")
+        peak[name] = matmul_gflops(dt)
+        print(f"matmul 1024^3 {name}: {peak[name]:.1f} GFLOP/s")
     stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
     print(f"\n{'config':14s} {'prec':8s} " + " ".join(f"{s:>14s}" for s in stages)
-          + "   (ms: median of runs, then [min] - the min shows the idle-machine speed when "
-            "other processes share the cores)")
+          + "   effective   (ms: median of runs, then [min] - the min shows the idle-machine "
+            "speed when other processes share the cores; effective = counted GFLOP / total time, "
+            "and its ratio to the matmul throughput above: fp32 matmul for fp32, bf16 otherwise)")
     for name in args.configs:
         cfg = get_config(name)
         base = build_model(cfg).eval()
         batch = example_batch(cfg)
+        gflop = count_gflop(base, batch)
+        print(f"{name}: {gflop:.1f} GFLOP per 6-camera frame (convolutions, matmuls, attention)")
         for precision in args.precisions:
             model = copy.deepcopy(base)
             model.head_autocast = precision == "bf16all"
@@ -115,7 +136,10 @@ def main(argv=None):
             runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
             med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}
             low = {s: min(r[s] for r in runs) * 1e3 for s in stages}
-            print(f"{name:14s} {precision:8s} " + " ".join(f"{med[s]:14.1f}" for s in stages))
+            rate = gflop / (med["total"] / 1e3)
+            ref = peak["fp32" if precision == "fp32" else "bf16"]
+            print(f"{name:14s} {precision:8s} " + " ".join(f"{med[s]:14.1f}" for s in stages)
+                  + f"   {rate:6.0f} GFLOP/s = {rate / ref:4.0%}")
             print(f"{'':14s} {'[min]':8s} " + " ".join(f"{low[s]:14.1f}" for s in stages), flush=True)
 
 if __name__ == "__main__":

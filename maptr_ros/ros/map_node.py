@@ -19,7 +19,10 @@ Callbacks only store messages: images go into :class:`CameraSync`; a completed s
 in the processor's thread pool (so decoding overlaps the inference of the set before) and replaces
 the one waiting in a one-slot mailbox (latest-frame policy: a replaced set counts as dropped and its
 pending decodes are cancelled); the worker thread waits for the decoded images, calibrates, runs
-the pipeline and publishes. Every fault (undecodable image, wrong size or encoding, missing camera,
+the pipeline and publishes. All torch work (loading the model at configure, inference while active)
+runs on that one thread: OpenMP keeps a thread team per calling thread, and a second team on a
+small machine makes every parallel region wait for sleeping threads (inference about 1.5x slower
+when the model is loaded on the executor thread and run on another). Every fault (undecodable image, wrong size or encoding, missing camera,
 missing or stale transform, NaN output) is logged (throttled), counted on ``/diagnostics`` and
 skipped. SIGINT / SIGTERM end the process with code 0.
 """
@@ -29,6 +32,7 @@ import sys
 import threading
 import time
 import traceback
+from concurrent.futures import ThreadPoolExecutor
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -67,7 +71,8 @@ class MapNode(LifecycleNode):
         self._mailbox = None                  # (FrameSet, decode futures, received time) or None
         self._cond = threading.Condition()
         self._stop = False
-        self._worker = None
+        self._worker = None                   # Future of the worker loop on the torch thread
+        self._torch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="map_node_torch")
         self._image_subs = []
         self._entities = []                   # (destroy function, entity) made by configure
         self._frames: dict = {}               # camera -> last image header frame id
@@ -117,6 +122,11 @@ class MapNode(LifecycleNode):
         self._deactivate()
         self._release()
 
+    def destroy_node(self):
+        self.release()
+        self._torch.shutdown(wait=False)
+        return super().destroy_node()
+
     # ------------------------------------------------------------------ what the transitions do
     def _keep(self, destroy, entity):
         self._entities.append((destroy, entity))
@@ -127,12 +137,7 @@ class MapNode(LifecycleNode):
         self.stats = NodeStats(p.cameras)
         self._ready, self._frames, self._last_log = False, {}, {}
         log = self.get_logger()
-        if p.torch_threads > 0:
-            import torch
-
-            torch.set_num_threads(p.torch_threads)
-        self.pipeline = MapPipeline(p.model_file or None, device=p.device, precision=p.precision,
-                                    max_elements=p.max_elements or None)
+        self.pipeline = self._torch.submit(self._load_pipeline, p).result()
         cfg = self.pipeline.cfg
         self.pipeline.set_thresholds(p.thresholds(cfg.class_names))
         if len(p.cameras) != cfg.num_cams:
@@ -177,6 +182,16 @@ class MapNode(LifecycleNode):
                                                          self._on_diagnostics_timer))
         self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
 
+    @staticmethod
+    def _load_pipeline(p) -> MapPipeline:
+        """On the torch thread: its OpenMP thread count, then the model."""
+        if p.torch_threads > 0:
+            import torch
+
+            torch.set_num_threads(p.torch_threads)
+        return MapPipeline(p.model_file or None, device=p.device, precision=p.precision,
+                           max_elements=p.max_elements or None)
+
     def _activate(self) -> None:
         p = self.params
         msg_type = CompressedImage if p.compressed else Image
@@ -189,8 +204,7 @@ class MapNode(LifecycleNode):
             self._image_subs.append(self.create_subscription(
                 msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos))
         self._stop = False
-        self._worker = threading.Thread(target=self._work, name="map_node_inference", daemon=True)
-        self._worker.start()
+        self._worker = self._torch.submit(self._work)
         self.get_logger().info(
             f"listening to {len(p.cameras)} cameras ({msg_type.__name__} on "
             f"{p.topic(template, '<camera>')}), anchor {p.anchor_camera}, slop {p.sync_slop_s} s; "
@@ -204,7 +218,10 @@ class MapNode(LifecycleNode):
                 self._mailbox = None
             self._cond.notify_all()
         if self._worker is not None:
-            self._worker.join(timeout=10.0)
+            try:
+                self._worker.result(timeout=10.0)
+            except Exception as exc:  # noqa: BLE001 - a timeout or a bug in the loop: say it
+                self.get_logger().error(f"inference worker did not stop cleanly: {exc!r}")
             self._worker = None
         for sub in self._image_subs:
             self.destroy_subscription(sub)
