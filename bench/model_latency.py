@@ -7,8 +7,8 @@ Stages: backbone+neck, PV-to-BEV (LSS), map decoder, decode (top-k + metres). Ea
 median over ``--runs`` after one warm-up. The machine's measured matmul throughput (fp32 and bf16)
 is printed in the same run so timings can be compared across machines. Models are prepared as
 ``MapPipeline`` prepares them (``prepare_for_inference``: BatchNorm folded, channels-last
-convolutions, matrix weights stored in bf16 where autocast reaches; glibc allocator tuned) unless
-``--no-prepare`` / ``--no-allocator-tune``. Numbers are printed, not asserted.
+convolutions, matrix weights stored in bf16 where autocast reaches) unless ``--no-prepare``.
+Numbers are printed, not asserted.
 Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
 """
 from __future__ import annotations
@@ -23,7 +23,6 @@ import torch
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, get_config
-from maptr_ros.model.cpu_allocator import tune_cpu_allocator
 from maptr_ros.model.fuse import prepare_for_inference
 
 
@@ -101,15 +100,10 @@ def main(argv=None):
     ap.add_argument("--no-prepare", action="store_true",
                     help="time the plain model (default: BN folded, channels-last convs, "
                          "matrix weights stored in bf16 where autocast reaches)")
-    ap.add_argument("--no-allocator-tune", action="store_true",
-                    help="leave glibc malloc's thresholds at their defaults (default: "
-                         "tune_cpu_allocator, as MapPipeline does)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    tuned = False if args.no_allocator_tune else tune_cpu_allocator()
     print(f"torch {torch.__version__}, {args.threads} threads, "
-          f"{'plain model' if args.no_prepare else 'prepare_for_inference'}, "
-          f"allocator {'tuned' if tuned else 'default'}; "
+          f"{'plain model' if args.no_prepare else 'prepare_for_inference'}; "
           "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model")
     peak = {}
     for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):

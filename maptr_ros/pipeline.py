@@ -134,8 +134,7 @@ class MapPipeline:
             see :data:`PRECISIONS`).
 
     The model is prepared for inference once (BatchNorm folded, channels-last convolutions, matrix
-    weights stored in the autocast dtype), and on the CPU glibc's allocator is told to keep freed
-    memory (:func:`maptr_ros.model.cpu_allocator.tune_cpu_allocator`).
+    weights stored in the autocast dtype).
         score_threshold: one threshold for every class or {class name: threshold}.
         max_elements: top-k before thresholding (None = the config's ``max_num``).
     """
@@ -180,10 +179,7 @@ class MapPipeline:
         self.thresholds = resolve_thresholds(score_threshold, self.class_names)
         self.max_elements = max_elements
         from maptr_ros.model import prepare_for_inference
-        from maptr_ros.model.cpu_allocator import tune_cpu_allocator
 
-        if self.device.type == "cpu":
-            tune_cpu_allocator()
         self.model = prepare_for_inference(model.to(self.device), autocast_dtype=PRECISIONS[precision],
                                            head_autocast=precision == "bf16all")
 
