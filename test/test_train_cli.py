@@ -77,3 +77,28 @@ def test_train_cli_export_then_eval_model(tmp_path):
     metrics = json.load(open(out / "metrics.json"))
     assert metrics["num_frames"] == 2 and metrics["mAP"] == pytest.approx(meta["val_mAP"], abs=1e-9)
     assert list(out.glob("bev_*.png"))
+
+
+def test_init_from_a_model_file_fine_tunes_and_refuses_a_misfit(tmp_path):
+    torch.set_num_threads(1)
+    data = ["--train-scenes", "1", "--train-frames-per-scene", "2", "--val-scenes", "1",
+            "--val-frames-per-scene", "1", "--data-seed", "6", "--cache-root", str(tmp_path / "cache")]
+    common = [*SMALL_SET, *data, "--batch-size", "1", "--eval-every", "0", "--no-final-eval",
+              "--threads", "1", "--no-progress"]
+    first = tmp_path / "first.pt"
+    assert cli.main(["--out", str(tmp_path / "a"), *common, "--max-iters", "1", "--export", str(first)]) == 0
+    tuned = tmp_path / "tuned.pt"
+    assert cli.main(["--out", str(tmp_path / "b"), *common, "--max-iters", "1", "--init", str(first),
+                     "--lr", "0", "--weight-decay", "0", "--export", str(tuned)]) == 0
+    a, _, _ = load_model_file(str(first))
+    b, _, meta = load_model_file(str(tuned))
+    for (name, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        if "running_" in name or "num_batches" in name:     # BatchNorm statistics still move
+            continue
+        assert torch.equal(x, y), name                     # lr 0: the init weights, unchanged
+    assert meta["iterations"] == 1
+    with pytest.raises(Exception, match="weights do not fit the model"):
+        cli.main(["--out", str(tmp_path / "c"), *common, "--set", "num_layers=2", "--max-iters", "1",
+                  "--init", str(first)])
+    with pytest.raises(SystemExit, match="no such model file"):
+        cli.main(["--out", str(tmp_path / "d"), *common, "--init", str(tmp_path / "nope.pt")])

@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ckpt-minutes", type=float, default=t.ckpt_minutes)
     g.add_argument("--log-every", type=int, default=t.log_every)
     g.add_argument("--export", default="", help="write the final model file here")
+    g.add_argument("--init", default="", metavar="MODEL_FILE",
+                   help="start from this model file's weights (fine-tuning, e.g. an imported "
+                        "official checkpoint); the optimizer and schedule start fresh")
     g.add_argument("--resume", default="auto", help="auto (default: <out>/last.pt if present), never, or PATH")
     g.add_argument("--no-progress", action="store_true")
     return p
@@ -115,7 +118,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
                        augment=not a.no_augment, bf16=a.bf16, device=a.device, threads=a.threads, seed=a.seed,
                        eval_every=a.eval_every, eval_frames=a.eval_frames, final_eval=not a.no_final_eval,
                        ckpt_minutes=a.ckpt_minutes, log_every=a.log_every, export=a.export,
-                       progress=not a.no_progress)
+                       init=a.init, progress=not a.no_progress)
 
 
 def main(argv=None) -> int:
@@ -126,6 +129,8 @@ def main(argv=None) -> int:
     except (KeyError, ValueError, TypeError) as e:
         raise SystemExit(f"maptr-train: bad model configuration: {e}")
     print("maptr-train " + " ".join(sys.argv[1:] if argv is None else argv), flush=True)
+    if a.init and not os.path.isfile(a.init):
+        raise SystemExit(f"maptr-train: --init {a.init}: no such model file")
     resume = None if a.resume == "never" else a.resume
     if resume not in (None, "auto") and not os.path.exists(resume):
         raise SystemExit(f"maptr-train: {resume}: no such checkpoint")

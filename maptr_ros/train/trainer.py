@@ -41,6 +41,14 @@ class OptimConfig:
     grad_clip: float = 35.0
 
 
+def init_from_model_file(model, path: str) -> None:
+    """Load a model file's weights into ``model`` (strict: a missing, unexpected or mis-shaped
+    tensor is a ``ModelFileError`` naming the file and the keys)."""
+    from ..model.checkpoint import load_state_strict, read_model_file
+
+    load_state_strict(model, read_model_file(path, map_location="cpu")["state_dict"], path)
+
+
 @dataclass
 class TrainConfig:
     """Everything one training run needs (saved with every checkpoint)."""
@@ -66,6 +74,8 @@ class TrainConfig:
     ckpt_minutes: float = 5.0
     log_every: int = 10
     export: str = ""                 # model file written at the end (save_model_file format)
+    init: str = ""                   # model file whose weights start a fresh run (fine-tuning an
+                                     # imported official checkpoint or the shipped weights)
     progress: bool = True
 
     def model_config(self) -> ModelConfig:
@@ -238,6 +248,10 @@ class Trainer:
                     print(f"resumed from {path} at iteration {state['iter']} (epoch {state['epoch']})")
             elif resume != "auto":
                 raise FileNotFoundError(f"{path}: no checkpoint to resume from")
+        if tc.init and state["iter"] == 0:          # a resumed run keeps its own weights
+            init_from_model_file(model, tc.init)
+            if self.dist.main:
+                print(f"weights from {tc.init}")
         if self.dist.world > 1:
             ddp = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True)
         else:
