@@ -4,8 +4,8 @@ Every console script lands in ``<prefix>/lib/maptr_ros/`` (see setup.cfg), which
 ``ros2 run maptr_ros <exe>`` looks for it. ``scripts/setup.sh`` also links the ``maptr-*`` tools
 into the virtual environment's ``bin/`` so they are on PATH.
 """
+
 import glob
-import os
 
 from setuptools import find_packages, setup
 

@@ -8,6 +8,7 @@ crossing rings) and predictions of 20 points: noisy copies of some GT (true posi
 various distances) plus random lines (false positives), scores uniform. Prints the time of
 ``evaluate`` and the APs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,10 +27,10 @@ def _polylines(rng: np.random.Generator, count: int, n: int) -> np.ndarray:
     heading = rng.uniform(np.pi / 3, 2 * np.pi / 3, size=(count, 1))
     length = rng.uniform(10, 60, size=(count, 1))
     curv = rng.normal(0, 0.02, size=(count, 1))
-    s = np.linspace(0, 1, n)[None, :] * length                    # (count, n)
+    s = np.linspace(0, 1, n)[None, :] * length  # (count, n)
     ang = heading + curv * s
     step = np.diff(s, axis=1, prepend=0)
-    d = np.stack([np.cos(ang) * step, np.sin(ang) * step], -1)     # (count, n, 2)
+    d = np.stack([np.cos(ang) * step, np.sin(ang) * step], -1)  # (count, n, 2)
     return np.clip(start[:, None, :] + np.cumsum(d, axis=1), [-15, -30], [15, 30])
 
 
@@ -62,7 +63,9 @@ def make_dataset(num_samples: int, preds_per_class: int, seed: int = 0):
         g = []
         for cls, count in ((0, rng.integers(2, 12)), (1, rng.integers(0, 4)), (2, rng.integers(1, 6))):
             for _ in range(count):
-                g.append((cls, _crossing(rng) if cls == 1 else _polylines(rng, 1, int(rng.integers(2, 40)))[0]))
+                g.append(
+                    (cls, _crossing(rng) if cls == 1 else _polylines(rng, 1, int(rng.integers(2, 40)))[0])
+                )
         p = []
         for cls in range(3):
             own = [_resample20(pts) for c, pts in g if c == cls]
@@ -70,8 +73,11 @@ def make_dataset(num_samples: int, preds_per_class: int, seed: int = 0):
             lines = _polylines(rng, preds_per_class, 20)
             if n_copy:
                 src = np.stack([own[k % len(own)] for k in range(n_copy)])
-                lines[:n_copy] = src + rng.normal(0, rng.uniform(0.05, 1.5, size=(n_copy, 1, 1)), size=(n_copy, 1, 2)) \
+                lines[:n_copy] = (
+                    src
+                    + rng.normal(0, rng.uniform(0.05, 1.5, size=(n_copy, 1, 1)), size=(n_copy, 1, 2))
                     + rng.normal(0, 0.2, size=(n_copy, 20, 2))
+                )
             scores = rng.random(preds_per_class).astype(np.float32)
             p.extend((cls, float(sc), ln.astype(np.float32)) for sc, ln in zip(scores, lines))
         gts[f"sample{i:05d}"], preds[f"sample{i:05d}"] = g, p
@@ -96,8 +102,10 @@ def main(argv=None) -> None:
         aps = " ".join(f"{res['AP'][name][thr]:.4f}" for thr in res["AP"][name])
         print(f"{name:>13}: AP@0.5/1.0/1.5 {aps}  AP {res['AP_class'][name]:.4f}")
     print(f"mAP {res['mAP']:.4f}")
-    print(f"evaluate: {t2 - t1:.1f} s wall, {c2 - c1:.1f} s CPU (this process, all threads) for "
-          f"{args.samples} samples x {args.preds_per_class} predictions x {len(CLASSES)} classes")
+    print(
+        f"evaluate: {t2 - t1:.1f} s wall, {c2 - c1:.1f} s CPU (this process, all threads) for "
+        f"{args.samples} samples x {args.preds_per_class} predictions x {len(CLASSES)} classes"
+    )
 
 
 if __name__ == "__main__":

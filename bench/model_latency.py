@@ -11,6 +11,7 @@ convolutions, matrix weights stored in bf16 where autocast reaches) unless ``--n
 Numbers are printed, not asserted.
 Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,7 +38,7 @@ def matmul_gflops(dtype, n=1024, reps=10, trials=5) -> float:
         for _ in range(reps):
             a @ b
         best = min(best, time.perf_counter() - t)
-    return 2 * n ** 3 * reps / best / 1e9
+    return 2 * n**3 * reps / best / 1e9
 
 
 @torch.no_grad()
@@ -77,43 +78,68 @@ def time_stages(model, batch, precision: str):
         feats = model.extract_img_feat(batch["img"])
         t1 = time.perf_counter()
         with model.head_precision():
-            bev, _ = model.lss(feats, batch["img"].shape[-2:], batch["intrinsics"], batch["cam2ego"],
-                               batch["lidar2ego"], batch["img_aug"])
+            bev, _ = model.lss(
+                feats,
+                batch["img"].shape[-2:],
+                batch["intrinsics"],
+                batch["cam2ego"],
+                batch["lidar2ego"],
+                batch["img_aug"],
+            )
             t2 = time.perf_counter()
             cls, pts = model.decode_queries(bev, cfg.num_vec_one2one, None)
         t3 = time.perf_counter()
     decode(cls[-1], pts[-1], cfg)
     t4 = time.perf_counter()
-    times.update({"backbone+neck": t1 - t0, "pv_to_bev": t2 - t1, "decoder": t3 - t2,
-                  "decode": t4 - t3, "total": t4 - t0})
+    times.update(
+        {
+            "backbone+neck": t1 - t0,
+            "pv_to_bev": t2 - t1,
+            "decoder": t3 - t2,
+            "decode": t4 - t3,
+            "total": t4 - t0,
+        }
+    )
     return times
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "r18_realtime", "r50_nusc"])
-    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16", "bf16all"],
-                    help="fp32; bf16 = autocast on backbone+neck, head in float32 (the official "
-                         "mixed-precision policy); bf16all = autocast everywhere")
+    ap.add_argument(
+        "--precisions",
+        nargs="+",
+        default=["fp32", "bf16", "bf16all"],
+        help="fp32; bf16 = autocast on backbone+neck, head in float32 (the official "
+        "mixed-precision policy); bf16all = autocast everywhere",
+    )
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--no-prepare", action="store_true",
-                    help="time the plain model (default: BN folded, channels-last convs, "
-                         "matrix weights stored in bf16 where autocast reaches)")
+    ap.add_argument(
+        "--no-prepare",
+        action="store_true",
+        help="time the plain model (default: BN folded, channels-last convs, "
+        "matrix weights stored in bf16 where autocast reaches)",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {args.threads} threads, "
-          f"{'plain model' if args.no_prepare else 'prepare_for_inference'}; "
-          "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model")
+    print(
+        f"torch {torch.__version__}, {args.threads} threads, "
+        f"{'plain model' if args.no_prepare else 'prepare_for_inference'}; "
+        "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model"
+    )
     peak = {}
     for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
         peak[name] = matmul_gflops(dt)
         print(f"matmul 1024^3 {name}: {peak[name]:.1f} GFLOP/s")
     stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
-    print(f"\n{'config':14s} {'prec':8s} " + " ".join(f"{s:>14s}" for s in stages)
-          + "   effective   (ms: median of runs, then [min] - the min shows the idle-machine "
-            "speed when other processes share the cores; effective = counted GFLOP / total time, "
-            "and its ratio to the matmul throughput above: fp32 matmul for fp32, bf16 otherwise)")
+    print(
+        f"\n{'config':14s} {'prec':8s} "
+        + " ".join(f"{s:>14s}" for s in stages)
+        + "   effective   (ms: median of runs, then [min] - the min shows the idle-machine "
+        "speed when other processes share the cores; effective = counted GFLOP / total time, "
+        "and its ratio to the matmul throughput above: fp32 matmul for fp32, bf16 otherwise)"
+    )
     for name in args.configs:
         cfg = get_config(name)
         base = build_model(cfg).eval()
@@ -126,15 +152,19 @@ def main(argv=None):
             if not args.no_prepare:
                 low = torch.bfloat16 if precision in ("bf16", "bf16all") else None
                 prepare_for_inference(model, autocast_dtype=low)
-            time_stages(model, batch, precision)                     # warm-up
+            time_stages(model, batch, precision)  # warm-up
             runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
             med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}
             low = {s: min(r[s] for r in runs) * 1e3 for s in stages}
             rate = gflop / (med["total"] / 1e3)
             ref = peak["fp32" if precision == "fp32" else "bf16"]
-            print(f"{name:14s} {precision:8s} " + " ".join(f"{med[s]:14.1f}" for s in stages)
-                  + f"   {rate:6.0f} GFLOP/s = {rate / ref:4.0%}")
+            print(
+                f"{name:14s} {precision:8s} "
+                + " ".join(f"{med[s]:14.1f}" for s in stages)
+                + f"   {rate:6.0f} GFLOP/s = {rate / ref:4.0%}"
+            )
             print(f"{'':14s} {'[min]':8s} " + " ".join(f"{low[s]:14.1f}" for s in stages), flush=True)
+
 
 if __name__ == "__main__":
     main()

@@ -16,6 +16,7 @@
 Without ``--model-file`` the shipped weights are used when present, else a tiny model with random
 weights (score thresholds 0 then, so every frame publishes ``max_num`` elements).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,14 +36,14 @@ sys.path.insert(0, str(ROOT / "test"))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from ros_procs.frames import frame_image, make_rig  # noqa: E402
+from ros_procs.launch import RosProcesses  # noqa: E402
+from ros_procs.model_file import write_random_model  # noqa: E402
 
 from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE  # noqa: E402
 from maptr_ros.pipeline import MapPipeline  # noqa: E402
 from maptr_ros.ros.image_codec import decode_compressed, reduction_for  # noqa: E402
 from maptr_ros.ros.process import local_dds_env  # noqa: E402
-from ros_procs.frames import frame_image, make_rig  # noqa: E402
-from ros_procs.launch import RosProcesses  # noqa: E402
-from ros_procs.model_file import write_random_model  # noqa: E402
 
 
 def _pct(values, q):
@@ -54,9 +55,14 @@ def bare_model(model_file, rig, threads, iters, score_threshold):
     torch.set_num_threads(threads)
     pipe = MapPipeline(model_file, score_threshold=score_threshold)
     r = reduction_for(rig.width, rig.height, *pipe.cfg.input_size)
-    images = [decode_compressed("jpeg", cv2.imencode(".jpg", frame_image(k, 0, rig.width, rig.height),
-                                                     [cv2.IMWRITE_JPEG_QUALITY, 90])[1], r)
-              for k in range(len(rig.cam_names))]
+    images = [
+        decode_compressed(
+            "jpeg",
+            cv2.imencode(".jpg", frame_image(k, 0, rig.width, rig.height), [cv2.IMWRITE_JPEG_QUALITY, 90])[1],
+            r,
+        )
+        for k in range(len(rig.cam_names))
+    ]
     calib = rig.calib()
     calib["intrinsics"] = calib["intrinsics"].copy()
     calib["intrinsics"][:, :2] /= r
@@ -74,8 +80,12 @@ def main(argv=None):
     ap.add_argument("--scale", type=float, default=1.0, help="image size / 1600x900")
     ap.add_argument("--torch-threads", type=int, default=1)
     ap.add_argument("--iters", type=int, default=15)
-    ap.add_argument("--score-threshold", type=float, default=None,
-                    help="all classes (default: node defaults; 0 for a random model)")
+    ap.add_argument(
+        "--score-threshold",
+        type=float,
+        default=None,
+        help="all classes (default: node defaults; 0 for a random model)",
+    )
     ap.add_argument("--json", default="", help="also write the numbers to this file")
     args = ap.parse_args(argv)
 
@@ -90,25 +100,45 @@ def main(argv=None):
     rig, cams = make_rig(args.scale)
 
     print(f"bare model: {args.iters} runs, {args.torch_threads} torch thread(s) ...", flush=True)
-    bare, model_name = bare_model(model_file, rig, args.torch_threads, args.iters,
-                                  0.3 if thr is None else thr)
+    bare, model_name = bare_model(
+        model_file, rig, args.torch_threads, args.iters, 0.3 if thr is None else thr
+    )
 
     procs = RosProcesses(local_dds_env(random.randrange(10, 200)), tmp)
     node_args = ["-p", f"model_file:={model_file}", "-p", f"torch_threads:={args.torch_threads}"]
     if thr is not None:
         node_args += ["-p", f"score_threshold.default:={float(thr)}"]
-        node_args += sum((["-p", f"score_threshold.{c}:={float(thr)}"]
-                          for c in ("divider", "ped_crossing", "boundary", "centerline")), [])
-    print(f"node + publisher ({len(cams)} x {rig.width}x{rig.height} JPEG at {args.rate} Hz, "
-          f"{args.frames} frames) + listener over shared-memory DDS ...", flush=True)
+        node_args += sum(
+            (
+                ["-p", f"score_threshold.{c}:={float(thr)}"]
+                for c in ("divider", "ped_crossing", "boundary", "centerline")
+            ),
+            [],
+        )
+    print(
+        f"node + publisher ({len(cams)} x {rig.width}x{rig.height} JPEG at {args.rate} Hz, "
+        f"{args.frames} frames) + listener over shared-memory DDS ...",
+        flush=True,
+    )
     try:
         procs.start_node(*node_args)
         procs.start_listener()
-        procs.start_publisher("--frames", str(args.frames), "--rate", str(args.rate),
-                              "--scale", str(args.scale), "--cycle", "12")
-        procs.wait_for(lambda: len(procs.records("publisher")) >= args.frames,
-                       120 + 2 * args.frames / args.rate, "the publisher to finish")
-        time.sleep(2.5)                                   # last outputs and a diagnostics period
+        procs.start_publisher(
+            "--frames",
+            str(args.frames),
+            "--rate",
+            str(args.rate),
+            "--scale",
+            str(args.scale),
+            "--cycle",
+            "12",
+        )
+        procs.wait_for(
+            lambda: len(procs.records("publisher")) >= args.frames,
+            120 + 2 * args.frames / args.rate,
+            "the publisher to finish",
+        )
+        time.sleep(2.5)  # last outputs and a diagnostics period
         rc = procs.stop("node", signal.SIGINT)
     finally:
         procs.close()
@@ -124,33 +154,64 @@ def main(argv=None):
     stages = {k.split("/", 1)[1]: float(v) for k, v in inf.items() if k.startswith("latency_ms/")}
     frames_in = args.frames
     result = dict(
-        model=model_name, image_size=f"{rig.width}x{rig.height}", cameras=len(cams),
-        input_hz=args.rate, frames=frames_in, torch_threads=args.torch_threads,
-        bare_model_ms=1000 * bare["model"], bare_pipeline_ms=1000 * bare["total"],
-        e2e_ms_median=_pct(lat, 50), e2e_ms_p90=_pct(lat, 90), e2e_ms_max=max(lat),
-        output_hz=(len(outs) - 1) / span if span > 0 else 0.0, outputs=len(outs),
-        dropped=int(inf["dropped"]), node_stage_ms=stages, node_exit_code=rc,
-        elements_per_frame=statistics.median(len(r["class_ids"]) for r in outs))
+        model=model_name,
+        image_size=f"{rig.width}x{rig.height}",
+        cameras=len(cams),
+        input_hz=args.rate,
+        frames=frames_in,
+        torch_threads=args.torch_threads,
+        bare_model_ms=1000 * bare["model"],
+        bare_pipeline_ms=1000 * bare["total"],
+        e2e_ms_median=_pct(lat, 50),
+        e2e_ms_p90=_pct(lat, 90),
+        e2e_ms_max=max(lat),
+        output_hz=(len(outs) - 1) / span if span > 0 else 0.0,
+        outputs=len(outs),
+        dropped=int(inf["dropped"]),
+        node_stage_ms=stages,
+        node_exit_code=rc,
+        elements_per_frame=statistics.median(len(r["class_ids"]) for r in outs),
+    )
     print()
     result["load_average_1min"] = os.getloadavg()[0]
-    print(f"model {model_name}, {len(cams)} cameras {rig.width}x{rig.height} JPEG at {args.rate} Hz "
-          f"({frames_in} frames), torch threads {args.torch_threads}, "
-          f"{result['elements_per_frame']:.0f} elements/frame; {os.cpu_count()} CPUs, load average "
-          f"{result['load_average_1min']:.1f}")
-    print(f"  bare model forward            {result['bare_model_ms']:8.1f} ms   "
-          f"(whole pipeline {result['bare_pipeline_ms']:.1f} ms)")
-    print(f"  end to end (sent -> received) {result['e2e_ms_median']:8.1f} ms median, "
-          f"p90 {result['e2e_ms_p90']:.1f}, max {result['e2e_ms_max']:.1f}")
-    print(f"  throughput                    {result['output_hz']:8.2f} Hz out of {args.rate} Hz in "
-          f"({len(outs)} outputs, {result['dropped']} sets dropped by the latest-frame policy)")
+    print(
+        f"model {model_name}, {len(cams)} cameras {rig.width}x{rig.height} JPEG at {args.rate} Hz "
+        f"({frames_in} frames), torch threads {args.torch_threads}, "
+        f"{result['elements_per_frame']:.0f} elements/frame; {os.cpu_count()} CPUs, load average "
+        f"{result['load_average_1min']:.1f}"
+    )
+    print(
+        f"  bare model forward            {result['bare_model_ms']:8.1f} ms   "
+        f"(whole pipeline {result['bare_pipeline_ms']:.1f} ms)"
+    )
+    print(
+        f"  end to end (sent -> received) {result['e2e_ms_median']:8.1f} ms median, "
+        f"p90 {result['e2e_ms_p90']:.1f}, max {result['e2e_ms_max']:.1f}"
+    )
+    print(
+        f"  throughput                    {result['output_hz']:8.2f} Hz out of {args.rate} Hz in "
+        f"({len(outs)} outputs, {result['dropped']} sets dropped by the latest-frame policy)"
+    )
     print("  node stages (mean ms, from /diagnostics):")
-    for k in ("queue_wait", "decode_images", "calibration", "pipeline_preprocess", "pipeline_model",
-              "pipeline_decode", "to_messages", "publish", "node_overhead", "end_to_end"):
+    for k in (
+        "queue_wait",
+        "decode_images",
+        "calibration",
+        "pipeline_preprocess",
+        "pipeline_model",
+        "pipeline_decode",
+        "to_messages",
+        "publish",
+        "node_overhead",
+        "end_to_end",
+    ):
         if k in stages:
             print(f"    {k:22s} {stages[k]:8.1f}")
     ov = stages.get("node_overhead", float("nan"))
-    print(f"  node overhead over the model: {ov:.1f} ms per frame "
-          f"({'within' if ov < 15 else 'OVER'} the 15 ms target); node exit code {rc}")
+    print(
+        f"  node overhead over the model: {ov:.1f} ms per frame "
+        f"({'within' if ov < 15 else 'OVER'} the 15 ms target); node exit code {rc}"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     return 0

@@ -14,6 +14,7 @@ code did); by default PyTorch's fused attention is used, which does not store th
 matrix, so the vanilla mode's memory grows far less than in the paper while its time still grows
 quadratically. Numbers are printed, not asserted.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,13 +36,19 @@ def _explicit_forward(self, x, pos, attn_mask=None):
 
 def _measure(mode, n, layers, threads, explicit, repeats, queue):
     torch.set_num_threads(threads)
-    from maptr_ros.model import build_model, get_config
-    from maptr_ros.model import attention
+    from maptr_ros.model import attention, build_model, get_config
 
     if explicit:
         attention.SelfAttention.forward = _explicit_forward
-    cfg = get_config("r50_nusc", self_attn_mode=mode, num_layers=layers, num_vec_one2one=n,
-                     num_vec_one2many=0, one2many=False, max_num=min(50, n * 3))
+    cfg = get_config(
+        "r50_nusc",
+        self_attn_mode=mode,
+        num_layers=layers,
+        num_vec_one2one=n,
+        num_vec_one2many=0,
+        one2many=False,
+        max_num=min(50, n * 3),
+    )
     model = build_model(cfg).train()
     bev = torch.randn(1, cfg.embed_dims, cfg.bev_h, cfg.bev_w, requires_grad=True)
 
@@ -82,8 +89,10 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3, help="timed steps (median) after the first")
     ap.add_argument("--png", default=None, help="also draw memory and time vs N into this PNG")
     args = ap.parse_args(argv)
-    print(f"decoder training step, r50_nusc dims, {args.layers} layers, 20 points, "
-          f"{'explicit' if args.explicit else 'fused'} attention, {args.threads} threads")
+    print(
+        f"decoder training step, r50_nusc dims, {args.layers} layers, 20 points, "
+        f"{'explicit' if args.explicit else 'fused'} attention, {args.threads} threads"
+    )
     head = " ".join(f"{m + ' MB':>14s}" for m in MODES) + " ".join(f"{m + ' s':>12s}" for m in MODES)
     print(f"{'N':>5s} {head} {'mem van/dec':>12s} {'time van/dec':>13s}")
     table = {}
@@ -102,6 +111,7 @@ def main(argv=None):
 def plot(table, path, subtitle):
     """Memory and time against the number of instance queries, one line per mode."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

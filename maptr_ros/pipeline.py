@@ -8,6 +8,7 @@ a finiteness check on the network outputs and per-stage timings.
 >>> result = pipe.run(images, dict(intrinsics=K, cam2ego=C2E, lidar2ego=L2E))
 >>> [(e.class_name, e.score, e.points.shape) for e in result.elements]   # points (20, 3), lidar frame
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -19,8 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16,
-              "bf16all": torch.bfloat16}
+PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16, "bf16all": torch.bfloat16}
 """precision -> autocast dtype. ``fp16`` / ``bf16``: backbone and neck in low precision, LSS,
 decoder and heads in float32 (the official mixed-precision policy); ``bf16all``: the whole network
 under bf16 autocast (the fastest on CPUs with AMX; sampling locations, BEV pooling, geometry and
@@ -79,8 +79,18 @@ def transform_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def transform_elements(matrix: np.ndarray, elements: list) -> list:
     """Copies of ``elements`` with their points moved by the 4x4 ``matrix``."""
-    return [Element(e.class_id, e.class_name, e.score, transform_points(matrix, e.points),
-                    e.closed, e.directed, e.instance_id) for e in elements]
+    return [
+        Element(
+            e.class_id,
+            e.class_name,
+            e.score,
+            transform_points(matrix, e.points),
+            e.closed,
+            e.directed,
+            e.instance_id,
+        )
+        for e in elements
+    ]
 
 
 def resolve_thresholds(score_threshold, class_names) -> np.ndarray:
@@ -108,12 +118,14 @@ def _check_inputs(images, calib, num_cams: int) -> None:
     if len(images) != num_cams:
         raise ValueError(f"expected {num_cams} camera images, got {len(images)}")
     for i, img in enumerate(images):
-        if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 \
-                or img.shape[2] != 3:
+        if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
             desc = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
             raise ValueError(f"image {i} must be uint8 BGR (H, W, 3), got {desc}")
-    for key, shape in (("intrinsics", (num_cams, 3, 3)), ("cam2ego", (num_cams, 4, 4)),
-                       ("lidar2ego", (4, 4))):
+    for key, shape in (
+        ("intrinsics", (num_cams, 3, 3)),
+        ("cam2ego", (num_cams, 4, 4)),
+        ("lidar2ego", (4, 4)),
+    ):
         if key not in calib:
             raise ValueError(f"calibration lacks '{key}'")
         arr = np.asarray(calib[key])
@@ -139,28 +151,48 @@ class MapPipeline:
         max_elements: top-k before thresholding (None = the config's ``max_num``).
     """
 
-    def __init__(self, model_file=None, device: str = "cpu", precision: str = "fp32",
-                 score_threshold=0.3, max_elements: int | None = None):
+    def __init__(
+        self,
+        model_file=None,
+        device: str = "cpu",
+        precision: str = "fp32",
+        score_threshold=0.3,
+        max_elements: int | None = None,
+    ):
         from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE, load_model_file
 
         path = Path(model_file) if model_file else Path(DEFAULT_MODEL_FILE)
         if not path.is_file():
-            hint = " (the shipped default weights are missing; pass a model file)" \
-                if not model_file else ""
+            hint = " (the shipped default weights are missing; pass a model file)" if not model_file else ""
             raise FileNotFoundError(f"model file not found: {path}{hint}")
         model, cfg, meta = load_model_file(str(path), map_location="cpu")
-        self._setup(model, cfg, meta or {}, path.stem, device, precision, score_threshold,
-                    max_elements)
+        self._setup(model, cfg, meta or {}, path.stem, device, precision, score_threshold, max_elements)
 
     @classmethod
-    def from_model(cls, model, cfg, device: str = "cpu", precision: str = "fp32",
-                   score_threshold=0.3, max_elements: int | None = None, name: str = "",
-                   meta: dict | None = None) -> "MapPipeline":
+    def from_model(
+        cls,
+        model,
+        cfg,
+        device: str = "cpu",
+        precision: str = "fp32",
+        score_threshold=0.3,
+        max_elements: int | None = None,
+        name: str = "",
+        meta: dict | None = None,
+    ) -> MapPipeline:
         """A pipeline around a copy of an in-memory model (benchmarks, training-time evaluation);
         ``model`` itself is left as it is."""
         self = cls.__new__(cls)
-        self._setup(copy.deepcopy(model), cfg, meta or {}, name or cfg.name, device, precision, score_threshold,
-                    max_elements)
+        self._setup(
+            copy.deepcopy(model),
+            cfg,
+            meta or {},
+            name or cfg.name,
+            device,
+            precision,
+            score_threshold,
+            max_elements,
+        )
         return self
 
     def _setup(self, model, cfg, meta, name, device, precision, score_threshold, max_elements):
@@ -180,8 +212,9 @@ class MapPipeline:
         self.max_elements = max_elements
         from maptr_ros.model import prepare_for_inference
 
-        self.model = prepare_for_inference(model.to(self.device), autocast_dtype=PRECISIONS[precision],
-                                           head_autocast=precision == "bf16all")
+        self.model = prepare_for_inference(
+            model.to(self.device), autocast_dtype=PRECISIONS[precision], head_autocast=precision == "bf16all"
+        )
 
     def set_thresholds(self, score_threshold) -> None:
         """Replace the score thresholds (one float or {class name: threshold, "default": thr})."""
@@ -234,7 +267,8 @@ class MapPipeline:
             raise NonFiniteOutputError(
                 f"model '{self.model_name}' produced NaN/inf outputs "
                 f"({int((~torch.isfinite(cls_scores)).sum())} class logits, "
-                f"{int((~torch.isfinite(pts)).sum())} point coordinates)")
+                f"{int((~torch.isfinite(pts)).sum())} point coordinates)"
+            )
         pred = decode(cls_scores, pts, self.cfg, max_num=self.max_elements)[0]
         elements = self._to_elements(pred)
         t3 = time.perf_counter()
@@ -244,8 +278,9 @@ class MapPipeline:
 
     def _to_elements(self, pred) -> list:
         labels = np.asarray(pred.labels.cpu() if torch.is_tensor(pred.labels) else pred.labels)
-        scores = np.asarray(pred.scores.cpu() if torch.is_tensor(pred.scores) else pred.scores,
-                            dtype=np.float32)
+        scores = np.asarray(
+            pred.scores.cpu() if torch.is_tensor(pred.scores) else pred.scores, dtype=np.float32
+        )
         pts = np.asarray(pred.pts.cpu() if torch.is_tensor(pred.pts) else pred.pts, np.float64)
         keep = scores >= self.thresholds[labels]
         out = []
@@ -253,6 +288,7 @@ class MapPipeline:
             name = self.class_names[int(label)]
             if p.shape[1] == 2:
                 p = np.concatenate([p, np.zeros((len(p), 1))], axis=1)
-            out.append(Element(int(label), name, float(score), p, name in CLOSED_CLASSES,
-                               name in DIRECTED_CLASSES))
+            out.append(
+                Element(int(label), name, float(score), p, name in CLOSED_CLASSES, name in DIRECTED_CLASSES)
+            )
         return out

@@ -21,6 +21,7 @@ Sample 0 of scene-0061 has its LiDAR exactly at (500, 500) with the LiDAR x axis
 frame shifted by (-500, -500): the hand-computed vectors in ``info["expected_sample0"]``.
 Sample 0 of scene-0103 is far from every map element (no GT).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -38,8 +39,14 @@ LOCATION = "singapore-onenorth"
 LIDAR_TRANSLATION = (0.943713, 0.0, 1.84023)
 SPEED = 5.0  # m/s along the heading, for per-camera ego poses
 # camera capture offsets (microseconds) relative to the LiDAR sweep, like the rolling nuScenes rig
-CAM_DT_US = {"CAM_FRONT": 12000, "CAM_FRONT_RIGHT": 20000, "CAM_FRONT_LEFT": 4000,
-             "CAM_BACK": 37000, "CAM_BACK_LEFT": 29000, "CAM_BACK_RIGHT": 45000}
+CAM_DT_US = {
+    "CAM_FRONT": 12000,
+    "CAM_FRONT_RIGHT": 20000,
+    "CAM_FRONT_LEFT": 4000,
+    "CAM_BACK": 37000,
+    "CAM_BACK_LEFT": 29000,
+    "CAM_BACK_RIGHT": 45000,
+}
 
 
 def _tok(*parts) -> str:
@@ -52,6 +59,7 @@ def _quat_yaw(yaw_rad: float) -> list:
 
 def _quat_from_matrix(R: np.ndarray) -> list:
     from pyquaternion import Quaternion
+
     q = Quaternion(matrix=R, atol=1e-6)
     return [float(v) for v in q.elements]
 
@@ -60,10 +68,26 @@ class _MapBuilder:
     """Accumulates the map-expansion layers."""
 
     def __init__(self):
-        self.layers = {k: [] for k in (
-            "polygon", "line", "node", "drivable_area", "road_segment", "road_block", "lane",
-            "ped_crossing", "walkway", "stop_line", "carpark_area", "road_divider", "lane_divider",
-            "traffic_light", "lane_connector")}
+        self.layers = {
+            k: []
+            for k in (
+                "polygon",
+                "line",
+                "node",
+                "drivable_area",
+                "road_segment",
+                "road_block",
+                "lane",
+                "ped_crossing",
+                "walkway",
+                "stop_line",
+                "carpark_area",
+                "road_divider",
+                "lane_divider",
+                "traffic_light",
+                "lane_connector",
+            )
+        }
         self.arcline_path_3: dict = {}
         self.connectivity: dict = {}
 
@@ -77,8 +101,13 @@ class _MapBuilder:
 
     def polygon(self, pts, holes=()) -> str:
         t = _tok("polygon", len(self.layers["polygon"]))
-        self.layers["polygon"].append({"token": t, "exterior_node_tokens": self._nodes(pts),
-                                       "holes": [{"node_tokens": self._nodes(h)} for h in holes]})
+        self.layers["polygon"].append(
+            {
+                "token": t,
+                "exterior_node_tokens": self._nodes(pts),
+                "holes": [{"node_tokens": self._nodes(h)} for h in holes],
+            }
+        )
         return t
 
     def line(self, pts) -> str:
@@ -91,16 +120,27 @@ class _MapBuilder:
 
     def road_segment(self, name, rect, drivable) -> str:
         t = _tok("road_segment", name)
-        self.layers["road_segment"].append({"token": t, "polygon_token": self.box(*rect),
-                                            "is_intersection": False, "drivable_area_token": drivable})
+        self.layers["road_segment"].append(
+            {
+                "token": t,
+                "polygon_token": self.box(*rect),
+                "is_intersection": False,
+                "drivable_area_token": drivable,
+            }
+        )
         return t
 
     def lane(self, name, rect, paths, layer="lane") -> str:
         t = _tok(layer, name)
         rec = {"token": t, "polygon_token": self.box(*rect)}
         if layer == "lane":
-            rec.update(lane_type="CAR", from_edge_line_token=None, to_edge_line_token=None,
-                       left_lane_divider_segments=[], right_lane_divider_segments=[])
+            rec.update(
+                lane_type="CAR",
+                from_edge_line_token=None,
+                to_edge_line_token=None,
+                left_lane_divider_segments=[],
+                right_lane_divider_segments=[],
+            )
         self.layers[layer].append(rec)
         self.arcline_path_3[t] = paths
         self.connectivity[t] = {"incoming": [], "outgoing": []}
@@ -112,32 +152,47 @@ class _MapBuilder:
 
     def json(self) -> dict:
         doc = dict(self.layers)
-        doc.update(version="1.3", canvas_edge=[1000.0, 1000.0], arcline_path_3=self.arcline_path_3,
-                   connectivity=self.connectivity)
+        doc.update(
+            version="1.3",
+            canvas_edge=[1000.0, 1000.0],
+            arcline_path_3=self.arcline_path_3,
+            connectivity=self.connectivity,
+        )
         return doc
 
 
 def _straight(x, y, yaw_deg, length) -> dict:
-    return {"start_pose": [float(x), float(y), math.radians(yaw_deg)],
-            "end_pose": [float(x + length * math.cos(math.radians(yaw_deg))),
-                         float(y + length * math.sin(math.radians(yaw_deg))), math.radians(yaw_deg)],
-            "shape": "LSL", "radius": 999.999, "segment_length": [0.0, float(length), 0.0]}
+    return {
+        "start_pose": [float(x), float(y), math.radians(yaw_deg)],
+        "end_pose": [
+            float(x + length * math.cos(math.radians(yaw_deg))),
+            float(y + length * math.sin(math.radians(yaw_deg))),
+            math.radians(yaw_deg),
+        ],
+        "shape": "LSL",
+        "radius": 999.999,
+        "segment_length": [0.0, float(length), 0.0],
+    }
 
 
 def _right_quarter(x, y, yaw_deg, radius) -> dict:
     end_yaw = yaw_deg - 90.0
-    return {"start_pose": [float(x), float(y), math.radians(yaw_deg)],
-            "end_pose": [float(x + radius), float(y + radius), math.radians(end_yaw)],
-            "shape": "RSR", "radius": float(radius),
-            "segment_length": [float(radius * math.pi / 2), 0.0, 0.0]}
+    return {
+        "start_pose": [float(x), float(y), math.radians(yaw_deg)],
+        "end_pose": [float(x + radius), float(y + radius), math.radians(end_yaw)],
+        "shape": "RSR",
+        "radius": float(radius),
+        "segment_length": [float(radius * math.pi / 2), 0.0, 0.0],
+    }
 
 
 def build_map() -> dict:
     """The map expansion JSON (layers as documented in the module docstring)."""
     m = _MapBuilder()
     da = _tok("drivable_area", 0)
-    m.layers["drivable_area"].append({"token": da, "polygon_tokens": [
-        m.box(494, 400, 506, 600), m.box(506, 511, 560, 519)]})
+    m.layers["drivable_area"].append(
+        {"token": da, "polygon_tokens": [m.box(494, 400, 506, 600), m.box(506, 511, 560, 519)]}
+    )
     m.road_segment("main", (494, 400, 506, 600), da)
     m.road_segment("side", (506, 511, 560, 519), da)
     n = m.lane("N", (500, 450, 506, 505), [_straight(503, 450, 90, 55)])
@@ -147,13 +202,28 @@ def build_map() -> dict:
     cs = m.lane("CS", (500, 505, 506, 515), [_straight(503, 505, 90, 10)], layer="lane_connector")
     cr = m.lane("CR", (500, 505, 513, 519), [_right_quarter(503, 505, 90, 10)], layer="lane_connector")
     m.link(n, cs), m.link(cs, n2), m.link(n, cr), m.link(cr, e)
-    m.layers["lane_divider"].append({"token": _tok("lane_divider", 0), "line_token": m.line([(500, 400), (500, 600)]),
-                                     "lane_divider_segments": []})
-    m.layers["road_divider"].append({"token": _tok("road_divider", 0), "line_token": m.line([(506, 517), (560, 517)]),
-                                     "road_segment_token": _tok("road_segment", "side")})
+    m.layers["lane_divider"].append(
+        {
+            "token": _tok("lane_divider", 0),
+            "line_token": m.line([(500, 400), (500, 600)]),
+            "lane_divider_segments": [],
+        }
+    )
+    m.layers["road_divider"].append(
+        {
+            "token": _tok("road_divider", 0),
+            "line_token": m.line([(506, 517), (560, 517)]),
+            "road_segment_token": _tok("road_segment", "side"),
+        }
+    )
     for i, (y0, y1) in enumerate(((522, 526), (527, 533))):
-        m.layers["ped_crossing"].append({"token": _tok("ped_crossing", i), "polygon_token": m.box(494, y0, 506, y1),
-                                         "road_segment_token": _tok("road_segment", "main")})
+        m.layers["ped_crossing"].append(
+            {
+                "token": _tok("ped_crossing", i),
+                "polygon_token": m.box(494, y0, 506, y1),
+                "road_segment_token": _tok("road_segment", "main"),
+            }
+        )
     return m.json()
 
 
@@ -165,16 +235,16 @@ def expected_sample0() -> list:
     here only by its straight start, its end and the circle.
     """
     return [
-        (0, [[0.0, -30.0], [0.0, 30.0]]),                                   # lane divider
-        (0, [[6.0, 17.0], [15.0, 17.0]]),                                   # road divider
+        (0, [[0.0, -30.0], [0.0, 30.0]]),  # lane divider
+        (0, [[6.0, 17.0], [15.0, 17.0]]),  # road divider
         (1, [[-6.0, 26.0], [6.0, 26.0], [6.0, 22.0], [-6.0, 22.0], [-6.0, 26.0]]),  # crossing, CW
         (1, [[-6.0, 30.0], [6.0, 30.0], [6.0, 27.0], [-6.0, 27.0], [-6.0, 30.0]]),  # cut at y = 30
-        (2, [[-6.0, -29.8], [-6.0, 29.8]]),                                 # left curb, CW = upwards
-        (2, [[6.0, 29.8], [6.0, 19.0], [14.8, 19.0]]),                      # right curb, above the side road
-        (2, [[14.8, 11.0], [6.0, 11.0], [6.0, -29.8]]),                     # right curb, below it
-        (3, [[3.0, -30.0], [3.0, 30.0]]),                                   # N -> CS -> N2
-        (3, "turn"),                                                        # N -> CR -> E: (3,-30) (3,5) arc (13,15) (15,15)
-        (3, [[-3.0, 30.0], [-3.0, -30.0]]),                                 # S
+        (2, [[-6.0, -29.8], [-6.0, 29.8]]),  # left curb, CW = upwards
+        (2, [[6.0, 29.8], [6.0, 19.0], [14.8, 19.0]]),  # right curb, above the side road
+        (2, [[14.8, 11.0], [6.0, 11.0], [6.0, -29.8]]),  # right curb, below it
+        (3, [[3.0, -30.0], [3.0, 30.0]]),  # N -> CS -> N2
+        (3, "turn"),  # N -> CR -> E: (3,-30) (3,5) arc (13,15) (15,15)
+        (3, [[-3.0, 30.0], [-3.0, -30.0]]),  # S
     ]
 
 
@@ -204,32 +274,69 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sampl
     lidar_poses {token: (x, y, ego heading deg)}, cam_names, image_size (w, h), expected_sample0).
     """
     root = Path(root)
-    tables = {k: [] for k in ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor",
-                              "ego_pose", "log", "scene", "sample", "sample_data", "sample_annotation", "map")}
+    tables = {
+        k: []
+        for k in (
+            "category",
+            "attribute",
+            "visibility",
+            "instance",
+            "sensor",
+            "calibrated_sensor",
+            "ego_pose",
+            "log",
+            "scene",
+            "sample",
+            "sample_data",
+            "sample_annotation",
+            "map",
+        )
+    }
     rig = nuscenes_rig()
     w, h = int(round(1600 * image_scale)), int(round(900 * image_scale))
     channels = list(CAM_NAMES) + ["LIDAR_TOP"]
     calib_tok = {}
     for ci, ch in enumerate(channels):
         sensor_tok = _tok("sensor", ch)
-        tables["sensor"].append({"token": sensor_tok, "channel": ch,
-                                 "modality": "lidar" if ch == "LIDAR_TOP" else "camera"})
+        tables["sensor"].append(
+            {"token": sensor_tok, "channel": ch, "modality": "lidar" if ch == "LIDAR_TOP" else "camera"}
+        )
         calib_tok[ch] = _tok("calibrated_sensor", ch)
         if ch == "LIDAR_TOP":
-            rec = {"translation": list(LIDAR_TRANSLATION), "rotation": _quat_yaw(-math.pi / 2), "camera_intrinsic": []}
+            rec = {
+                "translation": list(LIDAR_TRANSLATION),
+                "rotation": _quat_yaw(-math.pi / 2),
+                "camera_intrinsic": [],
+            }
         else:
             K = rig.intrinsics[ci].copy()
             K[:2] *= image_scale
             T = rig.cam2ego[ci]
-            rec = {"translation": T[:3, 3].tolist(), "rotation": _quat_from_matrix(T[:3, :3]),
-                   "camera_intrinsic": K.tolist()}
+            rec = {
+                "translation": T[:3, 3].tolist(),
+                "rotation": _quat_from_matrix(T[:3, :3]),
+                "camera_intrinsic": K.tolist(),
+            }
         tables["calibrated_sensor"].append({"token": calib_tok[ch], "sensor_token": sensor_tok, **rec})
 
     log_tok = _tok("log", 0)
-    tables["log"].append({"token": log_tok, "logfile": "fixture-log", "vehicle": "n015",
-                          "date_captured": "2018-07-24", "location": LOCATION})
-    tables["map"].append({"token": _tok("map", 0), "log_tokens": [log_tok], "category": "semantic_prior",
-                          "filename": f"maps/{_tok('map', 0)}.png"})
+    tables["log"].append(
+        {
+            "token": log_tok,
+            "logfile": "fixture-log",
+            "vehicle": "n015",
+            "date_captured": "2018-07-24",
+            "location": LOCATION,
+        }
+    )
+    tables["map"].append(
+        {
+            "token": _tok("map", 0),
+            "log_tokens": [log_tok],
+            "category": "semantic_prior",
+            "filename": f"maps/{_tok('map', 0)}.png",
+        }
+    )
     (root / "maps" / "expansion").mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(root / tables["map"][0]["filename"]), np.zeros((10, 10), np.uint8))
     with open(root / "maps" / "expansion" / f"{LOCATION}.json", "w") as fh:
@@ -247,8 +354,9 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sampl
         ex, ey = _ego_pose(x, y, heading)
         ex, ey = ex + SPEED * dt * 1e-6 * math.cos(hr), ey + SPEED * dt * 1e-6 * math.sin(hr)
         pose_tok = _tok("ego_pose", sd_tok)
-        tables["ego_pose"].append({"token": pose_tok, "timestamp": ts + dt, "rotation": _quat_yaw(hr),
-                                   "translation": [ex, ey, 0.0]})
+        tables["ego_pose"].append(
+            {"token": pose_tok, "timestamp": ts + dt, "rotation": _quat_yaw(hr), "translation": [ex, ey, 0.0]}
+        )
         folder = "samples" if key else "sweeps"
         if ch == "LIDAR_TOP":
             fname = f"{folder}/LIDAR_TOP/{scene}__LIDAR_TOP__{ts}.pcd.bin"
@@ -264,34 +372,73 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sampl
             img[:, : max(1, w // 10)] = (0, 0, 255)  # a red left edge: orientation check
             cv2.imwrite(str(root / fname), img)
             fmt, sw, sh = "jpg", w, h
-        return {"token": sd_tok, "sample_token": sample_tok, "ego_pose_token": pose_tok,
-                "calibrated_sensor_token": calib_tok[ch], "timestamp": ts + dt, "fileformat": fmt,
-                "is_key_frame": key, "height": sh, "width": sw, "filename": fname, "prev": "", "next": ""}
+        return {
+            "token": sd_tok,
+            "sample_token": sample_tok,
+            "ego_pose_token": pose_tok,
+            "calibrated_sensor_token": calib_tok[ch],
+            "timestamp": ts + dt,
+            "fileformat": fmt,
+            "is_key_frame": key,
+            "height": sh,
+            "width": sw,
+            "filename": fname,
+            "prev": "",
+            "next": "",
+        }
 
     for si, (scene, poses) in enumerate(SCENES.items()):
         scene_tok = _tok("scene", scene)
         toks = [_tok("sample", scene, i) for i in range(len(poses))]
         sample_tokens[scene] = toks
-        tables["scene"].append({"token": scene_tok, "log_token": log_tok, "nbr_samples": len(poses),
-                                "first_sample_token": toks[0], "last_sample_token": toks[-1],
-                                "name": scene, "description": "maptr_ros test fixture"})
+        tables["scene"].append(
+            {
+                "token": scene_tok,
+                "log_token": log_tok,
+                "nbr_samples": len(poses),
+                "first_sample_token": toks[0],
+                "last_sample_token": toks[-1],
+                "name": scene,
+                "description": "maptr_ros test fixture",
+            }
+        )
         stamps = [t0 + si * 100_000_000 + i * 500_000 for i in range(len(poses))]
         for i, pose in enumerate(poses):
             lidar_poses[toks[i]] = pose
-            tables["sample"].append({"token": toks[i], "timestamp": stamps[i], "scene_token": scene_tok,
-                                     "prev": toks[i - 1] if i else "", "next": toks[i + 1] if i + 1 < len(poses) else ""})
+            tables["sample"].append(
+                {
+                    "token": toks[i],
+                    "timestamp": stamps[i],
+                    "scene_token": scene_tok,
+                    "prev": toks[i - 1] if i else "",
+                    "next": toks[i + 1] if i + 1 < len(poses) else "",
+                }
+            )
         for ch in channels:
             chain = []
             for i, pose in enumerate(poses):
-                chain.append(sensor_record(scene, ch, _tok("sample_data", scene, i, ch), toks[i], pose, stamps[i], True))
+                chain.append(
+                    sensor_record(
+                        scene, ch, _tok("sample_data", scene, i, ch), toks[i], pose, stamps[i], True
+                    )
+                )
                 if i + 1 == len(poses):
                     break
                 for k in range(1, sweeps_per_sample + 1):  # sweeps: poses and times in between
                     f = k / (sweeps_per_sample + 1)
                     mid = tuple(a + f * (b - a) for a, b in zip(pose, poses[i + 1]))
                     ts = int(stamps[i] + f * (stamps[i + 1] - stamps[i]))
-                    chain.append(sensor_record(scene, ch, _tok("sample_data", scene, i, ch, "sweep", k),
-                                               toks[i + 1], mid, ts, False))
+                    chain.append(
+                        sensor_record(
+                            scene,
+                            ch,
+                            _tok("sample_data", scene, i, ch, "sweep", k),
+                            toks[i + 1],
+                            mid,
+                            ts,
+                            False,
+                        )
+                    )
             for a_rec, b_rec in zip(chain[:-1], chain[1:]):
                 a_rec["next"], b_rec["prev"] = b_rec["token"], a_rec["token"]
             tables["sample_data"].extend(chain)
@@ -299,6 +446,14 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sampl
     for name, rows in tables.items():
         with open(root / VERSION / f"{name}.json", "w") as fh:
             json.dump(rows, fh)
-    return {"version": VERSION, "dataroot": str(root), "location": LOCATION, "scene_names": list(SCENES),
-            "sample_tokens": sample_tokens, "lidar_poses": lidar_poses, "cam_names": list(CAM_NAMES),
-            "image_size": (w, h), "expected_sample0": expected_sample0()}
+    return {
+        "version": VERSION,
+        "dataroot": str(root),
+        "location": LOCATION,
+        "scene_names": list(SCENES),
+        "sample_tokens": sample_tokens,
+        "lidar_poses": lidar_poses,
+        "cam_names": list(CAM_NAMES),
+        "image_size": (w, h),
+        "expected_sample0": expected_sample0(),
+    }

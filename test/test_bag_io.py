@@ -1,4 +1,5 @@
 """Bags on disk: the demo bag's contents, other writers' bags, damaged bags, scoring of known data."""
+
 import shutil
 
 import numpy as np
@@ -52,8 +53,10 @@ def test_demo_bag_contents(demo):
     assert children == set(T.CAMERA_ORDER) | {T.LIDAR_FRAME}
     assert {ts.header.frame_id for ts in static[0].transforms} == {T.BASE_FRAME}
     meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
-           for t in meta["topics_with_message_count"]}
+    qos = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+        for t in meta["topics_with_message_count"]
+    }
     assert qos[T.TF_STATIC][0]["durability"] == "transient_local"
     assert meta["storage_identifier"] == "mcap"
     # map -> base_link at every image stamp; ground truth at every stamp, in base_link
@@ -63,7 +66,12 @@ def test_demo_bag_contents(demo):
     assert [M.stamp_ns(g.header) for g in gts] == stamps
     assert {g.header.frame_id for g in gts} == {T.BASE_FRAME}
     assert all(len(g.elements) > 0 for g in gts)
-    assert {e.class_name for g in gts for e in g.elements} <= {"divider", "ped_crossing", "boundary", "centerline"}
+    assert {e.class_name for g in gts for e in g.elements} <= {
+        "divider",
+        "ped_crossing",
+        "boundary",
+        "centerline",
+    }
 
 
 def test_demo_bag_gt_matches_the_synthetic_world(demo):
@@ -71,8 +79,15 @@ def test_demo_bag_gt_matches_the_synthetic_world(demo):
     from maptr_ros.data.synthetic import SyntheticDataset
 
     path, info = demo
-    sample = SyntheticDataset(split="val", num_scenes=1, frames_per_scene=FRAMES, seed=0,
-                              image_scale=0.1, with_depth=False, kind="crossing")[3]
+    sample = SyntheticDataset(
+        split="val",
+        num_scenes=1,
+        frames_per_scene=FRAMES,
+        seed=0,
+        image_scale=0.1,
+        with_depth=False,
+        kind="crossing",
+    )[3]
     gt = [m.decode() for m in BagReader(path).messages([T.GT])][3]
     assert len(gt.elements) == len(sample["vectors"])
     for e, v in zip(gt.elements, sample["vectors"]):
@@ -80,16 +95,15 @@ def test_demo_bag_gt_matches_the_synthetic_world(demo):
         assert e.class_id == v["cls"]
         expected = transform_points(sample["lidar2ego"], v["pts"])
         np.testing.assert_allclose(pts[:, :2], expected[:, :2], atol=1e-9)
-        assert np.all(pts[:, 2] == 0.0)          # on the ground plane, like the node's outputs
+        assert np.all(pts[:, 2] == 0.0)  # on the ground plane, like the node's outputs
         assert e.closed == (v["cls"] == 1) and e.directed == (v["cls"] == 3)
 
 
 def test_other_readers_decode_our_bags(demo):
     """mcap-ros2-support and rclpy read what we write, custom messages included."""
+    from maptr_msgs.msg import MapElementArray
     from mcap_ros2.reader import read_ros2_messages
     from rclpy.serialization import deserialize_message
-
-    from maptr_msgs.msg import MapElementArray
 
     path, _ = demo
     mcap_file = next(path.glob("*.mcap"))
@@ -133,12 +147,12 @@ def test_ground_truth_as_predictions_scores_100(demo, tmp_path):
     assert partial["frames_with_output"] == FRAMES - FRAMES // 3
     assert partial["all_frames"]["mAP"] < 0.9
     assert partial["processed_frames"]["mAP"] == pytest.approx(1.0)
-    _gt_copy_bag(path, tmp_path / "shifted", shift=1.0)    # 1 m sideways
+    _gt_copy_bag(path, tmp_path / "shifted", shift=1.0)  # 1 m sideways
     shifted = score_bag(tmp_path / "shifted")["accuracy"]["all_frames"]
     assert shifted["mAP"] < 0.9
     for per in shifted["AP"].values():
         by_thr = [v for _, v in sorted((float(t), v) for t, v in per.items())]
-        assert by_thr == sorted(by_thr)             # a looser threshold never scores lower
+        assert by_thr == sorted(by_thr)  # a looser threshold never scores lower
 
 
 def test_bag_written_with_mcap_ros2_support(demo, tmp_path):
@@ -157,25 +171,52 @@ def test_bag_written_with_mcap_ros2_support(demo, tmp_path):
         img_schema = w.register_msgdef("sensor_msgs/msg/CompressedImage", image_text)
         for g in gts:
             stamp = M.stamp_ns(g.header)
-            d = {"header": {"stamp": {"sec": g.header.stamp.sec, "nanosec": g.header.stamp.nanosec},
-                            "frame_id": g.header.frame_id},
-                 "model_name": "gt", "class_names": list(g.class_names), "score_threshold": 0.0,
-                 "elements": [{"class_id": e.class_id, "class_name": e.class_name, "score": 1.0,
-                               "points": [{"x": p.x, "y": p.y, "z": p.z} for p in e.points],
-                               "closed": e.closed, "directed": e.directed, "instance_id": 0}
-                              for e in g.elements]}
+            d = {
+                "header": {
+                    "stamp": {"sec": g.header.stamp.sec, "nanosec": g.header.stamp.nanosec},
+                    "frame_id": g.header.frame_id,
+                },
+                "model_name": "gt",
+                "class_names": list(g.class_names),
+                "score_threshold": 0.0,
+                "elements": [
+                    {
+                        "class_id": e.class_id,
+                        "class_name": e.class_name,
+                        "score": 1.0,
+                        "points": [{"x": p.x, "y": p.y, "z": p.z} for p in e.points],
+                        "closed": e.closed,
+                        "directed": e.directed,
+                        "instance_id": 0,
+                    }
+                    for e in g.elements
+                ],
+            }
             w.write_message(T.GT, gt_schema, d, log_time=stamp, publish_time=stamp)
             w.write_message(T.ELEMENTS, gt_schema, d, log_time=stamp, publish_time=stamp)
-            w.write_message("/CAM_FRONT/image_rect_compressed", img_schema,
-                            {"header": d["header"], "format": "jpeg", "data": b"\xff\xd8\xff"},
-                            log_time=stamp, publish_time=stamp)
+            w.write_message(
+                "/CAM_FRONT/image_rect_compressed",
+                img_schema,
+                {"header": d["header"], "format": "jpeg", "data": b"\xff\xd8\xff"},
+                log_time=stamp,
+                publish_time=stamp,
+            )
         # a type no type store knows: decoded from the bag's own schema text
-        probe = w.register_msgdef("probe_msgs/msg/Probe", "std_msgs/Header header\nfloat64[] values\n"
-                                  + "=" * 80 + "\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\n"
-                                  "string frame_id\n" + "=" * 80 + "\nMSG: builtin_interfaces/Time\n"
-                                  "int32 sec\nuint32 nanosec\n")
-        w.write_message("/probe", probe, {"header": d["header"], "values": [1.5, -2.0]},
-                        log_time=stamp, publish_time=stamp)
+        probe = w.register_msgdef(
+            "probe_msgs/msg/Probe",
+            "std_msgs/Header header\nfloat64[] values\n"
+            + "=" * 80
+            + "\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\n"
+            "string frame_id\n" + "=" * 80 + "\nMSG: builtin_interfaces/Time\n"
+            "int32 sec\nuint32 nanosec\n",
+        )
+        w.write_message(
+            "/probe",
+            probe,
+            {"header": d["header"], "values": [1.5, -2.0]},
+            log_time=stamp,
+            publish_time=stamp,
+        )
         w.finish()
     reader = BagReader(out, strict=True)
     probe_msg = next(reader.messages(["/probe"])).decode()
@@ -196,12 +237,13 @@ def test_truncated_and_corrupt_bags(demo, tmp_path):
     data = next(path.glob("*.mcap")).read_bytes()
     cut = tmp_path / "cut"
     cut.mkdir()
-    (cut / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])    # no metadata.yaml, no index
+    (cut / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])  # no metadata.yaml, no index
     reader = BagReader(cut)
     kept = reader.read()
     assert 0 < len(kept) < len(full)
-    assert [(m.topic, m.log_time, m.data) for m in kept] == \
-        [(m.topic, m.log_time, m.data) for m in full[: len(kept)]]
+    assert [(m.topic, m.log_time, m.data) for m in kept] == [
+        (m.topic, m.log_time, m.data) for m in full[: len(kept)]
+    ]
     assert len(reader.problems) == 1 and str(cut / "cut.mcap") in reader.problems[0]
     assert "truncated" in reader.problems[0] and f"kept the {len(kept)} messages" in reader.problems[0]
     with pytest.raises(BagError, match=str(cut / "cut.mcap")) as err:
@@ -217,7 +259,7 @@ def test_truncated_and_corrupt_bags(demo, tmp_path):
     # the error names the file (record = opcode, u64 length, channel u16, seq u32, 2 x u64 times)
     flipped = bytearray(data)
     record = data.find(full[len(full) // 2].data) - 31
-    flipped[record + 1: record + 9] = b"\xff" * 8
+    flipped[record + 1 : record + 9] = b"\xff" * 8
     mcap.write_bytes(bytes(flipped))
     reader = BagReader(bad)
     got = reader.read()
@@ -238,16 +280,20 @@ def test_sqlite3_rosbag2_and_topic_adaptation(demo, tmp_path):
     from maptr_ros.bag.remap import conventional_topic, parse_remaps
 
     path, _ = demo
-    src = [m for m in BagReader(path).messages([T.GT, T.TF])]
+    src = list(BagReader(path).messages([T.GT, T.TF]))
     with Writer(tmp_path / "db", version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
-        conns = {t: w.add_connection(t, mt, typestore=typestore()) for t, mt in
-                 ((T.GT, ELEMENT_ARRAY), (T.TF, M.TF_MESSAGE))}
+        conns = {
+            t: w.add_connection(t, mt, typestore=typestore())
+            for t, mt in ((T.GT, ELEMENT_ARRAY), (T.TF, M.TF_MESSAGE))
+        }
         for m in src:
             w.write(conns[m.topic], m.log_time, m.data)
     back = BagReader(tmp_path / "db").read()
     assert [(m.topic, m.log_time, m.data) for m in back] == [(m.topic, m.log_time, m.data) for m in src]
-    assert conventional_topic("/CAM_FRONT/image_rect_compressed", M.COMPRESSED_IMAGE) == \
-        "/cam_front/image_raw/compressed"
+    assert (
+        conventional_topic("/CAM_FRONT/image_rect_compressed", M.COMPRESSED_IMAGE)
+        == "/cam_front/image_raw/compressed"
+    )
     assert conventional_topic("/CAM_BACK/camera_info", M.CAMERA_INFO) == "/cam_back/camera_info"
     assert conventional_topic("/CAM_BACK/raw", M.IMAGE) == "/cam_back/image_raw"
     assert conventional_topic("/tf", M.TF_MESSAGE) == "/tf"
@@ -267,6 +313,7 @@ def test_folder_of_several_mcap_files_reads_in_time_order(demo, tmp_path):
     shutil.copy(next((tmp_path / "odd").glob("*.mcap")), split / "part_1.mcap")
     shutil.copy(next((tmp_path / "even").glob("*.mcap")), split / "part_0.mcap")
     merged = BagReader(split).read()
-    assert sorted((m.log_time, m.topic, m.data) for m in merged) == \
-        sorted((m.log_time, m.topic, m.data) for m in full)
+    assert sorted((m.log_time, m.topic, m.data) for m in merged) == sorted(
+        (m.log_time, m.topic, m.data) for m in full
+    )
     assert [m.log_time for m in merged] == sorted(m.log_time for m in full)

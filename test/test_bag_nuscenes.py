@@ -1,4 +1,5 @@
 """maptr-convert-nuscenes on the generated nuScenes-format fixture."""
+
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ from maptr_ros.bag.io import BagReader
 from maptr_ros.pipeline import transform_points
 
 sys.path.insert(0, str(Path(__file__).parent))
-from nuscenes_fixture import make_nuscenes_fixture  # noqa: E402
+from nuscenes_fixture import make_nuscenes_fixture
 
 
 @pytest.fixture(scope="module")
@@ -23,9 +24,22 @@ def converted(tmp_path_factory):
     out = root / "bags"
     exe = Path(sys.prefix) / "lib" / "maptr_ros" / "maptr-convert-nuscenes"
     argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "maptr_ros.bag.nuscenes_to_bag"]
-    run = subprocess.run(argv + ["--dataroot", info["dataroot"], "--version", info["version"],
-                                 "--scenes", "scene-0061", "scene-0103", str(out)],
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        argv
+        + [
+            "--dataroot",
+            info["dataroot"],
+            "--version",
+            info["version"],
+            "--scenes",
+            "scene-0061",
+            "scene-0103",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     return info, out
 
@@ -84,12 +98,13 @@ def test_ground_truth_at_key_frames(converted):
     for tok, gt in zip(samples.tokens, gts):
         calib = samples.calibration(tok)
         expected = samples.vectors(tok)
-        assert M.stamp_ns(gt.header) == calib["cam_timestamps"][0] * 1000   # CAM_FRONT
+        assert M.stamp_ns(gt.header) == calib["cam_timestamps"][0] * 1000  # CAM_FRONT
         assert gt.header.frame_id == T.BASE_FRAME
         lidar_sd = samples.nusc.get("sample_data", samples.nusc.get("sample", tok)["data"]["LIDAR_TOP"])
         t_lidar = lidar_sd["timestamp"] * 1000
-        lidar_from_base = (np.linalg.inv(tf.lookup(T.MAP_FRAME, T.LIDAR_FRAME, t_lidar))
-                           @ tf.lookup(T.MAP_FRAME, T.BASE_FRAME, M.stamp_ns(gt.header)))
+        lidar_from_base = np.linalg.inv(tf.lookup(T.MAP_FRAME, T.LIDAR_FRAME, t_lidar)) @ tf.lookup(
+            T.MAP_FRAME, T.BASE_FRAME, M.stamp_ns(gt.header)
+        )
         got = M.elements_of(gt)
         assert [c for c, _, _ in got] == [v["cls"] for v in expected]
         for (_, score, pts), v in zip(got, expected):
@@ -103,8 +118,17 @@ def test_unknown_scene_is_a_clear_error(converted, tmp_path):
     from maptr_ros.bag.nuscenes_to_bag import main
 
     info, _ = converted
-    code = main(["--dataroot", info["dataroot"], "--version", info["version"], "--scenes",
-                 "scene-9999", str(tmp_path / "x")])
+    code = main(
+        [
+            "--dataroot",
+            info["dataroot"],
+            "--version",
+            info["version"],
+            "--scenes",
+            "scene-9999",
+            str(tmp_path / "x"),
+        ]
+    )
     assert code == 1
     with pytest.raises(ValueError, match="scene-9999"):
         from maptr_ros.bag.nuscenes_to_bag import convert

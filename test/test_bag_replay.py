@@ -1,6 +1,7 @@
 """Replays through real DDS into map_node (started via the ament index), offline replays, scoring
 and pictures of the recordings. A random-weight tiny model keeps inference cheap; thresholds 0
 make it publish elements."""
+
 import json
 import subprocess
 
@@ -18,8 +19,13 @@ from maptr_ros.ros.process import resolve_executable
 
 FRAMES = 12
 SCALE = 0.1
-NODE_PARAMS = ["torch_threads:=1", "score_threshold.default:=0.0", "score_threshold.divider:=0.0",
-               "score_threshold.ped_crossing:=0.0", "score_threshold.boundary:=0.0"]
+NODE_PARAMS = [
+    "torch_threads:=1",
+    "score_threshold.default:=0.0",
+    "score_threshold.divider:=0.0",
+    "score_threshold.ped_crossing:=0.0",
+    "score_threshold.boundary:=0.0",
+]
 # reliable image transport: every set the replay sends reaches the node (exact accounting)
 LIVE_PARAMS = NODE_PARAMS + ["image_qos:=reliable"]
 
@@ -77,8 +83,9 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
     assert 0.0 <= report["accuracy"]["all_frames"]["mAP"] <= 1.0
     # a second run gives byte-identical outputs
     again = tmp_path / "again"
-    replay_offline(demo_bag, again, ReplayOptions(model_file=str(model_file),
-                                                  node_params=NODE_PARAMS, progress=False))
+    replay_offline(
+        demo_bag, again, ReplayOptions(model_file=str(model_file), node_params=NODE_PARAMS, progress=False)
+    )
     # a second run gives the same outputs (compared decoded: CDR padding bytes are arbitrary)
     first, second = _outputs(out), _outputs(again)
     assert sorted(first) == sorted(second)
@@ -92,24 +99,36 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
 def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline, tmp_path, ros_env):
     """maptr-demo: bag -> map_node (ament index) over DDS -> recording -> score -> pictures."""
     out_dir = tmp_path / "demo"
-    argv = [_tool("maptr-demo"), "--out-dir", str(out_dir), "--frames", str(FRAMES),
-            "--image-scale", str(SCALE), "--rate", "0.5", "--model-file", str(model_file),
-            "--domain-id", ros_env["ROS_DOMAIN_ID"]] + \
-        [x for p in LIVE_PARAMS for x in ("--node-param", p)]
+    argv = [
+        _tool("maptr-demo"),
+        "--out-dir",
+        str(out_dir),
+        "--frames",
+        str(FRAMES),
+        "--image-scale",
+        str(SCALE),
+        "--rate",
+        "0.5",
+        "--model-file",
+        str(model_file),
+        "--domain-id",
+        ros_env["ROS_DOMAIN_ID"],
+    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
     run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=240)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert str(out_dir) in run.stdout
     rec = out_dir / "recording"
     assert "map_node exited with code 0" in run.stderr
     # same synthetic drive as the module's bag
-    assert [m.data for m in BagReader(out_dir / "demo_bag").messages([T.GT])] == \
-        [m.data for m in BagReader(demo_bag).messages([T.GT])]
+    assert [m.data for m in BagReader(out_dir / "demo_bag").messages([T.GT])] == [
+        m.data for m in BagReader(demo_bag).messages([T.GT])
+    ]
     report = json.loads((out_dir / "score.json").read_text())
     tim = report["timing"]
     assert tim["live"] and tim["anchor_sets_sent"] == FRAMES
     assert tim["outputs"] >= 1
-    assert tim["outputs_not_matching"] == 0 and tim["duplicate_outputs"] == 0   # stamps match
-    assert tim["unaccounted_sets"] == 0                # every set processed or counted as dropped
+    assert tim["outputs_not_matching"] == 0 and tim["duplicate_outputs"] == 0  # stamps match
+    assert tim["unaccounted_sets"] == 0  # every set processed or counted as dropped
     assert tim["node"]["published"] == tim["outputs"]
     assert tim["latency_ms"]["count"] == tim["outputs"] and tim["latency_ms"]["mean"] > 0
     # the node computes what the offline pipeline computes
@@ -144,14 +163,16 @@ def _upper_case_copy(src, dst):
             if m.topic == T.TF:
                 stamp = M.stamp_ns(msg.transforms[0].header)
                 tfs = list(msg.transforms) + [
-                    M.transform_stamped(stamp, ts.header.frame_id, ts.child_frame_id.upper(),
-                                        _matrix(ts)) for ts in static]
+                    M.transform_stamped(stamp, ts.header.frame_id, ts.child_frame_id.upper(), _matrix(ts))
+                    for ts in static
+                ]
                 w.write(T.TF, M.TF_MESSAGE, m.log_time, M.tf_message(tfs))
             elif m.msgtype in (M.COMPRESSED_IMAGE, M.CAMERA_INFO):
                 cam = m.topic.strip("/").split("/")[0]
                 msg.header.frame_id = cam.upper()
-                topic = f"/{cam.upper()}/" + ("image_rect_compressed" if m.msgtype == M.COMPRESSED_IMAGE
-                                              else "camera_info")
+                topic = f"/{cam.upper()}/" + (
+                    "image_rect_compressed" if m.msgtype == M.COMPRESSED_IMAGE else "camera_info"
+                )
                 w.write(topic, m.msgtype, m.log_time, msg)
             else:
                 w.write_raw(m.topic, m.msgtype, m.log_time, m.data)
@@ -171,16 +192,27 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     assert T.TF_STATIC not in BagReader(upper).topics
     # without adaptation the node's topics are not there: a clear error
     with pytest.raises(ValueError, match="--conventional-names"):
-        replay_offline(upper, tmp_path / "plain", ReplayOptions(model_file=str(model_file),
-                                                               progress=False))
+        replay_offline(upper, tmp_path / "plain", ReplayOptions(model_file=str(model_file), progress=False))
     out = tmp_path / "rec"
-    argv = [_tool("maptr-replay"), str(upper), "--out", str(out), "--conventional-names",
-            "--static-from-tf", "--start-node", "--model-file", str(model_file), "--rate", "0.5",
-            "--domain-id", ros_env["ROS_DOMAIN_ID"], "--no-progress"] + \
-        [x for p in LIVE_PARAMS for x in ("--node-param", p)]
+    argv = [
+        _tool("maptr-replay"),
+        str(upper),
+        "--out",
+        str(out),
+        "--conventional-names",
+        "--static-from-tf",
+        "--start-node",
+        "--model-file",
+        str(model_file),
+        "--rate",
+        "0.5",
+        "--domain-id",
+        ros_env["ROS_DOMAIN_ID"],
+        "--no-progress",
+    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
     run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    summary = json.loads(run.stdout[run.stdout.index("{"):])
+    summary = json.loads(run.stdout[run.stdout.index("{") :])
     assert summary["anchor_sets_published"] == FRAMES and summary["node_exit_code"] == 0
     live, ref = _outputs(out), _outputs(offline[0])
     assert live and set(live) <= set(ref)
@@ -195,12 +227,13 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
 
 def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):
     out = tmp_path / "window"
-    opt = ReplayOptions(model_file=str(model_file), node_params=NODE_PARAMS, progress=False,
-                        start_s=0.2, stop_s=0.5)
+    opt = ReplayOptions(
+        model_file=str(model_file), node_params=NODE_PARAMS, progress=False, start_s=0.2, stop_s=0.5
+    )
     summary = replay_offline(demo_bag, out, opt)
     gt = sorted(M.stamp_ns(m.decode().header) for m in BagReader(demo_bag).messages([T.GT]))
     inside = [s for s in gt if gt[0] + 0.2e9 <= s < gt[0] + 0.5e9]
-    assert summary["outputs"] == len(inside) == 3          # frames 3, 4, 5 (12 Hz) in [0.2 s, 0.5 s)
+    assert summary["outputs"] == len(inside) == 3  # frames 3, 4, 5 (12 Hz) in [0.2 s, 0.5 s)
     window = _outputs(out)
     assert sorted(window) == inside
     ref = _outputs(offline[0])

@@ -1,4 +1,5 @@
 """Dense GT (MAPTRV2_OFFICIAL.md §4.4) on hand-made cases."""
+
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
 """Official §4.1-4.2 map GT rules on hand-built geometries with hand-computed vectors."""
+
 import math
 
 import numpy as np
@@ -94,10 +95,11 @@ def test_ped_crossing_hole_is_ccw_and_edge_kept_closed_by_larger_box():
 def test_boundary_opened_at_border_and_closed_inside():
     p = Patch(0.0, 0.0, 0.0)
     road = box(-5, -50, 5, 50)  # a road through the whole patch
-    lane = box(5, -10, 8, 10)   # a lane bulging out of it -> union
+    lane = box(5, -10, 8, 10)  # a lane bulging out of it -> union
     island = box(10, 20, 12, 22)  # a small road piece fully inside
-    vec = vectorize_local_map(p, road_polygons=[road, island], lane_polygons=[lane],
-                              class_ids=[map_gt.BOUNDARY])
+    vec = vectorize_local_map(
+        p, road_polygons=[road, island], lane_polygons=[lane], class_ids=[map_gt.BOUNDARY]
+    )
     lines = [v["pts"] for v in vec]
     assert all(v["cls"] == 2 for v in vec)
     assert len(lines) == 3
@@ -120,12 +122,22 @@ def test_centerline_paths_through_fork():
     p = Patch(0.0, 0.0, 90.0)  # lidar x = global +y, lidar y (forward) = global -x
     # in global: lane A drives along -x from x=20 to x=0 at y=0; forks into B (straight on to
     # x=-40, leaves the patch) and C (turns to +y, ends at (0... )).
-    a = LaneRecord("A", np.array([[20.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
-                   polygon=box(0, -1, 20, 1), outgoing=["B", "C"])
-    b = LaneRecord("B", np.array([[0.0, 0.0], [-20.0, 0.0], [-40.0, 0.0]]),
-                   polygon=box(-40, -1, 0, 1), incoming=["A"])
-    c = LaneRecord("C", np.array([[0.0, 0.0], [-5.0, 5.0], [-5.0, 10.0]]),
-                   polygon=box(-6, 0, 0, 10), incoming=["A"], outgoing=["far"])
+    a = LaneRecord(
+        "A",
+        np.array([[20.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        polygon=box(0, -1, 20, 1),
+        outgoing=["B", "C"],
+    )
+    b = LaneRecord(
+        "B", np.array([[0.0, 0.0], [-20.0, 0.0], [-40.0, 0.0]]), polygon=box(-40, -1, 0, 1), incoming=["A"]
+    )
+    c = LaneRecord(
+        "C",
+        np.array([[0.0, 0.0], [-5.0, 5.0], [-5.0, 10.0]]),
+        polygon=box(-6, 0, 0, 10),
+        incoming=["A"],
+        outgoing=["far"],
+    )
     far = LaneRecord("far", np.array([[500.0, 0.0], [510.0, 0.0]]), polygon=box(500, -1, 510, 1))
     vec = vectorize_local_map(p, lanes=[a, b, c, far], class_ids=[map_gt.CENTERLINE])
     paths = sorted((v["pts"] for v in vec), key=lambda x: x[-1][0])
@@ -147,9 +159,13 @@ def test_centerline_skips_lane_whose_polygon_misses_patch_and_keeps_direction():
 
 def test_class_order_and_unknown_class():
     p = Patch(0.0, 0.0, 0.0)
-    vec = vectorize_local_map(p, dividers=[LineString([(0, 0), (0, 5)])],
-                              ped_crossings=[box(1, 1, 2, 2)], road_polygons=[box(-3, -3, 3, 3)],
-                              lanes=[LaneRecord("L", np.array([[0.0, -2.0], [0.0, 2.0]]))])
+    vec = vectorize_local_map(
+        p,
+        dividers=[LineString([(0, 0), (0, 5)])],
+        ped_crossings=[box(1, 1, 2, 2)],
+        road_polygons=[box(-3, -3, 3, 3)],
+        lanes=[LaneRecord("L", np.array([[0.0, -2.0], [0.0, 2.0]]))],
+    )
     assert [v["cls"] for v in vec] == [0, 1, 2, 3]
     with pytest.raises(ValueError, match="unknown map class"):
         vectorize_local_map(p, class_ids=[7])

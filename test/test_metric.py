@@ -1,5 +1,6 @@
 """Official Chamfer AP (§5): hand-worked example, §5.4 edge cases, ties, JSON files, CLI, and
 agreement with a direct per-sample transcription of the official algorithm."""
+
 import json
 
 import numpy as np
@@ -20,6 +21,7 @@ def _line(*pts):
 # ------------------------------------------------------------------------------------------
 # a direct transcription of §5.2 (full matrices, shapely everywhere), the reference
 
+
 def _ref_resample(pts, num=100):
     line = LineString(pts)
     return np.array([line.interpolate(d).coords[0] for d in np.linspace(0, line.length, num)])
@@ -31,8 +33,11 @@ def _ref_evaluate(gts, preds, class_names, thresholds=(0.5, 1.0, 1.5)):
     for ci in range(len(class_names)):
         gens, gtl = [], []
         for t in tokens:
-            p = [(s, pts if len(pts) == 100 else _ref_resample(pts)) for c, s, pts in preds[t]
-                 if c == ci and len(pts) >= 2]
+            p = [
+                (s, pts if len(pts) == 100 else _ref_resample(pts))
+                for c, s, pts in preds[t]
+                if c == ci and len(pts) >= 2
+            ]
             gens.append(p)
             gtl.append([_ref_resample(pts) for c, pts in gts[t] if c == ci])
         num_gts = sum(len(g) for g in gtl)
@@ -83,11 +88,12 @@ def _as_matrix(res, class_names):
 
 # ------------------------------------------------------------------------------------------
 
+
 def test_resample_matches_shapely_interpolate_exactly():
     rng = np.random.default_rng(1)
     lines = [rng.normal(size=(n, 2)) * 7 for n in (2, 3, 5, 20, 37)]
     lines.append(_line([0, 0], [0, 0], [1, 1], [1, 1], [3, 0]))  # repeated vertices
-    lines.append(_line([2, 2], [2, 2]))                           # zero length
+    lines.append(_line([2, 2], [2, 2]))  # zero length
     out = resample_lines(lines)
     for pts, r in zip(lines, out):
         np.testing.assert_array_equal(r, _ref_resample(pts))
@@ -102,17 +108,19 @@ def test_chamfer_distance_hand_value():
 def test_hand_worked_example():
     gts = {"A": [(0, _line([0, 0], [0, 10])), (0, _line([5, 0], [5, 10]))], "B": []}
     preds = {
-        "A": [(0, 0.9, _line([0.4, 0], [0.4, 10])),    # CD 0.4 to g0: TP everywhere
-              (0, 0.8, _line([0.2, 0], [0.2, 10])),    # nearest g0 already taken: FP, no fall-back
-              (0, 0.7, _line([5.8, 0], [5.8, 10]))],   # CD 0.8 to g1: FP @0.5, TP @1.0 / 1.5
-        "B": [(0, 0.85, _line([0, 0], [0, 10]))],      # a sample without GT: FP
+        "A": [
+            (0, 0.9, _line([0.4, 0], [0.4, 10])),  # CD 0.4 to g0: TP everywhere
+            (0, 0.8, _line([0.2, 0], [0.2, 10])),  # nearest g0 already taken: FP, no fall-back
+            (0, 0.7, _line([5.8, 0], [5.8, 10])),
+        ],  # CD 0.8 to g1: FP @0.5, TP @1.0 / 1.5
+        "B": [(0, 0.85, _line([0, 0], [0, 10]))],  # a sample without GT: FP
     }
     res = evaluate(gts, preds, ("divider", "ped_crossing"))
     # thr 0.5: TP FP FP FP, recall 0.5 at precision 1 -> 0.5;  thr 1.0: TP FP FP TP -> 0.5 + 0.5 * 0.5
     assert res["AP"]["divider"] == pytest.approx({0.5: 0.5, 1.0: 0.75, 1.5: 0.75})
     assert res["AP_class"]["divider"] == pytest.approx(2.0 / 3.0)
-    assert res["AP_class"]["ped_crossing"] == 0.0          # no GT, no predictions
-    assert res["mAP"] == pytest.approx(1.0 / 3.0)          # the mean covers every class
+    assert res["AP_class"]["ped_crossing"] == 0.0  # no GT, no predictions
+    assert res["mAP"] == pytest.approx(1.0 / 3.0)  # the mean covers every class
     assert res["num_gts"] == {"divider": 2, "ped_crossing": 0}
     assert res["num_dets"] == {"divider": 4, "ped_crossing": 0}
 
@@ -194,9 +202,9 @@ def test_matches_reference_on_random_scenes():
                 src = resample_lines([own[int(rng.integers(len(own)))]], 20)[0]
                 pts = src + rng.normal(0, rng.choice([0.1, 0.5, 1.2]), size=(20, 2))
             elif rng.random() < 0.1:
-                pts = np.repeat(rng.normal(size=(1, 2)), 20, 0)   # zero length
+                pts = np.repeat(rng.normal(size=(1, 2)), 20, 0)  # zero length
             elif rng.random() < 0.1:
-                pts = rng.normal(size=(100, 2))                   # already 100 points
+                pts = rng.normal(size=(100, 2))  # already 100 points
             else:
                 pts = np.cumsum(rng.normal(0, 2, size=(20, 2)), 0)
             p.append((c, float(np.round(rng.random(), 1)), pts.astype(np.float32).astype(np.float64)))
@@ -211,11 +219,16 @@ def test_matches_reference_on_random_scenes():
 # ------------------------------------------------------------------------------------------
 # files and CLI
 
+
 def _write_pair(tmp_path, extra_pred_token=None):
-    gts = {"a": [(0, _line([0, 0], [0, 10])), (1, _line([2, 2], [4, 2], [4, 4], [2, 4], [2, 2]))],
-           "b": [(2, _line([-5, -20], [-5, 20]))]}
-    preds = {"a": [(0, 0.9, _line([0.3, 0], [0.3, 10])), (1, 0.8, _line([2, 2.2], [4, 2.2], [4, 4], [2, 4]))],
-             "b": [(2, 0.7, _line([-5.5, -20], [-5.5, 20]))]}
+    gts = {
+        "a": [(0, _line([0, 0], [0, 10])), (1, _line([2, 2], [4, 2], [4, 4], [2, 4], [2, 2]))],
+        "b": [(2, _line([-5, -20], [-5, 20]))],
+    }
+    preds = {
+        "a": [(0, 0.9, _line([0.3, 0], [0.3, 10])), (1, 0.8, _line([2, 2.2], [4, 2.2], [4, 4], [2, 4]))],
+        "b": [(2, 0.7, _line([-5.5, -20], [-5.5, 20]))],
+    }
     if extra_pred_token:
         preds[extra_pred_token] = []
     names = ("divider", "ped_crossing", "boundary")
@@ -240,14 +253,17 @@ def test_json_round_trip(tmp_path):
     assert doc["GTs"][0]["vectors"][0]["cls_name"] == "boundary"
 
 
-@pytest.mark.parametrize("content, message", [
-    ("{not json", "not valid JSON"),
-    ('{"results": []}', "list under 'GTs'"),
-    ('{"GTs": [{"vectors": []}]}', "no 'sample_token'"),
-    ('{"GTs": [{"sample_token": "a", "vectors": [{"pts": [[0, 0]], "type": 0}]}]}', "at least 2"),
-    ('{"GTs": [{"sample_token": "a", "vectors": [{"pts": [[0, 0], [1, 1]]}]}]}', "integer 'type'"),
-    ('{"GTs": [{"sample_token": "a"}, {"sample_token": "a"}]}', "appears twice"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("{not json", "not valid JSON"),
+        ('{"results": []}', "list under 'GTs'"),
+        ('{"GTs": [{"vectors": []}]}', "no 'sample_token'"),
+        ('{"GTs": [{"sample_token": "a", "vectors": [{"pts": [[0, 0]], "type": 0}]}]}', "at least 2"),
+        ('{"GTs": [{"sample_token": "a", "vectors": [{"pts": [[0, 0], [1, 1]]}]}]}', "integer 'type'"),
+        ('{"GTs": [{"sample_token": "a"}, {"sample_token": "a"}]}', "appears twice"),
+    ],
+)
 def test_bad_gt_file_names_file(tmp_path, content, message):
     path = tmp_path / "bad_gt.json"
     path.write_text(content)
@@ -305,8 +321,11 @@ def test_matches_reference_on_map_like_scenes_near_thresholds():
         for _ in range(6):
             s = np.linspace(0, rng.uniform(5, 50), int(rng.integers(2, 12)))[:, None]
             ang = rng.uniform(0, np.pi) + rng.normal(0, 0.02) * s
-            pts = rng.uniform(-10, 10, 2) + np.cumsum(np.concatenate([np.zeros((1, 1)), np.diff(s, axis=0)]) *
-                                                       np.concatenate([np.cos(ang), np.sin(ang)], 1), 0)
+            pts = rng.uniform(-10, 10, 2) + np.cumsum(
+                np.concatenate([np.zeros((1, 1)), np.diff(s, axis=0)])
+                * np.concatenate([np.cos(ang), np.sin(ang)], 1),
+                0,
+            )
             g.append((int(rng.integers(0, 3)), pts))
         p = []
         for c, pts in g:

@@ -1,11 +1,12 @@
 """Whole-model forward: shapes for every config, determinism, batching, one-to-many isolation, bf16."""
+
 import pytest
 import torch
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import CONFIG_NAMES, build_model, decode, get_config
 
-torch.set_num_threads(1)   # robust when other processes share the cores
+torch.set_num_threads(1)  # robust when other processes share the cores
 
 
 def _batch(b, n, hw, seed=0):
@@ -39,7 +40,7 @@ def _check_shapes(cfg, out, b, n, hw, train):
         assert out["bev_seg"].shape == (b, 1, cfg.bev_h, cfg.bev_w)
         assert out["pv_seg"].shape == (b, n, 1, fh, fw)
     else:
-        assert "bev_seg" not in out and "pv_seg" not in out    # inference skips the seg heads
+        assert "bev_seg" not in out and "pv_seg" not in out  # inference skips the seg heads
     assert out["depth_logits"].shape == (b, n, cfg.num_depth_bins, fh, fw)
     assert ((out["pts"] >= 0) & (out["pts"] <= 1)).all()
     if train and cfg.one2many:
@@ -54,7 +55,7 @@ def _check_shapes(cfg, out, b, n, hw, train):
 def test_shapes_every_config(name):
     cfg = get_config(name)
     model = build_model(cfg).eval()
-    hw = (64, 96)            # any multiple of 32 works; small to keep the test fast
+    hw = (64, 96)  # any multiple of 32 works; small to keep the test fast
     with torch.no_grad():
         out = model(**_batch(1, 2, hw))
     _check_shapes(cfg, out, 1, 2, hw, train=False)
@@ -87,7 +88,7 @@ def test_train_mode_tiny_any_cameras_and_code_size(code_size, n_cams):
     loss = sum(v.float().mean() for k, v in out.items() if k != "bev")
     loss.backward()
     assert model.img_backbone.conv1.weight.grad is not None
-    assert model.instance_embedding.weight.grad[cfg.num_vec_one2one:].abs().sum() > 0
+    assert model.instance_embedding.weight.grad[cfg.num_vec_one2one :].abs().sum() > 0
 
 
 def test_eval_is_deterministic_and_batch_of_two_equals_two_of_one():
@@ -97,7 +98,7 @@ def test_eval_is_deterministic_and_batch_of_two_equals_two_of_one():
     with torch.no_grad():
         a = model(**batch, dense=True)
         b = model(**batch, dense=True)
-        singles = [model(**{k: v[i:i + 1] for k, v in batch.items()}, dense=True) for i in range(2)]
+        singles = [model(**{k: v[i : i + 1] for k, v in batch.items()}, dense=True) for i in range(2)]
     for key in ("cls", "pts", "bev_seg", "pv_seg", "depth_logits"):
         assert torch.equal(a[key], b[key]), key
         batched_dim = 1 if key in ("cls", "pts") else 0
@@ -110,7 +111,7 @@ def test_one2one_outputs_unaffected_by_one2many_group():
     model = build_model(cfg).train()
     batch = _batch(1, 6, (64, 128), seed=7)
     with torch.no_grad():
-        torch.manual_seed(0)           # same dropout draws (ASPP) in both runs
+        torch.manual_seed(0)  # same dropout draws (ASPP) in both runs
         with_many = model(**batch)
         model.cfg = cfg.replace(one2many=False)
         torch.manual_seed(0)
@@ -125,14 +126,14 @@ def test_bf16_autocast_close_to_fp32(head_autocast):
     cfg = _small()
     torch.manual_seed(0)
     model = build_model(cfg).eval()
-    model.head_autocast = head_autocast          # default False: only backbone + neck in bf16
+    model.head_autocast = head_autocast  # default False: only backbone + neck in bf16
     batch = _batch(1, 6, (64, 128), seed=9)
     with torch.no_grad():
         ref = model(**batch)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             low = model(**batch)
     assert low["cls"].dtype == (torch.bfloat16 if head_autocast else torch.float32)
-    assert low["pts"].dtype == torch.float32      # the refinement always runs in float32
+    assert low["pts"].dtype == torch.float32  # the refinement always runs in float32
     assert torch.isfinite(low["pts"]).all()
     err = (low["pts"] - ref["pts"]).abs()
     assert err.max() < 0.05 and err.mean() < 0.01, (err.max(), err.mean())
@@ -155,7 +156,7 @@ def test_prepare_for_inference_keeps_outputs():
     from maptr_ros.model.fuse import prepare_for_inference
 
     cfg = _small()
-    model = build_model(cfg).eval().set_channels_last(False)        # plain NCHW, BN unfolded
+    model = build_model(cfg).eval().set_channels_last(False)  # plain NCHW, BN unfolded
     assert model.img_backbone.conv1.weight.is_contiguous()
     fast = prepare_for_inference(copy.deepcopy(model))
     assert fast.channels_last and fast.lss.channels_last
@@ -179,15 +180,16 @@ def test_prepare_for_bf16_autocast_stores_bf16_weights_same_outputs(head_autocas
     low = prepare_for_inference(copy.deepcopy(model), autocast_dtype=torch.bfloat16)
     assert low.head_autocast == head_autocast
     assert low.img_backbone.conv1.weight.dtype == torch.bfloat16
-    assert all(p.dtype == torch.bfloat16 for n, p in low.img_neck.named_parameters()
-               if n.endswith("conv.weight"))
+    assert all(
+        p.dtype == torch.bfloat16 for n, p in low.img_neck.named_parameters() if n.endswith("conv.weight")
+    )
     head_dtype = torch.bfloat16 if head_autocast else torch.float32
     layer = low.decoder.layers[0]
     assert layer.attn_inst.attn.in_proj_weight.dtype == head_dtype
     assert layer.cross_attn.value_proj.weight.dtype == head_dtype
     assert low.reg_branches[0][0].weight.dtype == head_dtype
-    assert low.instance_embedding.weight.dtype == torch.float32      # embeddings stay float32
-    assert layer.norm_inst.weight.dtype == torch.float32              # norms too
+    assert low.instance_embedding.weight.dtype == torch.float32  # embeddings stay float32
+    assert layer.norm_inst.weight.dtype == torch.float32  # norms too
     batch = _batch(1, 6, (64, 128), seed=12)
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         ref, got = model(**batch), low(**batch)
@@ -198,8 +200,7 @@ def test_prepare_for_bf16_autocast_stores_bf16_weights_same_outputs(head_autocas
 
 @pytest.mark.parametrize("mode", ["vanilla", "inter"])
 def test_other_self_attention_modes_train_with_one2many(mode):
-    cfg = _small(self_attn_mode=mode, num_layers=1, num_vec_one2one=8,
-                     num_vec_one2many=16, max_num=8)
+    cfg = _small(self_attn_mode=mode, num_layers=1, num_vec_one2one=8, num_vec_one2many=16, max_num=8)
     model = build_model(cfg).train()
     out = model(**_batch(1, 2, (32, 64)))
     assert out["pts_one2many"].shape == (1, 1, 16, cfg.num_pts, 2)

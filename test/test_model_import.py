@@ -1,4 +1,5 @@
 """Official checkpoint import and the model file: exact official names/shapes, errors that name keys."""
+
 import re
 from pathlib import Path
 
@@ -6,12 +7,19 @@ import pytest
 import torch
 
 from maptr_ros.model import ModelFileError, build_model, get_config, load_model_file, save_model_file
-from maptr_ros.model.import_official import (detect_config, import_checkpoint,
-                                             is_dropped, main, official_to_ours)
+from maptr_ros.model.import_official import (
+    detect_config,
+    import_checkpoint,
+    is_dropped,
+    main,
+    official_to_ours,
+)
 
 REF = Path("/work/shared/reference")
-KEY_FILES = {"r50_nusc": "official_r50_state_dict_keys.txt",
-             "r50_nusc_centerline": "official_r50_centerline_state_dict_keys.txt"}
+KEY_FILES = {
+    "r50_nusc": "official_r50_state_dict_keys.txt",
+    "r50_nusc_centerline": "official_r50_centerline_state_dict_keys.txt",
+}
 
 
 def _official_state(name, seed=0):
@@ -43,7 +51,7 @@ def test_every_official_key_is_mapped_or_dropped(r50_state):
         ours = official_to_ours(key)
         assert ours in own, f"{key} -> {ours}"
         mapped[ours] = key
-    assert set(mapped) == own            # one-to-one, nothing of ours left out
+    assert set(mapped) == own  # one-to-one, nothing of ours left out
 
 
 @pytest.mark.parametrize("name", list(KEY_FILES))
@@ -58,11 +66,15 @@ def test_import_round_trip(tmp_path, name):
     assert cfg.name == name and meta["source_file"] == "official.pth"
     sd = model.state_dict()
     for official, ours in [
-        ("pts_bbox_head.transformer.decoder.layers.3.attentions.1.attn.in_proj_weight",
-         "decoder.layers.3.attn_pts.attn.in_proj_weight"),
+        (
+            "pts_bbox_head.transformer.decoder.layers.3.attentions.1.attn.in_proj_weight",
+            "decoder.layers.3.attn_pts.attn.in_proj_weight",
+        ),
         ("pts_bbox_head.transformer.decoder.layers.5.norms.2.weight", "decoder.layers.5.norm_cross.weight"),
-        ("pts_bbox_head.transformer.encoder.depth_net.depth_conv.3.global_avg_pool.1.weight",
-         "lss.depth_net.depth_conv.3.global_avg_pool.1.weight"),
+        (
+            "pts_bbox_head.transformer.encoder.depth_net.depth_conv.3.global_avg_pool.1.weight",
+            "lss.depth_net.depth_conv.3.global_avg_pool.1.weight",
+        ),
         ("pts_bbox_head.transformer.reference_points.weight", "reference_points.weight"),
         ("img_backbone.layer4.2.bn3.running_var", "img_backbone.layer4.2.bn3.running_var"),
     ]:
@@ -86,13 +98,17 @@ def test_missing_key_is_named(r50_state, tmp_path):
 def test_extra_key_is_named(r50_state, tmp_path):
     state = dict(r50_state)
     state["pts_bbox_head.transformer.decoder.layers.0.attentions.3.foo"] = torch.zeros(2)
-    _expect_error(state, tmp_path, r"unexpected: pts_bbox_head\.transformer\.decoder\.layers\.0\.attentions\.3\.foo")
+    _expect_error(
+        state, tmp_path, r"unexpected: pts_bbox_head\.transformer\.decoder\.layers\.0\.attentions\.3\.foo"
+    )
 
 
 def test_misshaped_key_is_named(r50_state, tmp_path):
     state = dict(r50_state)
     state["pts_bbox_head.pts_embedding.weight"] = torch.zeros(30, 512)
-    _expect_error(state, tmp_path, r"mis-shaped: pts_bbox_head\.pts_embedding\.weight: checkpoint \(30, 512\)")
+    _expect_error(
+        state, tmp_path, r"mis-shaped: pts_bbox_head\.pts_embedding\.weight: checkpoint \(30, 512\)"
+    )
 
 
 def test_cli_reports_error(tmp_path, capsys):
@@ -113,8 +129,11 @@ def test_model_file_round_trip_and_errors(tmp_path):
     blob["state_dict"]["cls_branches.0.6.weight"] = torch.zeros(4, cfg.embed_dims)
     del blob["state_dict"]["pts_embedding.weight"]
     torch.save(blob, tmp_path / "bad_tensors.pt")
-    with pytest.raises(ModelFileError, match=r"bad_tensors\.pt.*missing \(pts_embedding\.weight\).*"
-                                             r"mis-shaped \(cls_branches\.0\.6\.weight"):
+    with pytest.raises(
+        ModelFileError,
+        match=r"bad_tensors\.pt.*missing \(pts_embedding\.weight\).*"
+        r"mis-shaped \(cls_branches\.0\.6\.weight",
+    ):
         load_model_file(tmp_path / "bad_tensors.pt")
 
     blob = torch.load(path, weights_only=True)

@@ -1,4 +1,5 @@
 """Model building blocks against straightforward references written here."""
+
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ from maptr_ros.model.decoder import DecoderLayer
 from maptr_ros.model.lss import bev_pool, frustum_to_lidar, make_frustum, voxel_indices
 from maptr_ros.model.preprocess import lidar2img
 
-torch.set_num_threads(1)   # robust when other processes share the cores
+torch.set_num_threads(1)  # robust when other processes share the cores
 
 
 def _bilinear_zero_pad(img, x, y):
@@ -34,19 +35,19 @@ def test_deformable_sample_matches_loop_reference():
     value = torch.randn(b, h * w, heads, d, generator=g, dtype=torch.float64)
     loc = torch.rand(b, q, heads, p, 2, generator=g, dtype=torch.float64) * 1.4 - 0.2  # some outside
     wts = torch.rand(b, q, heads, p, generator=g, dtype=torch.float64)
-    value_cf = value.permute(0, 2, 3, 1).reshape(b, heads * d, h * w)   # channel-first
+    value_cf = value.permute(0, 2, 3, 1).reshape(b, heads * d, h * w)  # channel-first
     got = deformable_sample(value_cf, (h, w), loc, wts).numpy()
     ref = np.zeros((b, q, heads * d))
     v = value.numpy()
     for bi in range(b):
         for hi in range(heads):
-            img = v[bi, :, hi, :].T.reshape(d, h, w)   # value index r * W + c
+            img = v[bi, :, hi, :].T.reshape(d, h, w)  # value index r * W + c
             for qi in range(q):
                 acc = np.zeros(d)
                 for pi in range(p):
                     x, y = loc[bi, qi, hi, pi].tolist()
                     acc += wts[bi, qi, hi, pi].item() * _bilinear_zero_pad(img, x, y)
-                ref[bi, qi, hi * d:(hi + 1) * d] = acc
+                ref[bi, qi, hi * d : (hi + 1) * d] = acc
     np.testing.assert_allclose(got, ref, atol=1e-10)
 
 
@@ -84,11 +85,15 @@ def test_voxel_index_truncates_toward_zero():
     lower = torch.tensor([-15.0, -30.0, -10.0])
     dx = torch.tensor([0.15, 0.15, 20.0])
     nx = (200, 400, 1)
-    pts = torch.tensor([[-15.1, -29.9, 0.0],    # x in (-15.15, -15): truncates to cell 0, kept
-                        [-15.2, 0.0, 0.0],      # x index -1.33 -> -1: dropped
-                        [14.99, 29.99, 9.9],    # last cell
-                        [15.1, 0.0, 0.0],       # x beyond upper: index 200: dropped
-                        [0.0, 0.0, 10.5]])      # above z range
+    pts = torch.tensor(
+        [
+            [-15.1, -29.9, 0.0],  # x in (-15.15, -15): truncates to cell 0, kept
+            [-15.2, 0.0, 0.0],  # x index -1.33 -> -1: dropped
+            [14.99, 29.99, 9.9],  # last cell
+            [15.1, 0.0, 0.0],  # x beyond upper: index 200: dropped
+            [0.0, 0.0, 10.5],
+        ]
+    )  # above z range
     cell, valid = voxel_indices(pts, lower, dx, nx)
     assert valid.tolist() == [True, False, True, False, False]
     assert cell[0].item() == 0 * 200 + 0
@@ -109,20 +114,23 @@ def test_lift_inverts_lidar2img_projection():
 
     rig = nuscenes_rig()
     cfg = get_config("tiny")
-    small = rig.scaled(0.25)   # incoming images 400x225 with matching intrinsics
+    small = rig.scaled(0.25)  # incoming images 400x225 with matching intrinsics
     geo = [image_geometry((small.height, small.width), k, cfg) for k in small.intrinsics]
     k = torch.tensor(np.stack([g[0] for g in geo]))[None]
     aug = torch.tensor(np.stack([g[1] for g in geo]))[None]
     c2e = torch.tensor(rig.cam2ego)[None]
     l2e = torch.tensor(rig.lidar2ego)[None]
-    proj = lidar2img(k, c2e, l2e, aug)[0]                           # (N,4,4)
+    proj = lidar2img(k, c2e, l2e, aug)[0]  # (N,4,4)
     pt = torch.tensor([2.0, 12.0, -1.6, 1.0], dtype=torch.float64)  # 12 m ahead, on the ground
     uvd = proj[0] @ pt
     u, v, d = (uvd[0] / uvd[2]).item(), (uvd[1] / uvd[2]).item(), uvd[2].item()
     assert 0 <= u < 256 and 0 <= v < 144
     # the same projection, via the original K and the actual resize factor
-    direct = np.diag([256 / 400, 144 / 225, 1.0]) @ small.intrinsics[0] @ \
-        (np.linalg.inv(rig.cam2ego[0]) @ rig.lidar2ego @ pt.numpy())[:3]
+    direct = (
+        np.diag([256 / 400, 144 / 225, 1.0])
+        @ small.intrinsics[0]
+        @ (np.linalg.inv(rig.cam2ego[0]) @ rig.lidar2ego @ pt.numpy())[:3]
+    )
     np.testing.assert_allclose([u, v], direct[:2] / direct[2], atol=1e-6)
     frustum = torch.tensor([u, v, d], dtype=torch.float64).view(1, 1, 1, 3)
     back = frustum_to_lidar(frustum, k[:, :1], c2e[:, :1], l2e, aug[:, :1]).view(3)
@@ -137,8 +145,7 @@ def _mha_ref(mha, x, pos, mask=None):
 
 @pytest.mark.parametrize("mode", ["decoupled", "inter", "vanilla"])
 def test_self_attention_modes_equal_explicit_per_axis_attention(mode):
-    cfg = get_config("tiny", self_attn_mode=mode, dropout=0.0, embed_dims=16, num_heads=2,
-                     ffn_dims=32)
+    cfg = get_config("tiny", self_attn_mode=mode, dropout=0.0, embed_dims=16, num_heads=2, ffn_dims=32)
     layer = DecoderLayer(cfg).eval()
     v, p, b, c = 5, 4, 2, 16
     g = torch.Generator().manual_seed(3)
@@ -158,8 +165,9 @@ def test_self_attention_modes_equal_explicit_per_axis_attention(mode):
         if mode == "vanilla":
             full = mask.repeat_interleave(p, 0).repeat_interleave(p, 1)
             for bi in range(b):
-                ref[:, :, bi] = _mha_ref(layer.attn_inst.attn, xs[:, :, bi].reshape(v * p, c),
-                                         ps[:, :, bi].reshape(v * p, c), full).view(v, p, c)
+                ref[:, :, bi] = _mha_ref(
+                    layer.attn_inst.attn, xs[:, :, bi].reshape(v * p, c), ps[:, :, bi].reshape(v * p, c), full
+                ).view(v, p, c)
         else:
             for bi in range(b):
                 for pi in range(p):
@@ -181,9 +189,9 @@ def test_grid_mask_one_mask_for_all_images():
     rng = np.random.default_rng(0)
     out = grid_mask(x, rng, prob=1.0)
     assert set(out.unique().tolist()) <= {0.0, 1.0}
-    assert torch.equal(out, out[:1, :1].expand_as(out))         # same mask everywhere
+    assert torch.equal(out, out[:1, :1].expand_as(out))  # same mask everywhere
     zero = (out[0, 0] == 0).float().mean().item()
-    assert 0.05 < zero < 0.6                                    # grid squares removed, stripes kept
+    assert 0.05 < zero < 0.6  # grid squares removed, stripes kept
     assert torch.equal(grid_mask(x, rng, prob=0.0), x)
 
 
@@ -196,7 +204,7 @@ def test_backbone_frozen_stages_and_norm_eval():
     assert all(not m.training for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d))
     before = net.layer3[0].bn1.running_mean.clone()
     net(torch.randn(2, 3, 64, 64))
-    assert torch.equal(before, net.layer3[0].bn1.running_mean)       # frozen statistics
+    assert torch.equal(before, net.layer3[0].bn1.running_mean)  # frozen statistics
     free = ResNet(18, 16, num_stages=3).train()
     assert free.stride == 16 and free.out_channels == 64 and not hasattr(free, "layer4")
     free(torch.randn(2, 3, 64, 64))
@@ -213,7 +221,7 @@ def test_fold_batchnorm_keeps_outputs():
 
     cfg = get_config("tiny")
     model = build_model(cfg)
-    for m in model.modules():          # non-trivial running statistics
+    for m in model.modules():  # non-trivial running statistics
         if isinstance(m, torch.nn.BatchNorm2d):
             m.running_mean.uniform_(-0.5, 0.5)
             m.running_var.uniform_(0.5, 2.0)
@@ -222,7 +230,9 @@ def test_fold_batchnorm_keeps_outputs():
     g = torch.Generator().manual_seed(0)
     x = torch.randn(2, 3, 64, 96, generator=g)
     feats = torch.randn(1, 2, cfg.embed_dims, 4, 6, generator=g)
-    geo = (torch.eye(3).expand(1, 2, 3, 3) * 100 + torch.tensor([[0, 0, 40], [0, 0, 30], [0, 0, 0.]])).clone()
+    geo = (
+        torch.eye(3).expand(1, 2, 3, 3) * 100 + torch.tensor([[0, 0, 40], [0, 0, 30], [0, 0, 0.0]])
+    ).clone()
     geo[..., 2, 2] = 1
     cam = torch.eye(4).expand(1, 2, 4, 4)
     args = (feats, (64, 96), geo, cam, torch.eye(4)[None], torch.eye(4).expand(1, 2, 4, 4))

@@ -1,4 +1,5 @@
 """Pre-processing (resize, normalise, pad, geometry) and decoding."""
+
 import numpy as np
 import pytest
 import torch
@@ -19,12 +20,15 @@ def test_official_size_and_normalisation():
     imgs = _images(6, 1600, 900)
     s = preprocess_sample(imgs, rig.calib(), cfg)
     assert s["img"].shape == (6, 3, 480, 800)
-    assert np.all(s["img"][:, :, 450:] == 0)                       # bottom padding after normalising
+    assert np.all(s["img"][:, :, 450:] == 0)  # bottom padding after normalising
     # a flat BGR image: channel 0 of the output is R
     flat = np.zeros((900, 1600, 3), np.uint8)
     flat[..., 2] = 200
-    out = preprocess_sample([flat], {"intrinsics": rig.intrinsics[:1], "cam2ego": rig.cam2ego[:1],
-                                     "lidar2ego": rig.lidar2ego}, cfg)["img"][0]
+    out = preprocess_sample(
+        [flat],
+        {"intrinsics": rig.intrinsics[:1], "cam2ego": rig.cam2ego[:1], "lidar2ego": rig.lidar2ego},
+        cfg,
+    )["img"][0]
     np.testing.assert_allclose(out[0, :450], (200 - 123.675) / 58.395, rtol=1e-5)
     np.testing.assert_allclose(out[2, :450], (0 - 103.53) / 57.375, rtol=1e-5)
     # geometry exactly as the official pipeline: unscaled K, img_aug diag(0.5, 0.5, 1, 1)
@@ -44,18 +48,28 @@ def test_smaller_incoming_images_give_the_same_geometry():
     # lidar2img maps onto the 256x144 network image: the front camera's principal ray
     proj = lidar2img(full["intrinsics"], full["cam2ego"], full["lidar2ego"], full["img_aug"])[0, 0]
     expect = np.diag([0.16, 0.16, 1.0]) @ rig.intrinsics[0]
-    np.testing.assert_allclose(proj[:3, :3].numpy() @ np.linalg.inv(
-        (np.linalg.inv(rig.cam2ego[0]) @ rig.lidar2ego)[:3, :3]), expect, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(
+        proj[:3, :3].numpy() @ np.linalg.inv((np.linalg.inv(rig.cam2ego[0]) @ rig.lidar2ego)[:3, :3]),
+        expect,
+        rtol=1e-4,
+        atol=1e-3,
+    )
     # numpy (one sample) form gives the same matrices
     np_proj = lidar2img(*(full[k][0].numpy() for k in ("intrinsics", "cam2ego", "lidar2ego", "img_aug")))
-    np.testing.assert_allclose(np_proj, lidar2img(full["intrinsics"], full["cam2ego"], full["lidar2ego"],
-                                                  full["img_aug"])[0].numpy(), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(
+        np_proj,
+        lidar2img(full["intrinsics"], full["cam2ego"], full["lidar2ego"], full["img_aug"])[0].numpy(),
+        rtol=1e-4,
+        atol=1e-3,
+    )
 
 
 def test_bad_inputs_are_named():
     cfg = get_config("tiny")
     rig = nuscenes_rig()
-    with pytest.raises(ValueError, match=r"sample 0: calib\['intrinsics'\] has shape \(6, 3, 3\), expected \(5, 3, 3\)"):
+    with pytest.raises(
+        ValueError, match=r"sample 0: calib\['intrinsics'\] has shape \(6, 3, 3\), expected \(5, 3, 3\)"
+    ):
         preprocess([_images(5, 320, 180)], [rig.calib()], cfg)
     with pytest.raises(ValueError, match="image 1 must be uint8"):
         imgs = _images(6, 320, 180)
@@ -69,8 +83,8 @@ def test_decode_topk_labels_and_metres():
     cfg = get_config("tiny")
     v, c, p = cfg.num_vec_one2one, cfg.num_classes, cfg.num_pts
     cls = torch.full((2, v, c), -10.0)
-    cls[0, 7, 2] = 3.0                      # query 7 boundary, best
-    cls[0, 7, 0] = 2.0                      # same query also divider, second
+    cls[0, 7, 2] = 3.0  # query 7 boundary, best
+    cls[0, 7, 0] = 2.0  # same query also divider, second
     cls[1, 3, 1] = 1.0
     pts = torch.rand(2, v, p, 2)
     pts[0, 7] = torch.tensor([0.0, 0.0])

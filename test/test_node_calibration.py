@@ -1,16 +1,21 @@
 """CalibrationSource: CameraInfo + transforms -> calib, rig fallback, motion compensation, faults."""
+
 import numpy as np
 import pytest
 
 from maptr_ros.data.rig import load_rig_yaml, nuscenes_rig
-from maptr_ros.ros.calibration import (CalibrationSource, CameraInfo, MissingCameraInfoError,
-                                       WrongImageSizeError)
+from maptr_ros.ros.calibration import (
+    CalibrationSource,
+    CameraInfo,
+    MissingCameraInfoError,
+    WrongImageSizeError,
+)
 from maptr_ros.ros.tf_buffer import MissingTransformError, StaleTransformError, TransformBuffer
 
 S = 1_000_000_000
 RIG = nuscenes_rig().scaled(0.2)
 CAMS = [n.lower() for n in RIG.cam_names]
-HW = {c: (RIG.height, RIG.width) for c in CAMS}
+HW = dict.fromkeys(CAMS, (RIG.height, RIG.width))
 FRAMES = {c: c for c in CAMS}
 
 
@@ -32,7 +37,7 @@ def with_infos(src):
 def test_static_calibration_matches_the_rig():
     src = with_infos(CalibrationSource(CAMS, rig_tf()))
     assert src.missing(FRAMES) == []
-    calib, lidar2out = src.calib(S, {c: S for c in CAMS}, HW, FRAMES)
+    calib, lidar2out = src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)
     np.testing.assert_allclose(calib["intrinsics"], RIG.intrinsics)
     np.testing.assert_allclose(calib["cam2ego"], RIG.cam2ego, atol=1e-9)
     np.testing.assert_allclose(calib["lidar2ego"], RIG.lidar2ego, atol=1e-9)
@@ -51,12 +56,12 @@ def test_waiting_list_and_wrong_size():
 
 
 def test_rig_fills_in_missing_camera_info_and_extrinsics(tmp_path):
-    rig = load_rig_yaml("config/rig_nuscenes.yaml")                 # 1600x900, upper-case names
-    tf = TransformBuffer()                                          # no transforms at all
+    rig = load_rig_yaml("config/rig_nuscenes.yaml")  # 1600x900, upper-case names
+    tf = TransformBuffer()  # no transforms at all
     src = CalibrationSource(CAMS, tf, rig=rig)
     assert src.missing(FRAMES) == []
-    calib, _ = src.calib(S, {c: S for c in CAMS}, HW, FRAMES)
-    np.testing.assert_allclose(calib["intrinsics"], RIG.intrinsics, atol=1e-6)   # rescaled K
+    calib, _ = src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)
+    np.testing.assert_allclose(calib["intrinsics"], RIG.intrinsics, atol=1e-6)  # rescaled K
     np.testing.assert_allclose(calib["cam2ego"], RIG.cam2ego, atol=1e-6)
     with pytest.raises(WrongImageSizeError, match="aspect"):
         src.intrinsics("cam_front", (300, 320))
@@ -70,25 +75,26 @@ def test_rig_fills_in_missing_camera_info_and_extrinsics(tmp_path):
 
 def test_motion_compensation_through_map_and_stale_transforms():
     tf = rig_tf()
-    for i in range(11):                                             # 10 m/s forward
+    for i in range(11):  # 10 m/s forward
         e = np.eye(4)
         e[0, 3] = i
         tf.set_transform("map", "base_link", e, i * S // 10)
     src = with_infos(CalibrationSource(CAMS, tf))
-    stamps = {c: S // 2 for c in CAMS}
-    stamps["cam_back"] = S // 2 - S // 20                           # exposed 50 ms earlier
+    stamps = dict.fromkeys(CAMS, S // 2)
+    stamps["cam_back"] = S // 2 - S // 20  # exposed 50 ms earlier
     calib, _ = src.calib(S // 2, stamps, HW, FRAMES)
     k = CAMS.index("cam_back")
-    np.testing.assert_allclose(calib["cam2ego"][k][:3, 3] - RIG.cam2ego[k][:3, 3], [-0.5, 0, 0],
-                               atol=1e-9)                           # 0.5 m behind its mount
+    np.testing.assert_allclose(
+        calib["cam2ego"][k][:3, 3] - RIG.cam2ego[k][:3, 3], [-0.5, 0, 0], atol=1e-9
+    )  # 0.5 m behind its mount
     np.testing.assert_allclose(calib["cam2ego"][0], RIG.cam2ego[0], atol=1e-9)
-    stamps = {c: 2 * S for c in CAMS}
+    stamps = dict.fromkeys(CAMS, 2 * S)
     stamps["cam_back"] = 2 * S - S // 20
     with pytest.raises(StaleTransformError, match="map -> base_link"):
-        src.calib(2 * S, stamps, HW, FRAMES)                          # /tf ended at 1 s
+        src.calib(2 * S, stamps, HW, FRAMES)  # /tf ended at 1 s
     # output in map: the anchor's ego pose is applied
     src_map = with_infos(CalibrationSource(CAMS, tf, output_frame="map"))
-    _, lidar2map = src_map.calib(S // 2, {c: S // 2 for c in CAMS}, HW, FRAMES)
+    _, lidar2map = src_map.calib(S // 2, dict.fromkeys(CAMS, S // 2), HW, FRAMES)
     p = lidar2map @ np.array([0.0, 0.0, 0.0, 1.0])
     np.testing.assert_allclose(p[:3], [5 + RIG.lidar2ego[0, 3], 0, 0], atol=1e-9)
 

@@ -1,4 +1,5 @@
 """CameraSync: anchor-triggered sets within a slop, bounded pending sets, counted give-ups."""
+
 import pytest
 
 from maptr_ros.ros.camera_sync import CameraSync
@@ -15,7 +16,7 @@ def test_complete_set_any_arrival_order_closest_frame_wins():
     sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
     assert feed(sync, "left", 95) == []
     assert feed(sync, "left", 103) == []
-    assert feed(sync, "front", 100) == []          # right still missing
+    assert feed(sync, "front", 100) == []  # right still missing
     (fs,) = feed(sync, "right", 110)
     assert fs.stamp_ns == 100 * MS
     assert fs.items == {"front": "front@100", "left": "left@103", "right": "right@110"}
@@ -27,7 +28,7 @@ def test_frame_outside_slop_makes_set_incomplete():
     sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
     feed(sync, "left", 100)
     feed(sync, "front", 100)
-    assert feed(sync, "right", 130) == []          # too late for 100: hopeless
+    assert feed(sync, "right", 130) == []  # too late for 100: hopeless
     assert sync.stats.incomplete == 1 and sync.stats.missing == {"right": 1}
     assert sync.pending() == 0
 
@@ -39,9 +40,9 @@ def test_stopped_camera_bounded_pending_and_counted():
         t = 100 * i
         sets += feed(sync, "front", t) + feed(sync, "left", t)
         if i < 3:
-            sets += feed(sync, "right", t)         # then the right camera stops
+            sets += feed(sync, "right", t)  # then the right camera stops
     assert [s.stamp_ns for s in sets] == [0, 100 * MS, 200 * MS]
-    assert sync.pending() == 2                     # bounded
+    assert sync.pending() == 2  # bounded
     assert sync.stats.incomplete == 10 - 3 - 2
     assert sync.stats.missing == {"right": 5}
 
@@ -75,9 +76,9 @@ def test_waits_for_a_closer_frame_before_completing():
         feed(sync, "b", t)
     feed(sync, "a", 0)
     feed(sync, "a", 83)
-    feed(sync, "a", 166)                       # sets 0, 83, 166 complete as they come
+    feed(sync, "a", 166)  # sets 0, 83, 166 complete as they come
     assert sync.stats.complete == 3
-    assert feed(sync, "a", 250) == []          # b@166 is within slop, but b@250 is expected
+    assert feed(sync, "a", 250) == []  # b@166 is within slop, but b@250 is expected
     (fs,) = feed(sync, "b", 250)
     assert fs.stamps_ns["b"] == 250 * MS and sync.stats.incomplete == 0
 

@@ -1,20 +1,25 @@
 """Image codecs (raw/compressed -> BGR) and element -> message conversion."""
+
 import numpy as np
 import pytest
 from sensor_msgs.msg import CompressedImage, Image
 
 from maptr_ros.pipeline import Element
-from maptr_ros.ros.convert import (elements_to_markers, elements_to_msg, msg_to_elements,
-                                   ns_to_time, time_to_ns)
-from maptr_ros.ros.image_codec import (ImageDecodeError, decode_image_msg, encode_compressed,
-                                       encode_raw_fields)
+from maptr_ros.ros.convert import (
+    elements_to_markers,
+    elements_to_msg,
+    msg_to_elements,
+    ns_to_time,
+    time_to_ns,
+)
+from maptr_ros.ros.image_codec import ImageDecodeError, decode_image_msg, encode_compressed, encode_raw_fields
 
 
 @pytest.fixture
 def bgr():
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (18, 32, 3), dtype=np.uint8)
-    img[:, :16] = (10, 120, 240)      # a flat patch so JPEG keeps the colour order testable
+    img[:, :16] = (10, 120, 240)  # a flat patch so JPEG keeps the colour order testable
     return img
 
 
@@ -37,19 +42,23 @@ def test_mono_and_padded_rows(bgr):
 def test_compressed_jpeg_png(bgr):
     png = decode_image_msg(CompressedImage(format="png", data=encode_compressed(bgr, "png")))
     np.testing.assert_array_equal(png, bgr)
-    jpg = decode_image_msg(CompressedImage(format="bgr8; jpeg compressed bgr8",
-                                           data=encode_compressed(bgr, "jpeg", 95)))
-    assert np.abs(jpg[5, 5].astype(int) - [10, 120, 240]).max() < 12     # BGR order kept
+    jpg = decode_image_msg(
+        CompressedImage(format="bgr8; jpeg compressed bgr8", data=encode_compressed(bgr, "jpeg", 95))
+    )
+    assert np.abs(jpg[5, 5].astype(int) - [10, 120, 240]).max() < 12  # BGR order kept
 
 
-@pytest.mark.parametrize("msg, match", [
-    (Image(height=18, width=32, encoding="16UC1", step=64, data=bytes(18 * 64)), "unsupported raw"),
-    (Image(height=18, width=32, encoding="bgr8", step=96, data=bytes(100)), "expected 1728"),
-    (Image(height=18, width=32, encoding="bgr8", step=50, data=bytes(900)), "step 50"),
-    (CompressedImage(format="jpeg", data=b"\xff\xd8\xff garbage"), "undecodable"),
-    (CompressedImage(format="jpeg", data=b""), "no data"),
-    (CompressedImage(format="theora", data=b"abc"), "unsupported compressed"),
-])
+@pytest.mark.parametrize(
+    "msg, match",
+    [
+        (Image(height=18, width=32, encoding="16UC1", step=64, data=bytes(18 * 64)), "unsupported raw"),
+        (Image(height=18, width=32, encoding="bgr8", step=96, data=bytes(100)), "expected 1728"),
+        (Image(height=18, width=32, encoding="bgr8", step=50, data=bytes(900)), "step 50"),
+        (CompressedImage(format="jpeg", data=b"\xff\xd8\xff garbage"), "undecodable"),
+        (CompressedImage(format="jpeg", data=b""), "no data"),
+        (CompressedImage(format="theora", data=b"abc"), "unsupported compressed"),
+    ],
+)
 def test_decode_errors_are_clear(msg, match):
     with pytest.raises(ImageDecodeError, match=match):
         decode_image_msg(msg)
@@ -58,10 +67,12 @@ def test_decode_errors_are_clear(msg, match):
 def _elements():
     line = np.stack([np.linspace(0, 9, 10), np.zeros(10), np.zeros(10)], 1)
     square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
-    return [Element(0, "divider", 0.9, line, False, False),
-            Element(1, "ped_crossing", 0.5, square, True, False),
-            Element(0, "divider", 0.1, line + 1, False, False),
-            Element(3, "centerline", 0.7, line * 2, False, True)]
+    return [
+        Element(0, "divider", 0.9, line, False, False),
+        Element(1, "ped_crossing", 0.5, square, True, False),
+        Element(0, "divider", 0.1, line + 1, False, False),
+        Element(3, "centerline", 0.7, line * 2, False, True),
+    ]
 
 
 def test_elements_msg_round_trip():
@@ -73,8 +84,12 @@ def test_elements_msg_round_trip():
     assert list(msg.class_names) == names and msg.model_name == "tiny"
     back = msg_to_elements(msg)
     for a, b in zip(_elements(), back):
-        assert (a.class_id, a.class_name, a.closed, a.directed) == \
-               (b.class_id, b.class_name, b.closed, b.directed)
+        assert (a.class_id, a.class_name, a.closed, a.directed) == (
+            b.class_id,
+            b.class_name,
+            b.closed,
+            b.directed,
+        )
         np.testing.assert_allclose(a.points, b.points)
         assert abs(a.score - b.score) < 1e-6
 
@@ -86,10 +101,9 @@ def test_markers_deleteall_first_closed_polygons_ns_lifetime():
 
     first, rest = arr.markers[0], arr.markers[1:]
     assert first.action == Marker.DELETEALL
-    assert len(rest) == 4 and all(m.type == Marker.LINE_STRIP and m.action == Marker.ADD
-                                  for m in rest)
+    assert len(rest) == 4 and all(m.type == Marker.LINE_STRIP and m.action == Marker.ADD for m in rest)
     assert [m.ns for m in rest] == ["divider", "ped_crossing", "divider", "centerline"]
-    assert len({(m.ns, m.id) for m in rest}) == 4                     # unique ids per ns
+    assert len({(m.ns, m.id) for m in rest}) == 4  # unique ids per ns
     poly = rest[1]
     assert len(poly.points) == 5 and poly.points[0] == poly.points[-1]
     assert len(rest[0].points) == 10

@@ -1,9 +1,10 @@
 """NodeStats -> DiagnosticArray: levels, rates, stage latencies, faults, waiting list."""
+
 import time
 
 from maptr_ros.ros.camera_sync import CameraSync
-from maptr_ros.ros.diagnostics import NodeStats, diagnostics_to_dict, stats_to_msg
 from maptr_ros.ros.convert import ns_to_time
+from maptr_ros.ros.diagnostics import NodeStats, diagnostics_to_dict, stats_to_msg
 
 
 def test_snapshot_to_message_and_back():
@@ -16,7 +17,7 @@ def test_snapshot_to_message_and_back():
     stats.count("dropped", 2)
     sync = CameraSync(["a", "b"], "a", slop_ns=1)
     sync.add("a", 0, None)
-    sync.add("b", 100, None)                        # set 0 given up: b missing
+    sync.add("b", 100, None)  # set 0 given up: b missing
     stats.set_sync(sync.stats)
     d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "map_node", ns_to_time(0)))
     inputs, inf, faults = d["map_node: inputs"], d["map_node: inference"], d["map_node: faults"]

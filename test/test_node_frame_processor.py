@@ -1,7 +1,9 @@
 """FrameSetProcessor: one set of image messages -> output messages, faults classified and skipped."""
+
 import numpy as np
 import pytest
 import torch
+from ros_procs.frames import frame_image, make_rig
 from sensor_msgs.msg import CompressedImage
 
 from maptr_ros.model import build_model, get_config
@@ -13,7 +15,6 @@ from maptr_ros.ros.frame_processor import FrameSetProcessor
 from maptr_ros.ros.image_codec import encode_compressed
 from maptr_ros.ros.node_params import NodeParams
 from maptr_ros.ros.tf_buffer import TransformBuffer
-from ros_procs.frames import frame_image, make_rig
 
 STAMP = 1_700_000_000_500_000_000
 
@@ -23,7 +24,7 @@ def processor():
     torch.manual_seed(0)
     cfg = get_config("tiny")
     pipe = MapPipeline.from_model(build_model(cfg), cfg, score_threshold=0.0, name="rand")
-    rig, cams = make_rig(0.5)                                    # 800x450: JPEGs decoded at 1/2
+    rig, cams = make_rig(0.5)  # 800x450: JPEGs decoded at 1/2
     tf = TransformBuffer()
     tf.set_transform("base_link", "lidar_top", rig.lidar2ego, static=True)
     calib = CalibrationSource(cams, tf)
@@ -32,8 +33,9 @@ def processor():
         calib.set_camera_info(c, CameraInfo(rig.intrinsics[k], rig.width, rig.height, c))
     faults = []
     stats = NodeStats(cams)
-    proc = FrameSetProcessor(NodeParams(), calib, pipe, stats,
-                             on_fault=lambda kind, msg: faults.append((kind, msg)))
+    proc = FrameSetProcessor(
+        NodeParams(), calib, pipe, stats, on_fault=lambda kind, msg: faults.append((kind, msg))
+    )
     msgs = {}
     for k, c in enumerate(cams):
         m = CompressedImage(format="jpeg", data=encode_compressed(frame_image(k, 0, rig.width, rig.height)))
@@ -46,20 +48,20 @@ def processor():
 def test_outputs_and_reduced_decode(processor):
     proc, msgs, faults, stats, cams = processor
     assert proc.reduction("cam_front") == 2
-    msg, markers = proc(STAMP, {c: STAMP for c in cams}, msgs)
+    msg, markers = proc(STAMP, dict.fromkeys(cams, STAMP), msgs)
     assert faults == []
     assert time_to_ns(msg.header.stamp) == STAMP and msg.header.frame_id == "base_link"
     assert len(msg.elements) == get_config("tiny").max_num and msg.model_name == "rand"
     assert len(markers.markers) == len(msg.elements) + 1
     z = np.array([p.z for e in msg.elements for p in e.points])
-    np.testing.assert_allclose(z, 0.0, atol=1e-9)                 # on the ground plane
+    np.testing.assert_allclose(z, 0.0, atol=1e-9)  # on the ground plane
     snap = stats.snapshot()["stages"]
     assert {"decode_images", "calibration", "to_messages", "pipeline_model"} <= set(snap)
 
 
 def test_decoding_started_ahead_gives_the_same_output_and_can_be_cancelled(processor):
     proc, msgs, faults, _, cams = processor
-    stamps = {c: STAMP for c in cams}
+    stamps = dict.fromkeys(cams, STAMP)
     now, _ = proc(STAMP, stamps, msgs)
     ahead = proc.start_decode(msgs)
     assert len(ahead) == len(cams)
@@ -70,20 +72,20 @@ def test_decoding_started_ahead_gives_the_same_output_and_can_be_cancelled(proce
     sets = [proc.start_decode(msgs) for _ in range(4)]
     for fut in sets[1:]:
         proc.cancel(fut)
-    assert any(f.cancelled() for fut in sets[1:] for f in fut)     # 2 workers, 24 jobs queued
+    assert any(f.cancelled() for fut in sets[1:] for f in fut)  # 2 workers, 24 jobs queued
     proc(STAMP, stamps, msgs, sets[0])
     assert faults == []
 
 
 def test_faults_are_classified_and_skipped(processor):
     proc, msgs, faults, _, cams = processor
-    stamps = {c: STAMP for c in cams}
+    stamps = dict.fromkeys(cams, STAMP)
     bad = dict(msgs, cam_back=CompressedImage(format="jpeg", data=b"\xff\xd8 not a jpeg"))
     bad["cam_back"].header.frame_id = "cam_back"
     assert proc(STAMP, stamps, bad) is None
     unknown_frame = dict(msgs, cam_front=CompressedImage(format="jpeg", data=msgs["cam_front"].data))
     unknown_frame["cam_front"].header.frame_id = "cam_front"
-    proc.calib.info["cam_front"].frame_id = "cam_front_optical"   # a frame tf does not know
+    proc.calib.info["cam_front"].frame_id = "cam_front_optical"  # a frame tf does not know
     try:
         assert proc(STAMP, stamps, unknown_frame) is None
     finally:

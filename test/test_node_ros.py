@@ -2,6 +2,7 @@
 index like ``ros2 run``, a camera publisher process and a map listener process (test/ros_procs/),
 shared-memory transport on a domain of its own. A tiny model with random weights (score thresholds
 0) makes every frame produce ``max_num`` elements."""
+
 import signal
 import time
 
@@ -9,20 +10,18 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from ros_procs.frames import frame_image, make_rig, stamp_ns
+from ros_procs.launch import RosProcesses, lifecycle
 
 from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline, transform_points
-from ros_procs.frames import frame_image, make_rig, stamp_ns
-from ros_procs.launch import RosProcesses, lifecycle
 
 RATE = 12.0
 CLASSES = ["divider", "ped_crossing", "boundary"]
 
 
-
 def node_args(model_file, *extra):
-    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1",
-            "-p", "log_throttle_s:=0.5"]
+    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "log_throttle_s:=0.5"]
     for c in ["default", *CLASSES]:
         args += ["-p", f"score_threshold.{c}:=0.0"]
     for e in extra:
@@ -48,8 +47,9 @@ def last_diagnostics(procs):
 
 
 def published_after(procs, frame):
-    return [r for r in procs.records("listener")
-            if r["topic"] == "elements" and frame_of(r["stamp_ns"]) >= frame]
+    return [
+        r for r in procs.records("listener") if r["topic"] == "elements" and frame_of(r["stamp_ns"]) >= frame
+    ]
 
 
 @pytest.mark.timeout(150)
@@ -58,10 +58,16 @@ def test_outputs_stamps_markers_match_pipeline_and_corrupt_jpeg(procs, model_fil
     procs.start_listener("--points")
     procs.start_publisher("--frames", "60", "--corrupt", "cam_front_left:30:41")
     procs.wait_for(lambda: len(procs.records("publisher")) >= 60, 90, "60 published frames")
-    procs.wait_for(lambda: any(r["topic"] == "diagnostics" and
-                               int(r["status"]["map_node: faults"]["decode"]) > 0 and
-                               published_after(procs, 45) for r in procs.records("listener")),
-                   15, "a counted decode fault, then outputs again")
+    procs.wait_for(
+        lambda: any(
+            r["topic"] == "diagnostics"
+            and int(r["status"]["map_node: faults"]["decode"]) > 0
+            and published_after(procs, 45)
+            for r in procs.records("listener")
+        ),
+        15,
+        "a counted decode fault, then outputs again",
+    )
     assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
 
     sent = {r["stamp_ns"] for r in procs.records("publisher")}
@@ -70,7 +76,7 @@ def test_outputs_stamps_markers_match_pipeline_and_corrupt_jpeg(procs, model_fil
     markers = [r for r in recs if r["topic"] == "markers"]
     assert len(elements) >= 3 and len(markers) >= 3
     for r in elements:
-        assert r["stamp_ns"] in sent                           # stamped with the input stamp
+        assert r["stamp_ns"] in sent  # stamped with the input stamp
         assert r["frame_id"] == "base_link" and r["class_names"] == CLASSES
         assert r["model_name"] == "tiny_random"
         assert len(r["class_ids"]) == get_config("tiny").max_num
@@ -78,36 +84,40 @@ def test_outputs_stamps_markers_match_pipeline_and_corrupt_jpeg(procs, model_fil
         assert r["names"] == [CLASSES[c] for c in r["class_ids"]]
         assert r["closed"] == [c == 1 for c in r["class_ids"]]
         assert set(r["n_points"]) == {20}
-        assert not 30 <= frame_of(r["stamp_ns"]) <= 41         # corrupt sets were skipped
+        assert not 30 <= frame_of(r["stamp_ns"]) <= 41  # corrupt sets were skipped
     element_stamps = {r["stamp_ns"] for r in elements}
     for m in markers:
-        assert m["actions"][0] == 3 and set(m["actions"][1:]) == {0}   # DELETEALL, then ADD
-        assert set(m["types"][1:]) == {4} and len(m["actions"]) == 41   # LINE_STRIP per element
+        assert m["actions"][0] == 3 and set(m["actions"][1:]) == {0}  # DELETEALL, then ADD
+        assert set(m["types"][1:]) == {4} and len(m["actions"]) == 41  # LINE_STRIP per element
         assert len(set(m["stamps_ns"])) == 1 and m["stamps_ns"][0] in element_stamps
         assert m["frame_ids"] == ["base_link"]
         assert {n for ns, n in zip(m["ns"][1:], m["n_points"][1:]) if ns == "ped_crossing"} <= {21}
     diag = last_diagnostics(procs)
     faults = diag["map_node: faults"]
     assert int(faults["decode"]) >= 1 and "cam_front_left" in faults["last/decode"]
-    assert diag["map_node: faults"]["level"] == 1                     # WARN
-    assert 1 <= int(diag["map_node: inference"]["published"]) <= len(elements)   # reliable
+    assert diag["map_node: faults"]["level"] == 1  # WARN
+    assert 1 <= int(diag["map_node: inference"]["published"]) <= len(elements)  # reliable
 
     # The node's output equals the pipeline's on the same images (JPEG round trip included).
     rig, cams = make_rig()
     rec = elements[0]
     i = frame_of(rec["stamp_ns"])
-    images = [cv2.imdecode(cv2.imencode(".jpg", frame_image(k, i, rig.width, rig.height),
-                                        [cv2.IMWRITE_JPEG_QUALITY, 90])[1], cv2.IMREAD_COLOR)
-              for k in range(len(cams))]
+    images = [
+        cv2.imdecode(
+            cv2.imencode(".jpg", frame_image(k, i, rig.width, rig.height), [cv2.IMWRITE_JPEG_QUALITY, 90])[1],
+            cv2.IMREAD_COLOR,
+        )
+        for k in range(len(cams))
+    ]
     pipe = MapPipeline(model_file, score_threshold=0.0)
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)                                    # as the node runs
+    torch.set_num_threads(1)  # as the node runs
     try:
         expected = pipe.run(images, rig.calib()).elements
     finally:
         torch.set_num_threads(threads)
     lidar2base_ground = rig.lidar2ego.copy()
-    lidar2base_ground[2, 3] = 0.0                               # 2-D outputs on the ground plane
+    lidar2base_ground[2, 3] = 0.0  # 2-D outputs on the ground plane
     assert [e.class_id for e in expected] == rec["class_ids"]
     np.testing.assert_allclose([e.score for e in expected], rec["scores"], atol=1e-4)
     for e, pts in zip(expected, rec["points"]):
@@ -119,37 +129,54 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
     """Raw rgb8 input, cameras 8 ms apart (ego motion compensated through ``map``); a transform
     that appears late, a wrong encoding, a wrong size, a /tf gap (stale transforms) and a camera
     that stops. SIGTERM ends the node with code 0."""
-    procs.start_node(*node_args(model_file, "compressed:=false", "tf_tolerance_s:=0.15",
-                                "tf_cache_s:=10"))                 # an int for a float is fine
+    procs.start_node(
+        *node_args(model_file, "compressed:=false", "tf_tolerance_s:=0.15", "tf_cache_s:=10")
+    )  # an int for a float is fine
     procs.start_listener()
-    procs.start_publisher("--raw", "rgb8", "--frames", "120", "--tf-from", "cam_back:24",
-                          "--bad-encoding", "cam_front_right:36:47",
-                          "--wrong-size", "cam_back_left:56:67",
-                          "--map-tf-gap", "80:93", "--stop", "cam_back_right:106",
-                          "--cam-offset-ms", "8")
+    procs.start_publisher(
+        "--raw",
+        "rgb8",
+        "--frames",
+        "120",
+        "--tf-from",
+        "cam_back:24",
+        "--bad-encoding",
+        "cam_front_right:36:47",
+        "--wrong-size",
+        "cam_back_left:56:67",
+        "--map-tf-gap",
+        "80:93",
+        "--stop",
+        "cam_back_right:106",
+        "--cam-offset-ms",
+        "8",
+    )
 
     def waiting_seen():
-        return any(r["topic"] == "diagnostics" and
-                   "base_link -> cam_back" in r["status"]["map_node: inputs"]["waiting_for"]
-                   for r in procs.records("listener"))
+        return any(
+            r["topic"] == "diagnostics"
+            and "base_link -> cam_back" in r["status"]["map_node: inputs"]["waiting_for"]
+            for r in procs.records("listener")
+        )
 
     procs.wait_for(waiting_seen, 60, "diagnostics saying the node waits for cam_back's transform")
     procs.wait_for(lambda: len(procs.records("publisher")) >= 120, 60, "120 published frames")
-    procs.wait_for(lambda: int(last_diagnostics(procs)["map_node: inputs"]
-                               .get("missing/cam_back_right", 0)) > 0, 10,
-                   "the stopped camera counted as missing")
+    procs.wait_for(
+        lambda: int(last_diagnostics(procs)["map_node: inputs"].get("missing/cam_back_right", 0)) > 0,
+        10,
+        "the stopped camera counted as missing",
+    )
     assert procs.procs["node"].poll() is None, procs.log("node")
     assert procs.stop("node", signal.SIGTERM) == 0, procs.log("node")
 
     assert "waiting for" in procs.log("node") and "transform base_link -> cam_back" in procs.log("node")
-    frames = sorted(frame_of(r["stamp_ns"]) for r in procs.records("listener")
-                    if r["topic"] == "elements")
-    assert frames and frames[0] >= 24                          # nothing before the transform came
-    for lo, hi in [(24, 35), (48, 55), (68, 79), (94, 105)]:    # outputs between the faults
+    frames = sorted(frame_of(r["stamp_ns"]) for r in procs.records("listener") if r["topic"] == "elements")
+    assert frames and frames[0] >= 24  # nothing before the transform came
+    for lo, hi in [(24, 35), (48, 55), (68, 79), (94, 105)]:  # outputs between the faults
         assert any(lo <= f <= hi for f in frames), (lo, hi, frames)
     for lo, hi in [(36, 47), (56, 67)]:
         assert not any(lo <= f <= hi for f in frames), (lo, hi, frames)
-    assert not any(f >= 106 for f in frames)                    # incomplete sets are not run
+    assert not any(f >= 106 for f in frames)  # incomplete sets are not run
     diag = last_diagnostics(procs)
     faults = diag["map_node: faults"]
     assert int(faults["decode"]) >= 1 and "16UC1" in faults["last/decode"]
@@ -167,21 +194,31 @@ def test_no_inference_without_subscribers(procs, model_file):
     procs.start_node(*node_args(model_file))
     procs.start_listener("--diagnostics-only")
     procs.start_publisher("--frames", "1000")
-    procs.wait_for(lambda: any(r["topic"] == "diagnostics" and
-                               int(r["status"]["map_node: inference"]["no_subscribers"]) >= 5
-                               for r in procs.records("listener")), 60, "skipped sets counted")
+    procs.wait_for(
+        lambda: any(
+            r["topic"] == "diagnostics" and int(r["status"]["map_node: inference"]["no_subscribers"]) >= 5
+            for r in procs.records("listener")
+        ),
+        60,
+        "skipped sets counted",
+    )
     inference = last_diagnostics(procs)["map_node: inference"]
     assert inference["published"] == "0" and inference["level"] == 1
     assert procs.stop("node", signal.SIGINT) == 0
 
 
-@pytest.mark.parametrize("args, message", [
-    (["anchor_camera:=cam_nope"], "'anchor_camera' 'cam_nope' is not in 'cameras'"),
-    (["model_file:=/nonexistent/model.pt"], "model file not found: /nonexistent/model.pt"),
-    (["cameras:=[cam_front, cam_back]", "anchor_camera:=cam_front"],
-     "names 2 cameras but model 'tiny_random' expects 6"),
-    (["sync_slop_s:=fast"], "parameter 'sync_slop_s' must be a float, got 'fast'"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["anchor_camera:=cam_nope"], "'anchor_camera' 'cam_nope' is not in 'cameras'"),
+        (["model_file:=/nonexistent/model.pt"], "model file not found: /nonexistent/model.pt"),
+        (
+            ["cameras:=[cam_front, cam_back]", "anchor_camera:=cam_front"],
+            "names 2 cameras but model 'tiny_random' expects 6",
+        ),
+        (["sync_slop_s:=fast"], "parameter 'sync_slop_s' must be a float, got 'fast'"),
+    ],
+)
 def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args, message):
     procs.start_node(*node_args(model_file, *args))
     rc = procs.procs["node"].wait(timeout=60)
@@ -195,49 +232,54 @@ def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
     SIGINT still ends the process with 0."""
     procs.start_node(*node_args(model_file, "autostart:=false"))
     procs.start_listener()
-    procs.start_publisher("--frames", "100000")           # waits for image subscribers
+    procs.start_publisher("--frames", "100000")  # waits for image subscribers
     assert lifecycle(ros_env, "get") == [{"step": "get", "state": "unconfigured"}]
     assert not procs.records("listener") and not procs.records("publisher")
 
     steps = lifecycle(ros_env, "configure")
     assert steps == [{"step": "configure", "success": True, "state": "inactive"}]
-    procs.wait_for(lambda: any(r["topic"] == "diagnostics" for r in procs.records("listener")),
-                   30, "diagnostics once configured")
-    assert not procs.records("publisher")                 # no image subscription while inactive
+    procs.wait_for(
+        lambda: any(r["topic"] == "diagnostics" for r in procs.records("listener")),
+        30,
+        "diagnostics once configured",
+    )
+    assert not procs.records("publisher")  # no image subscription while inactive
 
-    assert lifecycle(ros_env, "activate")[0] == {"step": "activate", "success": True,
-                                                 "state": "active"}
+    assert lifecycle(ros_env, "activate")[0] == {"step": "activate", "success": True, "state": "active"}
     procs.wait_for(lambda: len(published_after(procs, 0)) >= 3, 60, "outputs once active")
 
     assert lifecycle(ros_env, "deactivate")[0]["state"] == "inactive"
     n_pub, n_out = len(procs.records("publisher")), len(published_after(procs, 0))
     n_diag = sum(r["topic"] == "diagnostics" for r in procs.records("listener"))
     time.sleep(2.5)
-    assert len(published_after(procs, 0)) <= n_out + 1   # at most the set in flight
-    assert len(procs.records("publisher")) > n_pub        # images kept coming, were not used
+    assert len(published_after(procs, 0)) <= n_out + 1  # at most the set in flight
+    assert len(procs.records("publisher")) > n_pub  # images kept coming, were not used
     assert sum(r["topic"] == "diagnostics" for r in procs.records("listener")) >= n_diag + 2
 
     steps = lifecycle(ros_env, "cleanup", "configure", "activate")
     assert [(s["step"], s["success"], s["state"]) for s in steps] == [
-        ("cleanup", True, "unconfigured"), ("configure", True, "inactive"),
-        ("activate", True, "active")]
+        ("cleanup", True, "unconfigured"),
+        ("configure", True, "inactive"),
+        ("activate", True, "active"),
+    ]
     n_out = len(published_after(procs, 0))
-    procs.wait_for(lambda: len(published_after(procs, 0)) >= n_out + 3, 60,
-                   "outputs after a second configure + activate")
+    procs.wait_for(
+        lambda: len(published_after(procs, 0)) >= n_out + 3, 60, "outputs after a second configure + activate"
+    )
 
-    assert lifecycle(ros_env, "shutdown")[0] == {"step": "shutdown", "success": True,
-                                                 "state": "finalized"}
+    assert lifecycle(ros_env, "shutdown")[0] == {"step": "shutdown", "success": True, "state": "finalized"}
     assert procs.procs["node"].poll() is None
     assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
 
 
 @pytest.mark.timeout(90)
 def test_failed_configure_leaves_the_node_unconfigured_and_alive(procs, model_file, ros_env):
-    procs.start_node(*node_args(model_file, "autostart:=false",
-                                "model_file:=/nonexistent/model.pt"))
+    procs.start_node(*node_args(model_file, "autostart:=false", "model_file:=/nonexistent/model.pt"))
     steps = lifecycle(ros_env, "configure", "get")
-    assert steps == [{"step": "configure", "success": False, "state": "unconfigured"},
-                     {"step": "get", "state": "unconfigured"}]
+    assert steps == [
+        {"step": "configure", "success": False, "state": "unconfigured"},
+        {"step": "get", "state": "unconfigured"},
+    ]
     assert "configure failed" in procs.log("node")
     assert "model file not found: /nonexistent/model.pt" in procs.log("node")
     assert procs.procs["node"].poll() is None

@@ -1,9 +1,16 @@
 """TransformBuffer: static + timed transforms, interpolation, tree lookups, time travel, staleness."""
+
 import numpy as np
 import pytest
 
-from maptr_ros.ros.tf_buffer import (MissingTransformError, StaleTransformError, TransformBuffer,
-                                     make_transform, matrix_to_quat, quat_to_matrix)
+from maptr_ros.ros.tf_buffer import (
+    MissingTransformError,
+    StaleTransformError,
+    TransformBuffer,
+    make_transform,
+    matrix_to_quat,
+    quat_to_matrix,
+)
 
 S = 1_000_000_000
 
@@ -31,10 +38,10 @@ def test_static_chain_and_inverse():
     buf.set_transform("base_link", "cam_front", base_cam, static=True)
     np.testing.assert_allclose(buf.lookup("base_link", "lidar_top"), base_lidar, atol=1e-12)
     # sibling lookup goes through the common parent
-    np.testing.assert_allclose(buf.lookup("lidar_top", "cam_front"),
-                               np.linalg.inv(base_lidar) @ base_cam, atol=1e-12)
-    np.testing.assert_allclose(buf.lookup("cam_front", "base_link"), np.linalg.inv(base_cam),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        buf.lookup("lidar_top", "cam_front"), np.linalg.inv(base_lidar) @ base_cam, atol=1e-12
+    )
+    np.testing.assert_allclose(buf.lookup("cam_front", "base_link"), np.linalg.inv(base_cam), atol=1e-12)
     # a point 1 m ahead of the lidar's y axis is 1 m ahead of the ego (yaw -90: lidar y = ego x)
     p = buf.lookup("base_link", "lidar_top") @ np.array([0.0, 1.0, 0.0, 1.0])
     np.testing.assert_allclose(p[:3], [1.94, 0.0, 1.84], atol=1e-12)
@@ -61,7 +68,7 @@ def test_time_travel_compensates_ego_motion():
     buf = TransformBuffer()
     buf.set_transform("base_link", "cam_front", yaw(0, (1, 0, 0)), static=True)
     buf.set_transform("map", "base_link", yaw(0, (0, 0, 0)), 0)
-    buf.set_transform("map", "base_link", yaw(0, (10, 0, 0)), S)     # 10 m/s forward
+    buf.set_transform("map", "base_link", yaw(0, (10, 0, 0)), S)  # 10 m/s forward
     # camera exposed at 0.5 s, ego at 0.6 s: the camera sits 1 m behind its static mounting
     t = buf.lookup_full("base_link", S * 6 // 10, "cam_front", S // 2)
     np.testing.assert_allclose(t[:3, 3], [0.0, 0, 0], atol=1e-9)
@@ -86,7 +93,7 @@ def test_tf_message_and_invalid_entries():
     good.header.stamp.sec = 3
     good.transform.translation.x = 1.5
     good.transform.rotation.w = 1.0
-    bad = TransformStamped()          # zero quaternion, empty frames
+    bad = TransformStamped()  # zero quaternion, empty frames
     assert buf_add(TFMessage(transforms=[good, bad])) == 1
 
 

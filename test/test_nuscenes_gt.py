@@ -1,17 +1,18 @@
 """nuScenes map GT and sample reading through nuscenes-devkit on the generated tiny dataset."""
+
 import json
 import math
 
 import numpy as np
 import pytest
+from nuscenes_fixture import CAM_DT_US, SPEED, build_map, make_nuscenes_fixture
 from shapely.geometry import LineString, Polygon
 
 from maptr_ros.data import map_gt
-from maptr_ros.data.nuscenes import NuScenesSamples, main as nuscenes_main, official_patch
+from maptr_ros.data.nuscenes import NuScenesSamples, official_patch
+from maptr_ros.data.nuscenes import main as nuscenes_main
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.eval import cli, formats
-
-from nuscenes_fixture import SPEED, CAM_DT_US, build_map, make_nuscenes_fixture
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +37,10 @@ def test_sample0_vectors_match_hand_computed(fx, ds):
     token = fx["sample_tokens"]["scene-0061"][0]
     vec = ds.sample(token)["vectors"]
     by_cls = {c: [v["pts"] for v in vec if v["cls"] == c] for c in range(4)}
-    exp = {c: [np.array(p) for cc, p in fx["expected_sample0"] if cc == c and not isinstance(p, str)]
-           for c in range(4)}
+    exp = {
+        c: [np.array(p) for cc, p in fx["expected_sample0"] if cc == c and not isinstance(p, str)]
+        for c in range(4)
+    }
     assert [v["cls"] for v in vec] == sorted(v["cls"] for v in vec)  # grouped by class
     # dividers: road divider first, then the lane divider (official layer order)
     assert len(by_cls[0]) == 2
@@ -50,9 +53,11 @@ def test_sample0_vectors_match_hand_computed(fx, ds):
         assert not Polygon(got).exterior.is_ccw
     # boundaries: the union's exterior opened at the shrunk patch box; lane-polygon corners on
     # the curb stay as vertices ((13, 11), (6, 5), (13, 19))
-    want_b = [exp[2][0],
-              np.array([[14.8, 11.0], [13.0, 11.0], [6.0, 11.0], [6.0, 5.0], [6.0, -29.8]]),
-              np.array([[6.0, 29.8], [6.0, 19.0], [13.0, 19.0], [14.8, 19.0]])]
+    want_b = [
+        exp[2][0],
+        np.array([[14.8, 11.0], [13.0, 11.0], [6.0, 11.0], [6.0, 5.0], [6.0, -29.8]]),
+        np.array([[6.0, 29.8], [6.0, 19.0], [13.0, 19.0], [14.8, 19.0]]),
+    ]
     assert len(by_cls[2]) == 3
     for want in want_b:
         assert any(g.shape == want.shape and np.allclose(g, want, atol=1e-6) for g in by_cls[2]), want
@@ -67,7 +72,9 @@ def test_sample0_vectors_match_hand_computed(fx, ds):
     assert len(arc) >= 3
     np.testing.assert_allclose(np.hypot(arc[:, 0] - 13, arc[:, 1] - 5), 10.0, atol=2e-3)
     # simplify(0.2): the discretised quarter circle stays within 0.2 m of the polyline
-    circle = np.stack([13 - 10 * np.cos(np.linspace(0, np.pi / 2, 50)), 5 + 10 * np.sin(np.linspace(0, np.pi / 2, 50))], 1)
+    circle = np.stack(
+        [13 - 10 * np.cos(np.linspace(0, np.pi / 2, 50)), 5 + 10 * np.sin(np.linspace(0, np.pi / 2, 50))], 1
+    )
     assert max(LineString(turn).distance(LineString([p, p]).centroid) for p in circle) <= 0.2 + 1e-3
 
 
@@ -106,16 +113,25 @@ def test_rotated_samples_match_rules_on_raw_geometry(fx, ds, scene, idx):
     patch = official_patch(s["lidar2global"])
     assert patch.angle_deg == pytest.approx(heading - 90.0)
     m, polys, lines = _map_geometries()
-    lanes = [map_gt.LaneRecord(r["token"], _discretise(m["arcline_path_3"][r["token"]][0]),
-                               polygon=polys[r["polygon_token"]],
-                               incoming=m["connectivity"][r["token"]]["incoming"],
-                               outgoing=m["connectivity"][r["token"]]["outgoing"])
-             for layer in ("lane_connector", "lane") for r in m[layer]]
+    lanes = [
+        map_gt.LaneRecord(
+            r["token"],
+            _discretise(m["arcline_path_3"][r["token"]][0]),
+            polygon=polys[r["polygon_token"]],
+            incoming=m["connectivity"][r["token"]]["incoming"],
+            outgoing=m["connectivity"][r["token"]]["outgoing"],
+        )
+        for layer in ("lane_connector", "lane")
+        for r in m[layer]
+    ]
     want = map_gt.vectorize_local_map(
-        patch, dividers=[lines[r["line_token"]] for layer in ("road_divider", "lane_divider") for r in m[layer]],
+        patch,
+        dividers=[lines[r["line_token"]] for layer in ("road_divider", "lane_divider") for r in m[layer]],
         ped_crossings=[polys[r["polygon_token"]] for r in m["ped_crossing"]],
         road_polygons=[polys[r["polygon_token"]] for r in m["road_segment"]],
-        lane_polygons=[polys[r["polygon_token"]] for r in m["lane"]], lanes=lanes)
+        lane_polygons=[polys[r["polygon_token"]] for r in m["lane"]],
+        lanes=lanes,
+    )
     got = s["vectors"]
     assert [v["cls"] for v in got] == [v["cls"] for v in want] and len(got) > 3
     for g, w in zip(got, want):
@@ -147,7 +163,9 @@ def test_sample_dict_calibration_and_images(fx, ds):
     assert len(set(s["cam_tokens"])) == n and s["lidar_token"] not in s["cam_tokens"]
     heading = math.radians(fx["lidar_poses"][token][2])
     shift = s["cam_ego2global"][:, :2, 3] - s["ego2global"][:2, 3]
-    np.testing.assert_allclose(shift, SPEED * dts[:, None] * 1e-6 * [math.cos(heading), math.sin(heading)], atol=1e-6)
+    np.testing.assert_allclose(
+        shift, SPEED * dts[:, None] * 1e-6 * [math.cos(heading), math.sin(heading)], atol=1e-6
+    )
     expect = np.linalg.inv(s["lidar2global"]) @ s["cam_ego2global"] @ s["cam2ego"]
     np.testing.assert_allclose(s["cam2lidar"], expect, atol=1e-9)
     assert all(p.endswith(".jpg") for p in s["image_paths"]) and s["lidar_path"].endswith(".pcd.bin")
@@ -169,8 +187,23 @@ def test_splits_and_no_images(fx):
 
 def test_gt_json_and_perfect_predictions_score_one(fx, tmp_path, capsys):
     gt_path, calib_path = tmp_path / "gt.json", tmp_path / "calib.json"
-    assert nuscenes_main(["--dataroot", fx["dataroot"], "--version", fx["version"], "--split", "all",
-                          "--out", str(gt_path), "--calib-out", str(calib_path)]) == 0
+    assert (
+        nuscenes_main(
+            [
+                "--dataroot",
+                fx["dataroot"],
+                "--version",
+                fx["version"],
+                "--split",
+                "all",
+                "--out",
+                str(gt_path),
+                "--calib-out",
+                str(calib_path),
+            ]
+        )
+        == 0
+    )
     doc = json.loads(gt_path.read_text())
     tokens = [t for sc in fx["scene_names"] for t in fx["sample_tokens"][sc]]
     assert [g["sample_token"] for g in doc["GTs"]] == tokens
@@ -190,6 +223,7 @@ def test_gt_json_and_perfect_predictions_score_one(fx, tmp_path, capsys):
 
 def test_fixture_sweeps_chain_in_time_order(tmp_path):
     from nuscenes.nuscenes import NuScenes
+
     info = make_nuscenes_fixture(tmp_path / "nusc", image_scale=0.05, sweeps_per_sample=2)
     nusc = NuScenes(info["version"], info["dataroot"], verbose=False)
     first = nusc.get("sample", info["sample_tokens"]["scene-0061"][0])

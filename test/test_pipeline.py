@@ -1,13 +1,19 @@
 """MapPipeline: model file in, elements out; thresholds per class, NaN guard, input checks, timings."""
+
 import numpy as np
 import pytest
 import torch
+from ros_procs.model_file import write_random_model
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, preprocess
-from maptr_ros.pipeline import (MapPipeline, NonFiniteOutputError, resolve_thresholds,
-                                transform_elements, transform_points)
-from ros_procs.model_file import write_random_model
+from maptr_ros.pipeline import (
+    MapPipeline,
+    NonFiniteOutputError,
+    resolve_thresholds,
+    transform_elements,
+    transform_points,
+)
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +35,9 @@ def test_elements_equal_model_and_decode_with_per_class_thresholds(setup):
     thr = {"divider": float(np.median(pred.scores)), "ped_crossing": 0.0, "boundary": 1.0}
     pipe = MapPipeline(path, score_threshold=thr)
     result = pipe.run(images, calib)
-    keep = [i for i, (lab, s) in enumerate(zip(pred.labels, pred.scores))
-            if s >= [thr["divider"], 0.0, 1.0][lab]]
+    keep = [
+        i for i, (lab, s) in enumerate(zip(pred.labels, pred.scores)) if s >= [thr["divider"], 0.0, 1.0][lab]
+    ]
     assert 0 < len(keep) < len(pred.labels)
     assert [e.class_id for e in result.elements] == [int(pred.labels[i]) for i in keep]
     for e, i in zip(result.elements, keep):
@@ -50,7 +57,7 @@ def test_nan_output_is_a_clear_error(setup):
     _, model, cfg, images, calib = setup
     state = {k: v.clone() for k, v in model.state_dict().items()}
     bias = [k for k in state if k.startswith("cls_branches.") and k.endswith(".bias")][-1]
-    state[bias][0] = float("nan")                   # the last layer's class logits
+    state[bias][0] = float("nan")  # the last layer's class logits
     broken = build_model(cfg)
     broken.load_state_dict(state)
     pipe = MapPipeline.from_model(broken, cfg, score_threshold=0.0, name="broken")
@@ -81,15 +88,16 @@ def test_bad_inputs_and_arguments(setup, tmp_path):
         resolve_thresholds({"centerline": 0.5}, cfg.class_names)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         resolve_thresholds(1.5, cfg.class_names)
-    np.testing.assert_allclose(resolve_thresholds({"default": 0.2, "boundary": 0.6},
-                                                  cfg.class_names), [0.2, 0.2, 0.6])
+    np.testing.assert_allclose(
+        resolve_thresholds({"default": 0.2, "boundary": 0.6}, cfg.class_names), [0.2, 0.2, 0.6]
+    )
 
 
 def test_transform_points_and_elements():
     t = np.eye(4)
-    t[:3, :3] = [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]          # lidar -> ego (yaw -90 deg)
+    t[:3, :3] = [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]  # lidar -> ego (yaw -90 deg)
     t[:3, 3] = [1.0, 0.0, 2.0]
-    pts = np.array([[0.0, 10.0], [3.0, 0.0]])               # 10 m ahead, 3 m right (lidar)
+    pts = np.array([[0.0, 10.0], [3.0, 0.0]])  # 10 m ahead, 3 m right (lidar)
     np.testing.assert_allclose(transform_points(t, pts), [[11, 0, 2], [1, -3, 2]])
     with pytest.raises(ValueError, match=r"\(P, 2\) or \(P, 3\)"):
         transform_points(t, np.zeros((4, 4)))
@@ -103,13 +111,12 @@ def test_transform_points_and_elements():
 def test_bf16_precisions_find_the_fp32_elements_with_the_shipped_weights(precision):
     from maptr_ros.data.synthetic.dataset import SyntheticDataset
 
-    ds = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, image_scale=0.16,
-                          with_depth=False)
+    ds = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, image_scale=0.16, with_depth=False)
     sample = ds[0]
     calib = {k: sample[k] for k in ("intrinsics", "cam2ego", "lidar2ego")}
     ref = MapPipeline(None, score_threshold=0.4).run(sample["images"], calib).elements
     low = MapPipeline(None, precision=precision, score_threshold=0.3).run(sample["images"], calib)
     assert len(ref) >= 3
-    for e in ref:           # every confident fp32 element has a bf16 twin within 0.3 m
+    for e in ref:  # every confident fp32 element has a bf16 twin within 0.3 m
         dists = [np.abs(f.points - e.points).max() for f in low.elements if f.class_id == e.class_id]
         assert dists and min(dists) < 0.3, (e.class_name, e.score, min(dists, default=None))

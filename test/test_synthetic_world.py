@@ -1,4 +1,5 @@
 """Synthetic world: rig, determinism, splits, tokens/timestamps, GT drawn from the painted geometry."""
+
 import time
 
 import numpy as np
@@ -47,7 +48,9 @@ def test_sample_contract_tokens_and_timestamps():
     assert len(ds) == 6
     s = ds[1]
     assert s["cam_names"] == list(CAM_NAMES)
-    assert len(s["images"]) == 6 and all(im.shape == (144, 256, 3) and im.dtype == np.uint8 for im in s["images"])
+    assert len(s["images"]) == 6 and all(
+        im.shape == (144, 256, 3) and im.dtype == np.uint8 for im in s["images"]
+    )
     assert s["intrinsics"].shape == (6, 3, 3) and s["cam2ego"].shape == (6, 4, 4)
     assert s["lidar2ego"].shape == (4, 4) and s["ego2global"].shape == (4, 4)
     assert s["depth"].shape == (6, 144, 256) and s["depth"].dtype == np.float32
@@ -150,7 +153,7 @@ def test_gt_vectors_land_on_painted_pixels(seed):
             if not (0 <= iu < images[0].shape[1] and 0 <= iv < images[0].shape[0]):
                 continue
             if v["cls"] == 0:  # paint: much brighter than the asphalt (white) or yellow, within 1 px
-                win = images[0][max(iv - 1, 0):iv + 2, max(iu - 1, 0):iu + 2].reshape(-1, 3).astype(float)
+                win = images[0][max(iv - 1, 0) : iv + 2, max(iu - 1, 0) : iu + 2].reshape(-1, 3).astype(float)
                 is_white = win.mean(axis=1).max() > asphalt.mean() + 50
                 is_yellow = (win[:, 2] - win[:, 0]).max() > 60
                 assert is_white or is_yellow, (win, asphalt)
@@ -166,7 +169,7 @@ def test_gt_vectors_land_on_painted_pixels(seed):
                     iu2, iv2 = int(round(pq[0] / pq[2])), int(round(pq[1] / pq[2]))
                     if not (1 <= iu2 < images[0].shape[1] - 1 and 1 <= iv2 < images[0].shape[0] - 1):
                         break
-                    win = images[0][iv2 - 1:iv2 + 2, iu2 - 1:iu2 + 2].reshape(-1, 3).astype(float)
+                    win = images[0][iv2 - 1 : iv2 + 2, iu2 - 1 : iu2 + 2].reshape(-1, 3).astype(float)
                     sides.append((layout.drivable.contains(Point(gq[0], gq[1])), win.mean()))
                 if len(sides) < 2:
                     continue

@@ -1,4 +1,5 @@
 """maptr-train and maptr-eval-model end to end on tiny settings, and the ablation switches."""
+
 import json
 import os
 
@@ -10,20 +11,59 @@ from maptr_ros.train import cli, eval_model
 from maptr_ros.train.losses import LossConfig, total_loss
 from maptr_ros.train.targets import set_targets
 
-SMALL_SET = ["--set", "input_size=(128, 72)", "--set", "img_scale=0.08", "--set", "num_vec_one2one=8",
-             "--set", "num_vec_one2many=16", "--set", "k_one2many=2", "--set", "max_num=8",
-             "--set", "num_layers=1", "--set", "embed_dims=32", "--set", "ffn_dims=64", "--set", "num_heads=2"]
+SMALL_SET = [
+    "--set",
+    "input_size=(128, 72)",
+    "--set",
+    "img_scale=0.08",
+    "--set",
+    "num_vec_one2one=8",
+    "--set",
+    "num_vec_one2many=16",
+    "--set",
+    "k_one2many=2",
+    "--set",
+    "max_num=8",
+    "--set",
+    "num_layers=1",
+    "--set",
+    "embed_dims=32",
+    "--set",
+    "ffn_dims=64",
+    "--set",
+    "num_heads=2",
+]
 
 
 def test_ablation_switches_reach_the_configs():
-    a = cli.build_parser().parse_args(["--perm", "fixed", "--self-attn", "inter", "--k-one2many", "4",
-                                       "--num-one2many", "32", "--no-depth-loss", "--no-pv-seg"])
+    a = cli.build_parser().parse_args(
+        [
+            "--perm",
+            "fixed",
+            "--self-attn",
+            "inter",
+            "--k-one2many",
+            "4",
+            "--num-one2many",
+            "32",
+            "--no-depth-loss",
+            "--no-pv-seg",
+        ]
+    )
     tc = cli.config_from_args(a)
     cfg = tc.model_config()
-    assert (cfg.self_attn_mode, cfg.k_one2many, cfg.num_vec_one2many, cfg.pv_seg, cfg.bev_seg) == \
-        ("inter", 4, 32, False, True)
+    assert (cfg.self_attn_mode, cfg.k_one2many, cfg.num_vec_one2many, cfg.pv_seg, cfg.bev_seg) == (
+        "inter",
+        4,
+        32,
+        False,
+        True,
+    )
     assert tc.perm_mode == "fixed" and not tc.loss.depth and not tc.loss.pv_seg and tc.loss.bev_seg
-    assert cli.config_from_args(cli.build_parser().parse_args(["--no-one2many"])).model_config().one2many is False
+    assert (
+        cli.config_from_args(cli.build_parser().parse_args(["--no-one2many"])).model_config().one2many
+        is False
+    )
     with pytest.raises(SystemExit):
         cli.main(["--set", "self_attn_mode=diagonal"])
 
@@ -40,36 +80,97 @@ def test_fixed_order_and_one2many_targets():
 
 
 def test_dense_loss_switches():
-    out = {"cls": torch.zeros(1, 1, 4, 3), "pts": torch.rand(1, 1, 4, 20, 2),
-           "depth_logits": torch.zeros(1, 2, 34, 3, 4), "bev_seg": torch.zeros(1, 1, 8, 4),
-           "pv_seg": torch.zeros(1, 2, 1, 3, 4)}
-    tg = {"per_sample": [{"labels": torch.zeros(0, dtype=torch.long), "orders": torch.zeros(0, 19, 20, 2)}],
-          "min_depth": torch.full((1, 2, 3, 4), 5.0), "bev_mask": torch.ones(1, 1, 8, 4),
-          "pv_mask": torch.zeros(1, 2, 1, 3, 4)}
+    out = {
+        "cls": torch.zeros(1, 1, 4, 3),
+        "pts": torch.rand(1, 1, 4, 20, 2),
+        "depth_logits": torch.zeros(1, 2, 34, 3, 4),
+        "bev_seg": torch.zeros(1, 1, 8, 4),
+        "pv_seg": torch.zeros(1, 2, 1, 3, 4),
+    }
+    tg = {
+        "per_sample": [{"labels": torch.zeros(0, dtype=torch.long), "orders": torch.zeros(0, 19, 20, 2)}],
+        "min_depth": torch.full((1, 2, 3, 4), 5.0),
+        "bev_mask": torch.ones(1, 1, 8, 4),
+        "pv_mask": torch.zeros(1, 2, 1, 3, 4),
+    }
     pc, db = (-15, -30, -10, 15, 30, 10), (1.0, 35.0, 1.0)
     _, parts = total_loss(out, tg, LossConfig(), pc, db)
     assert parts["loss_depth"].item() == pytest.approx(3.0 * torch.log(torch.tensor(34.0)).item(), rel=1e-5)
     assert parts["loss_bev_seg"].item() == pytest.approx(4.0 * torch.log(torch.tensor(2.0)).item(), rel=1e-5)
     assert parts["loss_pv_seg"].item() == pytest.approx(2.0 * torch.log(torch.tensor(2.0)).item(), rel=1e-5)
-    _, parts = total_loss(out, tg, LossConfig(depth=False, bev_seg=False, pv_seg=False, aux_layers=False), pc, db)
+    _, parts = total_loss(
+        out, tg, LossConfig(depth=False, bev_seg=False, pv_seg=False, aux_layers=False), pc, db
+    )
     assert set(parts) == {"loss_cls", "loss_pts", "loss_dir"}
 
 
 def test_train_cli_export_then_eval_model(tmp_path):
     torch.set_num_threads(1)
-    data = ["--train-scenes", "1", "--train-frames-per-scene", "2", "--val-scenes", "1",
-            "--val-frames-per-scene", "2", "--data-seed", "5", "--cache-root", str(tmp_path / "cache")]
+    data = [
+        "--train-scenes",
+        "1",
+        "--train-frames-per-scene",
+        "2",
+        "--val-scenes",
+        "1",
+        "--val-frames-per-scene",
+        "2",
+        "--data-seed",
+        "5",
+        "--cache-root",
+        str(tmp_path / "cache"),
+    ]
     model_file = tmp_path / "m.pt"
-    assert cli.main(["--out", str(tmp_path / "run"), *SMALL_SET, *data, "--max-iters", "2", "--batch-size", "1",
-                     "--eval-every", "1", "--eval-frames", "1", "--export", str(model_file), "--threads", "1",
-                     "--no-progress"]) == 0
+    assert (
+        cli.main(
+            [
+                "--out",
+                str(tmp_path / "run"),
+                *SMALL_SET,
+                *data,
+                "--max-iters",
+                "2",
+                "--batch-size",
+                "1",
+                "--eval-every",
+                "1",
+                "--eval-frames",
+                "1",
+                "--export",
+                str(model_file),
+                "--threads",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     model, cfg, meta = load_model_file(str(model_file))
     assert cfg.input_size == (128, 72) and meta["iterations"] == 2 and "val_mAP" in meta
     assert os.path.exists(tmp_path / "run" / "curves.png")
     out = tmp_path / "eval"
-    assert eval_model.main([str(model_file), "--out", str(out), "--scenes", "1", "--frames-per-scene", "2",
-                            "--data-seed", "5", "--cache-root", str(tmp_path / "cache"), "--pictures", "1"]) == 0
+    assert (
+        eval_model.main(
+            [
+                str(model_file),
+                "--out",
+                str(out),
+                "--scenes",
+                "1",
+                "--frames-per-scene",
+                "2",
+                "--data-seed",
+                "5",
+                "--cache-root",
+                str(tmp_path / "cache"),
+                "--pictures",
+                "1",
+            ]
+        )
+        == 0
+    )
     from maptr_ros.eval.formats import read_gt_json, read_results_json
+
     preds, _ = read_results_json(str(out / "results.json"))
     gts, _ = read_gt_json(str(out / "gt.json"))
     assert set(preds) == set(gts) and len(gts) == 2
@@ -81,24 +182,75 @@ def test_train_cli_export_then_eval_model(tmp_path):
 
 def test_init_from_a_model_file_fine_tunes_and_refuses_a_misfit(tmp_path):
     torch.set_num_threads(1)
-    data = ["--train-scenes", "1", "--train-frames-per-scene", "2", "--val-scenes", "1",
-            "--val-frames-per-scene", "1", "--data-seed", "6", "--cache-root", str(tmp_path / "cache")]
-    common = [*SMALL_SET, *data, "--batch-size", "1", "--eval-every", "0", "--no-final-eval",
-              "--threads", "1", "--no-progress"]
+    data = [
+        "--train-scenes",
+        "1",
+        "--train-frames-per-scene",
+        "2",
+        "--val-scenes",
+        "1",
+        "--val-frames-per-scene",
+        "1",
+        "--data-seed",
+        "6",
+        "--cache-root",
+        str(tmp_path / "cache"),
+    ]
+    common = [
+        *SMALL_SET,
+        *data,
+        "--batch-size",
+        "1",
+        "--eval-every",
+        "0",
+        "--no-final-eval",
+        "--threads",
+        "1",
+        "--no-progress",
+    ]
     first = tmp_path / "first.pt"
     assert cli.main(["--out", str(tmp_path / "a"), *common, "--max-iters", "1", "--export", str(first)]) == 0
     tuned = tmp_path / "tuned.pt"
-    assert cli.main(["--out", str(tmp_path / "b"), *common, "--max-iters", "1", "--init", str(first),
-                     "--lr", "0", "--weight-decay", "0", "--export", str(tuned)]) == 0
+    assert (
+        cli.main(
+            [
+                "--out",
+                str(tmp_path / "b"),
+                *common,
+                "--max-iters",
+                "1",
+                "--init",
+                str(first),
+                "--lr",
+                "0",
+                "--weight-decay",
+                "0",
+                "--export",
+                str(tuned),
+            ]
+        )
+        == 0
+    )
     a, _, _ = load_model_file(str(first))
     b, _, meta = load_model_file(str(tuned))
     for (name, x), y in zip(a.state_dict().items(), b.state_dict().values()):
-        if "running_" in name or "num_batches" in name:     # BatchNorm statistics still move
+        if "running_" in name or "num_batches" in name:  # BatchNorm statistics still move
             continue
-        assert torch.equal(x, y), name                     # lr 0: the init weights, unchanged
+        assert torch.equal(x, y), name  # lr 0: the init weights, unchanged
     assert meta["iterations"] == 1
     with pytest.raises(Exception, match="weights do not fit the model"):
-        cli.main(["--out", str(tmp_path / "c"), *common, "--set", "num_layers=2", "--max-iters", "1",
-                  "--init", str(first)])
+        cli.main(
+            [
+                "--out",
+                str(tmp_path / "c"),
+                *common,
+                "--set",
+                "num_layers=2",
+                "--max-iters",
+                "1",
+                "--init",
+                str(first),
+            ]
+        )
     with pytest.raises(SystemExit, match="no such model file"):
         cli.main(["--out", str(tmp_path / "d"), *common, "--init", str(tmp_path / "nope.pt")])

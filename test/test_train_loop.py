@@ -1,5 +1,6 @@
 """The training loop for real on tiny synthetic frames: gradient flow, overfitting one frame,
 checkpoint resume, 2-process DistributedDataParallel (gloo), and maptr-eval-model."""
+
 import json
 import os
 import socket
@@ -16,8 +17,18 @@ from maptr_ros.train.losses import LossConfig, total_loss
 from maptr_ros.train.sources import DataConfig
 from maptr_ros.train.trainer import OptimConfig, TrainConfig, Trainer
 
-SMALL = dict(input_size=(128, 72), img_scale=0.08, num_vec_one2one=12, num_vec_one2many=24, k_one2many=2,
-             max_num=12, num_layers=2, embed_dims=32, ffn_dims=64, num_heads=2)
+SMALL = dict(
+    input_size=(128, 72),
+    img_scale=0.08,
+    num_vec_one2one=12,
+    num_vec_one2many=24,
+    k_one2many=2,
+    max_num=12,
+    num_layers=2,
+    embed_dims=32,
+    ffn_dims=64,
+    num_heads=2,
+)
 
 
 def small_config(**kw):
@@ -25,12 +36,30 @@ def small_config(**kw):
 
 
 def train_config(tmp_path, frames=1, **kw):
-    data = DataConfig(train_scenes=1, train_frames_per_scene=frames, val_scenes=1, val_frames_per_scene=1,
-                      seed=7, cache_root=str(tmp_path / "cache"))
-    base = dict(out_dir=str(tmp_path / "run"), model="tiny", model_overrides=dict(SMALL), data=data,
-                optim=OptimConfig(lr=5e-3, warmup_iters=10, backbone_lr_mult=1.0), epochs=1000, batch_size=1,
-                augment=False, eval_every=0, final_eval=False, threads=1, log_every=5, progress=False,
-                ckpt_minutes=60)
+    data = DataConfig(
+        train_scenes=1,
+        train_frames_per_scene=frames,
+        val_scenes=1,
+        val_frames_per_scene=1,
+        seed=7,
+        cache_root=str(tmp_path / "cache"),
+    )
+    base = dict(
+        out_dir=str(tmp_path / "run"),
+        model="tiny",
+        model_overrides=dict(SMALL),
+        data=data,
+        optim=OptimConfig(lr=5e-3, warmup_iters=10, backbone_lr_mult=1.0),
+        epochs=1000,
+        batch_size=1,
+        augment=False,
+        eval_every=0,
+        final_eval=False,
+        threads=1,
+        log_every=5,
+        progress=False,
+        ckpt_minutes=60,
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -62,11 +91,22 @@ def test_gradients_reach_every_parameter(one_frame):
     model = build_model(cfg).train()
     inputs, targets = TrainCollate(cfg)([ds[0]])
     loss, parts = total_loss(model(**inputs), targets, LossConfig(), cfg.pc_range, cfg.dbound)
-    assert {"loss_cls", "loss_pts", "loss_dir", "d0.loss_cls", "loss_cls_one2many", "loss_depth",
-            "loss_bev_seg", "loss_pv_seg"} <= set(parts)
+    assert {
+        "loss_cls",
+        "loss_pts",
+        "loss_dir",
+        "d0.loss_cls",
+        "loss_cls_one2many",
+        "loss_depth",
+        "loss_bev_seg",
+        "loss_pv_seg",
+    } <= set(parts)
     loss.backward()
-    dead = [n for n, p in model.named_parameters()
-            if p.requires_grad and (p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0)]
+    dead = [
+        n
+        for n, p in model.named_parameters()
+        if p.requires_grad and (p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0)
+    ]
     assert dead == []
 
 
@@ -102,8 +142,13 @@ def _free_port():
 
 
 def _ddp_worker(rank, world, port, tc_dict, result_dir):
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+        RANK=str(rank),
+        WORLD_SIZE=str(world),
+        LOCAL_RANK=str(rank),
+    )
     torch.set_num_threads(1)
     out = Trainer(TrainConfig.from_dict(tc_dict)).run()
     vec = torch.cat([p.detach().flatten() for p in out["model"].parameters()])
@@ -114,14 +159,14 @@ def test_two_process_ddp_gloo(one_frame, tmp_path):
     tr, _ = one_frame
     tc = train_config(tmp_path, max_iters=2, log_every=1)
     tc.data = DataConfig(**{**tr.tc.data.__dict__, "train_frames_per_scene": 2})
-    Trainer(tc).prepare_split("train")      # cache once, outside the workers
+    Trainer(tc).prepare_split("train")  # cache once, outside the workers
     mp.spawn(_ddp_worker, args=(2, _free_port(), tc.to_dict(), str(tmp_path)), nprocs=2, join=True)
     p0, p1 = (torch.load(tmp_path / f"params_{r}.pt") for r in (0, 1))
-    assert torch.equal(p0, p1)              # DDP kept the replicas identical
+    assert torch.equal(p0, p1)  # DDP kept the replicas identical
     fresh = torch.cat([p.detach().flatten() for p in build_model(small_config()).parameters()])
     assert p0.shape == fresh.shape
     log = [json.loads(x) for x in open(os.path.join(tc.out_dir, "log.jsonl"))]
-    assert [r["iter"] for r in log] == [1, 2]   # only rank 0 writes
+    assert [r["iter"] for r in log] == [1, 2]  # only rank 0 writes
 
 
 def test_parallel_cache_equals_serial(tmp_path):

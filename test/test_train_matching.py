@@ -1,12 +1,19 @@
 """Permutation-equivalent GT, hierarchical matching and the set losses on hand-made tensors."""
+
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from maptr_ros.train.losses import (LossConfig, depth_bin_targets, depth_loss, layer_set_loss,
-                                    normalize_pts, set_loss)
+from maptr_ros.train.losses import (
+    LossConfig,
+    depth_bin_targets,
+    depth_loss,
+    layer_set_loss,
+    normalize_pts,
+    set_loss,
+)
 from maptr_ros.train.matcher import hungarian_match, match_costs_numpy
 from maptr_ros.train.permutations import PAD_VALUE, build_gt_orders, element_orders, resample_polyline
 
@@ -31,9 +38,9 @@ def test_orders_per_kind():
     o = element_orders(square, 1, num_pts=9)
     assert o.shape == (4, 9, 2)
     starts = {tuple(x) for x in o[:, 0]}
-    assert starts == {(0, 0), (0, 2), (2, 2), (2, 0)}   # start points are the original vertices
-    assert all(np.allclose(x[0], x[-1]) for x in o)     # rings stay closed
-    assert element_orders(line, 3, num_pts=5).shape == (1, 5, 2)   # centerline: one order
+    assert starts == {(0, 0), (0, 2), (2, 2), (2, 0)}  # start points are the original vertices
+    assert all(np.allclose(x[0], x[-1]) for x in o)  # rings stay closed
+    assert element_orders(line, 3, num_pts=5).shape == (1, 5, 2)  # centerline: one order
     assert element_orders(square, 1, num_pts=9, mode="fixed").shape == (1, 9, 2)
     ring = np.stack([np.cos(np.linspace(0, 2 * np.pi, 31)), np.sin(np.linspace(0, 2 * np.pi, 31))], 1)
     ring[-1] = ring[0]
@@ -42,11 +49,13 @@ def test_orders_per_kind():
 
 
 def test_build_gt_orders_pad_and_clamp():
-    vecs = [{"cls": 0, "pts": np.array([[0.0, -40.0], [0.0, 0.0]])},
-            {"cls": 3, "pts": np.array([[1.0, 1.0], [2.0, 2.0]])}]
+    vecs = [
+        {"cls": 0, "pts": np.array([[0.0, -40.0], [0.0, 0.0]])},
+        {"cls": 3, "pts": np.array([[1.0, 1.0], [2.0, 2.0]])},
+    ]
     labels, orders, n = build_gt_orders(vecs, PC, num_pts=20, class_ids=(0, 1, 2))
     assert labels.tolist() == [0] and n.tolist() == [2] and orders.shape == (1, 19, 20, 2)
-    assert orders[0, :2, :, 1].min() == -30.0                       # clamped to the range
+    assert orders[0, :2, :, 1].min() == -30.0  # clamped to the range
     assert np.all(orders[0, 2:] == PAD_VALUE)
     labels, orders, n = build_gt_orders([], PC)
     assert orders.shape == (0, 19, 20, 2)
@@ -82,7 +91,7 @@ def test_centerline_does_not_match_its_reverse():
     rev = resample_polyline(cl[::-1], 20)[None]
     _, pts_cost, _ = match_costs_numpy(torch.zeros(1, 4), _norm(rev), labels, _norm(orders))
     assert pts_cost[0, 0] > 1.0
-    labels, orders = _gt([{"cls": 0, "pts": cl}])   # the same geometry as a divider does match
+    labels, orders = _gt([{"cls": 0, "pts": cl}])  # the same geometry as a divider does match
     _, pts_cost, _ = match_costs_numpy(torch.zeros(1, 3), _norm(rev), labels, _norm(orders))
     assert pts_cost[0, 0] == pytest.approx(0.0, abs=1e-4)
 
@@ -95,22 +104,23 @@ def test_cost_is_vectorised_and_hungarian_optimal():
     labels, orders = _gt(vecs)
     cost, _, _ = match_costs_numpy(cls, pts, labels, _norm(orders))
     q, g, _ = hungarian_match(cls, pts, labels, _norm(orders))
-    best = min(sum(cost[p[i], i] for i in range(4))
-               for p in __import__("itertools").permutations(range(7), 4))
+    best = min(
+        sum(cost[p[i], i] for i in range(4)) for p in __import__("itertools").permutations(range(7), 4)
+    )
     assert cost[q.numpy(), g.numpy()].sum() == pytest.approx(best, rel=1e-5)
     # explicit loop reference for one entry of the focal class cost
     p = torch.sigmoid(cls[2, labels[1]])
-    ref = 2.0 * (-(p + 1e-12).log() * 0.25 * (1 - p) ** 2 + (1 - p + 1e-12).log() * 0.75 * p ** 2)
+    ref = 2.0 * (-(p + 1e-12).log() * 0.25 * (1 - p) ** 2 + (1 - p + 1e-12).log() * 0.75 * p**2)
     pts_ref = 5.0 * min((pts[2] - _norm(orders[1, o])).abs().sum() for o in range(2))
     assert cost[2, 1] == pytest.approx(float(ref + pts_ref), rel=1e-5)
 
 
 def test_loss_values_hand_worked():
     """GT divider (0,0)->(0,6) with 3 points; query 0 near its reverse, query 1 far away."""
-    labels, orders = _gt([{"cls": 0, "pts": np.array([[0.0, 0.0], [0.0, 6.0]])}], num_pts=3,
-                         max_orders=2)
-    pts = torch.tensor([[[0.6, 0.6], [0.65, 0.55], [0.6, 0.5]],
-                        [[0.1, 0.1], [0.1, 0.1], [0.1, 0.1]]], requires_grad=True)
+    labels, orders = _gt([{"cls": 0, "pts": np.array([[0.0, 0.0], [0.0, 6.0]])}], num_pts=3, max_orders=2)
+    pts = torch.tensor(
+        [[[0.6, 0.6], [0.65, 0.55], [0.6, 0.5]], [[0.1, 0.1], [0.1, 0.1], [0.1, 0.1]]], requires_grad=True
+    )
     cls = torch.zeros(2, 3, requires_grad=True)
     losses = layer_set_loss(cls[None], pts[None], [{"labels": labels, "orders": orders}], PC, LossConfig())
     # focal at p = 0.5: positive 0.25 * 0.25 * ln2, negative 0.75 * 0.25 * ln2; 1 + 5 entries; x2 / 1
@@ -142,6 +152,6 @@ def test_depth_bins_and_loss():
     assert bins[valid].tolist() == [0, 0, 1, 67]
     logits = torch.zeros(1, 1, 68, 1, 2)
     logits[0, 0, 5, 0, 0] = 10.0
-    md = torch.tensor([[[[3.6, 0.0]]]])        # bin floor((3.6-0.5)/0.5) - 1 = 5; second cell empty
+    md = torch.tensor([[[[3.6, 0.0]]]])  # bin floor((3.6-0.5)/0.5) - 1 = 5; second cell empty
     expect = -torch.log_softmax(logits[0, 0, :, 0, 0], 0)[5]
     assert depth_loss(logits, md, (1.0, 35.0, 0.5)).item() == pytest.approx(expect.item(), rel=1e-3)

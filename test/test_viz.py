@@ -1,4 +1,5 @@
 """Pictures: BEV PNG of GT vs predictions and camera overlays."""
+
 import cv2
 import numpy as np
 
@@ -14,9 +15,16 @@ def _has_colour(img, bgr, tol=30):
 
 
 def test_bev_png_gt_vs_prediction(tmp_path):
-    gt = [(0, np.array([[-5.0, -20.0], [-5.0, 20.0]])), (1, np.array([[-3, 5], [3, 5], [3, 8], [-3, 8], [-3, 5.0]])),
-          (2, np.array([[8.0, -30.0], [8.0, 30.0]])), (3, np.array([[2.0, -25.0], [2.0, 25.0]]))]
-    pred = [(0, 0.9, np.array([[-5.2, -20.0], [-5.2, 20.0]])), (2, 0.2, np.array([[-9.0, -30.0], [-9.0, 30.0]]))]
+    gt = [
+        (0, np.array([[-5.0, -20.0], [-5.0, 20.0]])),
+        (1, np.array([[-3, 5], [3, 5], [3, 8], [-3, 8], [-3, 5.0]])),
+        (2, np.array([[8.0, -30.0], [8.0, 30.0]])),
+        (3, np.array([[2.0, -25.0], [2.0, 25.0]])),
+    ]
+    pred = [
+        (0, 0.9, np.array([[-5.2, -20.0], [-5.2, 20.0]])),
+        (2, 0.2, np.array([[-9.0, -30.0], [-9.0, 30.0]])),
+    ]
     path = save_bev_png(str(tmp_path / "bev.png"), gt, pred, title="sample", score_threshold=0.3)
     img = cv2.imread(path)
     assert img is not None and img.shape[0] > 500 and img.shape[1] > 500
@@ -28,7 +36,7 @@ def test_bev_png_gt_vs_prediction(tmp_path):
     assert not _has_colour(right[40:-70], CLASS_COLORS_BGR[2], tol=15)  # below the threshold: not drawn
     # the ego car (dark grey) sits in the middle of the panel
     h, w = left.shape[:2]
-    assert _has_colour(left[h // 2 - 40:h // 2 + 40, w // 2 - 20:w // 2 + 20], (90, 90, 90), tol=5)
+    assert _has_colour(left[h // 2 - 40 : h // 2 + 40, w // 2 - 20 : w // 2 + 20], (90, 90, 90), tol=5)
 
 
 def test_camera_overlay_and_tiling(tmp_path):

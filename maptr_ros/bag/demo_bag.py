@@ -10,6 +10,7 @@ Contents (docs/DESIGN.md "ROS topics"):
 * ``/map/gt`` (maptr_msgs/MapElementArray): the frame's ground truth in the output frame
   (``base_link`` unless told otherwise), stamped like the images.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,15 +48,19 @@ def output_from_lidar(frame: str, lidar2ego: np.ndarray, ego2global: np.ndarray)
     elif frame == T.MAP_FRAME:
         out = np.asarray(ego2global, dtype=np.float64) @ lidar2ego
     else:
-        raise ValueError(f"output frame must be {T.LIDAR_FRAME}, {T.BASE_FRAME} or {T.MAP_FRAME}, "
-                         f"got '{frame}'")
+        raise ValueError(
+            f"output frame must be {T.LIDAR_FRAME}, {T.BASE_FRAME} or {T.MAP_FRAME}, got '{frame}'"
+        )
     return out @ ground_drop(lidar2ego)
 
 
 def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, class_names):
     """/map/gt message: GT vectors (lidar frame, (n,2)) moved into ``frame``; score 1."""
-    elements = [(v["cls"], 1.0, transform_points(out_from_lidar, v["pts"]))
-                for v in vectors if int(v["cls"]) < len(class_names)]
+    elements = [
+        (v["cls"], 1.0, transform_points(out_from_lidar, v["pts"]))
+        for v in vectors
+        if int(v["cls"]) < len(class_names)
+    ]
     return M.element_array(stamp_ns, frame, elements, class_names, model_name="ground_truth")
 
 
@@ -66,10 +71,18 @@ def static_transforms(stamp_ns: int, cam_frames, cam2ego, lidar2ego) -> object:
     return M.tf_message(tfs)
 
 
-def write_demo_bag(out: str | Path, frames: int = 48, seed: int = 0, image_scale: float = 1.0,
-                   split: str = "val", output_frame: str | None = None, jpeg_quality: int = 90,
-                   start_ns: int = DEFAULT_START_NS, kind: str | None = None,
-                   progress: bool = True) -> dict:
+def write_demo_bag(
+    out: str | Path,
+    frames: int = 48,
+    seed: int = 0,
+    image_scale: float = 1.0,
+    split: str = "val",
+    output_frame: str | None = None,
+    jpeg_quality: int = 90,
+    start_ns: int = DEFAULT_START_NS,
+    kind: str | None = None,
+    progress: bool = True,
+) -> dict:
     """Render ``frames`` frames of one synthetic drive into the bag ``out``.
 
     Returns a summary dict (frames, stamps_ns, cameras, image size, output frame).
@@ -80,14 +93,26 @@ def write_demo_bag(out: str | Path, frames: int = 48, seed: int = 0, image_scale
     from maptr_ros.model.config import CLASS_NAMES
 
     frame = output_frame or T.node_params().output_frame
-    data = SyntheticDataset(split=split, num_scenes=1, frames_per_scene=frames, seed=seed,
-                            image_scale=image_scale, with_depth=False, kind=kind)
+    data = SyntheticDataset(
+        split=split,
+        num_scenes=1,
+        frames_per_scene=frames,
+        seed=seed,
+        image_scale=image_scale,
+        with_depth=False,
+        kind=kind,
+    )
     if len(data) < frames:
         raise ValueError(f"the synthetic world gave {len(data)} frames, {frames} asked for")
-    custom = {"maptr.source": "synthetic", "maptr.split": split, "maptr.seed": seed,
-              "maptr.kind": kind or "any",
-              "maptr.frames": frames, "maptr.image_scale": image_scale,
-              "maptr.output_frame": frame}
+    custom = {
+        "maptr.source": "synthetic",
+        "maptr.split": split,
+        "maptr.seed": seed,
+        "maptr.kind": kind or "any",
+        "maptr.frames": frames,
+        "maptr.image_scale": image_scale,
+        "maptr.output_frame": frame,
+    }
     stamps, t_first, size = [], None, None
     with BagWriter(out, custom) as bag:
         for i in tqdm(range(frames), desc="demo bag", unit="frame", disable=not progress):
@@ -96,22 +121,36 @@ def write_demo_bag(out: str | Path, frames: int = 48, seed: int = 0, image_scale
             ns = start_ns + (int(s["timestamp"]) - int(t_first)) * 1000
             cams = [c.lower() for c in s["cam_names"]]
             if i == 0:
-                bag.write(T.TF_STATIC, M.TF_MESSAGE, ns,
-                          static_transforms(ns, cams, s["cam2ego"], s["lidar2ego"]))
+                bag.write(
+                    T.TF_STATIC, M.TF_MESSAGE, ns, static_transforms(ns, cams, s["cam2ego"], s["lidar2ego"])
+                )
             ego = M.transform_stamped(ns, T.MAP_FRAME, T.BASE_FRAME, s["ego2global"])
             bag.write(T.TF, M.TF_MESSAGE, ns, M.tf_message([ego]))
             for cam, img, k in zip(cams, s["images"], s["intrinsics"]):
                 h, w = img.shape[:2]
                 size = (w, h)
                 bag.write(T.info_topic(cam), M.CAMERA_INFO, ns, M.camera_info(ns, cam, k, w, h))
-                bag.write(T.image_topic(cam), M.COMPRESSED_IMAGE, ns,
-                          M.compressed_image(ns, cam, encode_compressed(img, "jpeg", jpeg_quality)))
+                bag.write(
+                    T.image_topic(cam),
+                    M.COMPRESSED_IMAGE,
+                    ns,
+                    M.compressed_image(ns, cam, encode_compressed(img, "jpeg", jpeg_quality)),
+                )
             out_T = output_from_lidar(frame, s["lidar2ego"], s["ego2global"])
-            bag.write(T.GT, "maptr_msgs/msg/MapElementArray", ns,
-                      gt_message(ns, s["vectors"], out_T, frame, CLASS_NAMES))
+            bag.write(
+                T.GT,
+                "maptr_msgs/msg/MapElementArray",
+                ns,
+                gt_message(ns, s["vectors"], out_T, frame, CLASS_NAMES),
+            )
             stamps.append(ns)
-    return {"frames": frames, "stamps_ns": stamps, "image_size": size, "output_frame": frame,
-            "path": str(out)}
+    return {
+        "frames": frames,
+        "stamps_ns": stamps,
+        "image_size": size,
+        "output_frame": frame,
+        "path": str(out),
+    }
 
 
 def main(argv=None) -> int:
@@ -120,19 +159,27 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=48, help="frames at 12 Hz (default 48 = 4 s)")
     p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
     p.add_argument("--split", default="val", choices=("train", "val"))
-    p.add_argument("--image-scale", type=float, default=1.0,
-                   help="render smaller images (1.0 = 1600x900)")
-    p.add_argument("--output-frame", default=None,
-                   help="frame of /map/gt (default: output_frame of config/map_node.yaml)")
+    p.add_argument("--image-scale", type=float, default=1.0, help="render smaller images (1.0 = 1600x900)")
+    p.add_argument(
+        "--output-frame",
+        default=None,
+        help="frame of /map/gt (default: output_frame of config/map_node.yaml)",
+    )
     p.add_argument("--jpeg-quality", type=int, default=90)
-    p.add_argument("--kind", default=None, choices=("road", "tjunction", "crossing"),
-                   help="road layout (default: the synthetic world picks one)")
+    p.add_argument(
+        "--kind",
+        default=None,
+        choices=("road", "tjunction", "crossing"),
+        help="road layout (default: the synthetic world picks one)",
+    )
     a = p.parse_args(argv)
-    info = write_demo_bag(a.out, a.frames, a.seed, a.image_scale, a.split, a.output_frame,
-                          a.jpeg_quality, kind=a.kind)
+    info = write_demo_bag(
+        a.out, a.frames, a.seed, a.image_scale, a.split, a.output_frame, a.jpeg_quality, kind=a.kind
+    )
     w, h = info["image_size"]
-    print(f"wrote {a.out}: {info['frames']} frames x 6 cameras ({w}x{h}), /map/gt in "
-          f"'{info['output_frame']}'")
+    print(
+        f"wrote {a.out}: {info['frames']} frames x 6 cameras ({w}x{h}), /map/gt in '{info['output_frame']}'"
+    )
     return 0
 
 

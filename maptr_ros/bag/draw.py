@@ -10,6 +10,7 @@ For the frames of the recording (every ground-truth or output stamp):
 
 Frames without an output (dropped by the node) show the ground truth and say so.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,6 +52,7 @@ def _lidar_mover(out_bag: Path, lidar_frame: str):
                     print(f"WARNING: {exc}; drawing with the nuScenes rig's lidar pose", file=sys.stderr)
                 return fallback
             raise
+
     return mover
 
 
@@ -71,9 +73,11 @@ def _replay_params(custom: dict):
 
 
 def _replay_adapter(custom: dict) -> dict:
-    return dict(remap=json.loads(custom.get("maptr.remap", "[]") or "[]"),
-                conventional=custom.get("maptr.conventional_names") == "True",
-                static_from_tf=custom.get("maptr.static_from_tf") == "True")
+    return dict(
+        remap=json.loads(custom.get("maptr.remap", "[]") or "[]"),
+        conventional=custom.get("maptr.conventional_names") == "True",
+        static_from_tf=custom.get("maptr.static_from_tf") == "True",
+    )
 
 
 def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_lidar: dict):
@@ -86,8 +90,11 @@ def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_
     a = _replay_adapter(custom)
     adapter = Adapter.for_bag(reader, a["remap"], a["conventional"], a["static_from_tf"])
     inputs = BagInputs(reader, params, adapter)
-    topics = [t for t, m in reader.topics.items() if m in (M.COMPRESSED_IMAGE, M.IMAGE, M.CAMERA_INFO)
-              or m == M.TF_MESSAGE]
+    topics = [
+        t
+        for t, m in reader.topics.items()
+        if m in (M.COMPRESSED_IMAGE, M.IMAGE, M.CAMERA_INFO) or m == M.TF_MESSAGE
+    ]
     out = {}
     for kind, fs in inputs.stream(topics=topics):
         if kind != "set" or fs.stamp_ns not in stamps:
@@ -99,8 +106,13 @@ def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_
             print(f"WARNING: frame {fs.stamp_ns}: {exc}", file=sys.stderr)
             continue
         elements = preds_lidar.get(fs.stamp_ns)
-        drawn = draw_on_cameras(images, calib["intrinsics"], calib["cam2ego"], calib["lidar2ego"],
-                                elements if elements is not None else gt_lidar.get(fs.stamp_ns, []))
+        drawn = draw_on_cameras(
+            images,
+            calib["intrinsics"],
+            calib["cam2ego"],
+            calib["lidar2ego"],
+            elements if elements is not None else gt_lidar.get(fs.stamp_ns, []),
+        )
         out[fs.stamp_ns] = tile_cameras(drawn, [c.upper() for c in params.cameras], width=480)
     return out
 
@@ -115,8 +127,16 @@ def _video_writer(path: Path, size):
     raise RuntimeError(f"{path}: OpenCV can write neither MP4 nor AVI video here")
 
 
-def draw_bag(out_bag, out_dir, input_bag=None, every: int = 12, video: bool = True,
-             cameras: bool = True, score_threshold: float | None = None, progress: bool = True) -> dict:
+def draw_bag(
+    out_bag,
+    out_dir,
+    input_bag=None,
+    every: int = 12,
+    video: bool = True,
+    cameras: bool = True,
+    score_threshold: float | None = None,
+    progress: bool = True,
+) -> dict:
     """Write the pictures of a recording into ``out_dir``; returns {"png": [...], "video": path}."""
     from tqdm import tqdm
 
@@ -130,19 +150,23 @@ def draw_bag(out_bag, out_dir, input_bag=None, every: int = 12, video: bool = Tr
         raise ValueError(f"{out_bag}: neither {T.GT} nor {T.ELEMENTS} messages to draw")
     params = T.node_params()
     mover = _lidar_mover(out_bag, params.lidar_frame)
-    gt_lidar = {s: [(c, transform_points(mover(rec.gt_frame, s), p)) for c, p in items]
-                for s, items in rec.gt.items()}
-    preds_lidar = {s: [(c, sc, transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
-                   for s, items in rec.preds.items()}
+    gt_lidar = {
+        s: [(c, transform_points(mover(rec.gt_frame, s), p)) for c, p in items] for s, items in rec.gt.items()
+    }
+    preds_lidar = {
+        s: [(c, sc, transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
+        for s, items in rec.preds.items()
+    }
     names = tuple(rec.pred_classes or rec.gt_classes)
     gt_lidar = {s: [(c, p) for c, p in items if c < len(names)] for s, items in gt_lidar.items()}
     thr = 0.0 if score_threshold is None else score_threshold
-    selected = set(stamps[::max(1, every)]) | {stamps[-1]}
+    selected = set(stamps[:: max(1, every)]) | {stamps[-1]}
     input_bag = input_bag or rec.custom.get("maptr.input_bag")
     tiles = {}
     if cameras and input_bag and Path(input_bag).exists():
-        tiles = camera_pictures(input_bag, rec.custom, set(stamps) if video else selected,
-                                preds_lidar, gt_lidar)
+        tiles = camera_pictures(
+            input_bag, rec.custom, set(stamps) if video else selected, preds_lidar, gt_lidar
+        )
     elif cameras:
         print(f"WARNING: input bag {input_bag!r} not found: no camera pictures", file=sys.stderr)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -150,8 +174,13 @@ def draw_bag(out_bag, out_dir, input_bag=None, every: int = 12, video: bool = Tr
     t0 = stamps[0]
     for i, s in enumerate(tqdm(stamps, desc="pictures", unit="frame", disable=not progress)):
         status = "" if s in rec.preds else "  NO OUTPUT (dropped)"
-        bev = draw_bev(gt_lidar.get(s), preds_lidar.get(s, []), thr,
-                       f"frame {i}  t = {(s - t0) / 1e9:.2f} s{status}", class_names=names)
+        bev = draw_bev(
+            gt_lidar.get(s),
+            preds_lidar.get(s, []),
+            thr,
+            f"frame {i}  t = {(s - t0) / 1e9:.2f} s{status}",
+            class_names=names,
+        )
         if s in selected:
             pngs.append(save_png(str(out_dir / f"bev_{i:04d}.png"), bev))
             if s in tiles:
@@ -175,8 +204,12 @@ def main(argv=None) -> int:
     p.add_argument("--every", type=int, default=12, help="PNG of every N-th frame (default 12)")
     p.add_argument("--no-video", dest="video", action="store_false")
     p.add_argument("--no-cameras", dest="cameras", action="store_false")
-    p.add_argument("--score-threshold", type=float, default=None,
-                   help="draw outputs with at least this score (default: all recorded)")
+    p.add_argument(
+        "--score-threshold",
+        type=float,
+        default=None,
+        help="draw outputs with at least this score (default: all recorded)",
+    )
     a = p.parse_args(argv)
     out_dir = a.out_dir or f"{str(a.bag).rstrip('/')}_pictures"
     try:
@@ -184,8 +217,10 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"maptr-draw-bag: {exc}", file=sys.stderr)
         return 1
-    print(f"wrote {len(info['png'])} PNGs to {out_dir}" +
-          (f" and the video {info['video']}" if info["video"] else ""))
+    print(
+        f"wrote {len(info['png'])} PNGs to {out_dir}"
+        + (f" and the video {info['video']}" if info["video"] else "")
+    )
     return 0
 
 

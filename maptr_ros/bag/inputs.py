@@ -6,6 +6,7 @@ camera_info in a :class:`~maptr_ros.ros.calibration.CalibrationSource` and synch
 cameras with the node's :class:`~maptr_ros.ros.camera_sync.CameraSync`, all configured from the
 node's parameters. Used by the offline replay and by the pictures.
 """
+
 from __future__ import annotations
 
 from . import messages as M
@@ -19,8 +20,11 @@ IMAGE_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE)
 
 def input_topics(reader: BagReader, adapter: Adapter) -> dict:
     """{bag topic: message type} of the topics a node consumes (everything but outputs and GT)."""
-    return {t: m for t, m in reader.topics.items() if t not in NOT_PLAYED and
-            adapter.topic(t, m) not in NOT_PLAYED}
+    return {
+        t: m
+        for t, m in reader.topics.items()
+        if t not in NOT_PLAYED and adapter.topic(t, m) not in NOT_PLAYED
+    }
 
 
 def load_transforms(reader: BagReader, adapter: Adapter | None = None, tolerance_s: float = 0.1):
@@ -50,8 +54,7 @@ class BagInputs:
         ground_plane: outputs of a 2-D model go to the ground plane (as the node does for them).
     """
 
-    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None,
-                 ground_plane: bool = True):
+    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None, ground_plane: bool = True):
         from maptr_ros.ros.calibration import CalibrationSource
         from maptr_ros.ros.camera_sync import CameraSync
 
@@ -64,20 +67,34 @@ class BagInputs:
         self.info_cam = {params.topic(params.camera_info_topic, c): c for c in params.cameras}
         missing = [t for t in self.image_cam if t not in self.played]
         if missing:
-            raise ValueError(f"{reader.path}: the node's image topics {missing} are not in the bag "
-                             f"(topics after adaptation: {sorted(self.played)}); use --remap or "
-                             f"--conventional-names")
+            raise ValueError(
+                f"{reader.path}: the node's image topics {missing} are not in the bag "
+                f"(topics after adaptation: {sorted(self.played)}); use --remap or "
+                f"--conventional-names"
+            )
         self.tf = load_transforms(reader, self.adapter, params.tf_tolerance_s)
         rig = None
         if params.rig_file:
             from maptr_ros.data.rig import load_rig_yaml
 
             rig = load_rig_yaml(params.rig_file)
-        self.calib = CalibrationSource(params.cameras, self.tf, params.base_frame, params.lidar_frame,
-                                       params.fixed_frame, params.output_frame,
-                                       params.motion_compensation, rig, ground_plane=ground_plane)
-        self.sync = CameraSync(params.cameras, params.anchor_camera, int(params.sync_slop_s * 1e9),
-                               max_pending=params.max_pending_sets)
+        self.calib = CalibrationSource(
+            params.cameras,
+            self.tf,
+            params.base_frame,
+            params.lidar_frame,
+            params.fixed_frame,
+            params.output_frame,
+            params.motion_compensation,
+            rig,
+            ground_plane=ground_plane,
+        )
+        self.sync = CameraSync(
+            params.cameras,
+            params.anchor_camera,
+            int(params.sync_slop_s * 1e9),
+            max_pending=params.max_pending_sets,
+        )
         self.bad_camera_info: list[str] = []
 
     def stream(self, start: int | None = None, stop: int | None = None, topics=None):

@@ -11,13 +11,14 @@ written with the ``mcap`` + ``mcap-ros2-support`` writer. Payloads stay CDR byte
 :attr:`BagReader.problems` (and raised as :class:`BagError` with ``strict=True``), naming the
 file; every message before the damage is still returned.
 """
+
 from __future__ import annotations
 
 import heapq
 import sys
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -29,8 +30,17 @@ _INFINITE = QosTime(9223372036, 854775807)
 
 
 def _qos(durability: QosDurability, depth: int) -> Qos:
-    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE, durability, _INFINITE,
-               _INFINITE, QosLiveliness.AUTOMATIC, _INFINITE, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.RELIABLE,
+        durability,
+        _INFINITE,
+        _INFINITE,
+        QosLiveliness.AUTOMATIC,
+        _INFINITE,
+        False,
+    )
 
 
 LATCHED_QOS = _qos(QosDurability.TRANSIENT_LOCAL, 1)
@@ -67,8 +77,9 @@ class BagWriter:
         conn = self._connections.get((topic, msgtype))
         if conn is None:
             qos = LATCHED_QOS if topic in LATCHED_TOPICS else DEFAULT_QOS
-            conn = self._writer.add_connection(topic, msgtype, typestore=typestore(),
-                                               offered_qos_profiles=[qos])
+            conn = self._writer.add_connection(
+                topic, msgtype, typestore=typestore(), offered_qos_profiles=[qos]
+            )
             self._connections[(topic, msgtype)] = conn
         return conn
 
@@ -87,7 +98,7 @@ class BagWriter:
             self._writer.close()
             self._writer = None
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -115,8 +126,11 @@ def _normalise_type(name: str) -> str:
 
 
 def _wanted(m: BagMessage, topics, start, stop) -> bool:
-    return (topics is None or m.topic in topics) and (start is None or m.log_time >= start) \
+    return (
+        (topics is None or m.topic in topics)
+        and (start is None or m.log_time >= start)
         and (stop is None or m.log_time < stop)
+    )
 
 
 class _McapFile:
@@ -129,13 +143,13 @@ class _McapFile:
         self.topics: dict[str, str] = {}
         self._scanned: list[BagMessage] | None = None
         self._counts: dict = {}
-        self.time_range: tuple[int, int] | None = None    # first and last log time (ns)
+        self.time_range: tuple[int, int] | None = None  # first and last log time (ns)
         reason = None
         try:
             with path.open("rb") as f:
                 reader = SeekingReader(f)
                 summary = reader.get_summary()
-        except Exception as exc:  # noqa: BLE001 - bad magic, truncated footer or summary
+        except Exception as exc:
             with path.open("rb") as f:
                 magic = f.read(5)
             if magic != b"\x89MCAP":
@@ -170,8 +184,10 @@ class _McapFile:
         if schema.encoding == "ros2msg":
             register_msgdef(typestore(), msgtype, schema.data.decode())
         elif msgtype not in typestore().fielddefs:
-            raise BagError(f"{self.path}: topic {topic}: unsupported schema encoding "
-                           f"'{schema.encoding}' for unknown type {msgtype}")
+            raise BagError(
+                f"{self.path}: topic {topic}: unsupported schema encoding "
+                f"'{schema.encoding}' for unknown type {msgtype}"
+            )
         self.topics.setdefault(topic, msgtype)
         return msgtype
 
@@ -193,8 +209,11 @@ class _McapFile:
             damage = reason
         if damage is not None:
             index = "" if indexed or not reason else "no index at the end; "
-            self._problem(f"{self.path}: truncated or corrupt ({index}{damage}); kept the "
-                          f"{len(messages)} messages before the damage", messages)
+            self._problem(
+                f"{self.path}: truncated or corrupt ({index}{damage}); kept the "
+                f"{len(messages)} messages before the damage",
+                messages,
+            )
         self._scanned = messages
         if messages:
             self.time_range = (messages[0].log_time, messages[-1].log_time)
@@ -208,25 +227,31 @@ class _McapFile:
         count = 0
         with self.path.open("rb") as f:
             it = SeekingReader(f).iter_messages(
-                topics=sorted(topics) if topics is not None else None, starting_at=start,
-                ending_before=stop, log_time_order=True)
+                topics=sorted(topics) if topics is not None else None,
+                starting_at=start,
+                ending_before=stop,
+                log_time_order=True,
+            )
             while True:
                 try:
                     _, channel, record = next(it)
                 except StopIteration:
                     break
-                except Exception as exc:  # noqa: BLE001 - a damaged chunk: read record by record
+                except Exception as exc:
                     self._scan(f"{type(exc).__name__}: {exc}", indexed=True)
                     yield from [m for m in self._scanned if _wanted(m, topics, start, stop)][count:]
                     return
                 count += 1
-                yield BagMessage(channel.topic, self.topics[channel.topic], record.log_time,
-                                 bytes(record.data))
+                yield BagMessage(
+                    channel.topic, self.topics[channel.topic], record.log_time, bytes(record.data)
+                )
         if start is None and stop is None and self._counts:
             expected = sum(n for t, n in self._counts.items() if topics is None or t in topics)
             if count < expected:
-                self._problem(f"{self.path}: corrupt (the index lists {expected} messages, "
-                              f"{count} were readable); kept those")
+                self._problem(
+                    f"{self.path}: corrupt (the index lists {expected} messages, "
+                    f"{count} were readable); kept those"
+                )
 
 
 class _RosbagsStorage:
@@ -286,7 +311,7 @@ class BagReader:
 
             try:
                 info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 raise BagError(f"{meta}: unreadable rosbag2 metadata ({exc})") from exc
             self.custom_data = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
             if info.get("storage_identifier") == "sqlite3":
@@ -301,8 +326,9 @@ class BagReader:
                 raise BagError(f"{self.path}: neither metadata.yaml nor .mcap files in it")
         return [_McapFile(f, self.problems, self.strict) for f in files]
 
-    def messages(self, topics: Iterable[str] | None = None, start: int | None = None,
-                 stop: int | None = None) -> Iterator[BagMessage]:
+    def messages(
+        self, topics: Iterable[str] | None = None, start: int | None = None, stop: int | None = None
+    ) -> Iterator[BagMessage]:
         """Messages of ``topics`` (all when None) with ``start <= log_time < stop``, in time order."""
         wanted = set(topics) if topics is not None else None
         streams = [part.messages(wanted, start, stop) for part in self._parts]

@@ -2,6 +2,7 @@
 
 Message types are the ROS 2 Jazzy ones; large byte fields are numpy arrays (never Python lists).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,7 +17,7 @@ MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 HEADER = "std_msgs/msg/Header"
 
-CLOSED_CLASSES = (1,)    # ped_crossing: polygon
+CLOSED_CLASSES = (1,)  # ped_crossing: polygon
 DIRECTED_CLASSES = (3,)  # centerline: point order = driving direction
 
 
@@ -40,8 +41,9 @@ def header(ns: int, frame_id: str):
 
 def compressed_image(ns: int, frame_id: str, data: bytes, fmt: str = "jpeg"):
     """sensor_msgs/CompressedImage holding encoded bytes (JPEG/PNG) as they are."""
-    return _t(COMPRESSED_IMAGE)(header=header(ns, frame_id), format=fmt,
-                                data=np.frombuffer(data, dtype=np.uint8))
+    return _t(COMPRESSED_IMAGE)(
+        header=header(ns, frame_id), format=fmt, data=np.frombuffer(data, dtype=np.uint8)
+    )
 
 
 def camera_info(ns: int, frame_id: str, intrinsics: np.ndarray, width: int, height: int):
@@ -49,11 +51,20 @@ def camera_info(ns: int, frame_id: str, intrinsics: np.ndarray, width: int, heig
     k = np.asarray(intrinsics, dtype=np.float64).reshape(3, 3)
     p = np.zeros((3, 4))
     p[:, :3] = k
-    roi = _t("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0,
-                                                  do_rectify=False)
-    return _t(CAMERA_INFO)(header=header(ns, frame_id), height=int(height), width=int(width),
-                           distortion_model="plumb_bob", d=np.zeros(5), k=k.reshape(9).copy(),
-                           r=np.eye(3).reshape(9), p=p.reshape(12), binning_x=0, binning_y=0, roi=roi)
+    roi = _t("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    return _t(CAMERA_INFO)(
+        header=header(ns, frame_id),
+        height=int(height),
+        width=int(width),
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=k.reshape(9).copy(),
+        r=np.eye(3).reshape(9),
+        p=p.reshape(12),
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+    )
 
 
 def intrinsics_of(info) -> np.ndarray:
@@ -70,16 +81,24 @@ def transform_stamped(ns: int, parent: str, child: str, matrix: np.ndarray):
     vec = _t("geometry_msgs/msg/Vector3")(x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3]))
     rot = _t("geometry_msgs/msg/Quaternion")(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
     return _t("geometry_msgs/msg/TransformStamped")(
-        header=header(ns, parent), child_frame_id=child,
-        transform=_t("geometry_msgs/msg/Transform")(translation=vec, rotation=rot))
+        header=header(ns, parent),
+        child_frame_id=child,
+        transform=_t("geometry_msgs/msg/Transform")(translation=vec, rotation=rot),
+    )
 
 
 def tf_message(transforms: list):
     return _t(TF_MESSAGE)(transforms=list(transforms))
 
 
-def element_array(ns: int, frame_id: str, elements, class_names, model_name: str = "ground_truth",
-                  score_threshold: float = 0.0):
+def element_array(
+    ns: int,
+    frame_id: str,
+    elements,
+    class_names,
+    model_name: str = "ground_truth",
+    score_threshold: float = 0.0,
+):
     """maptr_msgs/MapElementArray from ``elements`` = [(class_id, score, points (n,2|3))].
 
     2-D points get z = 0. ``closed`` is set for ped crossings, ``directed`` for centerlines.
@@ -89,13 +108,24 @@ def element_array(ns: int, frame_id: str, elements, class_names, model_name: str
     for cls, score, pts in elements:
         p = np.asarray(pts, dtype=np.float64)
         z = p[:, 2] if p.shape[1] > 2 else np.zeros(len(p))
-        out.append(element_t(
-            class_id=int(cls), class_name=class_names[int(cls)], score=float(score),
-            points=[point_t(x=float(a), y=float(b), z=float(c)) for a, b, c in zip(p[:, 0], p[:, 1], z)],
-            closed=int(cls) in CLOSED_CLASSES, directed=int(cls) in DIRECTED_CLASSES, instance_id=0))
-    return _t(ELEMENT_ARRAY)(header=header(ns, frame_id), model_name=model_name,
-                             class_names=list(class_names), score_threshold=float(score_threshold),
-                             elements=out)
+        out.append(
+            element_t(
+                class_id=int(cls),
+                class_name=class_names[int(cls)],
+                score=float(score),
+                points=[point_t(x=float(a), y=float(b), z=float(c)) for a, b, c in zip(p[:, 0], p[:, 1], z)],
+                closed=int(cls) in CLOSED_CLASSES,
+                directed=int(cls) in DIRECTED_CLASSES,
+                instance_id=0,
+            )
+        )
+    return _t(ELEMENT_ARRAY)(
+        header=header(ns, frame_id),
+        model_name=model_name,
+        class_names=list(class_names),
+        score_threshold=float(score_threshold),
+        elements=out,
+    )
 
 
 def elements_of(msg) -> list[tuple[int, float, np.ndarray]]:

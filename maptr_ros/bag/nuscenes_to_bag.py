@@ -15,6 +15,7 @@ One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own
   pose, the frame of the node's outputs, on the ground plane like the node's outputs), so
   outputs and ground truth pair by stamp.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,7 +45,7 @@ class _Event:
     """One message to write: time (ns), kind and what it needs."""
 
     stamp_ns: int
-    order: int          # ties: tf before camera_info before image before gt
+    order: int  # ties: tf before camera_info before image before gt
     kind: str
     data: dict
 
@@ -62,8 +63,9 @@ def _sample_datas(nusc, first_token: str, scene_token: str, keyframes_only: bool
     return out
 
 
-def scene_events(samples, scene: dict, output_frame: str, anchor_channel: str,
-                 keyframes_only: bool = False) -> tuple[list, dict]:
+def scene_events(
+    samples, scene: dict, output_frame: str, anchor_channel: str, keyframes_only: bool = False
+) -> tuple[list, dict]:
     """All messages of one scene as events (sorted) and the calibration for ``/tf_static``."""
     nusc = samples.nusc
     first = nusc.get("sample", scene["first_sample_token"])
@@ -81,17 +83,44 @@ def scene_events(samples, scene: dict, output_frame: str, anchor_channel: str,
             pose = nusc.get("ego_pose", sd["ego_pose_token"])
             ns = int(sd["timestamp"]) * 1000
             events.append(_Event(ns, 0, "tf", {"pose": _pose_matrix(pose["rotation"], pose["translation"])}))
-            events.append(_Event(ns, 1, "info", {"cam": cam, "k": np.asarray(cs["camera_intrinsic"]),
-                                                 "w": int(sd["width"]), "h": int(sd["height"])}))
-            events.append(_Event(ns, 2, "image", {"cam": cam, "path": Path(samples.dataroot) / sd["filename"],
-                                                  "key": bool(sd["is_key_frame"])}))
+            events.append(
+                _Event(
+                    ns,
+                    1,
+                    "info",
+                    {
+                        "cam": cam,
+                        "k": np.asarray(cs["camera_intrinsic"]),
+                        "w": int(sd["width"]),
+                        "h": int(sd["height"]),
+                    },
+                )
+            )
+            events.append(
+                _Event(
+                    ns,
+                    2,
+                    "image",
+                    {
+                        "cam": cam,
+                        "path": Path(samples.dataroot) / sd["filename"],
+                        "key": bool(sd["is_key_frame"]),
+                    },
+                )
+            )
     lidar_sds = _sample_datas(nusc, first["data"][LIDAR], scene["token"], keyframes_only)
     cs = nusc.get("calibrated_sensor", lidar_sds[0]["calibrated_sensor_token"])
     calib["lidar2ego"] = _pose_matrix(cs["rotation"], cs["translation"])
     for sd in lidar_sds:
         pose = nusc.get("ego_pose", sd["ego_pose_token"])
-        events.append(_Event(int(sd["timestamp"]) * 1000, 0, "tf",
-                             {"pose": _pose_matrix(pose["rotation"], pose["translation"])}))
+        events.append(
+            _Event(
+                int(sd["timestamp"]) * 1000,
+                0,
+                "tf",
+                {"pose": _pose_matrix(pose["rotation"], pose["translation"])},
+            )
+        )
     token = scene["first_sample_token"]
     while token:
         c = samples.calibration(token)
@@ -109,62 +138,102 @@ def scene_events(samples, scene: dict, output_frame: str, anchor_channel: str,
                 raise ValueError(f"output frame must be {T.BASE_FRAME}, {T.LIDAR_FRAME} or {T.MAP_FRAME}")
         vectors = samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids)
         out_from_lidar = out_from_lidar @ ground_drop(c["lidar2ego"])
-        events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar,
-                                                  "token": token}))
+        events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar, "token": token}))
         token = nusc.get("sample", token)["next"]
     events.sort(key=lambda e: (e.stamp_ns, e.order))
     return events, calib
 
 
-def write_scene_bag(samples, scene: dict, out: Path, output_frame: str, anchor_channel: str,
-                    keyframes_only: bool = False, progress: bool = True) -> dict:
+def write_scene_bag(
+    samples,
+    scene: dict,
+    out: Path,
+    output_frame: str,
+    anchor_channel: str,
+    keyframes_only: bool = False,
+    progress: bool = True,
+) -> dict:
     """Convert one scene into the bag ``out``; returns counts."""
     from tqdm import tqdm
 
     from maptr_ros.model.config import CLASS_NAMES
 
     events, calib = scene_events(samples, scene, output_frame, anchor_channel, keyframes_only)
-    custom = {"maptr.source": "nuscenes", "maptr.version": samples.version,
-              "maptr.scene": scene["name"], "maptr.output_frame": output_frame,
-              "maptr.anchor_camera": anchor_channel.lower()}
+    custom = {
+        "maptr.source": "nuscenes",
+        "maptr.version": samples.version,
+        "maptr.scene": scene["name"],
+        "maptr.output_frame": output_frame,
+        "maptr.anchor_camera": anchor_channel.lower(),
+    }
     counts = {"images": 0, "gt": 0, "skipped_images": 0}
     last_tf = None
     with BagWriter(out, custom) as bag:
         t0 = events[0].stamp_ns
-        bag.write(T.TF_STATIC, M.TF_MESSAGE, t0,
-                  static_transforms(t0, calib["frames"], calib["cam2ego"], calib["lidar2ego"]))
+        bag.write(
+            T.TF_STATIC,
+            M.TF_MESSAGE,
+            t0,
+            static_transforms(t0, calib["frames"], calib["cam2ego"], calib["lidar2ego"]),
+        )
         for e in tqdm(events, desc=scene["name"], unit="msg", disable=not progress):
             d = e.data
             if e.kind == "tf":
                 if last_tf == e.stamp_ns:
                     continue
                 last_tf = e.stamp_ns
-                bag.write(T.TF, M.TF_MESSAGE, e.stamp_ns, M.tf_message(
-                    [M.transform_stamped(e.stamp_ns, T.MAP_FRAME, T.BASE_FRAME, d["pose"])]))
+                bag.write(
+                    T.TF,
+                    M.TF_MESSAGE,
+                    e.stamp_ns,
+                    M.tf_message([M.transform_stamped(e.stamp_ns, T.MAP_FRAME, T.BASE_FRAME, d["pose"])]),
+                )
             elif e.kind == "info":
-                bag.write(T.info_topic(d["cam"]), M.CAMERA_INFO, e.stamp_ns,
-                          M.camera_info(e.stamp_ns, d["cam"], d["k"], d["w"], d["h"]))
+                bag.write(
+                    T.info_topic(d["cam"]),
+                    M.CAMERA_INFO,
+                    e.stamp_ns,
+                    M.camera_info(e.stamp_ns, d["cam"], d["k"], d["w"], d["h"]),
+                )
             elif e.kind == "image":
                 if not d["path"].is_file():
                     if d["key"]:
                         raise FileNotFoundError(f"{d['path']}: key-frame image missing")
                     counts["skipped_images"] += 1
                     continue
-                bag.write(T.image_topic(d["cam"]), M.COMPRESSED_IMAGE, e.stamp_ns,
-                          M.compressed_image(e.stamp_ns, d["cam"], d["path"].read_bytes(), "jpeg"))
+                bag.write(
+                    T.image_topic(d["cam"]),
+                    M.COMPRESSED_IMAGE,
+                    e.stamp_ns,
+                    M.compressed_image(e.stamp_ns, d["cam"], d["path"].read_bytes(), "jpeg"),
+                )
                 counts["images"] += 1
             else:
-                bag.write(T.GT, "maptr_msgs/msg/MapElementArray", e.stamp_ns,
-                          gt_message(e.stamp_ns, d["vectors"], d["T"], output_frame, CLASS_NAMES))
+                bag.write(
+                    T.GT,
+                    "maptr_msgs/msg/MapElementArray",
+                    e.stamp_ns,
+                    gt_message(e.stamp_ns, d["vectors"], d["T"], output_frame, CLASS_NAMES),
+                )
                 counts["gt"] += 1
     if counts["skipped_images"]:
-        print(f"WARNING: {scene['name']}: {counts['skipped_images']} sweep images are not in "
-              f"{samples.dataroot} (sweeps not downloaded?); use --keyframes-only", file=sys.stderr)
+        print(
+            f"WARNING: {scene['name']}: {counts['skipped_images']} sweep images are not in "
+            f"{samples.dataroot} (sweeps not downloaded?); use --keyframes-only",
+            file=sys.stderr,
+        )
     return counts
 
 
-def convert(dataroot: str, version: str, scenes, out_dir, output_frame: str | None = None,
-            keyframes_only: bool = False, progress: bool = True) -> dict:
+def convert(
+    dataroot: str,
+    version: str,
+    scenes,
+    out_dir,
+    output_frame: str | None = None,
+    keyframes_only: bool = False,
+    progress: bool = True,
+) -> dict:
     """Convert ``scenes`` (names; all when empty) into ``out_dir/<scene>/`` bags."""
     from maptr_ros.data.nuscenes import NuScenesSamples
 
@@ -175,15 +244,25 @@ def convert(dataroot: str, version: str, scenes, out_dir, output_frame: str | No
     names = list(scenes) or sorted(by_name)
     unknown = [n for n in names if n not in by_name]
     if unknown:
-        raise ValueError(f"{dataroot} ({version}): unknown scene(s) {unknown}; scenes there: "
-                         f"{sorted(by_name)}")
+        raise ValueError(
+            f"{dataroot} ({version}): unknown scene(s) {unknown}; scenes there: {sorted(by_name)}"
+        )
     out_dir = Path(out_dir)
     results = {}
     for name in names:
-        results[name] = write_scene_bag(samples, by_name[name], out_dir / name, frame,
-                                        params.anchor_camera.upper(), keyframes_only, progress)
-        print(f"wrote {out_dir / name}: {results[name]['images']} images, {results[name]['gt']} "
-              f"ground-truth frames")
+        results[name] = write_scene_bag(
+            samples,
+            by_name[name],
+            out_dir / name,
+            frame,
+            params.anchor_camera.upper(),
+            keyframes_only,
+            progress,
+        )
+        print(
+            f"wrote {out_dir / name}: {results[name]['images']} images, {results[name]['gt']} "
+            f"ground-truth frames"
+        )
     return results
 
 
@@ -192,12 +271,15 @@ def main(argv=None) -> int:
     p.add_argument("--dataroot", required=True, help="nuScenes root (holds <version>/ and maps/)")
     p.add_argument("--version", default="v1.0-mini", help="table version (default v1.0-mini)")
     p.add_argument("--scenes", nargs="*", default=[], help="scene names (default: all)")
-    p.add_argument("--output-frame", default=None,
-                   help="frame of /map/gt (default: output_frame of config/map_node.yaml)")
+    p.add_argument(
+        "--output-frame",
+        default=None,
+        help="frame of /map/gt (default: output_frame of config/map_node.yaml)",
+    )
     p.add_argument("--keyframes-only", action="store_true", help="only the 2 Hz key frames")
     p.add_argument("out", nargs="?", help="folder for the bags (one sub-folder per scene)")
     a = p.parse_args(argv)
-    if a.out is None and a.scenes:   # "--scenes A B OUT": the last word is the output folder
+    if a.out is None and a.scenes:  # "--scenes A B OUT": the last word is the output folder
         a.out = a.scenes.pop()
     if a.out is None:
         p.error("the output folder OUT is required")

@@ -8,6 +8,7 @@ deterministic. All transforms of the bag are known from the start. Outputs are w
 input stamp; the output bag has the layout of a live replay (without ``/replay/published``) and
 ends with one ``/diagnostics`` message holding the counters.
 """
+
 from __future__ import annotations
 
 import yaml
@@ -44,8 +45,12 @@ def build_pipeline(params):
     """MapPipeline with the node's model, device, precision and per-class thresholds."""
     from maptr_ros.pipeline import MapPipeline
 
-    pipe = MapPipeline(params.model_file or None, device=params.device, precision=params.precision,
-                       max_elements=params.max_elements or None)
+    pipe = MapPipeline(
+        params.model_file or None,
+        device=params.device,
+        precision=params.precision,
+        max_elements=params.max_elements or None,
+    )
     pipe.set_thresholds(params.thresholds(pipe.cfg.class_names))
     return pipe
 
@@ -108,13 +113,23 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
             stats.fault("bad_input", text)
         stats.set_sync(inputs.sync.stats)
         snap = stats.snapshot()
-        writer.write_raw(T.DIAGNOSTICS, M.DIAGNOSTIC_ARRAY, last,
-                         serialize_message(stats_to_msg(snap, "map_node", ns_to_time(last))))
+        writer.write_raw(
+            T.DIAGNOSTICS,
+            M.DIAGNOSTIC_ARRAY,
+            last,
+            serialize_message(stats_to_msg(snap, "map_node", ns_to_time(last))),
+        )
     finally:
         process.close()
         writer.close()
     counts = snap["counts"]
-    return {"mode": "offline", "out": str(out), "sets_complete": inputs.sync.stats.complete,
-            "sets_incomplete": inputs.sync.stats.incomplete, "outputs": counts.get("published", 0),
-            "waiting": counts.get("waiting", 0), "faults": snap["faults"],
-            "mean_ms": {k: v[0] for k, v in snap["stages"].items()}}
+    return {
+        "mode": "offline",
+        "out": str(out),
+        "sets_complete": inputs.sync.stats.complete,
+        "sets_incomplete": inputs.sync.stats.incomplete,
+        "outputs": counts.get("published", 0),
+        "waiting": counts.get("waiting", 0),
+        "faults": snap["faults"],
+        "mean_ms": {k: v[0] for k, v in snap["stages"].items()},
+    }

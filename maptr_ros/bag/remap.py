@@ -11,6 +11,7 @@
 
 Messages pass through as CDR bytes unless a frame id has to be rewritten.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -86,8 +87,7 @@ class Adapter:
     @classmethod
     def for_bag(cls, reader: BagReader, remap=None, conventional=False, static_from_tf=False):
         edges = constant_tf_edges(reader) if static_from_tf else {}
-        return cls(parse_remaps(remap) if not isinstance(remap, dict) else dict(remap),
-                   conventional, edges)
+        return cls(parse_remaps(remap) if not isinstance(remap, dict) else dict(remap), conventional, edges)
 
     def topic(self, topic: str, msgtype: str) -> str:
         if self.conventional:
@@ -112,7 +112,10 @@ class Adapter:
             return None
         tfs = list(self.static_edges.values())
         for ts in tfs:
-            ts.header.frame_id, ts.child_frame_id = self.frame(ts.header.frame_id), self.frame(ts.child_frame_id)
+            ts.header.frame_id, ts.child_frame_id = (
+                self.frame(ts.header.frame_id),
+                self.frame(ts.child_frame_id),
+            )
         return M.tf_message(tfs)
 
     def apply(self, m: BagMessage) -> BagMessage | None:
@@ -123,12 +126,14 @@ class Adapter:
             return m if topic == m.topic else BagMessage(topic, m.msgtype, m.log_time, m.data)
         msg = m.decode()
         if m.msgtype == M.TF_MESSAGE:
-            tfs = [ts for ts in msg.transforms
-                   if not (moved and _edge_key(ts) in self.static_edges)]
+            tfs = [ts for ts in msg.transforms if not (moved and _edge_key(ts) in self.static_edges)]
             if not tfs:
                 return None
             for ts in tfs:
-                ts.header.frame_id, ts.child_frame_id = self.frame(ts.header.frame_id), self.frame(ts.child_frame_id)
+                ts.header.frame_id, ts.child_frame_id = (
+                    self.frame(ts.header.frame_id),
+                    self.frame(ts.child_frame_id),
+                )
             msg = M.tf_message(tfs)
         elif hasattr(msg, "header"):
             msg.header.frame_id = self.frame(msg.header.frame_id)

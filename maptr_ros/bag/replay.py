@@ -16,6 +16,7 @@ wall time they were played) and, per published image, a ``std_msgs/Header`` on
 was sent), from which ``maptr-score-bag`` computes latencies and drops. Its ``metadata.yaml``
 ``custom_data`` names the input bag (``maptr.input_bag``) and the replay settings.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,19 +46,19 @@ class ReplayOptions:
     """Settings of one replay (CLI flags of the same names)."""
 
     rate: float = 1.0
-    start_s: float | None = None          # seconds after the bag's first message
+    start_s: float | None = None  # seconds after the bag's first message
     stop_s: float | None = None
-    remap: list = field(default_factory=list)   # ["OLD:=NEW", ...]
+    remap: list = field(default_factory=list)  # ["OLD:=NEW", ...]
     conventional_names: bool = False
     static_from_tf: bool = False
     offline: bool = False
     start_node: bool = False
     model_file: str | None = None
     params_file: str | None = None
-    node_params: list = field(default_factory=list)   # ["name:=value", ...] for the node
+    node_params: list = field(default_factory=list)  # ["name:=value", ...] for the node
     domain_id: int | None = None
-    wait_s: float = 120.0                 # for the node to come up (model loading)
-    drain_s: float = 5.0                  # quiet time after the last input before stopping
+    wait_s: float = 120.0  # for the node to come up (model loading)
+    drain_s: float = 5.0  # quiet time after the last input before stopping
     progress: bool = True
 
 
@@ -80,12 +81,20 @@ def copied_topics(played: dict) -> set:
 
 
 def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
-    return {"maptr.input_bag": str(Path(bag).resolve()), "maptr.mode": mode,
-            "maptr.rate": opt.rate, "maptr.start_s": opt.start_s, "maptr.stop_s": opt.stop_s,
-            "maptr.remap": json.dumps(opt.remap), "maptr.conventional_names": opt.conventional_names,
-            "maptr.static_from_tf": opt.static_from_tf, "maptr.anchor_camera": params.anchor_camera,
-            "maptr.sync_slop_s": params.sync_slop_s, "maptr.cameras": json.dumps(params.cameras),
-            "maptr.image_topic": params.image_topic if params.compressed else params.raw_image_topic}
+    return {
+        "maptr.input_bag": str(Path(bag).resolve()),
+        "maptr.mode": mode,
+        "maptr.rate": opt.rate,
+        "maptr.start_s": opt.start_s,
+        "maptr.stop_s": opt.stop_s,
+        "maptr.remap": json.dumps(opt.remap),
+        "maptr.conventional_names": opt.conventional_names,
+        "maptr.static_from_tf": opt.static_from_tf,
+        "maptr.anchor_camera": params.anchor_camera,
+        "maptr.sync_slop_s": params.sync_slop_s,
+        "maptr.cameras": json.dumps(params.cameras),
+        "maptr.image_topic": params.image_topic if params.compressed else params.raw_image_topic,
+    }
 
 
 def node_argv(opt: ReplayOptions) -> list[str]:
@@ -120,21 +129,29 @@ class _RosSide:
         self.context = rclpy.Context()
         rclpy.init(args=[], context=self.context)
         self.node = rclpy.create_node("maptr_replay", context=self.context)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         normal = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.pubs = {topic: self.node.create_publisher(_msg_class(msgtype), topic,
-                                                       latched if topic == T.TF_STATIC else normal)
-                     for topic, msgtype in played.items()}
+        self.pubs = {
+            topic: self.node.create_publisher(
+                _msg_class(msgtype), topic, latched if topic == T.TF_STATIC else normal
+            )
+            for topic, msgtype in played.items()
+        }
         self.writer, self.lock = writer, lock
-        self.received = {t: 0 for t in RECORDED}
+        self.received = dict.fromkeys(RECORDED, 0)
         self.last_output = None
         self.stamps_out: list[int] = []
         record_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         for topic, msgtype in RECORDED.items():
-            self.node.create_subscription(_msg_class(msgtype), topic,
-                                          lambda data, t=topic, m=msgtype: self._record(t, m, data),
-                                          record_qos, raw=True)
+            self.node.create_subscription(
+                _msg_class(msgtype),
+                topic,
+                lambda data, t=topic, m=msgtype: self._record(t, m, data),
+                record_qos,
+                raw=True,
+            )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="replay_spin", daemon=True)
@@ -143,7 +160,7 @@ class _RosSide:
     def _spin(self) -> None:
         try:
             self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown while spinning
+        except Exception:
             pass
 
     def _record(self, topic: str, msgtype: str, data: bytes) -> None:
@@ -207,17 +224,21 @@ def _wait_ready(ros: _RosSide, image_topics: list, proc, log_path, timeout_s: fl
         unmatched = ros.matched(image_topics)
         has_output = ros.node.count_publishers(T.ELEMENTS) > 0
         if not unmatched and has_output:
-            time.sleep(0.5)   # let the node see our subscriptions too
+            time.sleep(0.5)  # let the node see our subscriptions too
             return
         if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"map_node exited with code {proc.returncode} before it was ready; "
-                               f"its log ({log_path}):\n{_log_tail(log_path)}")
+            raise RuntimeError(
+                f"map_node exited with code {proc.returncode} before it was ready; "
+                f"its log ({log_path}):\n{_log_tail(log_path)}"
+            )
         if time.monotonic() > deadline:
-            what = (f"no subscriber on {unmatched}" if unmatched else "") + \
-                   ("" if has_output else " no publisher of /map/elements")
+            what = (f"no subscriber on {unmatched}" if unmatched else "") + (
+                "" if has_output else " no publisher of /map/elements"
+            )
             tail = f"; node log ({log_path}):\n{_log_tail(log_path)}" if proc is not None else ""
-            raise TimeoutError(f"the map node did not come up within {timeout_s:.0f} s ({what.strip()})"
-                               f"{tail}")
+            raise TimeoutError(
+                f"the map node did not come up within {timeout_s:.0f} s ({what.strip()}){tail}"
+            )
         time.sleep(0.1)
 
 
@@ -251,16 +272,24 @@ class _Playback:
 
     reader: BagReader
     adapter: Adapter
-    sources: dict          # bag topic -> type of the played topics
-    copies: set            # played topics also written to the recording
+    sources: dict  # bag topic -> type of the played topics
+    copies: set  # played topics also written to the recording
     anchor_topic: str
     images: int = 0
     anchors: int = 0
     played_s: float = 0.0
 
 
-def _play(pb: _Playback, ros: _RosSide, writer: BagWriter, lock: threading.Lock, start: int,
-          stop: int | None, rate: float, progress: bool) -> None:
+def _play(
+    pb: _Playback,
+    ros: _RosSide,
+    writer: BagWriter,
+    lock: threading.Lock,
+    start: int,
+    stop: int | None,
+    rate: float,
+    progress: bool,
+) -> None:
     """Publish every message of the window at its time / ``rate``; log images, copy small topics."""
     from tqdm import tqdm
 
@@ -270,9 +299,12 @@ def _play(pb: _Playback, ros: _RosSide, writer: BagWriter, lock: threading.Lock,
         writer.write(T.TF_STATIC, M.TF_MESSAGE, wall0, static)
     span = pb.reader.time_range()
     last = min(stop, span[1]) if span and stop else (span[1] if span else None)
-    bar = tqdm(total=round((last - start) / 1e9, 2) if last else None, desc="replay",
-               disable=not progress,
-               bar_format="{l_bar}{bar}| {n:.2f}/{total_fmt} bag s [{elapsed}<{remaining}]")
+    bar = tqdm(
+        total=round((last - start) / 1e9, 2) if last else None,
+        desc="replay",
+        disable=not progress,
+        bar_format="{l_bar}{bar}| {n:.2f}/{total_fmt} bag s [{elapsed}<{remaining}]",
+    )
     shown, end = 0.0, start
     for m in pb.reader.messages(start=start, stop=stop):
         due = (m.log_time - start) / 1e9 / rate
@@ -309,6 +341,7 @@ def _play(pb: _Playback, ros: _RosSide, writer: BagWriter, lock: threading.Lock,
 def _drain(ros: _RosSide, proc, anchors: int, drain_s: float, diagnostics_period_s: float) -> None:
     """Wait until every anchor set has an output or the node has been quiet for ``drain_s``;
     then for one more ``/diagnostics`` so the node's final counters are recorded."""
+
     def alive():
         return proc is None or proc.poll() is None
 
@@ -340,11 +373,15 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     template = params.image_topic if params.compressed else params.raw_image_topic
     expected = {params.topic(template, c) for c in params.cameras}
     if not expected & set(images):
-        print(f"WARNING: none of the node's image topics ({sorted(expected)}) is in the bag "
-              f"(played: {images}); use --remap or --conventional-names", file=sys.stderr)
+        print(
+            f"WARNING: none of the node's image topics ({sorted(expected)}) is in the bag "
+            f"(played: {images}); use --remap or --conventional-names",
+            file=sys.stderr,
+        )
     _, start, stop = played_window(reader, opt)
-    pb = _Playback(reader, adapter, sources, copied_topics(played),
-                   params.topic(template, params.anchor_camera))
+    pb = _Playback(
+        reader, adapter, sources, copied_topics(played), params.topic(template, params.anchor_camera)
+    )
 
     env = None
     if opt.start_node or opt.domain_id is not None:
@@ -360,18 +397,23 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     ros = None
     try:
         ros = _RosSide(played, writer, lock)
-        print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...",
-              file=sys.stderr)
+        print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...", file=sys.stderr)
         _wait_ready(ros, [t for t in images if t in expected] or images, proc, log_path, opt.wait_s)
         for topic, data in _preroll(reader, adapter, sources, start):
             ros.publish(topic, data)
         time.sleep(0.3)
         _play(pb, ros, writer, lock, start, stop, opt.rate, opt.progress)
         _drain(ros, proc, pb.anchors, opt.drain_s, params.diagnostics_period_s)
-        summary = {"mode": "live", "out": str(out), "played_s": pb.played_s,
-                   "images_published": pb.images, "anchor_sets_published": pb.anchors,
-                   "outputs": ros.received[T.ELEMENTS], "markers": ros.received[T.MARKERS],
-                   "diagnostics": ros.received[T.DIAGNOSTICS]}
+        summary = {
+            "mode": "live",
+            "out": str(out),
+            "played_s": pb.played_s,
+            "images_published": pb.images,
+            "anchor_sets_published": pb.anchors,
+            "outputs": ros.received[T.ELEMENTS],
+            "markers": ros.received[T.MARKERS],
+            "diagnostics": ros.received[T.DIAGNOSTICS],
+        }
     finally:
         if ros is not None:
             ros.close()
@@ -382,8 +424,10 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     if proc is not None:
         summary["node_exit_code"] = code
         if code != 0:
-            raise RuntimeError(f"map_node exited with code {code} (recording kept in {out}); "
-                               f"its log ({log_path}):\n{_log_tail(log_path)}")
+            raise RuntimeError(
+                f"map_node exited with code {code} (recording kept in {out}); "
+                f"its log ({log_path}):\n{_log_tail(log_path)}"
+            )
     return summary
 
 
@@ -392,33 +436,65 @@ def main(argv=None) -> int:
     p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
     p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
-    p.add_argument("--start", dest="start_s", type=float, default=None,
-                   help="start this many seconds after the bag's first message")
-    p.add_argument("--stop", dest="stop_s", type=float, default=None,
-                   help="stop this many seconds after the bag's first message")
-    p.add_argument("--remap", action="append", default=[], metavar="OLD:=NEW",
-                   help="rename a topic (repeatable)")
-    p.add_argument("--conventional-names", action="store_true",
-                   help="camera topics to /<cam>/image_raw/compressed, /<cam>/camera_info and "
-                        "frame ids to lower case (bags of other nuScenes converters; where such a "
-                        "bag has no lidar_top transform add --node-param "
-                        "rig_file:=config/rig_nuscenes.yaml)")
-    p.add_argument("--static-from-tf", action="store_true",
-                   help="publish constant /tf transforms once on /tf_static")
-    p.add_argument("--offline", action="store_true",
-                   help="run the pipeline in-process over every frame set (no DDS, no drops)")
-    p.add_argument("--start-node", action="store_true",
-                   help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain")
+    p.add_argument(
+        "--start",
+        dest="start_s",
+        type=float,
+        default=None,
+        help="start this many seconds after the bag's first message",
+    )
+    p.add_argument(
+        "--stop",
+        dest="stop_s",
+        type=float,
+        default=None,
+        help="stop this many seconds after the bag's first message",
+    )
+    p.add_argument(
+        "--remap", action="append", default=[], metavar="OLD:=NEW", help="rename a topic (repeatable)"
+    )
+    p.add_argument(
+        "--conventional-names",
+        action="store_true",
+        help="camera topics to /<cam>/image_raw/compressed, /<cam>/camera_info and "
+        "frame ids to lower case (bags of other nuScenes converters; where such a "
+        "bag has no lidar_top transform add --node-param "
+        "rig_file:=config/rig_nuscenes.yaml)",
+    )
+    p.add_argument(
+        "--static-from-tf", action="store_true", help="publish constant /tf transforms once on /tf_static"
+    )
+    p.add_argument(
+        "--offline",
+        action="store_true",
+        help="run the pipeline in-process over every frame set (no DDS, no drops)",
+    )
+    p.add_argument(
+        "--start-node",
+        action="store_true",
+        help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain",
+    )
     p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
-    p.add_argument("--params-file", default=None,
-                   help="node parameter YAML (default: config/map_node.yaml)")
-    p.add_argument("--node-param", dest="node_params", action="append", default=[],
-                   metavar="NAME:=VALUE", help="extra node parameter (repeatable)")
+    p.add_argument("--params-file", default=None, help="node parameter YAML (default: config/map_node.yaml)")
+    p.add_argument(
+        "--node-param",
+        dest="node_params",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="extra node parameter (repeatable)",
+    )
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
-    p.add_argument("--wait", dest="wait_s", type=float, default=120.0,
-                   help="seconds to wait for the node to come up")
-    p.add_argument("--drain", dest="drain_s", type=float, default=5.0,
-                   help="seconds of silence after the last input before stopping")
+    p.add_argument(
+        "--wait", dest="wait_s", type=float, default=120.0, help="seconds to wait for the node to come up"
+    )
+    p.add_argument(
+        "--drain",
+        dest="drain_s",
+        type=float,
+        default=5.0,
+        help="seconds of silence after the last input before stopping",
+    )
     p.add_argument("--no-progress", dest="progress", action="store_false")
     a = vars(p.parse_args(argv))
     bag, out = a.pop("bag"), a.pop("out")

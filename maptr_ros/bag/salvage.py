@@ -5,6 +5,7 @@ and a truncated file loses its last chunk as a whole. This scanner walks the rec
 start instead, descends into chunks (also into the readable part of a cut-off uncompressed chunk)
 and stops at the first record that does not parse, reporting where.
 """
+
 from __future__ import annotations
 
 import io
@@ -16,7 +17,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Schema
 
 MAGIC = b"\x89MCAP0\r\n"
-_CHUNK_FIXED = 8 + 8 + 8 + 4          # start, end, uncompressed size, crc
+_CHUNK_FIXED = 8 + 8 + 8 + 4  # start, end, uncompressed size, crc
 
 
 class Damage(Exception):
@@ -51,7 +52,7 @@ def _partial_chunk(buf, start: int, end: int):
     if pos + 4 > end:
         return
     (n,) = struct.unpack_from("<I", buf, pos)
-    compression = bytes(buf[pos + 4: pos + 4 + n]).decode(errors="replace")
+    compression = bytes(buf[pos + 4 : pos + 4 + n]).decode(errors="replace")
     pos += 4 + n + 8
     if compression == "" and pos < end:
         yield from records(buf[pos:end], 0, end - pos, inside_chunk=True)
@@ -87,7 +88,7 @@ def records(buf, pos: int = 0, end: int | None = None, inside_chunk: bool = Fals
                 raise Damage(f"invalid record opcode 0x{opcode:02x} at byte {pos}")
         except Damage:
             raise
-        except Exception as exc:  # noqa: BLE001 - a record that does not parse
+        except Exception as exc:
             raise Damage(f"unreadable record (opcode 0x{opcode:02x}) at byte {pos}: {exc}") from exc
         pos = stop
 

@@ -12,6 +12,7 @@
 
 Prints a class x threshold table and a summary; ``--json`` writes everything.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,23 +29,30 @@ from . import topics as T
 from .io import BagReader
 
 # Node fault kinds that end one frame set (bad_input also covers rejected camera_info).
-SET_FAULTS = ("decode", "wrong_size", "missing_camera_info", "missing_transform",
-              "stale_transform", "nonfinite_output", "inference")
+SET_FAULTS = (
+    "decode",
+    "wrong_size",
+    "missing_camera_info",
+    "missing_transform",
+    "stale_transform",
+    "nonfinite_output",
+    "inference",
+)
 
 
 @dataclass
 class Recording:
     """What scoring needs from an output bag. Stamps and times are integer nanoseconds."""
 
-    gt: dict = field(default_factory=dict)          # stamp -> [(cls, pts (n,3))]
+    gt: dict = field(default_factory=dict)  # stamp -> [(cls, pts (n,3))]
     gt_frame: str = ""
     gt_classes: list = field(default_factory=list)
-    preds: dict = field(default_factory=dict)       # stamp -> [(cls, score, pts (n,3))]
+    preds: dict = field(default_factory=dict)  # stamp -> [(cls, score, pts (n,3))]
     pred_frame: str = ""
     pred_classes: list = field(default_factory=list)
-    received: dict = field(default_factory=dict)    # stamp -> receive (log) time of the output
+    received: dict = field(default_factory=dict)  # stamp -> receive (log) time of the output
     duplicates: int = 0
-    published: dict = field(default_factory=dict)   # image topic -> [(stamp, send time)]
+    published: dict = field(default_factory=dict)  # image topic -> [(stamp, send time)]
     diagnostics: dict = field(default_factory=dict)  # the last /diagnostics, flattened
     custom: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
@@ -72,7 +80,7 @@ def read_recording(path, gt_path=None) -> Recording:
             rec.published.setdefault(msg.frame_id, []).append((M.stamp_ns(msg), m.log_time))
         else:
             rec.diagnostics = {}
-            for name, values in diagnostics_to_dict(msg).items():
+            for _name, values in diagnostics_to_dict(msg).items():
                 rec.diagnostics.update({k: v for k, v in values.items() if k not in ("level", "message")})
     if gt_path:
         gt_reader = BagReader(gt_path)
@@ -104,10 +112,15 @@ def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
     from maptr_ros.eval.chamfer_ap import evaluate
     from maptr_ros.eval.cli import metrics_json
 
-    names = rec.pred_classes or [n for n in rec.gt_classes if n != "centerline"] or \
-        ["divider", "ped_crossing", "boundary"]
-    gts = {str(s): [(c, p[:, :2]) for c, p in items if c < len(names) and len(p) >= 2]
-           for s, items in sorted(rec.gt.items())}
+    names = (
+        rec.pred_classes
+        or [n for n in rec.gt_classes if n != "centerline"]
+        or ["divider", "ped_crossing", "boundary"]
+    )
+    gts = {
+        str(s): [(c, p[:, :2]) for c, p in items if c < len(names) and len(p) >= 2]
+        for s, items in sorted(rec.gt.items())
+    }
     preds = {}
     for s in sorted(rec.gt):
         items = rec.preds.get(s, [])
@@ -120,7 +133,8 @@ def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
     done = [t for t in gts if int(t) in rec.preds]
     if done:
         out["processed_frames"] = metrics_json(
-            evaluate({t: gts[t] for t in done}, {t: preds[t] for t in done}, names, thresholds))
+            evaluate({t: gts[t] for t in done}, {t: preds[t] for t in done}, names, thresholds)
+        )
     return out
 
 
@@ -128,9 +142,14 @@ def _percentiles(values_ms) -> dict:
     v = np.asarray(values_ms, dtype=np.float64)
     if v.size == 0:
         return {"count": 0}
-    return {"count": int(v.size), "mean": float(v.mean()), "p50": float(np.percentile(v, 50)),
-            "p90": float(np.percentile(v, 90)), "p99": float(np.percentile(v, 99)),
-            "max": float(v.max())}
+    return {
+        "count": int(v.size),
+        "mean": float(v.mean()),
+        "p50": float(np.percentile(v, 50)),
+        "p90": float(np.percentile(v, 90)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+    }
 
 
 def _image_topics(rec: Recording) -> tuple[list, str | None]:
@@ -143,8 +162,9 @@ def _image_topics(rec: Recording) -> tuple[list, str | None]:
     anchor = rec.custom.get("maptr.anchor_camera")
     if cams and "{camera}" in template:
         topics = [template.replace("{camera}", c) for c in cams]
-        return [t for t in topics if t in rec.published], \
-            template.replace("{camera}", anchor) if anchor else None
+        return [t for t in topics if t in rec.published], template.replace(
+            "{camera}", anchor
+        ) if anchor else None
     return sorted(rec.published), None
 
 
@@ -157,7 +177,7 @@ def latency_and_drops(rec: Recording) -> dict:
     if anchor not in rec.published:
         anchor = topics[0] if topics else None
     sent = {t: np.array(rec.published[t], dtype=np.int64).reshape(-1, 2) for t in topics}
-    anchors = set(int(s) for s in sent[anchor][:, 0]) if anchor else set()
+    anchors = {int(s) for s in sent[anchor][:, 0]} if anchor else set()
     latencies = []
     for stamp, recv in rec.received.items():
         complete = None
@@ -177,11 +197,19 @@ def latency_and_drops(rec: Recording) -> dict:
         except ValueError:
             return 0
 
-    node = {k: num(k) for k in ("published", "dropped", "waiting", "no_subscribers",
-                                "sets_complete", "sets_incomplete")}
+    node = {
+        k: num(k)
+        for k in ("published", "dropped", "waiting", "no_subscribers", "sets_complete", "sets_incomplete")
+    }
     node["faults"] = {k: num(k) for k in SET_FAULTS if num(k)}
-    accounted = matched + node["dropped"] + node["waiting"] + node["no_subscribers"] + \
-        node["sets_incomplete"] + sum(node["faults"].values())
+    accounted = (
+        matched
+        + node["dropped"]
+        + node["waiting"]
+        + node["no_subscribers"]
+        + node["sets_incomplete"]
+        + sum(node["faults"].values())
+    )
     node_latency = {}
     for key, value in d.items():
         if key.startswith("latency_ms/"):
@@ -189,14 +217,20 @@ def latency_and_drops(rec: Recording) -> dict:
                 node_latency[key.split("/", 1)[1]] = float(value)
             except ValueError:
                 pass
-    return {"live": True, "latency_ms": _percentiles(latencies), "node_latency_ms": node_latency,
-            "anchor_sets_sent": len(anchors), "outputs": len(rec.preds),
-            "outputs_matching_sent_sets": matched,
-            "outputs_not_matching": len(rec.preds) - matched,
-            "duplicate_outputs": rec.duplicates,
-            "sets_without_output": len(anchors) - matched,
-            "node": node, "node_reported": bool(d),
-            "unaccounted_sets": len(anchors) - accounted}
+    return {
+        "live": True,
+        "latency_ms": _percentiles(latencies),
+        "node_latency_ms": node_latency,
+        "anchor_sets_sent": len(anchors),
+        "outputs": len(rec.preds),
+        "outputs_matching_sent_sets": matched,
+        "outputs_not_matching": len(rec.preds) - matched,
+        "duplicate_outputs": rec.duplicates,
+        "sets_without_output": len(anchors) - matched,
+        "node": node,
+        "node_reported": bool(d),
+        "unaccounted_sets": len(anchors) - accounted,
+    }
 
 
 def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
@@ -204,9 +238,14 @@ def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
     rec = read_recording(path, gt_path)
     if not rec.gt and not rec.preds:
         raise ValueError(f"{gt_path or path}: neither {T.GT} nor {T.ELEMENTS} messages")
-    report = {"bag": str(path), "mode": rec.custom.get("maptr.mode", "unknown"),
-              "input_bag": rec.custom.get("maptr.input_bag"), "gt_frame": rec.gt_frame,
-              "output_frame": rec.pred_frame, "problems": rec.problems}
+    report = {
+        "bag": str(path),
+        "mode": rec.custom.get("maptr.mode", "unknown"),
+        "input_bag": rec.custom.get("maptr.input_bag"),
+        "gt_frame": rec.gt_frame,
+        "output_frame": rec.pred_frame,
+        "problems": rec.problems,
+    }
     report["accuracy"] = accuracy(rec, _frame_mover(path, rec), thresholds)
     report["timing"] = latency_and_drops(rec)
     return report
@@ -217,40 +256,59 @@ def format_report(report: dict) -> str:
     from maptr_ros.eval.cli import format_table
 
     acc, tim = report["accuracy"], report["timing"]
-    lines = [f"bag {report['bag']} ({report['mode']}): {acc['frames']} ground-truth frames, "
-             f"{acc['frames_with_output']} with an output"]
+    lines = [
+        f"bag {report['bag']} ({report['mode']}): {acc['frames']} ground-truth frames, "
+        f"{acc['frames_with_output']} with an output"
+    ]
     if not acc["frames"]:
         lines.append(f"no {T.GT} in the recording (give --gt BAG): accuracy not measured")
     if "all_frames" in acc:
         m = acc["all_frames"]
-        table = {"AP": {n: {float(t): v for t, v in per.items()} for n, per in m["AP"].items()},
-                 "AP_class": m["AP_class"], "mAP": m["mAP"], "num_gts": m["num_gts"],
-                 "num_dets": m["num_dets"]}
-        lines += ["", "Chamfer AP over all ground-truth frames (a frame without output = no "
-                  "predictions):", format_table(table)]
+        table = {
+            "AP": {n: {float(t): v for t, v in per.items()} for n, per in m["AP"].items()},
+            "AP_class": m["AP_class"],
+            "mAP": m["mAP"],
+            "num_gts": m["num_gts"],
+            "num_dets": m["num_dets"],
+        }
+        lines += [
+            "",
+            "Chamfer AP over all ground-truth frames (a frame without output = no predictions):",
+            format_table(table),
+        ]
         if "processed_frames" in acc:
-            lines.append(f"mAP over the {acc['frames_with_output']} processed frames: "
-                         f"{acc['processed_frames']['mAP']:.4f}")
+            lines.append(
+                f"mAP over the {acc['frames_with_output']} processed frames: "
+                f"{acc['processed_frames']['mAP']:.4f}"
+            )
     if tim.get("live"):
         lat = tim["latency_ms"]
         if lat["count"]:
-            lines.append(f"latency (frame set sent -> output received) over {lat['count']} outputs: "
-                         f"mean {lat['mean']:.1f} ms, p50 {lat['p50']:.1f}, p90 {lat['p90']:.1f}, "
-                         f"max {lat['max']:.1f} ms")
+            lines.append(
+                f"latency (frame set sent -> output received) over {lat['count']} outputs: "
+                f"mean {lat['mean']:.1f} ms, p50 {lat['p50']:.1f}, p90 {lat['p90']:.1f}, "
+                f"max {lat['max']:.1f} ms"
+            )
         stages = tim.get("node_latency_ms", {})
         if stages:
-            lines.append("node's own mean stage latencies (ms): " + ", ".join(
-                f"{k} {v:.1f}" for k, v in sorted(stages.items())))
+            lines.append(
+                "node's own mean stage latencies (ms): "
+                + ", ".join(f"{k} {v:.1f}" for k, v in sorted(stages.items()))
+            )
         node = tim["node"]
-        lines.append(f"frame sets: {tim['anchor_sets_sent']} sent, "
-                     f"{tim['outputs_matching_sent_sets']} with an output, "
-                     f"{tim['sets_without_output']} without (node: dropped {node['dropped']}, "
-                     f"waiting {node['waiting']}, incomplete {node['sets_incomplete']}, "
-                     f"no subscribers {node['no_subscribers']}, faults {sum(node['faults'].values())}; "
-                     f"unaccounted {tim['unaccounted_sets']})")
+        lines.append(
+            f"frame sets: {tim['anchor_sets_sent']} sent, "
+            f"{tim['outputs_matching_sent_sets']} with an output, "
+            f"{tim['sets_without_output']} without (node: dropped {node['dropped']}, "
+            f"waiting {node['waiting']}, incomplete {node['sets_incomplete']}, "
+            f"no subscribers {node['no_subscribers']}, faults {sum(node['faults'].values())}; "
+            f"unaccounted {tim['unaccounted_sets']})"
+        )
         if tim["outputs_not_matching"] or tim["duplicate_outputs"]:
-            lines.append(f"WARNING: {tim['outputs_not_matching']} outputs carry a stamp that was "
-                         f"never sent, {tim['duplicate_outputs']} stamps were output twice")
+            lines.append(
+                f"WARNING: {tim['outputs_not_matching']} outputs carry a stamp that was "
+                f"never sent, {tim['duplicate_outputs']} stamps were output twice"
+            )
     else:
         lines.append(f"offline recording: {tim['outputs']} outputs, no latency measured")
     for problem in report["problems"]:

@@ -5,6 +5,7 @@ Bags written here use lower-case camera names: ``/cam_front/image_raw/compressed
 Bags of other converters (``/CAM_FRONT/image_rect_compressed``, upper-case frames) are found by
 :func:`find_cameras`, which matches cameras by the first topic component, any case.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,14 +17,20 @@ GT = "/map/gt"
 ELEMENTS = "/map/elements"
 MARKERS = "/map/markers"
 DIAGNOSTICS = "/diagnostics"
-REPLAY_LOG = "/replay/published"   # std_msgs/Header per replayed image: stamp + topic, log time = send time
+REPLAY_LOG = "/replay/published"  # std_msgs/Header per replayed image: stamp + topic, log time = send time
 
 MAP_FRAME = "map"
 BASE_FRAME = "base_link"
 LIDAR_FRAME = "lidar_top"
 
-CAMERA_ORDER = ("cam_front", "cam_front_right", "cam_front_left", "cam_back", "cam_back_left",
-                "cam_back_right")
+CAMERA_ORDER = (
+    "cam_front",
+    "cam_front_right",
+    "cam_front_left",
+    "cam_back",
+    "cam_back_left",
+    "cam_back_right",
+)
 
 _IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 _INFO_TYPE = "sensor_msgs/msg/CameraInfo"
@@ -70,8 +77,10 @@ def find_cameras(topics: dict) -> list[CameraTopics]:
             infos[cam] = topic
     missing = [c for c in CAMERA_ORDER if c not in images]
     if missing:
-        raise ValueError(f"no image topic for camera(s) {missing}; image topics in the bag: "
-                         f"{sorted(t for t, m in topics.items() if m in _IMAGE_TYPES)}")
+        raise ValueError(
+            f"no image topic for camera(s) {missing}; image topics in the bag: "
+            f"{sorted(t for t, m in topics.items() if m in _IMAGE_TYPES)}"
+        )
     return [CameraTopics(c, images[c][0], images[c][1], infos.get(c)) for c in CAMERA_ORDER]
 
 
@@ -83,7 +92,7 @@ def node_config_path() -> Path:
         path = Path(get_package_share_directory("maptr_ros")) / "config" / "map_node.yaml"
         if path.is_file():
             return path
-    except Exception:  # noqa: BLE001 - not installed: source tree
+    except Exception:
         pass
     return _REPO_CONFIG / "map_node.yaml"
 

@@ -5,6 +5,7 @@ The ``maptr_msgs`` definitions are read from the installed package share
 source tree (``msg_defs/maptr_msgs/msg``). Types found only in a bag (its own schema text) are
 added with :func:`register_msgdef`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -28,12 +29,11 @@ def maptr_msg_dir() -> Path:
         share = Path(get_package_share_directory("maptr_msgs")) / "msg"
         if (share / "MapElementArray.msg").is_file():
             return share
-    except Exception:  # noqa: BLE001 - not in the ament index: use the source tree
+    except Exception:
         pass
     if (_SOURCE_MSG_DIR / "MapElementArray.msg").is_file():
         return _SOURCE_MSG_DIR
-    raise FileNotFoundError(
-        f"maptr_msgs message definitions not found (ament index or {_SOURCE_MSG_DIR})")
+    raise FileNotFoundError(f"maptr_msgs message definitions not found (ament index or {_SOURCE_MSG_DIR})")
 
 
 @functools.lru_cache(maxsize=1)
@@ -75,7 +75,7 @@ def register_msgdef(store: Typestore, msgtype: str, msgdef: str) -> None:
             match = _MSG_HEADER.search(block)
             if not match:
                 continue
-            name, text = _normalise_name(match.group(1)), block[match.end():]
+            name, text = _normalise_name(match.group(1)), block[match.end() :]
         if name not in store.fielddefs:
             types.update(get_types_from_msg(text, name))
     store.register(types)

@@ -3,6 +3,7 @@
 Both take the DESIGN.md ``vectors`` (list of dict(cls, pts (n,2)) in the lidar frame, metres;
 (cls, pts) tuples work too); all classes go into one channel.
 """
+
 from __future__ import annotations
 
 import cv2
@@ -43,8 +44,9 @@ def resample_by_step(pts: np.ndarray, step: float) -> np.ndarray:
     return resample_by_arc_length(pts, max(int(np.ceil(length / step)), 1) + 1)
 
 
-def bev_mask(vectors, bev_h: int = 200, bev_w: int = 100, pc_range=DEFAULT_PC_RANGE,
-             thickness: int = 3) -> np.ndarray:
+def bev_mask(
+    vectors, bev_h: int = 200, bev_w: int = 100, pc_range=DEFAULT_PC_RANGE, thickness: int = 3
+) -> np.ndarray:
     """(1, bev_h, bev_w) uint8 mask: every vector drawn as an open polyline of ``thickness`` px.
 
     Pixel mapping (the official one, generalised): ``col = (x - x_min) * bev_w / (x_max - x_min)``,
@@ -61,8 +63,16 @@ def bev_mask(vectors, bev_h: int = 200, bev_w: int = 100, pc_range=DEFAULT_PC_RA
     return mask[None]
 
 
-def pv_mask(vectors, lidar2img: np.ndarray, feat_h: int, feat_w: int, downsample: float,
-            thickness: int = 1, z: float = PV_GROUND_Z, num_points: int = PV_NUM_POINTS) -> np.ndarray:
+def pv_mask(
+    vectors,
+    lidar2img: np.ndarray,
+    feat_h: int,
+    feat_w: int,
+    downsample: float,
+    thickness: int = 1,
+    z: float = PV_GROUND_Z,
+    num_points: int = PV_NUM_POINTS,
+) -> np.ndarray:
     """(N, 1, feat_h, feat_w) uint8 perspective masks on the stride-``downsample`` feature maps.
 
     Each vector is resampled to ``num_points`` arc-length points at height ``z`` (lidar frame),

@@ -23,11 +23,12 @@ Rules (MAPTRV2_OFFICIAL.md §4.1-4.2):
 Where the official code would raise on a degenerate intersection (a line touching the patch in
 a single point gives a point or a geometry collection), only the line parts are kept.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import networkx as nx
 import numpy as np
@@ -39,8 +40,8 @@ DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE = 0, 1, 2, 3
 ALL_CLASS_IDS = (DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE)
 
 PATCH_HEIGHT = 60.0  # along the local y axis (forward)
-PATCH_WIDTH = 30.0   # along the local x axis (right)
-PED_MARGIN = 0.2        # ped crossings are cut by a box 0.2 m *larger* than the patch
+PATCH_WIDTH = 30.0  # along the local x axis (right)
+PED_MARGIN = 0.2  # ped crossings are cut by a box 0.2 m *larger* than the patch
 BOUNDARY_MARGIN = -0.2  # boundaries by a box 0.2 m *smaller* (opens rings at the border)
 CENTERLINE_SIMPLIFY = 0.2
 ROUND_DECIMALS = 3
@@ -59,8 +60,12 @@ class Patch:
     @property
     def polygon(self) -> Polygon:
         """The patch in global coordinates (the nuScenes ``get_patch_coord`` box)."""
-        rect = box(self.x - self.width / 2.0, self.y - self.height / 2.0,
-                   self.x + self.width / 2.0, self.y + self.height / 2.0)
+        rect = box(
+            self.x - self.width / 2.0,
+            self.y - self.height / 2.0,
+            self.x + self.width / 2.0,
+            self.y + self.height / 2.0,
+        )
         return affinity.rotate(rect, self.angle_deg, origin=(self.x, self.y), use_radians=False)
 
     def to_local(self, geom: BaseGeometry) -> BaseGeometry:
@@ -69,8 +74,9 @@ class Patch:
         return affinity.affine_transform(geom, [1.0, 0.0, 0.0, 1.0, -self.x, -self.y])
 
 
-def patch_from_lidar2global(lidar2global: np.ndarray, height: float = PATCH_HEIGHT,
-                            width: float = PATCH_WIDTH) -> Patch:
+def patch_from_lidar2global(
+    lidar2global: np.ndarray, height: float = PATCH_HEIGHT, width: float = PATCH_WIDTH
+) -> Patch:
     """Patch of a frame from its lidar2global (4, 4) pose.
 
     The angle is the yaw of the rotated LiDAR x axis, ``atan2(R[1,0], R[0,0])`` (what
@@ -85,6 +91,7 @@ def patch_from_lidar2global(lidar2global: np.ndarray, height: float = PATCH_HEIG
 
 # ------------------------------------------------------------------------------------------
 # geometry helpers
+
 
 def _parts(geom: BaseGeometry, kind: type) -> list:
     """Geometries of one ``kind`` (LineString or Polygon) inside a geometry, in GEOS order."""
@@ -109,6 +116,7 @@ def _polygon_parts(geom: BaseGeometry) -> list[Polygon]:
 
 def _as_2d(geom: BaseGeometry) -> BaseGeometry:
     from shapely import force_2d
+
     return force_2d(geom)
 
 
@@ -160,6 +168,7 @@ def _local_box(patch: Patch, margin: float) -> Polygon:
 # ------------------------------------------------------------------------------------------
 # per class
 
+
 def divider_instances(lines: Iterable[LineString], patch: Patch) -> list[LineString]:
     """Dividers: each line ∩ patch in the local frame; multi-lines split into their parts."""
     return _clip(lines, patch, LineString, valid_only=False)
@@ -173,8 +182,9 @@ def ped_crossing_instances(polygons: Iterable[Polygon], patch: Patch) -> list[Li
     return _rings_to_instances(ops.unary_union(clipped), _local_box(patch, PED_MARGIN))
 
 
-def boundary_instances(road_polygons: Iterable[Polygon], lane_polygons: Iterable[Polygon],
-                       patch: Patch) -> list[LineString]:
+def boundary_instances(
+    road_polygons: Iterable[Polygon], lane_polygons: Iterable[Polygon], patch: Patch
+) -> list[LineString]:
     """Boundaries: union of road segments ∪ union of lanes -> rings ∩ box(±14.8, ±29.8)."""
     roads = _clip_polygons(road_polygons, patch)
     lanes = _clip_polygons(lane_polygons, patch)
@@ -201,7 +211,9 @@ class LaneRecord:
     outgoing: Sequence[str] = ()
 
 
-def _clip_centerlines(lanes: Iterable[LaneRecord], patch: Patch) -> dict[str, tuple[list[np.ndarray], LaneRecord]]:
+def _clip_centerlines(
+    lanes: Iterable[LaneRecord], patch: Patch
+) -> dict[str, tuple[list[np.ndarray], LaneRecord]]:
     """token -> (local parts as rounded point arrays, record) for the lanes the patch meets."""
     patch_poly = patch.polygon
     out: dict[str, tuple[list[np.ndarray], LaneRecord]] = {}
@@ -234,7 +246,7 @@ def centerline_instances(lanes: Iterable[LaneRecord], patch: Patch) -> list[Line
     """
     clipped = _clip_centerlines(lanes, patch)
     graph = nx.DiGraph()
-    for token, (parts, lane) in clipped.items():
+    for _token, (parts, lane) in clipped.items():
         start_pt, end_pt = tuple(parts[0][0]), tuple(parts[-1][-1])
         for part in parts:
             for a, b in zip(part[:-1], part[1:]):
@@ -257,13 +269,16 @@ def centerline_instances(lanes: Iterable[LaneRecord], patch: Patch) -> list[Line
 # ------------------------------------------------------------------------------------------
 # all classes
 
-def vectorize_local_map(patch: Patch,
-                        dividers: Iterable[LineString] = (),
-                        ped_crossings: Iterable[Polygon] = (),
-                        road_polygons: Iterable[Polygon] = (),
-                        lane_polygons: Iterable[Polygon] = (),
-                        lanes: Iterable[LaneRecord] = (),
-                        class_ids: Sequence[int] = ALL_CLASS_IDS) -> list[dict]:
+
+def vectorize_local_map(
+    patch: Patch,
+    dividers: Iterable[LineString] = (),
+    ped_crossings: Iterable[Polygon] = (),
+    road_polygons: Iterable[Polygon] = (),
+    lane_polygons: Iterable[Polygon] = (),
+    lanes: Iterable[LaneRecord] = (),
+    class_ids: Sequence[int] = ALL_CLASS_IDS,
+) -> list[dict]:
     """Sample ``vectors`` of one frame: ``[{"cls": id, "pts": (n, 2) float64}, ...]``.
 
     Inputs are global-frame shapely geometries: ``dividers`` (road dividers then lane dividers,

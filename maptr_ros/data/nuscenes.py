@@ -21,13 +21,13 @@ key frame through the two ego poses (the official ``sensor2lidar``), ``image_pat
 ``lidar_token``, ``lidar_path``, ``lidar2global`` (4,4), ``location``, ``scene_token``,
 ``prev`` / ``next`` sample tokens.
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import os
-from collections.abc import Sequence
-from typing import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -43,6 +43,7 @@ SPLITS = ("train", "val", "test", "all")
 def _pose_matrix(rotation, translation) -> np.ndarray:
     """4x4 from a nuScenes (w, x, y, z) quaternion and a translation."""
     from pyquaternion import Quaternion
+
     T = np.eye(4)
     T[:3, :3] = Quaternion(rotation).rotation_matrix
     T[:3, 3] = translation
@@ -54,6 +55,7 @@ def official_patch(lidar2global: np.ndarray) -> map_gt.Patch:
     ``quaternion_yaw``, in degrees as ``yaw / pi * 180``)."""
     from nuscenes.eval.common.utils import quaternion_yaw
     from pyquaternion import Quaternion
+
     T = np.asarray(lidar2global, dtype=np.float64)
     angle = quaternion_yaw(Quaternion(matrix=T)) / np.pi * 180
     return map_gt.Patch(float(T[0, 3]), float(T[1, 3]), float(angle))
@@ -64,6 +66,7 @@ class _LayerIndex:
 
     def __init__(self, records: list, geoms: list):
         import shapely
+
         self.records = records
         self.geoms = np.array(geoms, dtype=object)
         self.tree = shapely.STRtree(self.geoms) if len(geoms) else None
@@ -80,11 +83,14 @@ class NuScenesMapGT:
 
     def __init__(self, dataroot: str, location: str):
         from nuscenes.map_expansion.map_api import NuScenesMap
+
         try:
             self.map = NuScenesMap(dataroot=dataroot, map_name=location)
         except FileNotFoundError as e:
-            raise ValueError(f"{dataroot}: no map expansion for {location!r} ({e.filename}); "
-                             "download the nuScenes map expansion into maps/expansion/") from None
+            raise ValueError(
+                f"{dataroot}: no map expansion for {location!r} ({e.filename}); "
+                "download the nuScenes map expansion into maps/expansion/"
+            ) from None
         self._lines = {name: self._line_index(name) for name in LINE_LAYERS}
         self._polys = {name: self._polygon_index(name) for name in ("ped_crossing", "road_segment", "lane")}
         self._center = {"lane_connector": self._polygon_index("lane_connector"), "lane": self._polys["lane"]}
@@ -92,6 +98,7 @@ class NuScenesMapGT:
 
     def _line_index(self, layer: str) -> _LayerIndex:
         from shapely.geometry import LineString
+
         recs, geoms = [], []
         for rec in getattr(self.map, layer):
             line = self.map.extract_line(rec["line_token"])
@@ -124,11 +131,20 @@ class NuScenesMapGT:
                 rec = idx.records[i]
                 tok = rec["token"]
                 conn = self.map.connectivity.get(tok, {"incoming": [], "outgoing": []})
-                lanes.append(map_gt.LaneRecord(tok, self._centerline(tok), polygon=idx.geoms[i],
-                                               incoming=list(conn["incoming"]), outgoing=list(conn["outgoing"])))
+                lanes.append(
+                    map_gt.LaneRecord(
+                        tok,
+                        self._centerline(tok),
+                        polygon=idx.geoms[i],
+                        incoming=list(conn["incoming"]),
+                        outgoing=list(conn["outgoing"]),
+                    )
+                )
         return lanes
 
-    def vectors(self, lidar2global: np.ndarray, class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS) -> list[dict]:
+    def vectors(
+        self, lidar2global: np.ndarray, class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS
+    ) -> list[dict]:
         """Sample ``vectors`` around a LiDAR pose (lidar2global (4,4))."""
         patch = official_patch(lidar2global)
         poly = patch.polygon
@@ -138,14 +154,20 @@ class NuScenesMapGT:
 
         dividers = [g for name in LINE_LAYERS for g in pick(self._lines[name])]
         return map_gt.vectorize_local_map(
-            patch, dividers=dividers, ped_crossings=pick(self._polys["ped_crossing"]),
-            road_polygons=pick(self._polys["road_segment"]), lane_polygons=pick(self._polys["lane"]),
-            lanes=self._lane_records(poly) if map_gt.CENTERLINE in class_ids else [], class_ids=class_ids)
+            patch,
+            dividers=dividers,
+            ped_crossings=pick(self._polys["ped_crossing"]),
+            road_polygons=pick(self._polys["road_segment"]),
+            lane_polygons=pick(self._polys["lane"]),
+            lanes=self._lane_records(poly) if map_gt.CENTERLINE in class_ids else [],
+            class_ids=class_ids,
+        )
 
 
 def split_scene_names(version: str, split: str) -> list[str] | None:
     """Scene names of a split (None = every scene): train/val of trainval or mini, test."""
     from nuscenes.utils import splits
+
     if split == "all":
         return None
     if split not in SPLITS:
@@ -169,11 +191,20 @@ class NuScenesSamples(Sequence):
     ``images`` is None); ``class_ids``: GT classes to extract (default all four).
     """
 
-    def __init__(self, dataroot: str, version: str = "v1.0-trainval", split: str = "all",
-                 scenes: Iterable[str] | None = None, load_images: bool = True,
-                 class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS, nusc=None, verbose: bool = False):
+    def __init__(
+        self,
+        dataroot: str,
+        version: str = "v1.0-trainval",
+        split: str = "all",
+        scenes: Iterable[str] | None = None,
+        load_images: bool = True,
+        class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS,
+        nusc=None,
+        verbose: bool = False,
+    ):
         if nusc is None:
             from nuscenes.nuscenes import NuScenes
+
             table_root = os.path.join(dataroot, version)
             if not os.path.isdir(table_root):
                 raise ValueError(f"{table_root}: no nuScenes tables for version {version!r} here")
@@ -209,7 +240,12 @@ class NuScenesSamples(Sequence):
         sd = self.nusc.get("sample_data", sd_token)
         cs = self.nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
         pose = self.nusc.get("ego_pose", sd["ego_pose_token"])
-        return sd, cs, _pose_matrix(cs["rotation"], cs["translation"]), _pose_matrix(pose["rotation"], pose["translation"])
+        return (
+            sd,
+            cs,
+            _pose_matrix(cs["rotation"], cs["translation"]),
+            _pose_matrix(pose["rotation"], pose["translation"]),
+        )
 
     def calibration(self, token: str) -> dict:
         """Everything but images and GT of a sample (see the module docstring for the keys)."""
@@ -232,13 +268,26 @@ class NuScenesSamples(Sequence):
             stamps.append(int(sd["timestamp"]))
             paths.append(os.path.join(self.dataroot, sd["filename"]))
         return {
-            "token": token, "scene": scene["name"], "scene_token": scene["token"], "location": location,
-            "timestamp": int(rec["timestamp"]), "prev": rec["prev"], "next": rec["next"],
-            "cam_names": list(CAM_NAMES), "intrinsics": np.stack(intr), "cam2ego": np.stack(cam2ego),
-            "lidar2ego": lidar2ego, "ego2global": ego2global, "lidar2global": ego2global @ lidar2ego,
-            "cam_tokens": toks, "cam_timestamps": np.asarray(stamps, dtype=np.int64),
-            "cam_ego2global": np.stack(cam_e2g), "cam2lidar": np.stack(cam2lidar), "image_paths": paths,
-            "lidar_token": lidar_sd["token"], "lidar_path": os.path.join(self.dataroot, lidar_sd["filename"]),
+            "token": token,
+            "scene": scene["name"],
+            "scene_token": scene["token"],
+            "location": location,
+            "timestamp": int(rec["timestamp"]),
+            "prev": rec["prev"],
+            "next": rec["next"],
+            "cam_names": list(CAM_NAMES),
+            "intrinsics": np.stack(intr),
+            "cam2ego": np.stack(cam2ego),
+            "lidar2ego": lidar2ego,
+            "ego2global": ego2global,
+            "lidar2global": ego2global @ lidar2ego,
+            "cam_tokens": toks,
+            "cam_timestamps": np.asarray(stamps, dtype=np.int64),
+            "cam_ego2global": np.stack(cam_e2g),
+            "cam2lidar": np.stack(cam2lidar),
+            "image_paths": paths,
+            "lidar_token": lidar_sd["token"],
+            "lidar_path": os.path.join(self.dataroot, lidar_sd["filename"]),
         }
 
     def vectors(self, token: str) -> list[dict]:
@@ -262,19 +311,25 @@ class NuScenesSamples(Sequence):
         s["vectors"] = self.map_gt(s["location"]).vectors(s["lidar2global"], self.class_ids)
         return s
 
-    def write_gt_json(self, path: str, class_names: Sequence[str] = CLASS_NAMES[:3], progress: bool = True) -> None:
+    def write_gt_json(
+        self, path: str, class_names: Sequence[str] = CLASS_NAMES[:3], progress: bool = True
+    ) -> None:
         """The official GT JSON of these samples (classes beyond ``class_names`` left out)."""
         from tqdm import tqdm
 
         from ..eval.formats import write_gt_json
+
         n = len(class_names)
-        items = ((tok, [v for v in self.vectors(tok) if v["cls"] < n])
-                 for tok in tqdm(self.tokens, desc="map GT", unit="sample", disable=not progress))
+        items = (
+            (tok, [v for v in self.vectors(tok) if v["cls"] < n])
+            for tok in tqdm(self.tokens, desc="map GT", unit="sample", disable=not progress)
+        )
         write_gt_json(path, items, class_names)
 
     def write_calibration_json(self, path: str, progress: bool = True) -> None:
         """Per-sample calibration (intrinsics, cam2ego, lidar2ego, poses, image paths) as JSON."""
         from tqdm import tqdm
+
         out = []
         for tok in tqdm(self.tokens, desc="calibration", unit="sample", disable=not progress):
             c = self.calibration(tok)
@@ -285,6 +340,7 @@ class NuScenesSamples(Sequence):
 
 def _read_image(path: str) -> np.ndarray:
     import cv2
+
     img = cv2.imread(path, cv2.IMREAD_COLOR)
     if img is None:
         raise ValueError(f"{path}: cannot read the image (missing or not an image)")
@@ -303,8 +359,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     names = CLASS_NAMES if args.centerline else CLASS_NAMES[:3]
     try:
-        ds = NuScenesSamples(args.dataroot, args.version, split=args.split, load_images=False,
-                             class_ids=tuple(range(len(names))))
+        ds = NuScenesSamples(
+            args.dataroot,
+            args.version,
+            split=args.split,
+            load_images=False,
+            class_ids=tuple(range(len(names))),
+        )
         ds.write_gt_json(args.out, names)
         if args.calib_out:
             ds.write_calibration_json(args.calib_out)

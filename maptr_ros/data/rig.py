@@ -5,6 +5,7 @@ frames x right / y down / z forward, LiDAR ("LiDAR-yaw") frame x right / y forwa
 The values are those of a nuScenes car (scene-0061 calibration, 1600x900 images); the LiDAR pose
 keeps only its yaw of -90 deg so that lidar x = -ego y exactly.
 """
+
 from __future__ import annotations
 
 import os
@@ -26,18 +27,48 @@ IMAGE_HEIGHT = 900
 
 # name: (translation xyz in ego [m], rotation quaternion wxyz cam->ego, fx=fy, cx, cy)
 _NUSCENES_CAMERAS = {
-    "CAM_FRONT": ((1.70079119, 0.01594563, 1.51095764),
-                  (0.49980154, -0.50303162, 0.49977981, -0.49737084), 1266.41720305, 816.26701974, 491.50706579),
-    "CAM_FRONT_RIGHT": ((1.55084775, -0.49340480, 1.49574801),
-                        (0.20603480, -0.20269406, 0.68245078, -0.67136109), 1260.84744460, 807.96824453, 495.33442687),
-    "CAM_FRONT_LEFT": ((1.52387798, 0.49463134, 1.50932822),
-                       (0.67572650, -0.67362665, 0.21214015, -0.21122827), 1272.59794706, 826.61549274, 479.75165386),
-    "CAM_BACK": ((0.02832603, 0.00345137, 1.57910346),
-                 (0.50378727, -0.49740250, -0.49418502, 0.50454961), 809.22099057, 829.21960033, 481.77842385),
-    "CAM_BACK_LEFT": ((1.03569100, 0.48479503, 1.59097015),
-                      (0.69241856, -0.70316194, -0.11648343, 0.11203318), 1256.74148121, 792.11257408, 492.77574652),
-    "CAM_BACK_RIGHT": ((1.01487810, -0.48056822, 1.56239545),
-                       (0.12280980, -0.13240084, -0.70043058, 0.69049603), 1259.51374058, 807.25290536, 501.19579885),
+    "CAM_FRONT": (
+        (1.70079119, 0.01594563, 1.51095764),
+        (0.49980154, -0.50303162, 0.49977981, -0.49737084),
+        1266.41720305,
+        816.26701974,
+        491.50706579,
+    ),
+    "CAM_FRONT_RIGHT": (
+        (1.55084775, -0.49340480, 1.49574801),
+        (0.20603480, -0.20269406, 0.68245078, -0.67136109),
+        1260.84744460,
+        807.96824453,
+        495.33442687,
+    ),
+    "CAM_FRONT_LEFT": (
+        (1.52387798, 0.49463134, 1.50932822),
+        (0.67572650, -0.67362665, 0.21214015, -0.21122827),
+        1272.59794706,
+        826.61549274,
+        479.75165386,
+    ),
+    "CAM_BACK": (
+        (0.02832603, 0.00345137, 1.57910346),
+        (0.50378727, -0.49740250, -0.49418502, 0.50454961),
+        809.22099057,
+        829.21960033,
+        481.77842385,
+    ),
+    "CAM_BACK_LEFT": (
+        (1.03569100, 0.48479503, 1.59097015),
+        (0.69241856, -0.70316194, -0.11648343, 0.11203318),
+        1256.74148121,
+        792.11257408,
+        492.77574652,
+    ),
+    "CAM_BACK_RIGHT": (
+        (1.01487810, -0.48056822, 1.56239545),
+        (0.12280980, -0.13240084, -0.70043058, 0.69049603),
+        1259.51374058,
+        807.25290536,
+        501.19579885,
+    ),
 }
 _LIDAR_TRANSLATION = (0.943713, 0.0, 1.84023)
 _LIDAR_YAW_DEG = -90.0
@@ -46,11 +77,13 @@ _LIDAR_YAW_DEG = -90.0
 def quaternion_to_matrix(q) -> np.ndarray:
     """Rotation matrix (3,3) of a quaternion (w, x, y, z); the quaternion is normalised first."""
     w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def make_transform(rotation: np.ndarray, translation) -> np.ndarray:
@@ -79,15 +112,24 @@ class Rig:
     width: int
     height: int
 
-    def scaled(self, scale: float) -> "Rig":
+    def scaled(self, scale: float) -> Rig:
         """The rig for images resized by ``scale`` (K' = diag(s, s, 1) K, the MapTR convention)."""
-        return Rig(self.cam_names, scale_intrinsics(self.intrinsics, scale), self.cam2ego.copy(),
-                   self.lidar2ego.copy(), int(round(self.width * scale)), int(round(self.height * scale)))
+        return Rig(
+            self.cam_names,
+            scale_intrinsics(self.intrinsics, scale),
+            self.cam2ego.copy(),
+            self.lidar2ego.copy(),
+            int(round(self.width * scale)),
+            int(round(self.height * scale)),
+        )
 
     def calib(self) -> dict:
         """Calibration dict as the model's ``preprocess`` takes it."""
-        return {"intrinsics": self.intrinsics.copy(), "cam2ego": self.cam2ego.copy(),
-                "lidar2ego": self.lidar2ego.copy()}
+        return {
+            "intrinsics": self.intrinsics.copy(),
+            "cam2ego": self.cam2ego.copy(),
+            "lidar2ego": self.lidar2ego.copy(),
+        }
 
 
 def scale_intrinsics(intrinsics: np.ndarray, scale: float) -> np.ndarray:
@@ -157,15 +199,23 @@ def load_rig_yaml(path: str) -> Rig:
     if not names:
         raise ValueError(f"{path}: no cameras")
     lidar = _matrix(data["lidar2ego"], (4, 4), path, "lidar2ego")
-    return Rig(tuple(names), np.stack(Ks), np.stack(Ts), lidar,
-               int(data.get("image_width", IMAGE_WIDTH)), int(data.get("image_height", IMAGE_HEIGHT)))
+    return Rig(
+        tuple(names),
+        np.stack(Ks),
+        np.stack(Ts),
+        lidar,
+        int(data.get("image_width", IMAGE_WIDTH)),
+        int(data.get("image_height", IMAGE_HEIGHT)),
+    )
 
 
 def save_rig_yaml(rig: Rig, path: str) -> None:
     """Write ``rig`` as YAML (the inverse of :func:`load_rig_yaml`)."""
     with open(path, "w") as f:
-        f.write("# Camera rig: nuScenes car, 1600x900, MapTRv2 camera order. Written by\n"
-                "# maptr_ros.data.rig.save_rig_yaml; cam2ego maps the optical frame (x right, y down,\n"
-                "# z forward) to base_link (x forward, y left, z up); lidar2ego maps lidar_top\n"
-                "# (x right, y forward, z up) to base_link.\n")
+        f.write(
+            "# Camera rig: nuScenes car, 1600x900, MapTRv2 camera order. Written by\n"
+            "# maptr_ros.data.rig.save_rig_yaml; cam2ego maps the optical frame (x right, y down,\n"
+            "# z forward) to base_link (x forward, y left, z up); lidar2ego maps lidar_top\n"
+            "# (x right, y forward, z up) to base_link.\n"
+        )
         yaml.safe_dump(rig_to_dict(rig), f, sort_keys=False, default_flow_style=None)

@@ -18,10 +18,11 @@ exact lower bounds (the gap of the line boxes, then of boxes of 25- and of 5-poi
 distances are computed in batches, and shapely buffers are built only for the lines of the few
 pairs left. The result is identical to the per-pair official computation.
 """
+
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 import shapely
@@ -31,12 +32,13 @@ BUFFER_WIDTH = 2.0
 DEFAULT_THRESHOLDS = (0.5, 1.0, 1.5)
 MITRE_LIMIT = 5.0
 _CHUNK_LEVELS = (4, 20)  # chunk-box lower bounds (chunks per line), coarse then fine
-_PAIR_BATCH = 64         # pairs per batch of exact distances (B x 100 x 100 floats)
-_BOUND_SLACK = 1e-6      # metres of slack on the lower bounds against rounding
+_PAIR_BATCH = 64  # pairs per batch of exact distances (B x 100 x 100 floats)
+_BOUND_SLACK = 1e-6  # metres of slack on the lower bounds against rounding
 
 
 # ------------------------------------------------------------------------------------------
 # resampling
+
 
 def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS) -> np.ndarray:
     """Arc-length resampling of polylines, as ``LineString.interpolate`` at ``linspace(0, L, num)``.
@@ -62,26 +64,26 @@ def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS) -> np
 def _resample_equal(pts: np.ndarray, num: int, chunk: int = 8192) -> np.ndarray:
     """pts (M, n, 2) -> (M, num, 2), in chunks of rows."""
     if len(pts) > chunk:
-        return np.concatenate([_resample_equal(pts[s:s + chunk], num) for s in range(0, len(pts), chunk)])
+        return np.concatenate([_resample_equal(pts[s : s + chunk], num) for s in range(0, len(pts), chunk)])
     M, n, _ = pts.shape
-    d = np.diff(pts, axis=1)                                     # (M, n-1, 2)
+    d = np.diff(pts, axis=1)  # (M, n-1, 2)
     seg = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (M, n-1)
     cum_end = np.cumsum(seg, axis=1)
     length = cum_end[:, -1]
-    targets = _linspace_rows(length, num)                         # (M, num)
+    targets = _linspace_rows(length, num)  # (M, num)
     # index of the first segment whose cumulative end is > target (n-1 = past the end)
-    k = _count_le(cum_end, targets, length / (num - 1))           # (M, num)
+    k = _count_le(cum_end, targets, length / (num - 1))  # (M, num)
     n_seg = n - 1
     past = k >= n_seg
     kk = np.minimum(k, n_seg - 1)
-    flat = (np.arange(M)[:, None] * n_seg + kk).ravel()           # segment index into (M*(n-1))
+    flat = (np.arange(M)[:, None] * n_seg + kk).ravel()  # segment index into (M*(n-1))
     cum_start = np.concatenate([np.zeros((M, 1)), cum_end[:, :-1]], axis=1).ravel()
     with np.errstate(divide="ignore", invalid="ignore"):
-        frac = ((targets.ravel() - cum_start[flat]) / seg.ravel()[flat])
+        frac = (targets.ravel() - cum_start[flat]) / seg.ravel()[flat]
     p0 = pts[:, :-1].reshape(-1, 2)[flat]
     p1 = pts[:, 1:].reshape(-1, 2)[flat]
     res = (p1 - p0) * frac[:, None] + p0
-    low = ~(frac > 0)          # frac <= 0 or not finite
+    low = ~(frac > 0)  # frac <= 0 or not finite
     res[low] = p0[low]
     high = frac >= 1
     res[high] = p1[high]
@@ -99,7 +101,7 @@ def _count_le(cum: np.ndarray, targets: np.ndarray, step: np.ndarray) -> np.ndar
     M, num = targets.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         j = np.ceil(cum / step[:, None])
-    j = np.where(np.isfinite(j), j, 0).clip(0, num).astype(np.int64)   # first guess of searchsorted
+    j = np.where(np.isfinite(j), j, 0).clip(0, num).astype(np.int64)  # first guess of searchsorted
     rows = np.arange(M)[:, None]
     padded = np.concatenate([targets, np.full((M, 1), np.inf)], axis=1)  # t[num] = +inf
     for _ in range(2):  # fix the guess: the first j with t[j] >= cum
@@ -122,6 +124,7 @@ def _linspace_rows(length: np.ndarray, num: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 # distances
 
+
 def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Chamfer distance of paired point sets: a (B, n, 2), b (B, m, 2) -> (B,).
 
@@ -132,8 +135,8 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d2 *= d2
     dy = a[:, :, None, 1] - b[:, None, :, 1]
     dy *= dy
-    d2 += dy                                        # (B, n, m) squared distances
-    row = d2.min(axis=2)                            # (B, n)
+    d2 += dy  # (B, n, m) squared distances
+    row = d2.min(axis=2)  # (B, n)
     ab = np.sqrt(row).mean(axis=1)
     ba = np.sqrt(d2.min(axis=1)).mean(axis=1)
     return (ba + ab) / 2.0
@@ -162,7 +165,7 @@ def _box_pyramid(lines: np.ndarray) -> dict:
     for the levels of ``_CHUNK_LEVELS`` that divide the point count, and 1 (whole line)."""
     n, p, _ = lines.shape
     levels = sorted({c for c in _CHUNK_LEVELS if p % c == 0} | {1}, reverse=True)
-    points = np.concatenate([lines, lines], axis=2).reshape(n, p, 4)   # a point is its own box
+    points = np.concatenate([lines, lines], axis=2).reshape(n, p, 4)  # a point is its own box
     out, cur = {}, points
     for c in levels:
         cur = _merge_boxes(cur, c)
@@ -214,12 +217,20 @@ def _near_pairs(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.ndarray
 def _buffer_all(lines: np.ndarray) -> np.ndarray:
     """2 m flat-cap mitre buffers of lines (N, P, 2) -> (N,) shapely polygons (2 threads; GEOS
     releases the GIL)."""
+
     def work(part):
-        return shapely.buffer(shapely.linestrings(part), BUFFER_WIDTH, cap_style="flat",
-                              join_style="mitre", mitre_limit=MITRE_LIMIT)
+        return shapely.buffer(
+            shapely.linestrings(part),
+            BUFFER_WIDTH,
+            cap_style="flat",
+            join_style="mitre",
+            mitre_limit=MITRE_LIMIT,
+        )
+
     if len(lines) < 2000:
         return work(lines)
     from concurrent.futures import ThreadPoolExecutor
+
     half = len(lines) // 2
     with ThreadPoolExecutor(2) as pool:
         parts = list(pool.map(work, [lines[:half], lines[half:]]))
@@ -243,6 +254,7 @@ def _buffers_intersect(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.
 # ------------------------------------------------------------------------------------------
 # AP
 
+
 def average_precision_area(recalls: np.ndarray, precisions: np.ndarray) -> np.float32:
     """VOC 'area' AP of one PR curve (float32 arithmetic like the official code)."""
     mrec = np.concatenate([np.zeros(1, recalls.dtype), recalls, np.ones(1, recalls.dtype)])
@@ -258,13 +270,13 @@ def average_precision_area(recalls: np.ndarray, precisions: np.ndarray) -> np.fl
 class _ClassData:
     """Everything about one class across the dataset (lines resampled)."""
 
-    pred: np.ndarray         # (P, 100, 2)
-    score: np.ndarray        # (P,) float64, dataset order
+    pred: np.ndarray  # (P, 100, 2)
+    score: np.ndarray  # (P,) float64, dataset order
     pred_sample: np.ndarray  # (P,) sample index
-    rank: np.ndarray         # (P,) position in its sample's np.argsort(-scores)
-    gt: np.ndarray           # (G, 100, 2)
-    gt_sample: np.ndarray    # (G,)
-    gt_local: np.ndarray     # (G,) index of the GT within its sample's GTs of this class
+    rank: np.ndarray  # (P,) position in its sample's np.argsort(-scores)
+    gt: np.ndarray  # (G, 100, 2)
+    gt_sample: np.ndarray  # (G,)
+    gt_local: np.ndarray  # (G,) index of the GT within its sample's GTs of this class
 
 
 def _class_data(gts: list, preds: list, cls: int, num: int) -> _ClassData:
@@ -295,11 +307,14 @@ def _class_data(gts: list, preds: list, cls: int, num: int) -> _ClassData:
             k += 1
     pred = _resample_preds(pred_lines, num)
     return _ClassData(
-        pred=pred, score=np.asarray(scores, dtype=np.float64),
+        pred=pred,
+        score=np.asarray(scores, dtype=np.float64),
         pred_sample=np.asarray(pred_sample, dtype=np.int64),
         rank=np.concatenate(ranks) if ranks else np.zeros(0, np.int64),
-        gt=resample_lines(gt_lines, num), gt_sample=np.asarray(gt_sample, dtype=np.int64),
-        gt_local=np.asarray(gt_local, dtype=np.int64))
+        gt=resample_lines(gt_lines, num),
+        gt_sample=np.asarray(gt_sample, dtype=np.int64),
+        gt_local=np.asarray(gt_local, dtype=np.int64),
+    )
 
 
 def _resample_preds(lines: list, num: int) -> np.ndarray:
@@ -380,12 +395,18 @@ def _check_tokens(gts: Mapping, preds: Mapping) -> None:
         raise ValueError(
             f"GT and predictions do not pair by sample_token: {len(missing)} GT sample(s) without "
             f"predictions {missing[:10]}{' ...' if len(missing) > 10 else ''}, {len(extra)} prediction "
-            f"sample(s) without GT {extra[:10]}{' ...' if len(extra) > 10 else ''}")
+            f"sample(s) without GT {extra[:10]}{' ...' if len(extra) > 10 else ''}"
+        )
 
 
-def evaluate(gts: Mapping[str, list], preds: Mapping[str, list], class_names: Sequence[str],
-             thresholds: Sequence[float] = DEFAULT_THRESHOLDS, num_sample_pts: int = NUM_SAMPLE_PTS,
-             progress: bool = False) -> dict:
+def evaluate(
+    gts: Mapping[str, list],
+    preds: Mapping[str, list],
+    class_names: Sequence[str],
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    num_sample_pts: int = NUM_SAMPLE_PTS,
+    progress: bool = False,
+) -> dict:
     """Official Chamfer AP.
 
     gts: ``{token: [(cls, pts (n, 2)), ...]}`` (its order is the dataset order);
@@ -399,13 +420,15 @@ def evaluate(gts: Mapping[str, list], preds: Mapping[str, list], class_names: Se
     _check_tokens(gts, preds)
     tokens = list(gts)
     gt_list = [[(int(c), np.asarray(p, dtype=np.float64)) for c, p in gts[t]] for t in tokens]
-    pred_list = [[(int(c), float(s), np.asarray(p, dtype=np.float64)) for c, s, p in preds[t]]
-                 for t in tokens]
+    pred_list = [
+        [(int(c), float(s), np.asarray(p, dtype=np.float64)) for c, s, p in preds[t]] for t in tokens
+    ]
     for t, items in zip(tokens, gt_list):
         for c, p in items:
             if p.ndim != 2 or p.shape[0] < 2 or p.shape[1] < 2:
-                raise ValueError(f"GT of sample {t!r} (class {c}) needs >= 2 points of (x, y), "
-                                 f"got shape {p.shape}")
+                raise ValueError(
+                    f"GT of sample {t!r} (class {c}) needs >= 2 points of (x, y), got shape {p.shape}"
+                )
     thresholds = [float(t) for t in thresholds]
     max_thr = max(thresholds)
     cls_aps = np.zeros((len(thresholds), len(class_names)), dtype=np.float64)
@@ -413,6 +436,7 @@ def evaluate(gts: Mapping[str, list], preds: Mapping[str, list], class_names: Se
     iterator = list(enumerate(class_names))
     if progress:
         from tqdm import tqdm
+
         iterator = tqdm(iterator, desc="chamfer AP", unit="class")
     for ci, name in iterator:
         data = _class_data(gt_list, pred_list, ci, num_sample_pts)
@@ -422,8 +446,10 @@ def evaluate(gts: Mapping[str, list], preds: Mapping[str, list], class_names: Se
         num_gts[name], num_dets[name] = int(len(data.gt)), int(len(data.pred))
     ap_class = cls_aps.mean(axis=0)
     return {
-        "AP": {name: {thr: float(cls_aps[ti, ci]) for ti, thr in enumerate(thresholds)}
-               for ci, name in enumerate(class_names)},
+        "AP": {
+            name: {thr: float(cls_aps[ti, ci]) for ti, thr in enumerate(thresholds)}
+            for ci, name in enumerate(class_names)
+        },
         "AP_class": {name: float(ap_class[ci]) for ci, name in enumerate(class_names)},
         "mAP": float(ap_class.mean()) if len(class_names) else 0.0,
         "num_gts": num_gts,

@@ -7,6 +7,7 @@ the GT file order is the dataset order (it fixes score-tie order). The official 
 lists by position instead, which is the same whenever both files list the samples in one order. Prints a class x threshold table and writes the
 metrics (also under the official ``NuscMap_chamfer/...`` keys) as JSON.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,19 +22,26 @@ from .formats import read_gt_json, read_results_json
 def infer_class_names(gts: dict, names_in_file: dict) -> list[str]:
     """The 3 official classes, or more when the GT holds higher class ids (centerline = 3)."""
     max_id = max([c for items in gts.values() for c, _ in items] + list(names_in_file) + [2])
-    return [names_in_file.get(i, CLASS_NAMES[i] if i < len(CLASS_NAMES) else f"class_{i}")
-            for i in range(max_id + 1)]
+    return [
+        names_in_file.get(i, CLASS_NAMES[i] if i < len(CLASS_NAMES) else f"class_{i}")
+        for i in range(max_id + 1)
+    ]
 
 
 def format_table(metrics: dict) -> str:
     """Per-class x threshold AP table with the class AP and the mAP."""
     names = list(metrics["AP"])
     thrs = list(metrics["AP"][names[0]]) if names else []
-    head = f"{'class':<14}{'gts':>7}{'dets':>8}" + "".join(f"{'AP@' + str(t):>9}" for t in thrs) + f"{'AP':>9}"
+    head = (
+        f"{'class':<14}{'gts':>7}{'dets':>8}" + "".join(f"{'AP@' + str(t):>9}" for t in thrs) + f"{'AP':>9}"
+    )
     lines = [head, "-" * len(head)]
     for n in names:
-        lines.append(f"{n:<14}{metrics['num_gts'][n]:>7}{metrics['num_dets'][n]:>8}"
-                     + "".join(f"{metrics['AP'][n][t]:>9.4f}" for t in thrs) + f"{metrics['AP_class'][n]:>9.4f}")
+        lines.append(
+            f"{n:<14}{metrics['num_gts'][n]:>7}{metrics['num_dets'][n]:>8}"
+            + "".join(f"{metrics['AP'][n][t]:>9.4f}" for t in thrs)
+            + f"{metrics['AP_class'][n]:>9.4f}"
+        )
     lines.append("-" * len(head))
     lines.append(f"{'mAP':<14}{'':>15}" + " " * 9 * len(thrs) + f"{metrics['mAP']:>9.4f}")
     return "\n".join(lines)
@@ -59,15 +67,22 @@ def metrics_json(metrics: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="maptr-eval", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="maptr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--gt", required=True, help="official GT JSON ({'GTs': [...]})")
     ap.add_argument("--pred", required=True, help="official results JSON ({'results': [...]})")
     ap.add_argument("--out", help="write the metrics JSON here")
-    ap.add_argument("--classes", help="comma-separated class names by id (default: from the GT file; "
-                                      "divider,ped_crossing,boundary[,centerline])")
-    ap.add_argument("--thresholds", default=",".join(map(str, DEFAULT_THRESHOLDS)),
-                    help="Chamfer thresholds in metres (default 0.5,1.0,1.5)")
+    ap.add_argument(
+        "--classes",
+        help="comma-separated class names by id (default: from the GT file; "
+        "divider,ped_crossing,boundary[,centerline])",
+    )
+    ap.add_argument(
+        "--thresholds",
+        default=",".join(map(str, DEFAULT_THRESHOLDS)),
+        help="Chamfer thresholds in metres (default 0.5,1.0,1.5)",
+    )
     args = ap.parse_args(argv)
     try:
         thresholds = [float(t) for t in args.thresholds.split(",") if t.strip()]
@@ -83,11 +98,17 @@ def main(argv=None) -> int:
         if missing or extra:
             msg = [f"maptr-eval: {args.gt} and {args.pred} do not pair by sample_token"]
             if missing:
-                msg.append(f"  {len(missing)} token(s) only in {args.gt}: " + ", ".join(missing[:20])
-                           + (" ..." if len(missing) > 20 else ""))
+                msg.append(
+                    f"  {len(missing)} token(s) only in {args.gt}: "
+                    + ", ".join(missing[:20])
+                    + (" ..." if len(missing) > 20 else "")
+                )
             if extra:
-                msg.append(f"  {len(extra)} token(s) only in {args.pred}: " + ", ".join(extra[:20])
-                           + (" ..." if len(extra) > 20 else ""))
+                msg.append(
+                    f"  {len(extra)} token(s) only in {args.pred}: "
+                    + ", ".join(extra[:20])
+                    + (" ..." if len(extra) > 20 else "")
+                )
             print("\n".join(msg), file=sys.stderr)
             return 2
         class_names = args.classes.split(",") if args.classes else infer_class_names(gts, names)

@@ -15,11 +15,12 @@ Points are metres in the 2-D LiDAR frame; ``type`` is the class id (index into t
 names). The readers return the dicts :func:`maptr_ros.eval.chamfer_ap.evaluate` takes (in file
 order) and raise ``ValueError`` naming the file and the problem for anything malformed.
 """
+
 from __future__ import annotations
 
 import json
 import os
-from typing import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from ..model.config import CLASS_NAMES
 
 def _load(path: str, top_key: str) -> dict:
     try:
-        with open(path, "r") as fh:
+        with open(path) as fh:
             data = json.load(fh)
     except FileNotFoundError:
         raise ValueError(f"{path}: file not found") from None
@@ -125,8 +126,12 @@ def _vector_json(cls: int, pts: np.ndarray, class_names: Sequence[str]) -> dict:
     pts = np.asarray(pts, dtype=np.float64)[:, :2]
     if not 0 <= int(cls) < len(class_names):
         raise ValueError(f"class id {cls} outside the {len(class_names)} class names {list(class_names)}")
-    return {"pts": pts.tolist(), "pts_num": int(len(pts)), "cls_name": class_names[int(cls)],
-            "type": int(cls)}
+    return {
+        "pts": pts.tolist(),
+        "pts_num": int(len(pts)),
+        "cls_name": class_names[int(cls)],
+        "type": int(cls),
+    }
 
 
 def _write(path: str, data: dict) -> None:
@@ -151,14 +156,16 @@ def gt_json(samples: Iterable[tuple[str, list]], class_names: Sequence[str] = CL
     return {"GTs": gts}
 
 
-def write_gt_json(path: str, samples: Iterable[tuple[str, list]],
-                  class_names: Sequence[str] = CLASS_NAMES) -> None:
+def write_gt_json(
+    path: str, samples: Iterable[tuple[str, list]], class_names: Sequence[str] = CLASS_NAMES
+) -> None:
     """Write the official GT JSON (see :func:`gt_json`)."""
     _write(path, gt_json(samples, class_names))
 
 
-def write_results_json(path: str, preds: Mapping[str, list], class_names: Sequence[str] = CLASS_NAMES,
-                       meta: dict | None = None) -> None:
+def write_results_json(
+    path: str, preds: Mapping[str, list], class_names: Sequence[str] = CLASS_NAMES, meta: dict | None = None
+) -> None:
     """Write the official results JSON from ``{token: [(cls, score, pts (n, 2))]}``."""
     results = []
     for token, items in preds.items():
@@ -168,6 +175,15 @@ def write_results_json(path: str, preds: Mapping[str, list], class_names: Sequen
             v["confidence_level"] = float(score)
             vecs.append(v)
         results.append({"sample_token": token, "vectors": vecs})
-    meta = dict(meta) if meta else {"use_camera": True, "use_lidar": False, "use_radar": False,
-                                     "use_map": False, "use_external": False}
+    meta = (
+        dict(meta)
+        if meta
+        else {
+            "use_camera": True,
+            "use_lidar": False,
+            "use_radar": False,
+            "use_map": False,
+            "use_external": False,
+        }
+    )
     _write(path, {"meta": meta, "results": results})

@@ -1,13 +1,13 @@
 """MapTRv2 in plain PyTorch (no ROS, no mmcv): configs, network, pre-processing, decoding, model files.
 
-    from maptr_ros.model import get_config, build_model, preprocess, decode
-    cfg = get_config("tiny")
-    model = build_model(cfg).eval()
-    out = model(**preprocess(images, calib, cfg))
-    preds = decode(out["cls"][-1], out["pts"][-1], cfg)
+from maptr_ros.model import get_config, build_model, preprocess, decode
+cfg = get_config("tiny")
+model = build_model(cfg).eval()
+out = model(**preprocess(images, calib, cfg))
+preds = decode(out["cls"][-1], out["pts"][-1], cfg)
 """
-from .checkpoint import (DEFAULT_MODEL_FILE, ModelFileError, load_model_file, read_model_file,
-                         save_model_file)
+
+from .checkpoint import DEFAULT_MODEL_FILE, ModelFileError, load_model_file, read_model_file, save_model_file
 from .config import CAM_NAMES, CLASS_NAMES, CONFIG_NAMES, ModelConfig, get_config
 from .decode import Prediction, decode, denormalize_points, normalize_points
 from .fuse import prepare_for_inference
@@ -15,8 +15,26 @@ from .maptrv2 import MapTRv2, build_model, group_attention_mask
 from .preprocess import collate, lidar2img, preprocess, preprocess_sample
 
 __all__ = [
-    "CAM_NAMES", "CLASS_NAMES", "CONFIG_NAMES", "DEFAULT_MODEL_FILE", "MapTRv2", "ModelConfig",
-    "ModelFileError", "Prediction", "build_model", "collate", "decode", "denormalize_points",
-    "get_config", "group_attention_mask", "lidar2img", "load_model_file", "normalize_points",
-    "prepare_for_inference", "preprocess", "preprocess_sample", "read_model_file", "save_model_file",
+    "CAM_NAMES",
+    "CLASS_NAMES",
+    "CONFIG_NAMES",
+    "DEFAULT_MODEL_FILE",
+    "MapTRv2",
+    "ModelConfig",
+    "ModelFileError",
+    "Prediction",
+    "build_model",
+    "collate",
+    "decode",
+    "denormalize_points",
+    "get_config",
+    "group_attention_mask",
+    "lidar2img",
+    "load_model_file",
+    "normalize_points",
+    "prepare_for_inference",
+    "preprocess",
+    "preprocess_sample",
+    "read_model_file",
+    "save_model_file",
 ]

@@ -1,8 +1,8 @@
 """Attention blocks of the map decoder: deformable BEV cross-attention and masked self-attention."""
+
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 import torch
 import torch.nn.functional as F
@@ -24,16 +24,17 @@ def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
     d = c // heads
     dt = torch.promote_types(value.dtype, torch.float32)
     with torch.autocast(value.device.type, enabled=False):
-        v = value.to(dt).reshape(b * heads, d, h, w)                             # a view
+        v = value.to(dt).reshape(b * heads, d, h, w)  # a view
         # grid rows = the P points, columns = the Q queries: each point's samples are then a
         # contiguous (B*h, d, Q) slice, summed in place (no (B*h, d, Q, P) product tensor)
         grid = (2 * sampling_locations.to(dt) - 1).permute(0, 2, 3, 1, 4).reshape(b * heads, p, q, 2)
-        sampled = F.grid_sample(v, grid, mode="bilinear", padding_mode="zeros",
-                                align_corners=False)                           # (B*h, d, P, Q)
+        sampled = F.grid_sample(
+            v, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        )  # (B*h, d, P, Q)
         wts = attention_weights.to(dt).permute(0, 2, 3, 1).reshape(b * heads, 1, p, q)
         out = sampled[:, :, 0] * wts[:, :, 0]
         for i in range(1, p):
-            out.addcmul_(sampled[:, :, i], wts[:, :, i])                         # (B*h, d, Q)
+            out.addcmul_(sampled[:, :, i], wts[:, :, i])  # (B*h, d, Q)
     return out.view(b, c, q).transpose(1, 2).to(value.dtype)
 
 
@@ -48,7 +49,7 @@ def project_channel_first(linears, x):
     w = torch.cat([lin.weight for lin in linears]) if len(linears) > 1 else linears[0].weight
     b = torch.cat([lin.bias for lin in linears]) if len(linears) > 1 else linears[0].bias
     out = [torch.addmm(b[:, None], w, xb.t()) for xb in x]
-    out = out[0][None] if len(out) == 1 else torch.stack(out)                  # (B, sum C_out, L)
+    out = out[0][None] if len(out) == 1 else torch.stack(out)  # (B, sum C_out, L)
     return list(out.split([lin.out_features for lin in linears], dim=1))
 
 
@@ -89,7 +90,7 @@ class BEVDeformableAttention(nn.Module):
 
     def forward(self, query, query_pos, reference, value, spatial_hw, projected=None):
         identity = query
-        q = (query + query_pos).transpose(0, 1).contiguous()                    # (B, Q, C)
+        q = (query + query_pos).transpose(0, 1).contiguous()  # (B, Q, C)
         b, nq, _ = q.shape
         h, w = spatial_hw
         v = project_channel_first([self.value_proj], value)[0] if projected is None else projected
@@ -102,7 +103,7 @@ class BEVDeformableAttention(nn.Module):
         wts = self.attention_weights(q).view(b, nq, heads, pts).permute(0, 2, 3, 1).to(**f32)
         wts = wts.softmax(2)
         normalizer = torch.tensor([w, h], dtype=torch.float32, device=q.device)
-        loc = reference[:, None, None, :, :2].float() + off / normalizer       # (B, heads, P, Q, 2)
+        loc = reference[:, None, None, :, :2].float() + off / normalizer  # (B, heads, P, Q, 2)
         out = deformable_sample(v, (h, w), loc.permute(0, 3, 1, 2, 4), wts.permute(0, 3, 1, 2))
         out = self.output_proj(out)
         return identity + self.dropout(out.transpose(0, 1))
@@ -124,15 +125,16 @@ class SelfAttention(nn.Module):
         self.attn = nn.MultiheadAttention(embed_dims, num_heads, dropout=dropout)
         self.proj_drop = nn.Dropout(dropout)
 
-    def forward(self, x, pos, attn_mask: Optional[torch.Tensor] = None):
+    def forward(self, x, pos, attn_mask: torch.Tensor | None = None):
         seq, batch, c = x.shape
         heads = self.attn.num_heads
         w, b = self.attn.in_proj_weight, self.attn.in_proj_bias
-        qk = F.linear(x + pos, w[:2 * c], b[:2 * c]).view(seq, batch, 2, heads, c // heads)
-        q, k = qk.permute(2, 1, 3, 0, 4).unbind(0)                           # (S, heads, L, d)
-        v = F.linear(x, w[2 * c:], b[2 * c:]).view(seq, batch, heads, c // heads).permute(1, 2, 0, 3)
-        keep = None if attn_mask is None else ~attn_mask                     # SDPA: True = attend
+        qk = F.linear(x + pos, w[: 2 * c], b[: 2 * c]).view(seq, batch, 2, heads, c // heads)
+        q, k = qk.permute(2, 1, 3, 0, 4).unbind(0)  # (S, heads, L, d)
+        v = F.linear(x, w[2 * c :], b[2 * c :]).view(seq, batch, heads, c // heads).permute(1, 2, 0, 3)
+        keep = None if attn_mask is None else ~attn_mask  # SDPA: True = attend
         out = F.scaled_dot_product_attention(
-            q, k, v, attn_mask=keep, dropout_p=self.attn.dropout if self.training else 0.0)
+            q, k, v, attn_mask=keep, dropout_p=self.attn.dropout if self.training else 0.0
+        )
         out = self.attn.out_proj(out.permute(2, 0, 1, 3).reshape(seq, batch, c))
         return x + self.proj_drop(out)

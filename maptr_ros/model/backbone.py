@@ -3,6 +3,7 @@
 Only the last stage's feature is returned (MapTRv2 uses C5, ``out_indices=(3,)``); with
 ``num_stages=3`` layer4 is not built and the output has stride 16.
 """
+
 from __future__ import annotations
 
 import torch
@@ -65,8 +66,7 @@ def _downsample(inplanes, out, stride):
     return nn.Sequential(nn.Conv2d(inplanes, out, 1, stride, bias=False), _bn(out))
 
 
-_LAYOUT = {18: (BasicBlock, (2, 2, 2, 2)), 34: (BasicBlock, (3, 4, 6, 3)),
-           50: (Bottleneck, (3, 4, 6, 3))}
+_LAYOUT = {18: (BasicBlock, (2, 2, 2, 2)), 34: (BasicBlock, (3, 4, 6, 3)), 50: (Bottleneck, (3, 4, 6, 3))}
 
 
 class ResNet(nn.Module):
@@ -76,8 +76,14 @@ class ResNet(nn.Module):
     ``norm_eval``: every BatchNorm stays in eval mode during training (running stats frozen).
     """
 
-    def __init__(self, depth: int = 50, width: int = 64, num_stages: int = 4,
-                 frozen_stages: int = -1, norm_eval: bool = False):
+    def __init__(
+        self,
+        depth: int = 50,
+        width: int = 64,
+        num_stages: int = 4,
+        frozen_stages: int = -1,
+        norm_eval: bool = False,
+    ):
         super().__init__()
         block, counts = _LAYOUT[depth]
         self.frozen_stages = frozen_stages
@@ -89,7 +95,7 @@ class ResNet(nn.Module):
         inplanes = width
         self.num_stages = num_stages
         for i in range(num_stages):
-            planes = width * 2 ** i
+            planes = width * 2**i
             blocks = []
             for j in range(counts[i]):
                 stride = 2 if (j == 0 and i > 0) else 1
@@ -133,6 +139,10 @@ class ResNet(nn.Module):
 
 
 def build_backbone(cfg) -> ResNet:
-    return ResNet(cfg.backbone_depth, cfg.backbone_width,
-                  num_stages=4 if cfg.feat_down_sample == 32 else 3,
-                  frozen_stages=cfg.frozen_stages, norm_eval=cfg.norm_eval)
+    return ResNet(
+        cfg.backbone_depth,
+        cfg.backbone_width,
+        num_stages=4 if cfg.feat_down_sample == 32 else 3,
+        frozen_stages=cfg.frozen_stages,
+        norm_eval=cfg.norm_eval,
+    )

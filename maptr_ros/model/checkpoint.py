@@ -5,10 +5,10 @@ Layout (a ``torch.save`` dict, loadable with ``weights_only=True``)::
     {"format": "maptr_ros.model", "version": 1, "config": ModelConfig.to_dict(),
      "state_dict": {...}, "meta": {...}}
 """
+
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional, Tuple
 
 import torch
 
@@ -25,15 +25,22 @@ class ModelFileError(ValueError):
     """A model file that cannot be used; the message names the file and the problem."""
 
 
-def save_model_file(path, model: MapTRv2, cfg: Optional[ModelConfig] = None,
-                    meta: Optional[dict] = None) -> Path:
+def save_model_file(path, model: MapTRv2, cfg: ModelConfig | None = None, meta: dict | None = None) -> Path:
     """Write ``model``'s weights with its config (``cfg`` defaults to ``model.cfg``)."""
     cfg = cfg or model.cfg
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    torch.save({"format": FORMAT, "version": VERSION, "config": cfg.to_dict(),
-                "state_dict": state, "meta": dict(meta or {})}, str(path))
+    torch.save(
+        {
+            "format": FORMAT,
+            "version": VERSION,
+            "config": cfg.to_dict(),
+            "state_dict": state,
+            "meta": dict(meta or {}),
+        },
+        str(path),
+    )
     return path
 
 
@@ -44,14 +51,17 @@ def read_model_file(path, map_location="cpu") -> dict:
         raise FileNotFoundError(f"model file {path} does not exist")
     try:
         blob = torch.load(str(path), map_location=map_location, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+    except Exception as e:
         raise ModelFileError(f"{path}: not a readable model file ({type(e).__name__}: {e})") from e
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ModelFileError(f"{path}: not a maptr_ros model file (no format '{FORMAT}'); "
-                             "official checkpoints must be converted with maptr-import-checkpoint")
+        raise ModelFileError(
+            f"{path}: not a maptr_ros model file (no format '{FORMAT}'); "
+            "official checkpoints must be converted with maptr-import-checkpoint"
+        )
     if blob.get("version") != VERSION:
-        raise ModelFileError(f"{path}: model file version {blob.get('version')}, this maptr_ros "
-                             f"reads version {VERSION}")
+        raise ModelFileError(
+            f"{path}: model file version {blob.get('version')}, this maptr_ros reads version {VERSION}"
+        )
     for key in ("config", "state_dict"):
         if not isinstance(blob.get(key), dict):
             raise ModelFileError(f"{path}: '{key}' missing or not a dict")
@@ -63,18 +73,23 @@ def load_state_strict(model: torch.nn.Module, state: dict, source: str) -> None:
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
-    shapes = [f"{k}: file {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
-              for k in own if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
+    shapes = [
+        f"{k}: file {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
+        for k in own
+        if k in state and tuple(state[k].shape) != tuple(own[k].shape)
+    ]
     if missing or unexpected or shapes:
         parts = []
         for name, items in (("missing", missing), ("unexpected", unexpected), ("mis-shaped", shapes)):
             if items:
-                parts.append(f"{len(items)} {name} ({', '.join(items[:8])}{', ...' if len(items) > 8 else ''})")
+                parts.append(
+                    f"{len(items)} {name} ({', '.join(items[:8])}{', ...' if len(items) > 8 else ''})"
+                )
         raise ModelFileError(f"{source}: weights do not fit the model: " + "; ".join(parts))
     model.load_state_dict(state, strict=True)
 
 
-def load_model_file(path, map_location="cpu") -> Tuple[MapTRv2, ModelConfig, dict]:
+def load_model_file(path, map_location="cpu") -> tuple[MapTRv2, ModelConfig, dict]:
     """-> (model in eval mode, its config, meta)."""
     blob = read_model_file(path, map_location)
     try:

@@ -28,17 +28,16 @@ Named configurations (``get_config(name)``):
     no dropout (small data, short schedule); BN trainable, nothing frozen (no pretrained weights).
     Forward + backward of one 6-camera sample is about 0.3 s on 2 idle CPU cores.
 """
+
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Tuple
 
 CLASS_NAMES = ("divider", "ped_crossing", "boundary", "centerline")
 """Class id -> name for every config (a 3-class config uses the first three)."""
 
-CAM_NAMES = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT",
-             "CAM_BACK_RIGHT")
+CAM_NAMES = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
 """The nuScenes / MapTRv2 camera order."""
 
 SELF_ATTN_MODES = ("decoupled", "inter", "vanilla")
@@ -49,29 +48,29 @@ class ModelConfig:
     """Every dimension of a MapTRv2 model. Sizes are (width, height) for images, metres for space."""
 
     name: str = "custom"
-    class_names: Tuple[str, ...] = CLASS_NAMES[:3]
-    cam_names: Tuple[str, ...] = CAM_NAMES
+    class_names: tuple[str, ...] = CLASS_NAMES[:3]
+    cam_names: tuple[str, ...] = CAM_NAMES
     # --- images -------------------------------------------------------------------------------
-    img_scale: float = 0.5                      # network size = img_scale * nominal camera size
-    input_size: Tuple[int, int] = (800, 450)    # (W, H) after resize, before padding
-    pad_divisor: int = 32                       # pad bottom/right to a multiple of this
-    img_mean: Tuple[float, float, float] = (123.675, 116.28, 103.53)   # RGB order
-    img_std: Tuple[float, float, float] = (58.395, 57.12, 57.375)
-    to_rgb: bool = True                         # incoming images are BGR
+    img_scale: float = 0.5  # network size = img_scale * nominal camera size
+    input_size: tuple[int, int] = (800, 450)  # (W, H) after resize, before padding
+    pad_divisor: int = 32  # pad bottom/right to a multiple of this
+    img_mean: tuple[float, float, float] = (123.675, 116.28, 103.53)  # RGB order
+    img_std: tuple[float, float, float] = (58.395, 57.12, 57.375)
+    to_rgb: bool = True  # incoming images are BGR
     # --- space --------------------------------------------------------------------------------
-    pc_range: Tuple[float, ...] = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
-    voxel_size: Tuple[float, float, float] = (0.15, 0.15, 20.0)   # LSS pooling grid
-    dbound: Tuple[float, float, float] = (1.0, 35.0, 0.5)        # depth bins (start, stop, step)
-    lss_downsample: int = 2                     # BEV downsample block stride (1 = none)
-    bev_h: int = 200                            # rows (y)
-    bev_w: int = 100                            # cols (x)
+    pc_range: tuple[float, ...] = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
+    voxel_size: tuple[float, float, float] = (0.15, 0.15, 20.0)  # LSS pooling grid
+    dbound: tuple[float, float, float] = (1.0, 35.0, 0.5)  # depth bins (start, stop, step)
+    lss_downsample: int = 2  # BEV downsample block stride (1 = none)
+    bev_h: int = 200  # rows (y)
+    bev_w: int = 100  # cols (x)
     # --- image backbone / neck ----------------------------------------------------------------
-    backbone_depth: int = 50                    # 18, 34 or 50
-    backbone_width: int = 64                    # torchvision base width (64)
-    frozen_stages: int = 1                      # -1: none; 0: stem; k: stem + layer1..k
-    norm_eval: bool = True                      # keep backbone BN in eval mode when training
-    feat_down_sample: int = 32                  # 32: C5 (layer4); 16: C4 (layer4 not built)
-    use_grid_mask: bool = True                  # GridMask on the images in training
+    backbone_depth: int = 50  # 18, 34 or 50
+    backbone_width: int = 64  # torchvision base width (64)
+    frozen_stages: int = 1  # -1: none; 0: stem; k: stem + layer1..k
+    norm_eval: bool = True  # keep backbone BN in eval mode when training
+    feat_down_sample: int = 32  # 32: C5 (layer4); 16: C4 (layer4 not built)
+    use_grid_mask: bool = True  # GridMask on the images in training
     # --- LSS depth net ------------------------------------------------------------------------
     depth_mid_channels: int = 256
     depth_num_blocks: int = 3
@@ -82,29 +81,38 @@ class ModelConfig:
     ffn_dims: int = 512
     num_layers: int = 6
     dropout: float = 0.1
-    num_points_deform: int = 4                  # sampling points per head of the BEV cross-attn
-    self_attn_mode: str = "decoupled"           # "decoupled" | "inter" | "vanilla"
+    num_points_deform: int = 4  # sampling points per head of the BEV cross-attn
+    self_attn_mode: str = "decoupled"  # "decoupled" | "inter" | "vanilla"
     # --- queries / head -----------------------------------------------------------------------
     num_vec_one2one: int = 50
     num_vec_one2many: int = 300
-    k_one2many: int = 6                         # GT repeats for the one-to-many group
-    one2many: bool = True                       # use the one-to-many group in training
+    k_one2many: int = 6  # GT repeats for the one-to-many group
+    one2many: bool = True  # use the one-to-many group in training
     num_pts: int = 20
-    code_size: int = 2                          # 2: (x, y); 3: (x, y, z)
+    code_size: int = 2  # 2: (x, y); 3: (x, y, z)
     num_reg_fcs: int = 2
     bev_seg: bool = True
     pv_seg: bool = True
-    max_num: int = 50                           # decode: top-k over (query, class) scores
+    max_num: int = 50  # decode: top-k over (query, class) scores
 
     # ------------------------------------------------------------------------------------------
     def __post_init__(self):
-        for key in ("class_names", "cam_names", "input_size", "img_mean", "img_std", "pc_range",
-                    "voxel_size", "dbound"):
+        for key in (
+            "class_names",
+            "cam_names",
+            "input_size",
+            "img_mean",
+            "img_std",
+            "pc_range",
+            "voxel_size",
+            "dbound",
+        ):
             object.__setattr__(self, key, tuple(getattr(self, key)))
         self.validate()
 
     def validate(self) -> None:
         """Raise ValueError naming the first inconsistent field."""
+
         def bad(msg):
             raise ValueError(f"ModelConfig '{self.name}': {msg}")
 
@@ -115,8 +123,10 @@ class ModelConfig:
         if self.feat_down_sample not in (16, 32):
             bad(f"feat_down_sample={self.feat_down_sample}, expected 16 or 32")
         if self.pad_divisor % self.feat_down_sample:
-            bad(f"pad_divisor {self.pad_divisor} is not a multiple of feat_down_sample "
-                f"{self.feat_down_sample}")
+            bad(
+                f"pad_divisor {self.pad_divisor} is not a multiple of feat_down_sample "
+                f"{self.feat_down_sample}"
+            )
         if self.code_size not in (2, 3):
             bad(f"code_size={self.code_size}, expected 2 or 3")
         if self.embed_dims % self.num_heads:
@@ -128,12 +138,16 @@ class ModelConfig:
         nx, ny, nz = self.lss_grid
         if nz != 1:
             bad(f"the LSS grid must have one z cell, got {nz} (voxel_size[2] must equal the z range)")
-        d = self.lss_downsample           # a stride-2 conv with padding 1 gives ceil(n / 2)
+        d = self.lss_downsample  # a stride-2 conv with padding 1 gives ceil(n / 2)
         if (-(-ny // d), -(-nx // d)) != (self.bev_h, self.bev_w):
-            bad(f"bev (h={self.bev_h}, w={self.bev_w}) does not match the LSS grid {ny}x{nx} / "
-                f"downsample {self.lss_downsample}")
-        if not 1 <= len(self.class_names) <= len(CLASS_NAMES) or \
-                tuple(self.class_names) != CLASS_NAMES[:len(self.class_names)]:
+            bad(
+                f"bev (h={self.bev_h}, w={self.bev_w}) does not match the LSS grid {ny}x{nx} / "
+                f"downsample {self.lss_downsample}"
+            )
+        if (
+            not 1 <= len(self.class_names) <= len(CLASS_NAMES)
+            or tuple(self.class_names) != CLASS_NAMES[: len(self.class_names)]
+        ):
             bad(f"class_names {self.class_names} must be a prefix of {CLASS_NAMES}")
         if self.one2many and self.num_vec_one2many <= 0:
             bad("one2many is on but num_vec_one2many is 0")
@@ -150,14 +164,14 @@ class ModelConfig:
         return len(self.cam_names)
 
     @property
-    def padded_size(self) -> Tuple[int, int]:
+    def padded_size(self) -> tuple[int, int]:
         """(W, H) of the network input after padding."""
         w, h = self.input_size
         d = self.pad_divisor
         return (-(-w // d) * d, -(-h // d) * d)
 
     @property
-    def feat_size(self) -> Tuple[int, int]:
+    def feat_size(self) -> tuple[int, int]:
         """(W, H) of the image feature map."""
         w, h = self.padded_size
         return (w // self.feat_down_sample, h // self.feat_down_sample)
@@ -168,11 +182,11 @@ class ModelConfig:
         return len(_arange(start, stop, step))
 
     @property
-    def depth_bins(self) -> Tuple[float, ...]:
+    def depth_bins(self) -> tuple[float, ...]:
         return tuple(_arange(*self.dbound))
 
     @property
-    def lss_grid(self) -> Tuple[int, int, int]:
+    def lss_grid(self) -> tuple[int, int, int]:
         """(nx, ny, nz) cells of the LSS pooling grid."""
         r, v = self.pc_range, self.voxel_size
         return tuple(int(round((r[i + 3] - r[i]) / v[i])) for i in range(3))
@@ -187,17 +201,19 @@ class ModelConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "config") -> "ModelConfig":
+    def from_dict(cls, d: dict, source: str = "config") -> ModelConfig:
         """Build from ``to_dict`` output; unknown or missing keys are an error naming ``source``."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         missing = sorted(names - set(d))
         if unknown or missing:
-            raise ValueError(f"{source}: model config keys do not fit this version of maptr_ros "
-                             f"(unknown: {unknown}, missing: {missing})")
+            raise ValueError(
+                f"{source}: model config keys do not fit this version of maptr_ros "
+                f"(unknown: {unknown}, missing: {missing})"
+            )
         return cls(**d)
 
-    def replace(self, **changes) -> "ModelConfig":
+    def replace(self, **changes) -> ModelConfig:
         return dataclasses.replace(self, **changes)
 
 
@@ -212,27 +228,54 @@ def _r50_nusc() -> ModelConfig:
 
 
 def _r50_nusc_centerline() -> ModelConfig:
-    return ModelConfig(name="r50_nusc_centerline", class_names=CLASS_NAMES,
-                       num_vec_one2one=70, max_num=50)
+    return ModelConfig(name="r50_nusc_centerline", class_names=CLASS_NAMES, num_vec_one2one=70, max_num=50)
 
 
 def _r18_realtime() -> ModelConfig:
     return ModelConfig(
-        name="r18_realtime", img_scale=0.2, input_size=(320, 180),
-        voxel_size=(0.6, 0.6, 20.0), dbound=(1.0, 35.0, 0.85), lss_downsample=1,
-        bev_h=100, bev_w=50, backbone_depth=18, frozen_stages=-1, norm_eval=False)
+        name="r18_realtime",
+        img_scale=0.2,
+        input_size=(320, 180),
+        voxel_size=(0.6, 0.6, 20.0),
+        dbound=(1.0, 35.0, 0.85),
+        lss_downsample=1,
+        bev_h=100,
+        bev_w=50,
+        backbone_depth=18,
+        frozen_stages=-1,
+        norm_eval=False,
+    )
 
 
 def _tiny() -> ModelConfig:
     return ModelConfig(
-        name="tiny", img_scale=0.16, input_size=(256, 144),
-        voxel_size=(0.3, 0.3, 20.0), dbound=(1.0, 35.0, 1.0), lss_downsample=2,
-        bev_h=100, bev_w=50,
-        backbone_depth=18, backbone_width=32, frozen_stages=-1, norm_eval=False,
-        feat_down_sample=16, use_grid_mask=False,
-        depth_mid_channels=64, depth_num_blocks=2, aspp_mid_channels=32,
-        embed_dims=64, num_heads=4, ffn_dims=128, num_layers=3, dropout=0.0,
-        num_vec_one2one=40, num_vec_one2many=120, k_one2many=3, max_num=40)
+        name="tiny",
+        img_scale=0.16,
+        input_size=(256, 144),
+        voxel_size=(0.3, 0.3, 20.0),
+        dbound=(1.0, 35.0, 1.0),
+        lss_downsample=2,
+        bev_h=100,
+        bev_w=50,
+        backbone_depth=18,
+        backbone_width=32,
+        frozen_stages=-1,
+        norm_eval=False,
+        feat_down_sample=16,
+        use_grid_mask=False,
+        depth_mid_channels=64,
+        depth_num_blocks=2,
+        aspp_mid_channels=32,
+        embed_dims=64,
+        num_heads=4,
+        ffn_dims=128,
+        num_layers=3,
+        dropout=0.0,
+        num_vec_one2one=40,
+        num_vec_one2many=120,
+        k_one2many=3,
+        max_num=40,
+    )
 
 
 _CONFIGS = {

@@ -1,8 +1,8 @@
 """Model outputs -> map elements in metres (the official NMS-free coder), and the point normalisation."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional
 
 import numpy as np
 import torch
@@ -43,8 +43,9 @@ def normalize_points(pts: torch.Tensor, pc_range) -> torch.Tensor:
 
 
 @torch.no_grad()
-def decode(cls: torch.Tensor, pts: torch.Tensor, cfg: ModelConfig,
-           max_num: Optional[int] = None) -> List[Prediction]:
+def decode(
+    cls: torch.Tensor, pts: torch.Tensor, cfg: ModelConfig, max_num: int | None = None
+) -> list[Prediction]:
     """cls (B,V,C) logits, pts (B,V,P,code) normalised -> list (B) of Prediction.
 
     Top-k (k = ``max_num`` or ``cfg.max_num``) over the flattened sigmoid scores (V*C);
@@ -52,8 +53,10 @@ def decode(cls: torch.Tensor, pts: torch.Tensor, cfg: ModelConfig,
     no score threshold. Take the last decoder layer: ``decode(out["cls"][-1], out["pts"][-1], cfg)``.
     """
     if cls.dim() != 3 or pts.dim() != 4 or cls.shape[:2] != pts.shape[:2]:
-        raise ValueError(f"decode: expected cls (B,V,C) and pts (B,V,P,code), got "
-                         f"{tuple(cls.shape)} and {tuple(pts.shape)}")
+        raise ValueError(
+            f"decode: expected cls (B,V,C) and pts (B,V,P,code), got "
+            f"{tuple(cls.shape)} and {tuple(pts.shape)}"
+        )
     b, v, c = cls.shape
     k = min(max_num or cfg.max_num, v * c)
     scores, idx = cls.float().sigmoid().flatten(1).topk(k, dim=1)
@@ -61,7 +64,11 @@ def decode(cls: torch.Tensor, pts: torch.Tensor, cfg: ModelConfig,
     metres = denormalize_points(pts.float(), cfg.pc_range)
     out = []
     for i in range(b):
-        out.append(Prediction(labels=labels[i].cpu().numpy().astype(np.int64),
-                              scores=scores[i].cpu().numpy().astype(np.float32),
-                              pts=metres[i, query[i]].cpu().numpy().astype(np.float32)))
+        out.append(
+            Prediction(
+                labels=labels[i].cpu().numpy().astype(np.int64),
+                scores=scores[i].cpu().numpy().astype(np.float32),
+                pts=metres[i, query[i]].cpu().numpy().astype(np.float32),
+            )
+        )
     return out

@@ -10,9 +10,10 @@ Self-attention modes:
 * ``inter``: the inter-instance attention only.
 * ``vanilla``: one attention over all V*P queries (MapTR v1), the group mask expanded per point.
 """
+
 from __future__ import annotations
 
-from typing import Callable, List, Optional, Tuple
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -27,7 +28,9 @@ class FFN(nn.Module):
         super().__init__()
         self.layers = nn.Sequential(
             nn.Sequential(nn.Linear(embed_dims, ffn_dims), nn.ReLU(inplace=True), nn.Dropout(dropout)),
-            nn.Linear(ffn_dims, embed_dims), nn.Dropout(dropout))
+            nn.Linear(ffn_dims, embed_dims),
+            nn.Dropout(dropout),
+        )
 
     def forward(self, x):
         return x + self.layers(x)
@@ -67,7 +70,7 @@ class DecoderLayer(nn.Module):
         super().__init__()
         c, h, drop = cfg.embed_dims, cfg.num_heads, cfg.dropout
         self.mode = cfg.self_attn_mode
-        self.attn_inst = SelfAttention(c, h, drop)       # inter-instance, or all queries (vanilla)
+        self.attn_inst = SelfAttention(c, h, drop)  # inter-instance, or all queries (vanilla)
         self.norm_inst = nn.LayerNorm(c)
         if self.mode == "decoupled":
             self.attn_pts = SelfAttention(c, h, drop)
@@ -113,16 +116,24 @@ class MapDecoder(nn.Module):
         super().__init__()
         self.layers = nn.ModuleList([DecoderLayer(cfg) for _ in range(cfg.num_layers)])
 
-    def forward(self, query, pos, ref, bev, bev_hw, num_vec: int,
-                reg_branches: List[Callable], group_mask: Optional[torch.Tensor] = None
-                ) -> Tuple[List[torch.Tensor], torch.Tensor]:
+    def forward(
+        self,
+        query,
+        pos,
+        ref,
+        bev,
+        bev_hw,
+        num_vec: int,
+        reg_branches: list[Callable],
+        group_mask: torch.Tensor | None = None,
+    ) -> tuple[list[torch.Tensor], torch.Tensor]:
         hidden, points = [], []
         x = query
         # every layer's value projection of the (fixed) BEV in one matmul
         values = project_channel_first([layer.cross_attn.value_proj for layer in self.layers], bev)
         for layer, reg, value in zip(self.layers, reg_branches, values):
             x = layer(x, pos, ref[..., :2], bev, bev_hw, num_vec, group_mask, value)
-            h = x.transpose(0, 1).contiguous()                                  # (B, V*P, C)
+            h = x.transpose(0, 1).contiguous()  # (B, V*P, C)
             # refinement in float32 (under bf16 autocast the points would lose ~0.2 m)
             pts = torch.sigmoid(reg(h).float() + inverse_sigmoid(ref.float()))
             hidden.append(h)

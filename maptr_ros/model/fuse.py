@@ -7,9 +7,8 @@ linear layer casts its float32 weight to bf16 on every call: for ``r18_realtime`
 parameters, about 11 ms per frame on 2 cores, spent before any arithmetic. Storing those weights
 in bf16 once gives autocast nothing to cast and the same numbers.
 """
-from __future__ import annotations
 
-from typing import Optional
+from __future__ import annotations
 
 import torch
 from torch import nn
@@ -51,9 +50,12 @@ def cast_matrix_weights(module: nn.Module, dtype: torch.dtype) -> nn.Module:
     return module
 
 
-def prepare_for_inference(model: nn.Module, channels_last: bool = True,
-                          autocast_dtype: Optional[torch.dtype] = None,
-                          head_autocast: Optional[bool] = None) -> nn.Module:
+def prepare_for_inference(
+    model: nn.Module,
+    channels_last: bool = True,
+    autocast_dtype: torch.dtype | None = None,
+    head_autocast: bool | None = None,
+) -> nn.Module:
     """Eval mode, BatchNorm folded, convolutions in channels-last layout. In place; returns ``model``.
 
     ``autocast_dtype`` (e.g. ``torch.bfloat16``): the model will run under autocast of that dtype;

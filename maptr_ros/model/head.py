@@ -1,4 +1,5 @@
 """Prediction branches of the map head: per-layer classification / point regression, dense seg heads."""
+
 from __future__ import annotations
 
 import math
@@ -27,8 +28,11 @@ def reg_branch(embed_dims: int, code_size: int, num_fcs: int = 2) -> nn.Sequenti
 
 def seg_head(embed_dims: int, num_classes: int = 1) -> nn.Sequential:
     """``Conv3x3 (no bias) -> ReLU -> Conv1x1``: (B, C, h, w) -> (B, num_classes, h, w) logits."""
-    return nn.Sequential(nn.Conv2d(embed_dims, embed_dims, 3, padding=1, bias=False),
-                         nn.ReLU(inplace=True), nn.Conv2d(embed_dims, num_classes, 1))
+    return nn.Sequential(
+        nn.Conv2d(embed_dims, embed_dims, 3, padding=1, bias=False),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(embed_dims, num_classes, 1),
+    )
 
 
 def class_scores(hidden: torch.Tensor, branch: nn.Module, num_vec: int) -> torch.Tensor:

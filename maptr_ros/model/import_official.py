@@ -7,13 +7,13 @@ exist in the official module tree but are dead in the MapTRv2 LSS configs, plus 
 A key that is neither, a key our model needs that the checkpoint lacks, or a shape that differs
 is an error that names it. The converted weights are then loaded strictly.
 """
+
 from __future__ import annotations
 
 import argparse
 import re
 import sys
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
 
 import torch
 
@@ -35,19 +35,25 @@ DROPPED = (
 
 _NORMS = {"0": "norm_inst", "1": "norm_pts", "2": "norm_cross", "3": "norm_ffn"}
 _ATTNS = {"0": "attn_inst.attn", "1": "attn_pts.attn", "2": "cross_attn"}
-_RULES: List[Tuple[str, object]] = [
+_RULES: list[tuple[str, object]] = [
     (r"img_backbone\.(.*)", r"img_backbone.\1"),
     (r"img_neck\.(.*)", r"img_neck.\1"),
     (r"pts_bbox_head\.transformer\.encoder\.(depth_net|downsample)\.(.*)", r"lss.\1.\2"),
     (r"pts_bbox_head\.transformer\.reference_points\.(.*)", r"reference_points.\1"),
-    (r"pts_bbox_head\.transformer\.decoder\.layers\.(\d+)\.attentions\.(\d)\.(?:attn\.)?(.*)",
-     lambda m: f"decoder.layers.{m[1]}.{_ATTNS[m[2]]}.{m[3]}" if m[2] in _ATTNS else None),
-    (r"pts_bbox_head\.transformer\.decoder\.layers\.(\d+)\.ffns\.0\.(.*)",
-     r"decoder.layers.\1.ffn.\2"),
-    (r"pts_bbox_head\.transformer\.decoder\.layers\.(\d+)\.norms\.(\d)\.(.*)",
-     lambda m: f"decoder.layers.{m[1]}.{_NORMS[m[2]]}.{m[3]}" if m[2] in _NORMS else None),
-    (r"pts_bbox_head\.(cls_branches|reg_branches|seg_head|pv_seg_head|instance_embedding|"
-     r"pts_embedding)\.(.*)", r"\1.\2"),
+    (
+        r"pts_bbox_head\.transformer\.decoder\.layers\.(\d+)\.attentions\.(\d)\.(?:attn\.)?(.*)",
+        lambda m: f"decoder.layers.{m[1]}.{_ATTNS[m[2]]}.{m[3]}" if m[2] in _ATTNS else None,
+    ),
+    (r"pts_bbox_head\.transformer\.decoder\.layers\.(\d+)\.ffns\.0\.(.*)", r"decoder.layers.\1.ffn.\2"),
+    (
+        r"pts_bbox_head\.transformer\.decoder\.layers\.(\d+)\.norms\.(\d)\.(.*)",
+        lambda m: f"decoder.layers.{m[1]}.{_NORMS[m[2]]}.{m[3]}" if m[2] in _NORMS else None,
+    ),
+    (
+        r"pts_bbox_head\.(cls_branches|reg_branches|seg_head|pv_seg_head|instance_embedding|"
+        r"pts_embedding)\.(.*)",
+        r"\1.\2",
+    ),
 ]
 
 
@@ -59,7 +65,7 @@ def is_dropped(key: str) -> bool:
     return any(re.fullmatch(p, key) for p in DROPPED)
 
 
-def official_to_ours(key: str) -> Optional[str]:
+def official_to_ours(key: str) -> str | None:
     """Our parameter name for an official key, or None if no rule applies."""
     for pattern, repl in _RULES:
         m = re.fullmatch(pattern, key)
@@ -68,7 +74,7 @@ def official_to_ours(key: str) -> Optional[str]:
     return None
 
 
-def detect_config(state: Dict[str, torch.Tensor]) -> ModelConfig:
+def detect_config(state: dict[str, torch.Tensor]) -> ModelConfig:
     """The official config a state dict was trained with (3 classes -> r50_nusc, 4 -> centerline)."""
     w = state.get(HEAD + "cls_branches.0.6.weight")
     if w is None:
@@ -76,10 +82,11 @@ def detect_config(state: Dict[str, torch.Tensor]) -> ModelConfig:
     return get_config({3: "r50_nusc", 4: "r50_nusc_centerline"}.get(w.shape[0], "r50_nusc"))
 
 
-def convert_state_dict(state: Dict[str, torch.Tensor], cfg: ModelConfig,
-                       source: str = "checkpoint") -> Dict[str, torch.Tensor]:
+def convert_state_dict(
+    state: dict[str, torch.Tensor], cfg: ModelConfig, source: str = "checkpoint"
+) -> dict[str, torch.Tensor]:
     """Official state dict -> our state dict for ``cfg``; every problem is raised at once."""
-    state = {k[len("module."):] if k.startswith("module.") else k: v for k, v in state.items()}
+    state = {k[len("module.") :] if k.startswith("module.") else k: v for k, v in state.items()}
     own = build_model(cfg).state_dict()
     out, unknown, shapes = {}, [], []
     for key, value in state.items():
@@ -97,24 +104,29 @@ def convert_state_dict(state: Dict[str, torch.Tensor], cfg: ModelConfig,
     problems = []
     for name, items in (("unexpected", unknown), ("mis-shaped", shapes), ("missing", missing)):
         if items:
-            problems.append(f"{len(items)} {name}: " + ", ".join(items[:10]) +
-                            (", ..." if len(items) > 10 else ""))
+            problems.append(
+                f"{len(items)} {name}: " + ", ".join(items[:10]) + (", ..." if len(items) > 10 else "")
+            )
     if problems:
-        raise CheckpointImportError(f"{source}: official keys do not fit config '{cfg.name}': " +
-                           "; ".join(problems))
+        raise CheckpointImportError(
+            f"{source}: official keys do not fit config '{cfg.name}': " + "; ".join(problems)
+        )
     return out
 
 
-def read_official(path, trust_pickle: bool = False) -> Dict[str, torch.Tensor]:
+def read_official(path, trust_pickle: bool = False) -> dict[str, torch.Tensor]:
     """The ``state_dict`` of an mmcv checkpoint file (or a bare state dict)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"official checkpoint {path} does not exist")
     try:
         blob = torch.load(str(path), map_location="cpu", weights_only=not trust_pickle)
-    except Exception as e:  # noqa: BLE001
-        hint = "" if trust_pickle else (" (its metadata needs full unpickling: pass --trust-pickle "
-                                        "if you trust the file)")
+    except Exception as e:
+        hint = (
+            ""
+            if trust_pickle
+            else (" (its metadata needs full unpickling: pass --trust-pickle if you trust the file)")
+        )
         raise CheckpointImportError(f"{path}: cannot read checkpoint: {type(e).__name__}: {e}{hint}") from e
     state = blob.get("state_dict", blob) if isinstance(blob, dict) else None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
@@ -122,25 +134,31 @@ def read_official(path, trust_pickle: bool = False) -> Dict[str, torch.Tensor]:
     return state
 
 
-def import_checkpoint(src, dst, config: Optional[str] = None, trust_pickle: bool = False) -> Path:
+def import_checkpoint(src, dst, config: str | None = None, trust_pickle: bool = False) -> Path:
     """Convert ``src`` (official .pth) to the model file ``dst``; returns ``dst``."""
     state = read_official(src, trust_pickle)
     cfg = get_config(config) if config else detect_config(state)
     converted = convert_state_dict(state, cfg, str(src))
     model = build_model(cfg)
     load_state_strict(model, converted, str(src))
-    return save_model_file(dst, model, cfg, meta={"source": "official MapTRv2 checkpoint",
-                                                  "source_file": Path(src).name})
+    return save_model_file(
+        dst, model, cfg, meta={"source": "official MapTRv2 checkpoint", "source_file": Path(src).name}
+    )
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="maptr-import-checkpoint", description=__doc__.split("\n\n")[0])
     ap.add_argument("official", help="official MapTRv2 checkpoint (.pth, mmcv format)")
     ap.add_argument("out", help="model file to write (.pt)")
-    ap.add_argument("--config", choices=CONFIG_NAMES, default=None,
-                    help="model config (default: detected from the class count)")
-    ap.add_argument("--trust-pickle", action="store_true",
-                    help="allow full unpickling of the checkpoint's metadata")
+    ap.add_argument(
+        "--config",
+        choices=CONFIG_NAMES,
+        default=None,
+        help="model config (default: detected from the class count)",
+    )
+    ap.add_argument(
+        "--trust-pickle", action="store_true", help="allow full unpickling of the checkpoint's metadata"
+    )
     args = ap.parse_args(argv)
     try:
         out = import_checkpoint(args.official, args.out, args.config, args.trust_pickle)

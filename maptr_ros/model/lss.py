@@ -5,9 +5,8 @@ gating, BasicBlocks and ASPP; BEVFusion "v1" sum pooling; the stride-2 downsampl
 Quirks kept on purpose: the frustum uses ``linspace(0, W - 1, fW)`` over the padded image (not
 pixel centres), voxel indices truncate toward zero (``.long()``), pooling is a sum.
 """
-from __future__ import annotations
 
-from typing import Dict, Tuple
+from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
@@ -62,8 +61,11 @@ class ASPP(nn.Module):
         self.aspp3 = ASPPBranch(inplanes, mid, 3, 12)
         self.aspp4 = ASPPBranch(inplanes, mid, 3, 18)
         self.global_avg_pool = nn.Sequential(
-            nn.AdaptiveAvgPool2d((1, 1)), nn.Conv2d(inplanes, mid, 1, bias=False),
-            nn.BatchNorm2d(mid), nn.ReLU())
+            nn.AdaptiveAvgPool2d((1, 1)),
+            nn.Conv2d(inplanes, mid, 1, bias=False),
+            nn.BatchNorm2d(mid),
+            nn.ReLU(),
+        )
         self.conv1 = nn.Conv2d(mid * 5, inplanes, 1, bias=False)
         self.bn1 = nn.BatchNorm2d(inplanes)
         self.relu = nn.ReLU()
@@ -71,8 +73,7 @@ class ASPP(nn.Module):
 
     def forward(self, x):
         x1, x2, x3, x4 = self.aspp1(x), self.aspp2(x), self.aspp3(x), self.aspp4(x)
-        x5 = F.interpolate(self.global_avg_pool(x), size=x4.shape[2:], mode="bilinear",
-                           align_corners=True)
+        x5 = F.interpolate(self.global_avg_pool(x), size=x4.shape[2:], mode="bilinear", align_corners=True)
         x = torch.cat((x1, x2, x3, x4, x5), dim=1)
         return self.dropout(self.relu(self.bn1(self.conv1(x))))
 
@@ -83,11 +84,13 @@ MLP_INPUT_DIMS = 22
 class DepthNet(nn.Module):
     """(B*N, C_in, h, w), (B*N, 22) -> (B*N, D + C_ctx, h, w): depth logits then context."""
 
-    def __init__(self, in_channels: int, mid: int, context: int, depth: int,
-                 num_blocks: int = 3, aspp_mid: int = 96):
+    def __init__(
+        self, in_channels: int, mid: int, context: int, depth: int, num_blocks: int = 3, aspp_mid: int = 96
+    ):
         super().__init__()
-        self.reduce_conv = nn.Sequential(nn.Conv2d(in_channels, mid, 3, 1, 1, bias=True),
-                                         nn.BatchNorm2d(mid), nn.ReLU(inplace=True))
+        self.reduce_conv = nn.Sequential(
+            nn.Conv2d(in_channels, mid, 3, 1, 1, bias=True), nn.BatchNorm2d(mid), nn.ReLU(inplace=True)
+        )
         self.context_conv = nn.Conv2d(mid, context, 1, bias=True)
         self.bn = nn.BatchNorm1d(MLP_INPUT_DIMS)
         self.depth_mlp = Mlp(MLP_INPUT_DIMS, mid, mid)
@@ -112,12 +115,22 @@ def mlp_input(intrinsics, cam2ego, img_aug):
     intrinsics (B,N,3,3) [unscaled K], cam2ego (B,N,4,4), img_aug (B,N,4,4) [post_rot | post_trans].
     """
     k, r, t = intrinsics, img_aug[..., :3, :3], img_aug[..., :3, 3]
-    cols = [k[..., 0, 0], k[..., 1, 1], k[..., 0, 2], k[..., 1, 2],
-            r[..., 0, 0], r[..., 0, 1], t[..., 0], r[..., 1, 0], r[..., 1, 1], t[..., 1]]
+    cols = [
+        k[..., 0, 0],
+        k[..., 1, 1],
+        k[..., 0, 2],
+        k[..., 1, 2],
+        r[..., 0, 0],
+        r[..., 0, 1],
+        t[..., 0],
+        r[..., 1, 0],
+        r[..., 1, 1],
+        t[..., 1],
+    ]
     return torch.cat([torch.stack(cols, -1), cam2ego[..., :3, :4].flatten(-2)], dim=-1)
 
 
-def make_frustum(img_hw: Tuple[int, int], feat_hw: Tuple[int, int], depth_bins: torch.Tensor):
+def make_frustum(img_hw: tuple[int, int], feat_hw: tuple[int, int], depth_bins: torch.Tensor):
     """(D, fH, fW, 3) of (u, v, d): u over linspace(0, W - 1, fW), v over linspace(0, H - 1, fH)."""
     (h, w), (fh, fw) = img_hw, feat_hw
     d = depth_bins.float().view(-1, 1, 1).expand(-1, fh, fw)
@@ -189,21 +202,28 @@ class LSSTransform(nn.Module):
         self.register_buffer("lower", bx - dx / 2.0, persistent=False)
         self.register_buffer("dx", dx, persistent=False)
         self.nx = tuple(int((b[1] - b[0]) / b[2]) for b in bounds)
-        self.register_buffer("depth_bins", torch.arange(*cfg.dbound, dtype=torch.float),
-                             persistent=False)
+        self.register_buffer("depth_bins", torch.arange(*cfg.dbound, dtype=torch.float), persistent=False)
         self.D = self.depth_bins.numel()
         self.C = c
-        self.depth_net = DepthNet(c, cfg.depth_mid_channels, c, self.D,
-                                  cfg.depth_num_blocks, cfg.aspp_mid_channels)
+        self.depth_net = DepthNet(
+            c, cfg.depth_mid_channels, c, self.D, cfg.depth_num_blocks, cfg.aspp_mid_channels
+        )
         if cfg.lss_downsample == 2:
             self.downsample = nn.Sequential(
-                nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True),
-                nn.Conv2d(c, c, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True),
-                nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(True))
+                nn.Conv2d(c, c, 3, padding=1, bias=False),
+                nn.BatchNorm2d(c),
+                nn.ReLU(True),
+                nn.Conv2d(c, c, 3, stride=2, padding=1, bias=False),
+                nn.BatchNorm2d(c),
+                nn.ReLU(True),
+                nn.Conv2d(c, c, 3, padding=1, bias=False),
+                nn.BatchNorm2d(c),
+                nn.ReLU(True),
+            )
         else:
             self.downsample = nn.Identity()
-        self._frustums: Dict[tuple, torch.Tensor] = {}
-        self.channels_last = False      # BEV convs in NHWC (set by MapTRv2.set_channels_last)
+        self._frustums: dict[tuple, torch.Tensor] = {}
+        self.channels_last = False  # BEV convs in NHWC (set by MapTRv2.set_channels_last)
 
     def frustum(self, img_hw, feat_hw, device):
         key = (tuple(img_hw), tuple(feat_hw), str(device))
@@ -213,29 +233,37 @@ class LSSTransform(nn.Module):
 
     def geometry(self, img_hw, feat_hw, intrinsics, cam2ego, lidar2ego, img_aug):
         """(B, N, D, fH, fW, 3) LiDAR-frame points of the frustum."""
-        return frustum_to_lidar(self.frustum(img_hw, feat_hw, intrinsics.device),
-                                intrinsics, cam2ego, lidar2ego, img_aug)
+        return frustum_to_lidar(
+            self.frustum(img_hw, feat_hw, intrinsics.device), intrinsics, cam2ego, lidar2ego, img_aug
+        )
 
     def forward(self, feats, img_hw, intrinsics, cam2ego, lidar2ego, img_aug):
         b, n, c, fh, fw = feats.shape
-        if not torch.is_autocast_enabled(feats.device.type):   # e.g. bf16 neck, fp32 head
+        if not torch.is_autocast_enabled(feats.device.type):  # e.g. bf16 neck, fp32 head
             feats = feats.to(self.depth_net.context_conv.weight.dtype)
         mlp = mlp_input(intrinsics, cam2ego, img_aug).reshape(b * n, -1).to(feats.dtype)
         x = self.depth_net(feats.reshape(b * n, c, fh, fw), mlp)
-        depth_logits = x[:, :self.D]
+        depth_logits = x[:, : self.D]
         prob = depth_logits.softmax(dim=1)
-        ctx = x[:, self.D:self.D + self.C]
+        ctx = x[:, self.D : self.D + self.C]
         # (B*N, D, fH, fW, C) lifted features
         lifted = prob.unsqueeze(-1) * ctx.permute(0, 2, 3, 1).unsqueeze(1)
         # geometry in float32 even under autocast (bf16 would move 35 m rays by ~0.1 m)
         with torch.no_grad(), torch.autocast(feats.device.type, enabled=False):
-            geom = self.geometry((img_hw[0], img_hw[1]), (fh, fw), intrinsics.float(),
-                                 cam2ego.float(), lidar2ego.float(), img_aug.float())
+            geom = self.geometry(
+                (img_hw[0], img_hw[1]),
+                (fh, fw),
+                intrinsics.float(),
+                cam2ego.float(),
+                lidar2ego.float(),
+                img_aug.float(),
+            )
             cell, valid = voxel_indices(geom, self.lower, self.dx, self.nx)
         nxy = self.nx[0] * self.nx[1]
         pooled = bev_pool(lifted.reshape(b, -1, self.C), cell.view(b, -1), valid.view(b, -1), nxy)
-        bev = pooled.view(b, self.nx[1], self.nx[0], self.C).permute(0, 3, 1, 2)   # (B,C,Y,X)
-        bev = bev.contiguous(memory_format=torch.channels_last if self.channels_last
-                             else torch.contiguous_format)
+        bev = pooled.view(b, self.nx[1], self.nx[0], self.C).permute(0, 3, 1, 2)  # (B,C,Y,X)
+        bev = bev.contiguous(
+            memory_format=torch.channels_last if self.channels_last else torch.contiguous_format
+        )
         bev = self.downsample(bev)
         return bev, depth_logits.reshape(b, n, self.D, fh, fw)

@@ -1,8 +1,8 @@
 """MapTRv2: surround images -> BEV (LSS) -> hierarchical queries -> map decoder -> vectors."""
+
 from __future__ import annotations
 
 import contextlib
-from typing import Dict, Optional
 
 import numpy as np
 import torch
@@ -32,10 +32,15 @@ def check_inputs(img, intrinsics, cam2ego, lidar2ego, img_aug, stride: int) -> N
         raise ValueError(f"MapTRv2: img must be (B, N, 3, H, W), got {tuple(img.shape)}")
     b, n, _, h, w = img.shape
     if h % stride or w % stride:
-        raise ValueError(f"MapTRv2: image size {h}x{w} is not a multiple of {stride} "
-                         "(pad the images, see preprocess)")
-    for name, t, shape in (("intrinsics", intrinsics, (b, n, 3, 3)), ("cam2ego", cam2ego, (b, n, 4, 4)),
-                           ("lidar2ego", lidar2ego, (b, 4, 4)), ("img_aug", img_aug, (b, n, 4, 4))):
+        raise ValueError(
+            f"MapTRv2: image size {h}x{w} is not a multiple of {stride} (pad the images, see preprocess)"
+        )
+    for name, t, shape in (
+        ("intrinsics", intrinsics, (b, n, 3, 3)),
+        ("cam2ego", cam2ego, (b, n, 4, 4)),
+        ("lidar2ego", lidar2ego, (b, 4, 4)),
+        ("img_aug", img_aug, (b, n, 4, 4)),
+    ):
         if tuple(t.shape) != shape:
             raise ValueError(f"MapTRv2: {name} has shape {tuple(t.shape)}, expected {shape}")
 
@@ -59,17 +64,19 @@ class MapTRv2(nn.Module):
         self.instance_embedding = nn.Embedding(cfg.num_vec_total, 2 * c)
         self.pts_embedding = nn.Embedding(cfg.num_pts, 2 * c)
         self.cls_branches = nn.ModuleList(
-            [cls_branch(c, cfg.num_classes, cfg.num_reg_fcs) for _ in range(cfg.num_layers)])
+            [cls_branch(c, cfg.num_classes, cfg.num_reg_fcs) for _ in range(cfg.num_layers)]
+        )
         self.reg_branches = nn.ModuleList(
-            [reg_branch(c, cfg.code_size, cfg.num_reg_fcs) for _ in range(cfg.num_layers)])
+            [reg_branch(c, cfg.code_size, cfg.num_reg_fcs) for _ in range(cfg.num_layers)]
+        )
         self.seg_head = seg_head(c) if cfg.bev_seg else None
         self.pv_seg_head = seg_head(c) if cfg.pv_seg else None
         self._rng = np.random.default_rng()
-        self.head_autocast = False      # False: LSS + decoder + heads in float32 under autocast
+        self.head_autocast = False  # False: LSS + decoder + heads in float32 under autocast
         self.init_weights()
         self.set_channels_last(True)
 
-    def set_channels_last(self, enabled: bool = True) -> "MapTRv2":
+    def set_channels_last(self, enabled: bool = True) -> MapTRv2:
         """Conv weights and activations in NHWC (default) or NCHW. Same values; NHWC trains about
         15% faster on CPU in float32 and runs bf16 convolutions about twice as fast."""
         self.to(memory_format=torch.channels_last if enabled else torch.contiguous_format)
@@ -104,7 +111,7 @@ class MapTRv2(nn.Module):
         """Hierarchical queries: (query (V*P,C), query_pos (V*P,C)), vector-major q = v*P + p;
         query_pos is the first half of the summed instance + point embedding."""
         c = self.cfg.embed_dims
-        emb = (self.pts_embedding.weight[None] + self.instance_embedding.weight[:num_vec, None])
+        emb = self.pts_embedding.weight[None] + self.instance_embedding.weight[:num_vec, None]
         emb = emb.flatten(0, 1)
         return emb[:, c:], emb[:, :c]
 
@@ -116,25 +123,28 @@ class MapTRv2(nn.Module):
             return contextlib.nullcontext()
         return torch.autocast(device_type, enabled=False)
 
-    def decode_queries(self, bev: torch.Tensor, num_vec: int, group_mask: Optional[torch.Tensor]):
+    def decode_queries(self, bev: torch.Tensor, num_vec: int, group_mask: torch.Tensor | None):
         """bev (B,C,H,W) -> (cls (L,B,V,C_cls), pts (L,B,V,P,code))."""
         b, c, h, w = bev.shape
         query, pos = self.queries(num_vec)
         ref0 = torch.sigmoid(self.reference_points(pos))[None].expand(b, -1, -1)  # (B, V*P, code)
         query = query[:, None].expand(-1, b, -1)
         pos = pos[:, None].expand(-1, b, -1)
-        value = bev.flatten(2).transpose(1, 2)                                   # (B, H*W, C)
-        if torch.is_autocast_enabled(bev.device.type):   # cast once, not in every layer
+        value = bev.flatten(2).transpose(1, 2)  # (B, H*W, C)
+        if torch.is_autocast_enabled(bev.device.type):  # cast once, not in every layer
             value = value.to(torch.get_autocast_dtype(bev.device.type))
-        hidden, points = self.decoder(query, pos, ref0, value, (h, w), num_vec,
-                                      list(self.reg_branches), group_mask)
-        cls = torch.stack([class_scores(h_l, branch, num_vec)
-                           for h_l, branch in zip(hidden, self.cls_branches)])
+        hidden, points = self.decoder(
+            query, pos, ref0, value, (h, w), num_vec, list(self.reg_branches), group_mask
+        )
+        cls = torch.stack(
+            [class_scores(h_l, branch, num_vec) for h_l, branch in zip(hidden, self.cls_branches)]
+        )
         pts = points.view(points.shape[0], b, num_vec, self.cfg.num_pts, self.cfg.code_size)
         return cls, pts
 
-    def forward(self, img, intrinsics, cam2ego, lidar2ego, img_aug,
-                dense: Optional[bool] = None) -> Dict[str, torch.Tensor]:
+    def forward(
+        self, img, intrinsics, cam2ego, lidar2ego, img_aug, dense: bool | None = None
+    ) -> dict[str, torch.Tensor]:
         """Returns a dict:
         ``cls`` (L,B,V,C) logits and ``pts`` (L,B,V,P,code) in [0,1] for the one-to-one queries;
         ``cls_one2many`` / ``pts_one2many`` (L,B,T,·) only in training with one-to-many on;

@@ -1,4 +1,5 @@
 """Single-level FPN neck (the official ``FPN(in=[C5], out=256, num_outs=1)``): no norm, no act."""
+
 from __future__ import annotations
 
 import torch

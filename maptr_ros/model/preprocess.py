@@ -11,9 +11,10 @@ depth net's camera-parameter input is the same as in the official pipeline and t
 (``inv(img_aug)`` then ``inv(K)``) lands on the right rays. For a 1600x900 image and
 ``img_scale = 0.5`` this is exactly the official K and img_aug.
 """
+
 from __future__ import annotations
 
-from typing import Dict, List, Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -33,8 +34,9 @@ def _check_sample(images, calib, where: str):
     for key, shape in shapes.items():
         got = np.shape(calib[key])
         if tuple(got) != shape:
-            raise ValueError(f"{where}: calib['{key}'] has shape {tuple(got)}, expected {shape} "
-                             f"for {n} images")
+            raise ValueError(
+                f"{where}: calib['{key}'] has shape {tuple(got)}, expected {shape} for {n} images"
+            )
     for i, im in enumerate(images):
         if not isinstance(im, np.ndarray) or im.dtype != np.uint8 or im.ndim != 3 or im.shape[2] != 3:
             desc = (im.dtype, im.shape) if isinstance(im, np.ndarray) else type(im).__name__
@@ -70,8 +72,9 @@ def image_geometry(image_hw, intrinsics: np.ndarray, cfg: ModelConfig):
     return k, aug
 
 
-def preprocess_sample(images: Sequence[np.ndarray], calib: dict, cfg: ModelConfig,
-                      where: str = "sample") -> Dict[str, np.ndarray]:
+def preprocess_sample(
+    images: Sequence[np.ndarray], calib: dict, cfg: ModelConfig, where: str = "sample"
+) -> dict[str, np.ndarray]:
     """One sample -> numpy dict: img (N,3,Hp,Wp) float32, intrinsics (N,3,3), cam2ego (N,4,4),
     lidar2ego (4,4), img_aug (N,4,4) (float32)."""
     _check_sample(images, calib, where)
@@ -86,27 +89,32 @@ def preprocess_sample(images: Sequence[np.ndarray], calib: dict, cfg: ModelConfi
             im = cv2.resize(im.astype(np.float32), (wi, hi), interpolation=cv2.INTER_LINEAR)
         img[i, :, :hi, :wi] = normalize_image(im, cfg).transpose(2, 0, 1)
         ks[i], augs[i] = image_geometry(images[i].shape[:2], calib["intrinsics"][i], cfg)
-    return {"img": img, "intrinsics": ks.astype(np.float32),
-            "cam2ego": np.asarray(calib["cam2ego"], np.float32),
-            "lidar2ego": np.asarray(calib["lidar2ego"], np.float32),
-            "img_aug": augs.astype(np.float32)}
+    return {
+        "img": img,
+        "intrinsics": ks.astype(np.float32),
+        "cam2ego": np.asarray(calib["cam2ego"], np.float32),
+        "lidar2ego": np.asarray(calib["lidar2ego"], np.float32),
+        "img_aug": augs.astype(np.float32),
+    }
 
 
-def collate(samples: List[Dict[str, np.ndarray]], device="cpu") -> Dict[str, torch.Tensor]:
+def collate(samples: list[dict[str, np.ndarray]], device="cpu") -> dict[str, torch.Tensor]:
     """Stack ``preprocess_sample`` outputs into the batch the model takes (torch, leading B)."""
     keys = ("img", "intrinsics", "cam2ego", "lidar2ego", "img_aug")
     return {k: torch.from_numpy(np.stack([s[k] for s in samples])).to(device) for k in keys}
 
 
-def preprocess(images: Sequence[Sequence[np.ndarray]], calib: Sequence[dict], cfg: ModelConfig,
-               device="cpu") -> Dict[str, torch.Tensor]:
+def preprocess(
+    images: Sequence[Sequence[np.ndarray]], calib: Sequence[dict], cfg: ModelConfig, device="cpu"
+) -> dict[str, torch.Tensor]:
     """images: list (B) of list (N) uint8 BGR; calib: list (B) of dict(intrinsics (N,3,3),
     cam2ego (N,4,4), lidar2ego (4,4)) -> model batch: img (B,N,3,Hp,Wp), intrinsics (B,N,3,3),
     cam2ego (B,N,4,4), lidar2ego (B,4,4), img_aug (B,N,4,4)."""
     if len(images) != len(calib):
         raise ValueError(f"preprocess: {len(images)} image lists but {len(calib)} calibrations")
-    return collate([preprocess_sample(im, c, cfg, f"sample {b}")
-                    for b, (im, c) in enumerate(zip(images, calib))], device)
+    return collate(
+        [preprocess_sample(im, c, cfg, f"sample {b}") for b, (im, c) in enumerate(zip(images, calib))], device
+    )
 
 
 def lidar2img(intrinsics, cam2ego, lidar2ego, img_aug):
@@ -119,8 +127,9 @@ def lidar2img(intrinsics, cam2ego, lidar2ego, img_aug):
         eye, inv = torch.eye(4, dtype=intrinsics.dtype, device=intrinsics.device), torch.inverse
         k4 = eye.expand(*intrinsics.shape[:-2], 4, 4).clone()
     else:
-        intrinsics, cam2ego, lidar2ego, img_aug = (np.asarray(a, np.float64) for a in
-                                                   (intrinsics, cam2ego, lidar2ego, img_aug))
+        intrinsics, cam2ego, lidar2ego, img_aug = (
+            np.asarray(a, np.float64) for a in (intrinsics, cam2ego, lidar2ego, img_aug)
+        )
         inv = np.linalg.inv
         k4 = np.broadcast_to(np.eye(4), intrinsics.shape[:-2] + (4, 4)).copy()
     k4[..., :3, :3] = intrinsics

@@ -7,6 +7,7 @@ missing from ``/tf_static`` and ``/tf``. Ego motion between camera exposures is 
 the fixed frame (``map``) when it is on ``/tf``: camera(t_cam) -> map -> base_link(t_anchor).
 No ROS imports (messages are read by attribute).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ class MissingCameraInfoError(LookupError):
 class CameraInfo:
     """What the node keeps of a ``sensor_msgs/CameraInfo``."""
 
-    k: np.ndarray      # (3, 3)
+    k: np.ndarray  # (3, 3)
     width: int
     height: int
     frame_id: str
@@ -55,9 +56,18 @@ class CalibrationSource:
             down to the ego ground plane (z_base = 0) before the output transform.
     """
 
-    def __init__(self, cameras, tf: TransformBuffer, base_frame="base_link", lidar_frame="lidar_top",
-                 fixed_frame="map", output_frame="base_link", motion_compensation=True, rig=None,
-                 ground_plane=True):
+    def __init__(
+        self,
+        cameras,
+        tf: TransformBuffer,
+        base_frame="base_link",
+        lidar_frame="lidar_top",
+        fixed_frame="map",
+        output_frame="base_link",
+        motion_compensation=True,
+        rig=None,
+        ground_plane=True,
+    ):
         self.cameras = list(cameras)
         self.tf = tf
         self.base, self.lidar, self.fixed, self.output = base_frame, lidar_frame, fixed_frame, output_frame
@@ -97,8 +107,7 @@ class CalibrationSource:
             frame = self.camera_frame(cam, frames.get(cam, ""))
             if not self.tf.can_transform(self.base, frame):
                 out.append(f"transform {self.base} -> {frame}")
-        if self.output not in (self.base, self.lidar) and \
-                not self.tf.can_transform(self.output, self.lidar):
+        if self.output not in (self.base, self.lidar) and not self.tf.can_transform(self.output, self.lidar):
             out.append(f"transform {self.output} -> {self.lidar}")
         return out
 
@@ -118,11 +127,15 @@ class CalibrationSource:
         h, w = image_hw
         info = self.info.get(camera)
         if info is not None:
-            if info.width and info.height and \
-                    (-(-info.width // reduction), -(-info.height // reduction)) != (w, h):
+            if (
+                info.width
+                and info.height
+                and (-(-info.width // reduction), -(-info.height // reduction)) != (w, h)
+            ):
                 sent = f"{w}x{h}" if reduction == 1 else f"{w}x{h} at 1/{reduction}"
-                raise WrongImageSizeError(f"{camera}: image is {sent} but camera_info says "
-                                          f"{info.width}x{info.height}")
+                raise WrongImageSizeError(
+                    f"{camera}: image is {sent} but camera_info says {info.width}x{info.height}"
+                )
             if reduction == 1:
                 return info.k
             k = info.k.copy()
@@ -133,8 +146,7 @@ class CalibrationSource:
         rh, rw = self.rig_size
         s = w / rw
         if abs(h - rh * s) > 1.0:
-            raise WrongImageSizeError(f"{camera}: image {w}x{h} does not have the rig's aspect "
-                                      f"({rw}x{rh})")
+            raise WrongImageSizeError(f"{camera}: image {w}x{h} does not have the rig's aspect ({rw}x{rh})")
         k = self.rig_k[camera].copy()
         k[:2] *= s
         return k
@@ -147,8 +159,14 @@ class CalibrationSource:
                 raise
             return np.asarray(rig_value, dtype=np.float64)
 
-    def calib(self, stamp_ns: int, stamps_ns: dict, image_hw: dict, image_frames: dict,
-              reductions: dict | None = None) -> tuple:
+    def calib(
+        self,
+        stamp_ns: int,
+        stamps_ns: dict,
+        image_hw: dict,
+        image_frames: dict,
+        reductions: dict | None = None,
+    ) -> tuple:
         """Calibration dict for the pipeline and ``T_output_lidar``.
 
         Args:
@@ -163,16 +181,19 @@ class CalibrationSource:
             WrongImageSizeError, MissingCameraInfoError, MissingTransformError,
             StaleTransformError.
         """
-        compensate = self.motion_compensation and self.tf.has_frame(self.fixed) and \
-            self.tf.has_frame(self.base) and self.tf.can_transform(self.fixed, self.base, None)
+        compensate = (
+            self.motion_compensation
+            and self.tf.has_frame(self.fixed)
+            and self.tf.has_frame(self.base)
+            and self.tf.can_transform(self.fixed, self.base, None)
+        )
         ks, c2e = [], []
         for cam in self.cameras:
             ks.append(self.intrinsics(cam, image_hw[cam], (reductions or {}).get(cam, 1)))
             frame = self.camera_frame(cam, image_frames.get(cam, ""))
             mount = self._static_or_rig(self.base, frame, self.rig_c2e.get(cam))
             if compensate and stamps_ns[cam] != stamp_ns:
-                motion = self.tf.lookup_full(self.base, stamp_ns, self.base, stamps_ns[cam],
-                                             self.fixed)
+                motion = self.tf.lookup_full(self.base, stamp_ns, self.base, stamps_ns[cam], self.fixed)
                 mount = motion @ mount
             c2e.append(mount)
         l2e = self._static_or_rig(self.base, self.lidar, self.rig_l2e)
@@ -182,7 +203,7 @@ class CalibrationSource:
             out = l2e
         else:
             out = self.tf.lookup(self.output, self.base, stamp_ns) @ l2e
-        if self.ground_plane:        # 2-D outputs lie on the lidar plane: drop them to z_ego = 0
+        if self.ground_plane:  # 2-D outputs lie on the lidar plane: drop them to z_ego = 0
             drop = np.eye(4)
             drop[2, 3] = -l2e[2, 3]
             out = out @ drop

@@ -10,6 +10,7 @@ delivered a frame newer than anchor + slop; cameras arrive in stamp order) or wh
 All buffers are bounded; every give-up is counted with the cameras that were missing. No ROS
 imports; the items stored with each frame are opaque (the node stores the image messages).
 """
+
 from __future__ import annotations
 
 import collections
@@ -123,19 +124,19 @@ class CameraSync:
             matches = {c: self._match(c, t) for c in self.cameras}
             missing = [c for c, m in matches.items() if m is None]
             if not missing and all(self._final(c, t) for c in self.cameras):
-                for _ in range(i):                  # older pending sets can no longer win
+                for _ in range(i):  # older pending sets can no longer win
                     self._give_up(self._pending.popleft())
                 self._pending.popleft()
                 i = 0
                 self.stats.complete += 1
-                done.append(FrameSet(t, {c: m[1] for c, m in matches.items()},
-                                     {c: m[2] for c, m in matches.items()}))
+                done.append(
+                    FrameSet(t, {c: m[1] for c, m in matches.items()}, {c: m[2] for c, m in matches.items()})
+                )
                 continue
-            if not missing:                         # all matched, some may still improve
+            if not missing:  # all matched, some may still improve
                 i += 1
                 continue
-            hopeless = any(self._frames[c] and self._frames[c][-1][0] > t + self.slop_ns
-                           for c in missing)
+            hopeless = any(self._frames[c] and self._frames[c][-1][0] > t + self.slop_ns for c in missing)
             if hopeless:
                 del self._pending[i]
                 self.stats.incomplete += 1

@@ -4,6 +4,7 @@ Elements are :class:`maptr_ros.pipeline.Element` (class id/name, score, points (
 closed, directed). Points are written as ``geometry_msgs/Point`` objects built from Python floats
 (``ndarray.tolist()``), never through a per-element array setter.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -57,8 +58,15 @@ def element_points(elements) -> list:
     return [_points(e.points) for e in elements]
 
 
-def elements_to_msg(elements, stamp: Time, frame_id: str, class_names, model_name: str = "",
-                    score_threshold: float = 0.0, points=None) -> MapElementArray:
+def elements_to_msg(
+    elements,
+    stamp: Time,
+    frame_id: str,
+    class_names,
+    model_name: str = "",
+    score_threshold: float = 0.0,
+    points=None,
+) -> MapElementArray:
     """Elements -> ``maptr_msgs/MapElementArray`` (header stamp = the input stamp).
 
     ``points``: :func:`element_points` of ``elements`` when already built."""
@@ -69,16 +77,23 @@ def elements_to_msg(elements, stamp: Time, frame_id: str, class_names, model_nam
     out.class_names = list(class_names)
     out.score_threshold = float(score_threshold)
     out.elements = [
-        MapElement(class_id=int(e.class_id), class_name=e.class_name, score=float(e.score),
-                   points=pts, closed=bool(e.closed), directed=bool(e.directed),
-                   instance_id=int(getattr(e, "instance_id", 0)))
+        MapElement(
+            class_id=int(e.class_id),
+            class_name=e.class_name,
+            score=float(e.score),
+            points=pts,
+            closed=bool(e.closed),
+            directed=bool(e.directed),
+            instance_id=int(getattr(e, "instance_id", 0)),
+        )
         for e, pts in zip(elements, points)
     ]
     return out
 
 
-def elements_to_markers(elements, stamp: Time, frame_id: str, lifetime_s: float = 0.2,
-                        line_width: float = 0.15, points=None) -> MarkerArray:
+def elements_to_markers(
+    elements, stamp: Time, frame_id: str, lifetime_s: float = 0.2, line_width: float = 0.15, points=None
+) -> MarkerArray:
     """Elements -> ``MarkerArray``: a DELETEALL, then one LINE_STRIP per element.
 
     Namespace = class name, colour per class (alpha = score, at least 0.3), closed polygons get
@@ -97,9 +112,16 @@ def elements_to_markers(elements, stamp: Time, frame_id: str, lifetime_s: float 
         r, g, b, _ = class_colour(int(e.class_id), e.class_name)
         idx = counters.get(e.class_name, 0)
         counters[e.class_name] = idx + 1
-        m = Marker(header=header, ns=e.class_name, id=idx, type=Marker.LINE_STRIP,
-                   action=Marker.ADD, lifetime=lifetime, points=pts,
-                   color=ColorRGBA(r=r, g=g, b=b, a=max(0.3, min(1.0, float(e.score)))))
+        m = Marker(
+            header=header,
+            ns=e.class_name,
+            id=idx,
+            type=Marker.LINE_STRIP,
+            action=Marker.ADD,
+            lifetime=lifetime,
+            points=pts,
+            color=ColorRGBA(r=r, g=g, b=b, a=max(0.3, min(1.0, float(e.score)))),
+        )
         m.pose.orientation.w = 1.0
         m.scale.x = float(line_width)
         markers.append(m)
@@ -111,8 +133,14 @@ def msg_to_elements(msg: MapElementArray) -> list:
     from maptr_ros.pipeline import Element
 
     return [
-        Element(class_id=int(e.class_id), class_name=e.class_name, score=float(e.score),
-                points=np.array([[p.x, p.y, p.z] for p in e.points], dtype=np.float64).reshape(-1, 3),
-                closed=bool(e.closed), directed=bool(e.directed), instance_id=int(e.instance_id))
+        Element(
+            class_id=int(e.class_id),
+            class_name=e.class_name,
+            score=float(e.score),
+            points=np.array([[p.x, p.y, p.z] for p in e.points], dtype=np.float64).reshape(-1, 3),
+            closed=bool(e.closed),
+            directed=bool(e.directed),
+            instance_id=int(e.instance_id),
+        )
         for e in msg.elements
     ]

@@ -7,6 +7,7 @@ sets complete / incomplete / missing per camera), ``<name>: inference`` (latency
 outputs, dropped and skipped sets) and ``<name>: faults`` (count per fault kind and the last
 message of each).
 """
+
 from __future__ import annotations
 
 import collections
@@ -16,8 +17,16 @@ import time
 import numpy as np
 
 # Fault kinds counted by the node (keys of NodeStats.faults).
-FAULT_KINDS = ("decode", "wrong_size", "missing_camera_info", "missing_transform",
-               "stale_transform", "nonfinite_output", "bad_input", "inference")
+FAULT_KINDS = (
+    "decode",
+    "wrong_size",
+    "missing_camera_info",
+    "missing_transform",
+    "stale_transform",
+    "nonfinite_output",
+    "bad_input",
+    "inference",
+)
 
 
 class _Rate:
@@ -52,11 +61,11 @@ class NodeStats:
         self._rates = {c: _Rate() for c in self.cameras}
         self._out_rate = _Rate()
         self._stages: dict = collections.defaultdict(lambda: collections.deque(maxlen=window))
-        self.counts = collections.Counter()      # published, dropped, no_subscribers, waiting, ...
-        self.faults = collections.Counter()      # kind -> count
-        self.last_fault: dict = {}                # kind -> message
-        self.waiting_for: list = []               # what the node still waits for ([] = ready)
-        self.sync: dict = {}                      # snapshot of CameraSync stats
+        self.counts = collections.Counter()  # published, dropped, no_subscribers, waiting, ...
+        self.faults = collections.Counter()  # kind -> count
+        self.last_fault: dict = {}  # kind -> message
+        self.waiting_for: list = []  # what the node still waits for ([] = ready)
+        self.sync: dict = {}  # snapshot of CameraSync stats
 
     def frame(self, camera: str) -> None:
         with self._lock:
@@ -92,21 +101,31 @@ class NodeStats:
 
     def set_sync(self, sync_stats) -> None:
         with self._lock:
-            self.sync = dict(complete=sync_stats.complete, incomplete=sync_stats.incomplete,
-                             missing=dict(sync_stats.missing), frames=dict(sync_stats.frames),
-                             out_of_order=sync_stats.out_of_order)
+            self.sync = dict(
+                complete=sync_stats.complete,
+                incomplete=sync_stats.incomplete,
+                missing=dict(sync_stats.missing),
+                frames=dict(sync_stats.frames),
+                out_of_order=sync_stats.out_of_order,
+            )
 
     def snapshot(self) -> dict:
         """A consistent copy: rates (Hz), stage latencies (mean / max ms), counters, faults."""
         now = time.monotonic()
         with self._lock:
-            stages = {k: (1000 * float(np.mean(v)), 1000 * float(np.max(v)))
-                      for k, v in self._stages.items() if v}
+            stages = {
+                k: (1000 * float(np.mean(v)), 1000 * float(np.max(v))) for k, v in self._stages.items() if v
+            }
             return dict(
                 rates={c: r.hz(now) for c, r in self._rates.items()},
-                output_hz=self._out_rate.hz(now), stages=stages, counts=dict(self.counts),
-                faults=dict(self.faults), last_fault=dict(self.last_fault),
-                waiting_for=list(self.waiting_for), sync=dict(self.sync))
+                output_hz=self._out_rate.hz(now),
+                stages=stages,
+                counts=dict(self.counts),
+                faults=dict(self.faults),
+                last_fault=dict(self.last_fault),
+                waiting_for=list(self.waiting_for),
+                sync=dict(self.sync),
+            )
 
 
 def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
@@ -120,9 +139,11 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
     ok, warn = DiagnosticStatus.OK, DiagnosticStatus.WARN
     sync = snap["sync"]
     inputs = [kv(f"rate_hz/{c}", r) for c, r in snap["rates"].items()]
-    inputs += [kv("sets_complete", sync.get("complete", 0)),
-               kv("sets_incomplete", sync.get("incomplete", 0)),
-               kv("out_of_order_frames", sync.get("out_of_order", 0))]
+    inputs += [
+        kv("sets_complete", sync.get("complete", 0)),
+        kv("sets_incomplete", sync.get("incomplete", 0)),
+        kv("out_of_order_frames", sync.get("out_of_order", 0)),
+    ]
     inputs += [kv(f"missing/{c}", n) for c, n in sorted(sync.get("missing", {}).items())]
     inputs += [kv("waiting_for", ", ".join(snap["waiting_for"]))]
     dead = [c for c, r in snap["rates"].items() if r == 0.0]
@@ -145,17 +166,23 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
     fault_kv = [kv(k, faults.get(k, 0)) for k in FAULT_KINDS]
     fault_kv += [kv(f"last/{k}", m) for k, m in sorted(snap["last_fault"].items())]
     total = sum(faults.values())
-    fault_msg = "no faults" if not total else "; ".join(
-        f"{k}: {n}" for k, n in sorted(faults.items()) if n)
+    fault_msg = "no faults" if not total else "; ".join(f"{k}: {n}" for k, n in sorted(faults.items()) if n)
 
     arr = DiagnosticArray(header=Header(stamp=stamp))
     arr.status = [
-        DiagnosticStatus(level=in_level, name=f"{name}: inputs", message=in_msg,
-                         hardware_id=hardware_id, values=inputs),
-        DiagnosticStatus(level=inf_level, name=f"{name}: inference", message=inf_msg,
-                         hardware_id=hardware_id, values=inf),
-        DiagnosticStatus(level=warn if total else ok, name=f"{name}: faults", message=fault_msg,
-                         hardware_id=hardware_id, values=fault_kv),
+        DiagnosticStatus(
+            level=in_level, name=f"{name}: inputs", message=in_msg, hardware_id=hardware_id, values=inputs
+        ),
+        DiagnosticStatus(
+            level=inf_level, name=f"{name}: inference", message=inf_msg, hardware_id=hardware_id, values=inf
+        ),
+        DiagnosticStatus(
+            level=warn if total else ok,
+            name=f"{name}: faults",
+            message=fault_msg,
+            hardware_id=hardware_id,
+            values=fault_kv,
+        ),
     ]
     return arr
 

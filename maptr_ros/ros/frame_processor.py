@@ -9,6 +9,7 @@ reported through ``on_fault(kind, message)`` and the set is skipped (``None``). 
 to :class:`NodeStats`. Used by ``map_node`` and usable by offline tools with the node's
 parameters, so both produce the same output for the same inputs.
 """
+
 from __future__ import annotations
 
 import os
@@ -24,9 +25,12 @@ from .tf_buffer import MissingTransformError, StaleTransformError
 
 # Exception of one frame set -> fault kind (first match; subclasses before their bases).
 FAULT_OF_EXCEPTION = (
-    (ImageDecodeError, "decode"), (WrongImageSizeError, "wrong_size"),
-    (MissingCameraInfoError, "missing_camera_info"), (StaleTransformError, "stale_transform"),
-    (MissingTransformError, "missing_transform"), (NonFiniteOutputError, "nonfinite_output"),
+    (ImageDecodeError, "decode"),
+    (WrongImageSizeError, "wrong_size"),
+    (MissingCameraInfoError, "missing_camera_info"),
+    (StaleTransformError, "stale_transform"),
+    (MissingTransformError, "missing_transform"),
+    (NonFiniteOutputError, "nonfinite_output"),
     (ValueError, "bad_input"),
 )
 
@@ -75,8 +79,7 @@ class FrameSetProcessor:
     def start_decode(self, image_msgs: dict) -> list:
         """Submit the set's images to the decoding pool now; returns the futures (camera order)
         for ``__call__(..., decoding=)``. Cancel them with :meth:`cancel` if the set is dropped."""
-        return [self._pool.submit(_decode_or_error, image_msgs[c], self.reduction(c))
-                for c in self.p.cameras]
+        return [self._pool.submit(_decode_or_error, image_msgs[c], self.reduction(c)) for c in self.p.cameras]
 
     @staticmethod
     def cancel(decoding: list) -> None:
@@ -95,7 +98,7 @@ class FrameSetProcessor:
         """
         try:
             return self._process(stamp_ns, stamps_ns, image_msgs, decoding)
-        except Exception as exc:  # noqa: BLE001 - classified; unexpected ones as "inference"
+        except Exception as exc:
             kind = fault_kind(exc)
             self.on_fault(kind or "inference", str(exc) if kind else f"{type(exc).__name__}: {exc}")
             return None
@@ -120,13 +123,20 @@ class FrameSetProcessor:
         elements = transform_elements(lidar2out, result.elements)
         stamp = ns_to_time(stamp_ns)
         points = element_points(elements)
-        msg = elements_to_msg(elements, stamp, p.output_frame, pipe.class_names, pipe.model_name,
-                              float(pipe.thresholds.min()), points)
-        markers = elements_to_markers(elements, stamp, p.output_frame, p.marker_lifetime_s,
-                                      p.marker_line_width, points)
+        msg = elements_to_msg(
+            elements,
+            stamp,
+            p.output_frame,
+            pipe.class_names,
+            pipe.model_name,
+            float(pipe.thresholds.min()),
+            points,
+        )
+        markers = elements_to_markers(
+            elements, stamp, p.output_frame, p.marker_lifetime_s, p.marker_line_width, points
+        )
         t4 = time.perf_counter()
-        for name, seconds in (("decode_images", t1 - t0), ("calibration", t2 - t1),
-                              ("to_messages", t4 - t3)):
+        for name, seconds in (("decode_images", t1 - t0), ("calibration", t2 - t1), ("to_messages", t4 - t3)):
             self.stats.stage(name, seconds)
         for name, seconds in result.timings.items():
             self.stats.stage(f"pipeline_{name}", seconds)

@@ -5,6 +5,7 @@ Raw ``sensor_msgs/Image`` with encodings bgr8, rgb8, mono8 (and bgra8/rgba8) and
 this module imports no ROS package. Every failure raises :class:`ImageDecodeError` naming the
 problem, which the node counts and skips.
 """
+
 from __future__ import annotations
 
 import cv2
@@ -37,7 +38,8 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data) -> np.nd
     enc = encoding.lower()
     if enc not in RAW_ENCODINGS:
         raise ImageDecodeError(
-            f"unsupported raw encoding '{encoding}' (supported: {', '.join(RAW_ENCODINGS)})")
+            f"unsupported raw encoding '{encoding}' (supported: {', '.join(RAW_ENCODINGS)})"
+        )
     channels, conversion = RAW_ENCODINGS[enc]
     if height <= 0 or width <= 0:
         raise ImageDecodeError(f"empty image size {width}x{height}")
@@ -46,8 +48,7 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data) -> np.nd
         raise ImageDecodeError(f"step {step} < width*channels {row} for {enc} {width}x{height}")
     buf = np.frombuffer(data, np.uint8)
     if buf.size < step * height:
-        raise ImageDecodeError(
-            f"{enc} {width}x{height}: data has {buf.size} bytes, expected {step * height}")
+        raise ImageDecodeError(f"{enc} {width}x{height}: data has {buf.size} bytes, expected {step * height}")
     rows = buf[: step * height].reshape(height, step)[:, :row]
     img = rows.reshape(height, width, channels) if channels > 1 else rows.reshape(height, width)
     if conversion is None:
@@ -55,8 +56,12 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data) -> np.nd
     return cv2.cvtColor(np.ascontiguousarray(img), conversion)
 
 
-_REDUCED_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2,
-                  4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+_REDUCED_FLAGS = {
+    1: cv2.IMREAD_COLOR,
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
 
 
 def reduction_for(width: int, height: int, min_width: int, min_height: int) -> int:
@@ -122,8 +127,7 @@ def encode_raw_fields(img: np.ndarray, encoding: str = "bgr8") -> dict:
     out = np.ascontiguousarray(out)
     h, w = out.shape[:2]
     channels = 1 if out.ndim == 2 else out.shape[2]
-    return dict(height=h, width=w, encoding=enc, step=w * channels, is_bigendian=0,
-                data=out.tobytes())
+    return dict(height=h, width=w, encoding=enc, step=w * channels, is_bigendian=0, data=out.tobytes())
 
 
 def encode_compressed(img: np.ndarray, fmt: str = "jpeg", quality: int = 90) -> bytes:

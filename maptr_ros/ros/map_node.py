@@ -26,6 +26,7 @@ when the model is loaded on the executor thread and run on another). Every fault
 missing or stale transform, NaN output) is logged (throttled), counted on ``/diagnostics`` and
 skipped. SIGINT / SIGTERM end the process with code 0.
 """
+
 from __future__ import annotations
 
 import sys
@@ -40,8 +41,7 @@ from maptr_msgs.msg import MapElementArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
@@ -68,16 +68,16 @@ class MapNode(LifecycleNode):
         self.params = None
         self.pipeline = None
         self.processor = None
-        self._mailbox = None                  # (FrameSet, decode futures, received time) or None
+        self._mailbox = None  # (FrameSet, decode futures, received time) or None
         self._cond = threading.Condition()
         self._stop = False
-        self._worker = None                   # Future of the worker loop on the torch thread
+        self._worker = None  # Future of the worker loop on the torch thread
         self._torch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="map_node_torch")
         self._image_subs = []
-        self._entities = []                   # (destroy function, entity) made by configure
-        self._frames: dict = {}               # camera -> last image header frame id
+        self._entities = []  # (destroy function, entity) made by configure
+        self._frames: dict = {}  # camera -> last image header frame id
         self._ready = False
-        self._last_log: dict = {}             # fault kind -> monotonic time of its last log line
+        self._last_log: dict = {}  # fault kind -> monotonic time of its last log line
 
     @property
     def autostart(self) -> bool:
@@ -88,14 +88,14 @@ class MapNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         try:
             self._configure()
-        except Exception as exc:  # noqa: BLE001 - a configuration error: say it plainly
+        except Exception as exc:
             self.get_logger().error(f"configure failed: {type(exc).__name__}: {exc}")
             self._release()
             return FAILURE
         return SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
-        ret = super().on_activate(state)            # enables the lifecycle publishers
+        ret = super().on_activate(state)  # enables the lifecycle publishers
         if ret == SUCCESS:
             self._activate()
         return ret
@@ -141,11 +141,15 @@ class MapNode(LifecycleNode):
         cfg = self.pipeline.cfg
         self.pipeline.set_thresholds(p.thresholds(cfg.class_names))
         if len(p.cameras) != cfg.num_cams:
-            raise ValueError(f"parameter 'cameras' names {len(p.cameras)} cameras but model "
-                             f"'{self.pipeline.model_name}' expects {cfg.num_cams} "
-                             f"({', '.join(cfg.cam_names)})")
-        log.info(f"model '{self.pipeline.model_name}' ({cfg.name}, classes "
-                 f"{', '.join(cfg.class_names)}) on {p.device}/{p.precision}")
+            raise ValueError(
+                f"parameter 'cameras' names {len(p.cameras)} cameras but model "
+                f"'{self.pipeline.model_name}' expects {cfg.num_cams} "
+                f"({', '.join(cfg.cam_names)})"
+            )
+        log.info(
+            f"model '{self.pipeline.model_name}' ({cfg.name}, classes "
+            f"{', '.join(cfg.class_names)}) on {p.device}/{p.precision}"
+        )
         rig = None
         if p.rig_file:
             from maptr_ros.data.rig import load_rig_yaml
@@ -153,33 +157,56 @@ class MapNode(LifecycleNode):
             rig = load_rig_yaml(p.rig_file)
             log.info(f"rig file {p.rig_file} fills in missing camera_info and extrinsics")
         self.tf = TransformBuffer(cache_s=p.tf_cache_s, tolerance_s=p.tf_tolerance_s)
-        self.calib = CalibrationSource(p.cameras, self.tf, p.base_frame, p.lidar_frame,
-                                       p.fixed_frame, p.output_frame, p.motion_compensation, rig,
-                                       ground_plane=self.pipeline.cfg.code_size == 2)
-        self.sync = CameraSync(p.cameras, p.anchor_camera, int(p.sync_slop_s * 1e9),
-                               max_pending=p.max_pending_sets,
-                               history=p.max_pending_sets + 2)   # bounded image memory
-        static_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.calib = CalibrationSource(
+            p.cameras,
+            self.tf,
+            p.base_frame,
+            p.lidar_frame,
+            p.fixed_frame,
+            p.output_frame,
+            p.motion_compensation,
+            rig,
+            ground_plane=self.pipeline.cfg.code_size == 2,
+        )
+        self.sync = CameraSync(
+            p.cameras,
+            p.anchor_camera,
+            int(p.sync_slop_s * 1e9),
+            max_pending=p.max_pending_sets,
+            history=p.max_pending_sets + 2,
+        )  # bounded image memory
+        static_qos = QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         sub = self.destroy_subscription
         self._keep(sub, self.create_subscription(TFMessage, "/tf", lambda m: self._on_tf(m, False), 100))
-        self._keep(sub, self.create_subscription(TFMessage, "/tf_static",
-                                                 lambda m: self._on_tf(m, True), static_qos))
+        self._keep(
+            sub, self.create_subscription(TFMessage, "/tf_static", lambda m: self._on_tf(m, True), static_qos)
+        )
         for cam in p.cameras:
-            self._keep(sub, self.create_subscription(
-                CameraInfo, p.topic(p.camera_info_topic, cam),
-                lambda m, c=cam: self._on_camera_info(c, m), qos_profile_sensor_data))
-        out_qos = QoSProfile(depth=p.output_qos_depth, history=HistoryPolicy.KEEP_LAST,
-                             reliability=ReliabilityPolicy.RELIABLE)
+            self._keep(
+                sub,
+                self.create_subscription(
+                    CameraInfo,
+                    p.topic(p.camera_info_topic, cam),
+                    lambda m, c=cam: self._on_camera_info(c, m),
+                    qos_profile_sensor_data,
+                ),
+            )
+        out_qos = QoSProfile(
+            depth=p.output_qos_depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
+        )
         lifecycle_pub = self.destroy_lifecycle_publisher
-        self.pub_elements = self._keep(lifecycle_pub, self.create_lifecycle_publisher(
-            MapElementArray, "/map/elements", out_qos))
-        self.pub_markers = self._keep(lifecycle_pub, self.create_lifecycle_publisher(
-            MarkerArray, "/map/markers", out_qos))
-        self.pub_diag = self._keep(self.destroy_publisher,
-                                   self.create_publisher(DiagnosticArray, "/diagnostics", 10))
-        self._keep(self.destroy_timer, self.create_timer(p.diagnostics_period_s,
-                                                         self._on_diagnostics_timer))
+        self.pub_elements = self._keep(
+            lifecycle_pub, self.create_lifecycle_publisher(MapElementArray, "/map/elements", out_qos)
+        )
+        self.pub_markers = self._keep(
+            lifecycle_pub, self.create_lifecycle_publisher(MarkerArray, "/map/markers", out_qos)
+        )
+        self.pub_diag = self._keep(
+            self.destroy_publisher, self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        )
+        self._keep(self.destroy_timer, self.create_timer(p.diagnostics_period_s, self._on_diagnostics_timer))
         self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
 
     @staticmethod
@@ -189,26 +216,30 @@ class MapNode(LifecycleNode):
             import torch
 
             torch.set_num_threads(p.torch_threads)
-        return MapPipeline(p.model_file or None, device=p.device, precision=p.precision,
-                           max_elements=p.max_elements or None)
+        return MapPipeline(
+            p.model_file or None, device=p.device, precision=p.precision, max_elements=p.max_elements or None
+        )
 
     def _activate(self) -> None:
         p = self.params
         msg_type = CompressedImage if p.compressed else Image
         template = p.image_topic if p.compressed else p.raw_image_topic
-        reliability = ReliabilityPolicy.BEST_EFFORT if p.image_qos == "sensor_data" else \
-            ReliabilityPolicy.RELIABLE
+        reliability = (
+            ReliabilityPolicy.BEST_EFFORT if p.image_qos == "sensor_data" else ReliabilityPolicy.RELIABLE
+        )
         qos = QoSProfile(depth=p.image_qos_depth, reliability=reliability)
         for cam in p.cameras:
             topic = p.topic(template, cam)
-            self._image_subs.append(self.create_subscription(
-                msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos))
+            self._image_subs.append(
+                self.create_subscription(msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos)
+            )
         self._stop = False
         self._worker = self._torch.submit(self._work)
         self.get_logger().info(
             f"listening to {len(p.cameras)} cameras ({msg_type.__name__} on "
             f"{p.topic(template, '<camera>')}), anchor {p.anchor_camera}, slop {p.sync_slop_s} s; "
-            f"publishing /map/elements and /map/markers in '{p.output_frame}'")
+            f"publishing /map/elements and /map/markers in '{p.output_frame}'"
+        )
 
     def _deactivate(self) -> None:
         with self._cond:
@@ -220,7 +251,7 @@ class MapNode(LifecycleNode):
         if self._worker is not None:
             try:
                 self._worker.result(timeout=10.0)
-            except Exception as exc:  # noqa: BLE001 - a timeout or a bug in the loop: say it
+            except Exception as exc:
                 self.get_logger().error(f"inference worker did not stop cleanly: {exc!r}")
             self._worker = None
         for sub in self._image_subs:
@@ -239,8 +270,11 @@ class MapNode(LifecycleNode):
     def _on_tf(self, msg, static: bool) -> None:
         bad = len(msg.transforms) - self.tf.add_tf_message(msg, static)
         if bad:
-            self._fault("bad_input", f"{bad} invalid transform(s) on {'/tf_static' if static else '/tf'}"
-                                     " (empty frame, zero quaternion or NaN)")
+            self._fault(
+                "bad_input",
+                f"{bad} invalid transform(s) on {'/tf_static' if static else '/tf'}"
+                " (empty frame, zero quaternion or NaN)",
+            )
 
     def _on_camera_info(self, camera: str, msg) -> None:
         try:
@@ -260,14 +294,17 @@ class MapNode(LifecycleNode):
             self.stats.set_waiting(missing)
             if missing:
                 self.stats.count("waiting")
-                self.get_logger().info("waiting for " + ", ".join(missing),
-                                       throttle_duration_sec=self.params.log_throttle_s)
+                self.get_logger().info(
+                    "waiting for " + ", ".join(missing), throttle_duration_sec=self.params.log_throttle_s
+                )
                 return
             self._ready = True
             self.get_logger().info("camera_info and extrinsics known: running inference")
-        if self.params.skip_without_subscribers and \
-                self.pub_elements.get_subscription_count() == 0 and \
-                self.pub_markers.get_subscription_count() == 0:
+        if (
+            self.params.skip_without_subscribers
+            and self.pub_elements.get_subscription_count() == 0
+            and self.pub_markers.get_subscription_count() == 0
+        ):
             self.stats.count("no_subscribers")
             return
         received = time.monotonic()
@@ -283,8 +320,7 @@ class MapNode(LifecycleNode):
         self.stats.set_sync(self.sync.stats)
         if not self._ready:
             self.stats.set_waiting(self.calib.missing(self._frames))
-        msg = stats_to_msg(self.stats.snapshot(), self.get_name(),
-                           self.get_clock().now().to_msg())
+        msg = stats_to_msg(self.stats.snapshot(), self.get_name(), self.get_clock().now().to_msg())
         self.pub_diag.publish(msg)
 
     def _fault(self, kind: str, message: str) -> None:
@@ -293,8 +329,7 @@ class MapNode(LifecycleNode):
         now = time.monotonic()
         if now - self._last_log.get(kind, -1e9) >= self.params.log_throttle_s:
             self._last_log[kind] = now
-            self.get_logger().warning(f"{kind}: {message} (skipped; "
-                                      f"{self.stats.faults[kind]} so far)")
+            self.get_logger().warning(f"{kind}: {message} (skipped; {self.stats.faults[kind]} so far)")
 
     # ------------------------------------------------------------------ worker thread
     def _work(self) -> None:
@@ -308,7 +343,7 @@ class MapNode(LifecycleNode):
                 self._mailbox = None
             try:
                 self._process(fs, decoding, received)
-            except Exception as exc:  # noqa: BLE001 - the node must survive anything (publishing)
+            except Exception as exc:
                 self._fault("inference", f"{type(exc).__name__}: {exc}")
                 self.get_logger().debug(traceback.format_exc())
 
@@ -339,18 +374,16 @@ def main(args=None) -> int:
         node = MapNode()
         executor.add_node(node)
         if node.autostart:
-            for name, trigger in (("configure", node.trigger_configure),
-                                  ("activate", node.trigger_activate)):
+            for name, trigger in (("configure", node.trigger_configure), ("activate", node.trigger_activate)):
                 if trigger() != SUCCESS:
-                    node.get_logger().fatal(f"map_node: autostart: {name} failed (see above); "
-                                            "exiting")
+                    node.get_logger().fatal(f"map_node: autostart: {name} failed (see above); exiting")
                     raise SystemExit(1)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SystemExit as exc:
         code = int(exc.code or 0)
-    except Exception as exc:  # noqa: BLE001 - e.g. an error creating the node: say it, exit 1
+    except Exception as exc:
         msg = f"map_node: {type(exc).__name__}: {exc}"
         (node.get_logger().fatal(msg) if node else print(msg, file=sys.stderr))
         code = 1

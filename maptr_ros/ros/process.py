@@ -4,6 +4,7 @@ No ros2cli exists on PyPI, so tests, benchmarks, the replay tool and the demo re
 ``<package>/<executable>`` through the ament index exactly like ``ros2 run``: the executable is
 ``get_package_prefix(package)/lib/<package>/<executable>``.
 """
+
 from __future__ import annotations
 
 import os
@@ -23,7 +24,7 @@ def shm_profile_path() -> Path:
         installed = Path(get_package_share_directory("maptr_ros")) / "config" / SHM_PROFILE_NAME
         if installed.is_file():
             return installed
-    except Exception:  # noqa: BLE001 - not installed: fall back to the source tree
+    except Exception:
         pass
     path = _REPO_CONFIG / SHM_PROFILE_NAME
     if not path.is_file():
@@ -61,13 +62,14 @@ def resolve_executable(package: str, executable: str) -> Path:
     """
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
-    os.environ.setdefault("AMENT_PREFIX_PATH", ament_prefix())   # the venv route sources nothing
+    os.environ.setdefault("AMENT_PREFIX_PATH", ament_prefix())  # the venv route sources nothing
     try:
         prefix = get_package_prefix(package)
     except PackageNotFoundError as exc:
         raise FileNotFoundError(
             f"package '{package}' is not in the ament index (AMENT_PREFIX_PATH="
-            f"{os.environ.get('AMENT_PREFIX_PATH', '')}); run scripts/setup.sh") from exc
+            f"{os.environ.get('AMENT_PREFIX_PATH', '')}); run scripts/setup.sh"
+        ) from exc
     path = Path(prefix) / "lib" / package / executable
     if not (path.is_file() and os.access(path, os.X_OK)):
         raise FileNotFoundError(f"no executable '{executable}' in package '{package}' ({path})")

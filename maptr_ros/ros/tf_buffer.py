@@ -13,6 +13,7 @@ maps points given in ``source`` into ``target``. A ``TransformStamped`` from ``p
 frame) to ``child`` stores ``T_parent_child``. Times are integer nanoseconds. No ROS imports:
 :meth:`add_tf_message` reads message attributes only.
 """
+
 from __future__ import annotations
 
 import bisect
@@ -97,10 +98,10 @@ class _Edge:
 
     parent: str
     static: bool
-    stamps: list = field(default_factory=list)   # int ns, ascending
-    trans: list = field(default_factory=list)    # (3,) arrays
-    quats: list = field(default_factory=list)    # (4,) arrays
-    mats: list = field(default_factory=list)     # (4, 4) arrays of the entries above
+    stamps: list = field(default_factory=list)  # int ns, ascending
+    trans: list = field(default_factory=list)  # (3,) arrays
+    quats: list = field(default_factory=list)  # (4,) arrays
+    mats: list = field(default_factory=list)  # (4, 4) arrays of the entries above
 
     def at(self, stamp_ns: int | None, tolerance_ns: int, child: str) -> np.ndarray:
         if self.static or stamp_ns is None:
@@ -115,7 +116,8 @@ class _Edge:
                 side = "before the oldest" if i == 0 else "after the newest"
                 raise StaleTransformError(
                     f"{self.parent} -> {child}: requested time is {gap / 1e9:.3f} s {side} "
-                    f"transform (tolerance {tolerance_ns / 1e9:.3f} s)")
+                    f"transform (tolerance {tolerance_ns / 1e9:.3f} s)"
+                )
             return self.mats[j]
         t0, t1 = self.stamps[i - 1], self.stamps[i]
         a = (stamp_ns - t0) / (t1 - t0)
@@ -139,14 +141,16 @@ class TransformBuffer:
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ writing
-    def set_transform(self, parent: str, child: str, matrix: np.ndarray, stamp_ns: int = 0,
-                      static: bool = False) -> None:
+    def set_transform(
+        self, parent: str, child: str, matrix: np.ndarray, stamp_ns: int = 0, static: bool = False
+    ) -> None:
         """Add ``T_parent_child`` (4x4) at ``stamp_ns`` (ignored for static transforms)."""
         m = np.asarray(matrix, dtype=np.float64)
         self.set_transform_tq(parent, child, m[:3, 3], matrix_to_quat(m[:3, :3]), stamp_ns, static)
 
-    def set_transform_tq(self, parent: str, child: str, translation, quaternion,
-                         stamp_ns: int = 0, static: bool = False) -> None:
+    def set_transform_tq(
+        self, parent: str, child: str, translation, quaternion, stamp_ns: int = 0, static: bool = False
+    ) -> None:
         """Add ``T_parent_child`` given as translation (3,) and quaternion (x, y, z, w)."""
         parent, child = parent.lstrip("/"), child.lstrip("/")
         if not parent or not child or parent == child:
@@ -189,9 +193,14 @@ class TransformBuffer:
             tr, rot = ts.transform.translation, ts.transform.rotation
             stamp = ts.header.stamp.sec * 1_000_000_000 + ts.header.stamp.nanosec
             try:
-                self.set_transform_tq(ts.header.frame_id, ts.child_frame_id,
-                                      (tr.x, tr.y, tr.z), (rot.x, rot.y, rot.z, rot.w),
-                                      stamp, static)
+                self.set_transform_tq(
+                    ts.header.frame_id,
+                    ts.child_frame_id,
+                    (tr.x, tr.y, tr.z),
+                    (rot.x, rot.y, rot.z, rot.w),
+                    stamp,
+                    static,
+                )
                 added += 1
             except ValueError:
                 continue
@@ -244,8 +253,9 @@ class TransformBuffer:
             root_t = self._to_ancestor(up_t, common, stamp_ns)
         return invert_rigid(root_t) @ root_s
 
-    def lookup_full(self, target: str, target_ns: int, source: str, source_ns: int,
-                    fixed: str = "map") -> np.ndarray:
+    def lookup_full(
+        self, target: str, target_ns: int, source: str, source_ns: int, fixed: str = "map"
+    ) -> np.ndarray:
         """Time travel: ``T_target(target_ns) <- fixed <- source(source_ns)``.
 
         Used to move a camera exposed at ``source_ns`` into the ego frame at ``target_ns``.

@@ -5,6 +5,7 @@ Single process: ``maptr-train --out runs/x ...``; several processes / GPUs:
 CUDA). Re-running the same command with the same ``--out`` resumes from ``<out>/last.pt``
 (``--resume never`` starts over, ``--resume PATH`` resumes from a given checkpoint).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,16 +27,25 @@ def _value(text: str):
 
 def build_parser() -> argparse.ArgumentParser:
     d, o, t = DataConfig(), OptimConfig(), TrainConfig()
-    p = argparse.ArgumentParser(prog="maptr-train", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="maptr-train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--out", default=t.out_dir, help="run directory (log, checkpoints, curves)")
     p.add_argument("--model", default=t.model, help="model config name (tiny, r18_realtime, r50_nusc, ...)")
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a model config field, e.g. --set num_layers=2 (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a model config field, e.g. --set num_layers=2 (repeatable)",
+    )
     g = p.add_argument_group("ablations")
-    g.add_argument("--perm", choices=("v2", "fixed"), default="v2",
-                   help="permutation-equivalent GT (v2) or fixed order")
-    g.add_argument("--self-attn", choices=("decoupled", "inter", "vanilla"), help="decoder self-attention mode")
+    g.add_argument(
+        "--perm", choices=("v2", "fixed"), default="v2", help="permutation-equivalent GT (v2) or fixed order"
+    )
+    g.add_argument(
+        "--self-attn", choices=("decoupled", "inter", "vanilla"), help="decoder self-attention mode"
+    )
     g.add_argument("--no-one2many", action="store_true", help="drop the one-to-many query group")
     g.add_argument("--k-one2many", type=int, help="GT repeats K of the one-to-many group")
     g.add_argument("--num-one2many", type=int, help="one-to-many queries T")
@@ -57,7 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-augment", action="store_true", help="no photometric jitter")
     g = p.add_argument_group("optimisation")
     g.add_argument("--epochs", type=int, default=t.epochs)
-    g.add_argument("--max-iters", type=int, default=t.max_iters, help="stop after N iterations (0: all epochs)")
+    g.add_argument(
+        "--max-iters", type=int, default=t.max_iters, help="stop after N iterations (0: all epochs)"
+    )
     g.add_argument("--batch-size", type=int, default=t.batch_size, help="per process")
     g.add_argument("--lr", type=float, default=o.lr)
     g.add_argument("--weight-decay", type=float, default=o.weight_decay)
@@ -77,10 +89,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ckpt-minutes", type=float, default=t.ckpt_minutes)
     g.add_argument("--log-every", type=int, default=t.log_every)
     g.add_argument("--export", default="", help="write the final model file here")
-    g.add_argument("--init", default="", metavar="MODEL_FILE",
-                   help="start from this model file's weights (fine-tuning, e.g. an imported "
-                        "official checkpoint); the optimizer and schedule start fresh")
-    g.add_argument("--resume", default="auto", help="auto (default: <out>/last.pt if present), never, or PATH")
+    g.add_argument(
+        "--init",
+        default="",
+        metavar="MODEL_FILE",
+        help="start from this model file's weights (fine-tuning, e.g. an imported "
+        "official checkpoint); the optimizer and schedule start fresh",
+    )
+    g.add_argument(
+        "--resume", default="auto", help="auto (default: <out>/last.pt if present), never, or PATH"
+    )
     g.add_argument("--no-progress", action="store_true")
     return p
 
@@ -104,21 +122,58 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         overrides["bev_seg"] = False
     if a.no_pv_seg:
         overrides["pv_seg"] = False
-    data = DataConfig(source=a.dataset, train_scenes=a.train_scenes, train_frames_per_scene=a.train_frames_per_scene,
-                      val_scenes=a.val_scenes, val_frames_per_scene=a.val_frames_per_scene, seed=a.data_seed,
-                      dataroot=a.dataroot, version=a.version, cache_root=a.cache_root,
-                      cache_workers=a.cache_workers)
-    optim = OptimConfig(lr=a.lr, weight_decay=a.weight_decay, backbone_lr_mult=a.backbone_lr_mult,
-                        warmup_iters=a.warmup_iters, warmup_ratio=a.warmup_ratio, min_lr_ratio=a.min_lr_ratio,
-                        grad_clip=a.grad_clip)
-    loss = LossConfig(depth=not a.no_depth_loss, bev_seg=not a.no_bev_seg, pv_seg=not a.no_pv_seg,
-                      aux_layers=not a.last_layer_loss_only)
-    return TrainConfig(out_dir=a.out, model=a.model, model_overrides=overrides, data=data, optim=optim, loss=loss,
-                       perm_mode=a.perm, epochs=a.epochs, max_iters=a.max_iters, batch_size=a.batch_size,
-                       augment=not a.no_augment, bf16=a.bf16, device=a.device, threads=a.threads, seed=a.seed,
-                       eval_every=a.eval_every, eval_frames=a.eval_frames, final_eval=not a.no_final_eval,
-                       ckpt_minutes=a.ckpt_minutes, log_every=a.log_every, export=a.export,
-                       init=a.init, progress=not a.no_progress)
+    data = DataConfig(
+        source=a.dataset,
+        train_scenes=a.train_scenes,
+        train_frames_per_scene=a.train_frames_per_scene,
+        val_scenes=a.val_scenes,
+        val_frames_per_scene=a.val_frames_per_scene,
+        seed=a.data_seed,
+        dataroot=a.dataroot,
+        version=a.version,
+        cache_root=a.cache_root,
+        cache_workers=a.cache_workers,
+    )
+    optim = OptimConfig(
+        lr=a.lr,
+        weight_decay=a.weight_decay,
+        backbone_lr_mult=a.backbone_lr_mult,
+        warmup_iters=a.warmup_iters,
+        warmup_ratio=a.warmup_ratio,
+        min_lr_ratio=a.min_lr_ratio,
+        grad_clip=a.grad_clip,
+    )
+    loss = LossConfig(
+        depth=not a.no_depth_loss,
+        bev_seg=not a.no_bev_seg,
+        pv_seg=not a.no_pv_seg,
+        aux_layers=not a.last_layer_loss_only,
+    )
+    return TrainConfig(
+        out_dir=a.out,
+        model=a.model,
+        model_overrides=overrides,
+        data=data,
+        optim=optim,
+        loss=loss,
+        perm_mode=a.perm,
+        epochs=a.epochs,
+        max_iters=a.max_iters,
+        batch_size=a.batch_size,
+        augment=not a.no_augment,
+        bf16=a.bf16,
+        device=a.device,
+        threads=a.threads,
+        seed=a.seed,
+        eval_every=a.eval_every,
+        eval_frames=a.eval_frames,
+        final_eval=not a.no_final_eval,
+        ckpt_minutes=a.ckpt_minutes,
+        log_every=a.log_every,
+        export=a.export,
+        init=a.init,
+        progress=not a.no_progress,
+    )
 
 
 def main(argv=None) -> int:
@@ -127,7 +182,7 @@ def main(argv=None) -> int:
     try:
         tc.model_config()
     except (KeyError, ValueError, TypeError) as e:
-        raise SystemExit(f"maptr-train: bad model configuration: {e}")
+        raise SystemExit(f"maptr-train: bad model configuration: {e}") from None
     print("maptr-train " + " ".join(sys.argv[1:] if argv is None else argv), flush=True)
     if a.init and not os.path.isfile(a.init):
         raise SystemExit(f"maptr-train: --init {a.init}: no such model file")

@@ -12,12 +12,13 @@ needs, so every frame is prepared once into a cache directory:
 ``FrameDataset`` serves cached frames; ``TrainCollate`` turns a list of them into the model batch
 plus targets, drawing the permutation subsets afresh every time.
 """
+
 from __future__ import annotations
 
 import json
 import os
 import pickle
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -35,8 +36,19 @@ _ARRAYS = ("images", "min_depth", "bev_mask", "pv_mask")
 
 def cache_info(source: dict, cfg: ModelConfig) -> dict:
     """The identity of a cache: data source description + the model geometry it was built for."""
-    geo = {k: getattr(cfg, k) for k in ("input_size", "pad_divisor", "feat_down_sample", "bev_h", "bev_w",
-                                        "pc_range", "num_classes", "img_scale")}
+    geo = {
+        k: getattr(cfg, k)
+        for k in (
+            "input_size",
+            "pad_divisor",
+            "feat_down_sample",
+            "bev_h",
+            "bev_w",
+            "pc_range",
+            "num_classes",
+            "img_scale",
+        )
+    }
     return json.loads(json.dumps({"version": CACHE_VERSION, "source": source, "geometry": geo}))
 
 
@@ -63,9 +75,14 @@ def _prepare_frame(i: int) -> tuple:
     cfg = _WORK["cfg"]
     images, ks = _resize_sample(s, cfg)
     row = {"images": images, **dense_targets(s, cfg)}
-    meta = {"token": s["token"], "scene": s.get("scene", ""), "intrinsics": ks,
-            "cam2ego": np.asarray(s["cam2ego"], np.float64), "lidar2ego": np.asarray(s["lidar2ego"], np.float64),
-            "vectors": [{"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64)} for v in s["vectors"]]}
+    meta = {
+        "token": s["token"],
+        "scene": s.get("scene", ""),
+        "intrinsics": ks,
+        "cam2ego": np.asarray(s["cam2ego"], np.float64),
+        "lidar2ego": np.asarray(s["lidar2ego"], np.float64),
+        "vectors": [{"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64)} for v in s["vectors"]],
+    }
     return row, meta
 
 
@@ -74,8 +91,14 @@ def _init_worker(samples, cfg):
     _WORK.update(samples=samples, cfg=cfg)
 
 
-def build_cache(samples: Sequence[dict], cfg: ModelConfig, cache_dir: str, source: dict,
-                desc: str = "caching frames", workers: int = 1) -> str:
+def build_cache(
+    samples: Sequence[dict],
+    cfg: ModelConfig,
+    cache_dir: str,
+    source: dict,
+    desc: str = "caching frames",
+    workers: int = 1,
+) -> str:
     """Prepare every sample of ``samples`` (a sequence of DESIGN.md sample dicts) into ``cache_dir``.
 
     Reuses a complete cache whose ``info.json`` matches; rebuilds anything else (``workers``
@@ -107,8 +130,12 @@ def build_cache(samples: Sequence[dict], cfg: ModelConfig, cache_dir: str, sourc
         for i, (row, m) in enumerate(tqdm(rows, total=num, desc=desc, unit="frame", dynamic_ncols=True)):
             if not arrays:
                 for k in _ARRAYS:
-                    arrays[k] = np.lib.format.open_memmap(os.path.join(cache_dir, f"{k}.npy"), mode="w+",
-                                                          dtype=row[k].dtype, shape=(num,) + row[k].shape)
+                    arrays[k] = np.lib.format.open_memmap(
+                        os.path.join(cache_dir, f"{k}.npy"),
+                        mode="w+",
+                        dtype=row[k].dtype,
+                        shape=(num,) + row[k].shape,
+                    )
             for k in _ARRAYS:
                 arrays[k][i] = row[k]
             meta.append(m)
@@ -121,7 +148,7 @@ def build_cache(samples: Sequence[dict], cfg: ModelConfig, cache_dir: str, sourc
         a.flush()
     with open(os.path.join(cache_dir, "meta.pkl"), "wb") as f:
         pickle.dump(meta, f)
-    with open(info_path, "w") as f:   # written last: marks the cache complete
+    with open(info_path, "w") as f:  # written last: marks the cache complete
         json.dump(info, f, indent=1)
     return cache_dir
 
@@ -130,7 +157,7 @@ class FrameDataset(torch.utils.data.Dataset):
     """Cached frames. Item i -> dict(token, scene, images (N,H,W,3) uint8, intrinsics, cam2ego,
     lidar2ego, vectors, min_depth, bev_mask, pv_mask)."""
 
-    def __init__(self, cache_dir: str, indices: Optional[Sequence[int]] = None):
+    def __init__(self, cache_dir: str, indices: Sequence[int] | None = None):
         info_path = os.path.join(cache_dir, "info.json")
         if not os.path.exists(info_path):
             raise FileNotFoundError(f"{cache_dir}: not a complete frame cache (no info.json)")
@@ -150,13 +177,13 @@ class FrameDataset(torch.utils.data.Dataset):
             item[k] = np.array(a[j])
         return item
 
-    def with_gt(self, num_classes: int) -> "FrameDataset":
+    def with_gt(self, num_classes: int) -> FrameDataset:
         """Only the frames with at least one GT element of the first ``num_classes`` classes
         (the official ``filter_empty_gt`` of training)."""
         keep = [j for j in self.indices if any(int(v["cls"]) < num_classes for v in self.meta[j]["vectors"])]
         return FrameDataset(self.cache_dir, keep)
 
-    def subset(self, n: int) -> "FrameDataset":
+    def subset(self, n: int) -> FrameDataset:
         """The first n frames spread evenly over the dataset (for quick periodic evaluation)."""
         n = min(n, len(self))
         sel = np.linspace(0, len(self) - 1, n).round().astype(int)
@@ -171,8 +198,13 @@ class TrainCollate:
     ``tokens``, ``vectors`` (raw GT, for evaluation).
     """
 
-    def __init__(self, cfg: ModelConfig, perm_mode: str = "v2", seed: int = 0,
-                 augment: Optional[Callable[[np.ndarray, np.random.Generator], np.ndarray]] = None):
+    def __init__(
+        self,
+        cfg: ModelConfig,
+        perm_mode: str = "v2",
+        seed: int = 0,
+        augment: Callable[[np.ndarray, np.random.Generator], np.ndarray] | None = None,
+    ):
         self.cfg, self.perm_mode, self.augment = cfg, perm_mode, augment
         self.rng = np.random.default_rng(seed)
 
@@ -185,7 +217,9 @@ class TrainCollate:
             calib = {"intrinsics": it["intrinsics"], "cam2ego": it["cam2ego"], "lidar2ego": it["lidar2ego"]}
             inputs.append(preprocess_sample(list(images), calib, self.cfg, it["token"]))
         targets = {
-            "per_sample": [set_targets(it["vectors"], self.cfg, self.perm_mode, rng=self.rng) for it in items],
+            "per_sample": [
+                set_targets(it["vectors"], self.cfg, self.perm_mode, rng=self.rng) for it in items
+            ],
             "min_depth": torch.from_numpy(np.stack([it["min_depth"] for it in items])),
             "bev_mask": torch.from_numpy(np.stack([it["bev_mask"] for it in items])),
             "pv_mask": torch.from_numpy(np.stack([it["pv_mask"] for it in items])),

@@ -1,6 +1,7 @@
 """``maptr-eval-model MODEL_FILE``: run a model file over a dataset split, write the official
 results JSON (and the matching GT JSON, so ``maptr-eval --gt --pred`` can score it), the metrics,
 a per-class x threshold table, and BEV pictures of a few samples."""
+
 from __future__ import annotations
 
 import argparse
@@ -51,8 +52,15 @@ def save_pictures(out_dir: str, preds: dict, gts: dict, cfg, count: int, thr: fl
     for k in np.linspace(0, len(tokens) - 1, min(count, len(tokens))).round().astype(int):
         tok = tokens[k]
         path = os.path.join(out_dir, f"bev_{k:04d}.png")
-        viz_bev.save_bev_png(path, gts[tok], preds[tok], class_names=list(cfg.class_names), title=tok,
-                             score_threshold=thr, pc_range=cfg.pc_range)
+        viz_bev.save_bev_png(
+            path,
+            gts[tok],
+            preds[tok],
+            class_names=list(cfg.class_names),
+            title=tok,
+            score_threshold=thr,
+            pc_range=cfg.pc_range,
+        )
         paths.append(path)
     return paths
 
@@ -69,18 +77,39 @@ def main(argv=None) -> int:
         raise SystemExit(f"maptr-eval-model: {path}: no such model file")
     model, cfg, meta = load_model_file(path, map_location=a.device)
     model.to(a.device).eval()
-    data = DataConfig(source=a.dataset, val_scenes=a.scenes, val_frames_per_scene=a.frames_per_scene,
-                      train_scenes=a.scenes, train_frames_per_scene=a.frames_per_scene, seed=a.data_seed,
-                      dataroot=a.dataroot, version=a.version, cache_root=a.cache_root)
+    data = DataConfig(
+        source=a.dataset,
+        val_scenes=a.scenes,
+        val_frames_per_scene=a.frames_per_scene,
+        train_scenes=a.scenes,
+        train_frames_per_scene=a.frames_per_scene,
+        seed=a.data_seed,
+        dataroot=a.dataroot,
+        version=a.version,
+        cache_root=a.cache_root,
+    )
     samples, source = open_split(data, a.split, cfg)
-    cache = build_cache(samples, cfg, cache_dir_for(data, a.split, cfg), source, desc=f"caching {a.split} frames")
+    cache = build_cache(
+        samples, cfg, cache_dir_for(data, a.split, cfg), source, desc=f"caching {a.split} frames"
+    )
     ds = FrameDataset(cache)
     preds, gts = predict_frames(model, ds, cfg, a.batch_size, a.device, a.bf16)
     os.makedirs(a.out, exist_ok=True)
     names = list(cfg.class_names)
-    write_results_json(os.path.join(a.out, "results.json"), preds, names,
-                       meta={"use_camera": True, "use_lidar": False, "use_radar": False, "use_map": False,
-                             "use_external": False, "model_file": os.path.abspath(path), "model": cfg.name})
+    write_results_json(
+        os.path.join(a.out, "results.json"),
+        preds,
+        names,
+        meta={
+            "use_camera": True,
+            "use_lidar": False,
+            "use_radar": False,
+            "use_map": False,
+            "use_external": False,
+            "model_file": os.path.abspath(path),
+            "model": cfg.name,
+        },
+    )
     write_gt_json(os.path.join(a.out, "gt.json"), [(t, g) for t, g in gts.items()], names)
     metrics = score(preds, gts, cfg)
     metrics["num_frames"] = len(ds)

@@ -1,7 +1,6 @@
 """Run a model over cached frames and score it with the official Chamfer AP metric."""
-from __future__ import annotations
 
-from typing import Optional
+from __future__ import annotations
 
 import numpy as np
 import torch
@@ -12,8 +11,15 @@ from .datasets import FrameDataset, TrainCollate
 
 
 @torch.no_grad()
-def predict_frames(model: torch.nn.Module, dataset: FrameDataset, cfg: ModelConfig, batch_size: int = 4,
-                   device="cpu", bf16: bool = False, progress: bool = True) -> tuple:
+def predict_frames(
+    model: torch.nn.Module,
+    dataset: FrameDataset,
+    cfg: ModelConfig,
+    batch_size: int = 4,
+    device="cpu",
+    bf16: bool = False,
+    progress: bool = True,
+) -> tuple:
     """Inference over every frame of ``dataset``.
 
     Returns (preds {token: [(cls, score, pts (P,2) metres)]}, gts {token: [(cls, pts (n,2))]}).
@@ -25,8 +31,9 @@ def predict_frames(model: torch.nn.Module, dataset: FrameDataset, cfg: ModelConf
     collate = TrainCollate(cfg, seed=0)
     preds, gts = {}, {}
     order = range(0, len(dataset), batch_size)
-    for start in tqdm(order, desc="evaluating", unit="batch", disable=not progress, dynamic_ncols=True,
-                      leave=False):
+    for start in tqdm(
+        order, desc="evaluating", unit="batch", disable=not progress, dynamic_ncols=True, leave=False
+    ):
         items = [dataset[i] for i in range(start, min(start + batch_size, len(dataset)))]
         inputs, targets = collate(items)
         inputs = {k: v.to(device) for k, v in inputs.items()}
@@ -34,10 +41,13 @@ def predict_frames(model: torch.nn.Module, dataset: FrameDataset, cfg: ModelConf
             out = model(**inputs)
         cls, pts = out["cls"][-1].float(), out["pts"][-1].float()
         for tok, vecs, pred in zip(targets["tokens"], targets["vectors"], decode(cls, pts, cfg)):
-            preds[tok] = [(int(l), float(s), np.asarray(p)[:, :2]) for l, s, p in
-                          zip(pred.labels, pred.scores, pred.pts)]
-            gts[tok] = [(int(v["cls"]), np.asarray(v["pts"])[:, :2]) for v in vecs
-                        if int(v["cls"]) < cfg.num_classes]
+            preds[tok] = [
+                (int(l), float(s), np.asarray(p)[:, :2])
+                for l, s, p in zip(pred.labels, pred.scores, pred.pts)
+            ]
+            gts[tok] = [
+                (int(v["cls"]), np.asarray(v["pts"])[:, :2]) for v in vecs if int(v["cls"]) < cfg.num_classes
+            ]
     model.train(was_training)
     return preds, gts
 
@@ -49,8 +59,16 @@ def score(preds: dict, gts: dict, cfg: ModelConfig) -> dict:
     return evaluate(gts, preds, list(cfg.class_names))
 
 
-def evaluate_model(model, dataset: FrameDataset, cfg: ModelConfig, batch_size: int = 4, device="cpu",
-                   bf16: bool = False, progress: bool = True, limit: Optional[int] = None) -> dict:
+def evaluate_model(
+    model,
+    dataset: FrameDataset,
+    cfg: ModelConfig,
+    batch_size: int = 4,
+    device="cpu",
+    bf16: bool = False,
+    progress: bool = True,
+    limit: int | None = None,
+) -> dict:
     """Predict and score; ``limit`` evaluates an evenly spread subset of that many frames."""
     ds = dataset.subset(limit) if limit else dataset
     preds, gts = predict_frames(model, ds, cfg, batch_size, device, bf16, progress)
@@ -64,10 +82,15 @@ def format_table(metrics: dict) -> str:
     ap = metrics["AP"]
     classes = list(ap)
     thrs = sorted({t for c in classes for t in ap[c]}, key=float)
-    lines = ["| class | " + " | ".join(f"AP@{float(t):g}m" for t in thrs) + " | AP |",
-             "|---|" + "---|" * (len(thrs) + 1)]
+    lines = [
+        "| class | " + " | ".join(f"AP@{float(t):g}m" for t in thrs) + " | AP |",
+        "|---|" + "---|" * (len(thrs) + 1),
+    ]
     for c in classes:
-        lines.append(f"| {c} | " + " | ".join(f"{100 * ap[c][t]:.1f}" for t in thrs)
-                     + f" | {100 * metrics['AP_class'][c]:.1f} |")
+        lines.append(
+            f"| {c} | "
+            + " | ".join(f"{100 * ap[c][t]:.1f}" for t in thrs)
+            + f" | {100 * metrics['AP_class'][c]:.1f} |"
+        )
     lines.append("| **mAP** | " + " | ".join("" for _ in thrs) + f" | **{100 * metrics['mAP']:.1f}** |")
     return "\n".join(lines)

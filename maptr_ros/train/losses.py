@@ -10,10 +10,11 @@
 ``num_pos`` is the number of matched queries in the batch, averaged over processes when
 ``torch.distributed`` is initialised, clamped to >= 1.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import torch
 import torch.distributed as dist
@@ -44,9 +45,9 @@ class LossConfig:
     pv_seg_pos_weight: float = 1.0
     depth: bool = True
     depth_weight: float = 3.0
-    one2many: bool = True            # the model config decides whether the group exists at all
+    one2many: bool = True  # the model config decides whether the group exists at all
     lambda_one2many: float = 1.0
-    aux_layers: bool = True          # loss on every decoder layer (official) or only the last
+    aux_layers: bool = True  # loss on every decoder layer (official) or only the last
 
     def match_config(self) -> MatchConfig:
         return MatchConfig(self.match_cls_weight, self.match_pts_weight, self.focal_alpha, self.focal_gamma)
@@ -61,7 +62,9 @@ def reduce_mean(x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def sigmoid_focal_loss_sum(logits: torch.Tensor, targets: torch.Tensor, alpha: float, gamma: float) -> torch.Tensor:
+def sigmoid_focal_loss_sum(
+    logits: torch.Tensor, targets: torch.Tensor, alpha: float, gamma: float
+) -> torch.Tensor:
     """Summed sigmoid focal loss. logits, targets (M, C) -> scalar."""
     p = logits.sigmoid()
     ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
@@ -78,8 +81,9 @@ def dir_cos_loss_sum(pred_m: torch.Tensor, tgt_m: torch.Tensor, interval: int = 
     return (1 - cos).sum()
 
 
-def layer_set_loss(cls: torch.Tensor, pts: torch.Tensor, targets: Sequence[dict], pc_range,
-                   cfg: LossConfig, group: str = "") -> dict:
+def layer_set_loss(
+    cls: torch.Tensor, pts: torch.Tensor, targets: Sequence[dict], pc_range, cfg: LossConfig, group: str = ""
+) -> dict:
     """One decoder layer's set loss.
 
     cls (B, V, C) logits; pts (B, V, P, 2) normalised; targets[b] = dict(labels<group> (G,) int64,
@@ -101,22 +105,31 @@ def layer_set_loss(cls: torch.Tensor, pts: torch.Tensor, targets: Sequence[dict]
             pos_tgt.append(orders_m[g, o])
     num_pos = sum(p.shape[0] for p in pos_pred)
     num_pos = reduce_mean(cls.new_tensor(float(num_pos))).clamp(min=1.0)
-    loss_cls = cfg.cls_weight * sigmoid_focal_loss_sum(cls, cls_tgt, cfg.focal_alpha, cfg.focal_gamma) / num_pos
+    loss_cls = (
+        cfg.cls_weight * sigmoid_focal_loss_sum(cls, cls_tgt, cfg.focal_alpha, cfg.focal_gamma) / num_pos
+    )
     if pos_pred:
         pred_n = torch.cat(pos_pred)
         tgt_m = torch.cat(pos_tgt)
         loss_pts = cfg.pts_weight * (pred_n - normalize_pts(tgt_m, pc_range)).abs().sum() / num_pos
-        loss_dir = cfg.dir_weight * dir_cos_loss_sum(denormalize_pts(pred_n, pc_range), tgt_m,
-                                                     cfg.dir_interval) / num_pos
+        loss_dir = (
+            cfg.dir_weight
+            * dir_cos_loss_sum(denormalize_pts(pred_n, pc_range), tgt_m, cfg.dir_interval)
+            / num_pos
+        )
     else:  # keep the graph connected so every process runs the same backward
         loss_pts = pts.sum() * 0.0
         loss_dir = pts.sum() * 0.0
-    return {"cls": torch.nan_to_num(loss_cls), "pts": torch.nan_to_num(loss_pts),
-            "dir": torch.nan_to_num(loss_dir)}
+    return {
+        "cls": torch.nan_to_num(loss_cls),
+        "pts": torch.nan_to_num(loss_pts),
+        "dir": torch.nan_to_num(loss_dir),
+    }
 
 
-def set_loss(cls_layers: torch.Tensor, pts_layers: torch.Tensor, targets, pc_range, cfg: LossConfig,
-             group: str = "") -> dict:
+def set_loss(
+    cls_layers: torch.Tensor, pts_layers: torch.Tensor, targets, pc_range, cfg: LossConfig, group: str = ""
+) -> dict:
     """Set loss over decoder layers. cls_layers (L, B, V, C), pts_layers (L, B, V, P, 2).
 
     Keys: ``loss_cls``/``loss_pts``/``loss_dir`` for the last layer, ``d{i}.loss_*`` for the
@@ -135,8 +148,9 @@ def set_loss(cls_layers: torch.Tensor, pts_layers: torch.Tensor, targets, pc_ran
 
 def seg_loss(logits: torch.Tensor, mask: torch.Tensor, pos_weight: float) -> torch.Tensor:
     """Mean BCE-with-logits with a positive-class weight. logits, mask same shape."""
-    return F.binary_cross_entropy_with_logits(logits, mask.to(logits.dtype), reduction="mean",
-                                              pos_weight=logits.new_tensor(pos_weight))
+    return F.binary_cross_entropy_with_logits(
+        logits, mask.to(logits.dtype), reduction="mean", pos_weight=logits.new_tensor(pos_weight)
+    )
 
 
 def depth_bin_targets(min_depth: torch.Tensor, dbound: Sequence[float], num_bins: int):
@@ -168,17 +182,23 @@ def dense_losses(out: dict, batch_targets: dict, cfg: LossConfig, dbound) -> dic
     """Depth, BEV and PV segmentation losses (each only when switched on and present)."""
     losses = {}
     if cfg.depth and "depth_logits" in out and "min_depth" in batch_targets:
-        losses["loss_depth"] = cfg.depth_weight * depth_loss(out["depth_logits"], batch_targets["min_depth"], dbound)
+        losses["loss_depth"] = cfg.depth_weight * depth_loss(
+            out["depth_logits"], batch_targets["min_depth"], dbound
+        )
     if cfg.bev_seg and "bev_seg" in out and "bev_mask" in batch_targets:
-        losses["loss_bev_seg"] = cfg.bev_seg_weight * seg_loss(out["bev_seg"], batch_targets["bev_mask"],
-                                                              cfg.bev_seg_pos_weight)
+        losses["loss_bev_seg"] = cfg.bev_seg_weight * seg_loss(
+            out["bev_seg"], batch_targets["bev_mask"], cfg.bev_seg_pos_weight
+        )
     if cfg.pv_seg and "pv_seg" in out and "pv_mask" in batch_targets:
-        losses["loss_pv_seg"] = cfg.pv_seg_weight * seg_loss(out["pv_seg"], batch_targets["pv_mask"],
-                                                            cfg.pv_seg_pos_weight)
+        losses["loss_pv_seg"] = cfg.pv_seg_weight * seg_loss(
+            out["pv_seg"], batch_targets["pv_mask"], cfg.pv_seg_pos_weight
+        )
     return {k: torch.nan_to_num(v) for k, v in losses.items()}
 
 
-def total_loss(out: dict, batch_targets: dict, cfg: LossConfig, pc_range, dbound) -> tuple[torch.Tensor, dict]:
+def total_loss(
+    out: dict, batch_targets: dict, cfg: LossConfig, pc_range, dbound
+) -> tuple[torch.Tensor, dict]:
     """All MapTRv2 losses for one batch.
 
     out: the model's output dict (see DESIGN.md); batch_targets: dict(per_sample (list of dict with
@@ -188,8 +208,9 @@ def total_loss(out: dict, batch_targets: dict, cfg: LossConfig, pc_range, dbound
     code = 2
     parts = set_loss(out["cls"], out["pts"][..., :code], per_sample, pc_range, cfg)
     if cfg.one2many and "cls_one2many" in out:
-        o2m = set_loss(out["cls_one2many"], out["pts_one2many"][..., :code], per_sample, pc_range, cfg,
-                       group="_one2many")
+        o2m = set_loss(
+            out["cls_one2many"], out["pts_one2many"][..., :code], per_sample, pc_range, cfg, group="_one2many"
+        )
         parts.update({k: cfg.lambda_one2many * v for k, v in o2m.items()})
     parts.update(dense_losses(out, batch_targets, cfg, dbound))
     total = sum(parts.values())

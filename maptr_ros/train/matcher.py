@@ -5,6 +5,7 @@ solved by the Hungarian algorithm (``scipy.optimize.linear_sum_assignment``); po
 order ``o`` that minimises the L1 cost is the regression target of the matched query.
 Everything is vectorised over queries x GT x orders (one ``torch.cdist``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -41,8 +42,13 @@ def ordered_pts_cost(pts_pred: torch.Tensor, gt_orders: torch.Tensor, cfg: Match
 
 
 @torch.no_grad()
-def hungarian_match(cls_logits: torch.Tensor, pts_pred: torch.Tensor, gt_labels: torch.Tensor,
-                    gt_orders: torch.Tensor, cfg: MatchConfig = MatchConfig()):
+def hungarian_match(
+    cls_logits: torch.Tensor,
+    pts_pred: torch.Tensor,
+    gt_labels: torch.Tensor,
+    gt_orders: torch.Tensor,
+    cfg: MatchConfig = MatchConfig(),
+):
     """Match V queries of one sample to its G GT elements.
 
     cls_logits (V, C); pts_pred (V, P, 2) normalised; gt_labels (G,) int64; gt_orders (G, O, P, 2)

@@ -12,9 +12,10 @@ The stack is padded to ``max_orders`` with ``PAD_VALUE`` (-10000, as the officia
 sample's GT is a tensor ``(G, max_orders, num_pts, 2)`` plus the count of valid orders per element.
 ``mode="fixed"`` is the fixed-order ablation (MapTR "v0"): one order per element, as given.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,9 +25,15 @@ PAD_VALUE = -10000.0
 MODES = ("v2", "fixed")
 
 
-def element_orders(pts: np.ndarray, cls: int, num_pts: int = 20, max_orders: int = 19,
-                   mode: str = "v2", centerline_cls: int = 3,
-                   rng: np.random.Generator | None = None) -> np.ndarray:
+def element_orders(
+    pts: np.ndarray,
+    cls: int,
+    num_pts: int = 20,
+    max_orders: int = 19,
+    mode: str = "v2",
+    centerline_cls: int = 3,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
     """All equivalent point orders of one GT element, resampled, not yet clamped.
 
     pts: (n, 2) raw vertices (closed rings repeat the first vertex at the end) ->
@@ -54,10 +61,16 @@ def element_orders(pts: np.ndarray, cls: int, num_pts: int = 20, max_orders: int
     return orders
 
 
-def build_gt_orders(vectors: Sequence[dict], pc_range: Sequence[float], num_pts: int = 20,
-                    max_orders: int = 19, mode: str = "v2", centerline_cls: int = 3,
-                    class_ids: Sequence[int] | None = None,
-                    rng: np.random.Generator | None = None):
+def build_gt_orders(
+    vectors: Sequence[dict],
+    pc_range: Sequence[float],
+    num_pts: int = 20,
+    max_orders: int = 19,
+    mode: str = "v2",
+    centerline_cls: int = 3,
+    class_ids: Sequence[int] | None = None,
+    rng: np.random.Generator | None = None,
+):
     """GT element list -> padded order tensor for the matcher and losses.
 
     vectors: list of dict(cls int, pts (n,2)) in metres (lidar frame); elements whose class is not
@@ -80,6 +93,9 @@ def build_gt_orders(vectors: Sequence[dict], pc_range: Sequence[float], num_pts:
         stacks.append(padded)
         counts.append(len(o))
     if not labels:
-        return (np.zeros((0,), np.int64), np.zeros((0, max_orders, num_pts, 2), np.float32),
-                np.zeros((0,), np.int64))
+        return (
+            np.zeros((0,), np.int64),
+            np.zeros((0, max_orders, num_pts, 2), np.float32),
+            np.zeros((0,), np.int64),
+        )
     return np.asarray(labels, np.int64), np.stack(stacks), np.asarray(counts, np.int64)

@@ -1,4 +1,5 @@
 """PNG of a training run's curves (loss parts per iteration, mAP per evaluation) from its JSONL log."""
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,20 @@ def plot_log(log_path: str, png_path: str) -> str:
     fig, (ax_l, ax_m) = plt.subplots(1, 2, figsize=(12, 4.5))
     if train:
         it = [r["iter"] for r in train]
-        keys = ["loss"] + [k for k in ("loss_cls", "loss_pts", "loss_dir", "loss_depth", "loss_bev_seg",
-                                       "loss_pv_seg", "loss_cls_one2many", "loss_pts_one2many") if k in train[-1]]
+        keys = ["loss"] + [
+            k
+            for k in (
+                "loss_cls",
+                "loss_pts",
+                "loss_dir",
+                "loss_depth",
+                "loss_bev_seg",
+                "loss_pv_seg",
+                "loss_cls_one2many",
+                "loss_pts_one2many",
+            )
+            if k in train[-1]
+        ]
         for k in keys:
             ax_l.plot(it, [r.get(k, float("nan")) for r in train], label=k, lw=2 if k == "loss" else 1)
         ax_l.set_yscale("log")

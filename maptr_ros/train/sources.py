@@ -1,4 +1,5 @@
 """Where training frames come from: the synthetic world or nuScenes (through the devkit)."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -24,7 +25,7 @@ class DataConfig:
     dataroot: str = ""
     version: str = "v1.0-trainval"
     cache_root: str = "runs/cache"
-    cache_workers: int = 1          # processes preparing the frame cache
+    cache_workers: int = 1  # processes preparing the frame cache
 
 
 def open_split(data: DataConfig, split: str, cfg: ModelConfig):
@@ -34,10 +35,18 @@ def open_split(data: DataConfig, split: str, cfg: ModelConfig):
 
         scenes = data.train_scenes if split == "train" else data.val_scenes
         frames = data.train_frames_per_scene if split == "train" else data.val_frames_per_scene
-        source = {"source": "synthetic", "split": split, "num_scenes": scenes, "frames_per_scene": frames,
-                  "seed": data.seed, "image_scale": cfg.img_scale, "world_version": WORLD_VERSION}
-        return SyntheticDataset(split=split, num_scenes=scenes, frames_per_scene=frames, seed=data.seed,
-                                image_scale=cfg.img_scale), source
+        source = {
+            "source": "synthetic",
+            "split": split,
+            "num_scenes": scenes,
+            "frames_per_scene": frames,
+            "seed": data.seed,
+            "image_scale": cfg.img_scale,
+            "world_version": WORLD_VERSION,
+        }
+        return SyntheticDataset(
+            split=split, num_scenes=scenes, frames_per_scene=frames, seed=data.seed, image_scale=cfg.img_scale
+        ), source
     if data.source == "nuscenes":
         if not data.dataroot:
             raise ValueError("nuScenes training needs --dataroot (the nuScenes directory)")
@@ -69,9 +78,12 @@ class LidarDepthSamples(Sequence):
             try:
                 pc = LidarPointCloud.from_file(s["lidar_path"])
             except (OSError, ValueError) as e:
-                raise ValueError(f"{s['lidar_path']}: cannot read the LiDAR points of sample {s['token']}: {e}")
-            s["depth"] = lidar_depth_maps(pc.points[:3].T, s["cam2lidar"], s["intrinsics"],
-                                          s["images"][0].shape[:2])
+                raise ValueError(
+                    f"{s['lidar_path']}: cannot read the LiDAR points of sample {s['token']}: {e}"
+                ) from e
+            s["depth"] = lidar_depth_maps(
+                pc.points[:3].T, s["cam2lidar"], s["intrinsics"], s["images"][0].shape[:2]
+            )
         return s
 
 

@@ -7,9 +7,10 @@
 * dense targets (fixed per frame, so they can be cached): ``min_depth`` (N, fh, fw) the smallest
   non-zero GT depth of each feature cell, ``bev_mask`` (1, bev_h, bev_w), ``pv_mask`` (N, 1, fh, fw).
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -35,7 +36,7 @@ def min_pool_depth(depth: np.ndarray, cfg: ModelConfig) -> np.ndarray:
     w, h = cfg.input_size
     pw, ph = cfg.padded_size
     s = cfg.feat_down_sample
-    if (h0, w0) == (h, w):      # at the input size: plain block minimum
+    if (h0, w0) == (h, w):  # at the input size: plain block minimum
         pad = np.full((n, ph, pw), NO_DEPTH, np.float32)
         pad[:, :h, :w] = np.where(depth > 0, depth, NO_DEPTH)
         out = pad.reshape(n, ph // s, s, pw // s, s).min(axis=(2, 4))
@@ -49,8 +50,14 @@ def min_pool_depth(depth: np.ndarray, cfg: ModelConfig) -> np.ndarray:
     return np.where(out < NO_DEPTH, out, 0.0).astype(np.float32)
 
 
-def lidar_depth_maps(points: np.ndarray, cam2lidar: np.ndarray, intrinsics: np.ndarray, image_hw: tuple,
-                     dmin: float = 1.0, dmax: float = 35.0) -> np.ndarray:
+def lidar_depth_maps(
+    points: np.ndarray,
+    cam2lidar: np.ndarray,
+    intrinsics: np.ndarray,
+    image_hw: tuple,
+    dmin: float = 1.0,
+    dmax: float = 35.0,
+) -> np.ndarray:
     """Sparse depth images from LiDAR points (the official ``CustomPointToMultiViewDepth``).
 
     points (n, 3+) in the LiDAR frame; cam2lidar (N, 4, 4); intrinsics (N, 3, 3) for images of
@@ -64,13 +71,13 @@ def lidar_depth_maps(points: np.ndarray, cam2lidar: np.ndarray, intrinsics: np.n
         cam = (np.linalg.inv(c2l) @ pts.T)[:3]
         d = cam[2]
         keep = (d >= dmin) & (d < dmax)
-        uv = (k @ cam[:, keep])
+        uv = k @ cam[:, keep]
         u = np.round(uv[0] / uv[2]).astype(np.int64)
         v = np.round(uv[1] / uv[2]).astype(np.int64)
         d = d[keep]
         inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
         u, v, d = u[inside], v[inside], d[inside]
-        order = np.argsort(-d)            # far first, so the nearest point is written last
+        order = np.argsort(-d)  # far first, so the nearest point is written last
         out[i, v[order], u[order]] = d[order]
     return out
 
@@ -89,8 +96,12 @@ def dense_targets(sample: dict, cfg: ModelConfig) -> dict:
     fw, fh = cfg.feat_size
     vecs = model_vectors(sample["vectors"], cfg)
     geo = [image_geometry(im.shape[:2], k, cfg) for im, k in zip(sample["images"], sample["intrinsics"])]
-    l2i = lidar2img(np.stack([g[0] for g in geo]), np.asarray(sample["cam2ego"]),
-                    np.asarray(sample["lidar2ego"]), np.stack([g[1] for g in geo]))
+    l2i = lidar2img(
+        np.stack([g[0] for g in geo]),
+        np.asarray(sample["cam2ego"]),
+        np.asarray(sample["lidar2ego"]),
+        np.stack([g[1] for g in geo]),
+    )
     if sample.get("depth") is not None:
         min_depth = min_pool_depth(sample["depth"], cfg)
     else:
@@ -102,8 +113,13 @@ def dense_targets(sample: dict, cfg: ModelConfig) -> dict:
     }
 
 
-def set_targets(vectors: Sequence[dict], cfg: ModelConfig, perm_mode: str = "v2",
-                max_orders: int = 19, rng: np.random.Generator | None = None) -> dict:
+def set_targets(
+    vectors: Sequence[dict],
+    cfg: ModelConfig,
+    perm_mode: str = "v2",
+    max_orders: int = 19,
+    rng: np.random.Generator | None = None,
+) -> dict:
     """Labels and padded point orders (torch tensors) for the one-to-one and one-to-many groups."""
     vecs = model_vectors(vectors, cfg)
     kw = dict(pc_range=cfg.pc_range, num_pts=cfg.num_pts, max_orders=max_orders, mode=perm_mode, rng=rng)

@@ -5,6 +5,7 @@ L2 gradient clipping, optional bf16 autocast, checkpoints with resume (``last.pt
 atomically every few minutes and at each epoch end), periodic evaluation with the official
 metric, a JSONL log, and a PNG of the loss and mAP curves. Only rank 0 writes files.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -14,7 +15,6 @@ import os
 import random
 import time
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 import torch
@@ -59,23 +59,23 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     loss: LossConfig = field(default_factory=LossConfig)
-    perm_mode: str = "v2"            # "v2" permutation-equivalent | "fixed" (ablation)
+    perm_mode: str = "v2"  # "v2" permutation-equivalent | "fixed" (ablation)
     epochs: int = 24
-    max_iters: int = 0               # stop after this many iterations (0 = all epochs)
-    batch_size: int = 4              # per process
-    augment: bool = True             # photometric jitter on the training images
+    max_iters: int = 0  # stop after this many iterations (0 = all epochs)
+    batch_size: int = 4  # per process
+    augment: bool = True  # photometric jitter on the training images
     bf16: bool = False
     device: str = "cpu"
-    threads: int = 0                 # torch intra-op threads (0 = torch default)
+    threads: int = 0  # torch intra-op threads (0 = torch default)
     seed: int = 0
-    eval_every: float = 1.0          # epochs between quick evaluations (0 = never)
-    eval_frames: int = 50            # frames of the quick evaluation (0 = whole val split)
-    final_eval: bool = True          # evaluate on the whole val split at the end
+    eval_every: float = 1.0  # epochs between quick evaluations (0 = never)
+    eval_frames: int = 50  # frames of the quick evaluation (0 = whole val split)
+    final_eval: bool = True  # evaluate on the whole val split at the end
     ckpt_minutes: float = 5.0
     log_every: int = 10
-    export: str = ""                 # model file written at the end (save_model_file format)
-    init: str = ""                   # model file whose weights start a fresh run (fine-tuning an
-                                     # imported official checkpoint or the shipped weights)
+    export: str = ""  # model file written at the end (save_model_file format)
+    init: str = ""  # model file whose weights start a fresh run (fine-tuning an
+    # imported official checkpoint or the shipped weights)
     progress: bool = True
 
     def model_config(self) -> ModelConfig:
@@ -87,7 +87,7 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TrainConfig":
+    def from_dict(cls, d: dict) -> TrainConfig:
         d = dict(d)
         d["data"] = DataConfig(**d.get("data", {}))
         d["optim"] = OptimConfig(**d.get("optim", {}))
@@ -112,13 +112,15 @@ def param_groups(model: torch.nn.Module, o: OptimConfig) -> list:
     for name, p in model.named_parameters():
         if p.requires_grad:
             (backbone if name.startswith("img_backbone.") else rest).append(p)
-    return [{"params": rest, "lr": o.lr, "base_lr": o.lr},
-            {"params": backbone, "lr": o.lr * o.backbone_lr_mult, "base_lr": o.lr * o.backbone_lr_mult}]
+    return [
+        {"params": rest, "lr": o.lr, "base_lr": o.lr},
+        {"params": backbone, "lr": o.lr * o.backbone_lr_mult, "base_lr": o.lr * o.backbone_lr_mult},
+    ]
 
 
 def seed_everything(seed: int) -> None:
     random.seed(seed)
-    np.random.seed(seed % 2 ** 32)
+    np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
 
 
@@ -174,8 +176,14 @@ class Trainer:
         cache = cache_dir_for(self.tc.data, split, self.cfg)
         if self.dist.main:
             samples, source = open_split(self.tc.data, split, self.cfg)
-            build_cache(samples, self.cfg, cache, source, desc=f"caching {split} frames",
-                        workers=self.tc.data.cache_workers)
+            build_cache(
+                samples,
+                self.cfg,
+                cache,
+                source,
+                desc=f"caching {split} frames",
+                workers=self.tc.data.cache_workers,
+            )
         self.dist.barrier()
         return FrameDataset(cache)
 
@@ -183,9 +191,15 @@ class Trainer:
     def save_checkpoint(self, model, opt, state: dict) -> None:
         if not self.dist.main:
             return
-        ckpt = {"model": model.state_dict(), "optimizer": opt.state_dict(), "state": state,
-                "train_config": self.tc.to_dict(), "model_config": self.cfg.to_dict(),
-                "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state()}
+        ckpt = {
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "state": state,
+            "train_config": self.tc.to_dict(),
+            "model_config": self.cfg.to_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "numpy_rng": np.random.get_state(),
+        }
         tmp = self.ckpt_path + ".tmp"
         torch.save(ckpt, tmp)
         os.replace(tmp, self.ckpt_path)
@@ -193,8 +207,10 @@ class Trainer:
     def load_checkpoint(self, model, opt, path: str) -> dict:
         ckpt = torch.load(path, map_location=self.device, weights_only=False)
         if ckpt.get("model_config") != self.cfg.to_dict():
-            raise ValueError(f"{path}: checkpoint was trained with another model config; "
-                             f"resume with the same --model and overrides")
+            raise ValueError(
+                f"{path}: checkpoint was trained with another model config; "
+                f"resume with the same --model and overrides"
+            )
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         torch.set_rng_state(ckpt["torch_rng"])
@@ -207,28 +223,45 @@ class Trainer:
             with open(self.log_path, "a") as f:
                 f.write(json.dumps(record) + "\n")
 
-    def evaluate(self, model, val: FrameDataset, limit: Optional[int], state: dict) -> Optional[dict]:
+    def evaluate(self, model, val: FrameDataset, limit: int | None, state: dict) -> dict | None:
         """Score the model on ``limit`` val frames (all when None); a failing evaluation is logged
         and returns None, so that it never ends a long run."""
         try:
-            metrics = evaluate_model(model, val, self.cfg, batch_size=self.tc.batch_size, device=self.device,
-                                     bf16=self.tc.bf16, progress=self.tc.progress, limit=limit)
-        except Exception as e:  # noqa: BLE001 - reported, training goes on
+            metrics = evaluate_model(
+                model,
+                val,
+                self.cfg,
+                batch_size=self.tc.batch_size,
+                device=self.device,
+                bf16=self.tc.bf16,
+                progress=self.tc.progress,
+                limit=limit,
+            )
+        except Exception as e:
             import traceback
 
             traceback.print_exc()
             self.log({"type": "eval_error", "iter": state["iter"], "error": f"{type(e).__name__}: {e}"})
             return None
-        self.log({"type": "eval", "iter": state["iter"], "epoch": state["epoch"], "mAP": metrics["mAP"],
-                  "AP_class": metrics["AP_class"], "AP": metrics["AP"], "num_frames": metrics["num_frames"],
-                  "time": time.time()})
+        self.log(
+            {
+                "type": "eval",
+                "iter": state["iter"],
+                "epoch": state["epoch"],
+                "mAP": metrics["mAP"],
+                "AP_class": metrics["AP_class"],
+                "AP": metrics["AP"],
+                "num_frames": metrics["num_frames"],
+                "time": time.time(),
+            }
+        )
         from .plots import plot_log
 
         plot_log(self.log_path, os.path.join(self.tc.out_dir, "curves.png"))
         return metrics
 
     # -- the loop ------------------------------------------------------------------------------
-    def run(self, resume: Optional[str] = None) -> dict:
+    def run(self, resume: str | None = None) -> dict:
         from ..model import build_model
 
         tc, cfg = self.tc, self.cfg
@@ -238,7 +271,9 @@ class Trainer:
         val = self.prepare_split("val") if (tc.eval_every > 0 or tc.final_eval) else None
         model = build_model(cfg).to(self.device)
         model.train()
-        opt = torch.optim.AdamW(param_groups(model, tc.optim), lr=tc.optim.lr, weight_decay=tc.optim.weight_decay)
+        opt = torch.optim.AdamW(
+            param_groups(model, tc.optim), lr=tc.optim.lr, weight_decay=tc.optim.weight_decay
+        )
         state = {"iter": 0, "epoch": 0, "iter_in_epoch": 0, "wall": 0.0}
         if resume:
             path = self.ckpt_path if resume == "auto" else resume
@@ -248,7 +283,7 @@ class Trainer:
                     print(f"resumed from {path} at iteration {state['iter']} (epoch {state['epoch']})")
             elif resume != "auto":
                 raise FileNotFoundError(f"{path}: no checkpoint to resume from")
-        if tc.init and state["iter"] == 0:          # a resumed run keeps its own weights
+        if tc.init and state["iter"] == 0:  # a resumed run keeps its own weights
             init_from_model_file(model, tc.init)
             if self.dist.main:
                 print(f"weights from {tc.init}")
@@ -260,24 +295,35 @@ class Trainer:
             with open(os.path.join(tc.out_dir, "train_config.json"), "w") as f:
                 json.dump({"train": tc.to_dict(), "model": cfg.to_dict()}, f, indent=1)
 
-        iters_per_epoch = -(-len(epoch_indices(len(train), 0, tc.seed, self.dist.rank, self.dist.world))
-                            // tc.batch_size)
+        iters_per_epoch = -(
+            -len(epoch_indices(len(train), 0, tc.seed, self.dist.rank, self.dist.world)) // tc.batch_size
+        )
         total = iters_per_epoch * tc.epochs
         if tc.max_iters:
             total = min(total, tc.max_iters)
-        collate = TrainCollate(cfg, tc.perm_mode, seed=tc.seed * 7919 + self.dist.rank + state["iter"],
-                               augment=photometric_jitter if tc.augment else None)
+        collate = TrainCollate(
+            cfg,
+            tc.perm_mode,
+            seed=tc.seed * 7919 + self.dist.rank + state["iter"],
+            augment=photometric_jitter if tc.augment else None,
+        )
         amp = dict(device_type=self.device.type, dtype=torch.bfloat16, enabled=tc.bf16)
         pc_range, dbound = cfg.pc_range, cfg.dbound
-        bar = tqdm(total=total, initial=state["iter"], desc="training", unit="it", dynamic_ncols=True,
-                   disable=not (tc.progress and self.dist.main))
+        bar = tqdm(
+            total=total,
+            initial=state["iter"],
+            desc="training",
+            unit="it",
+            dynamic_ncols=True,
+            disable=not (tc.progress and self.dist.main),
+        )
         last_ckpt = time.time()
         t_start = time.time() - state["wall"]
         acc, acc_n, t_log = {}, 0, time.time()
         metrics = None
         while state["iter"] < total and state["epoch"] < tc.epochs:
             order = epoch_indices(len(train), state["epoch"], tc.seed, self.dist.rank, self.dist.world)
-            batches = [order[i:i + tc.batch_size] for i in range(0, len(order), tc.batch_size)]
+            batches = [order[i : i + tc.batch_size] for i in range(0, len(order), tc.batch_size)]
             for bi in range(state["iter_in_epoch"], len(batches)):
                 if state["iter"] >= total:
                     break
@@ -305,9 +351,17 @@ class Trainer:
                 if state["iter"] % tc.log_every == 0 or state["iter"] == total:
                     rec = {k: v / acc_n for k, v in acc.items()}
                     now = time.time()
-                    self.log({"type": "train", "iter": state["iter"], "epoch": state["epoch"],
-                              "lr": opt.param_groups[0]["lr"], "sec_per_iter": (now - t_log) / acc_n,
-                              "time": now, **rec})
+                    self.log(
+                        {
+                            "type": "train",
+                            "iter": state["iter"],
+                            "epoch": state["epoch"],
+                            "lr": opt.param_groups[0]["lr"],
+                            "sec_per_iter": (now - t_log) / acc_n,
+                            "time": now,
+                            **rec,
+                        }
+                    )
                     bar.set_postfix(loss=f"{rec['loss']:.3f}", lr=f"{opt.param_groups[0]['lr']:.2e}")
                     acc, acc_n, t_log = {}, 0, now
                 if time.time() - last_ckpt > tc.ckpt_minutes * 60:
@@ -322,11 +376,18 @@ class Trainer:
                 last_ckpt = time.time()
                 ep = state["epoch"]
                 every = tc.eval_every
-                if val is not None and every > 0 and ep < tc.epochs and int(ep / every) != int((ep - 1) / every):
+                if (
+                    val is not None
+                    and every > 0
+                    and ep < tc.epochs
+                    and int(ep / every) != int((ep - 1) / every)
+                ):
                     if self.dist.main:
                         m = self.evaluate(model, val, tc.eval_frames or None, state)
                         if m is not None:
-                            tqdm.write(f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames")
+                            tqdm.write(
+                                f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames"
+                            )
                     self.dist.barrier()
                 continue
             break
@@ -343,8 +404,12 @@ class Trainer:
             if tc.export:
                 from ..model import save_model_file
 
-                meta = {"train_config": tc.to_dict(), "iterations": state["iter"], "epochs": state["epoch"],
-                        "wall_seconds": state["wall"]}
+                meta = {
+                    "train_config": tc.to_dict(),
+                    "iterations": state["iter"],
+                    "epochs": state["epoch"],
+                    "wall_seconds": state["wall"],
+                }
                 if metrics is not None:
                     meta["val_mAP"] = metrics["mAP"]
                     meta["val_AP_class"] = metrics["AP_class"]

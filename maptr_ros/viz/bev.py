@@ -1,4 +1,5 @@
 """Bird's-eye-view pictures of map elements in the lidar frame (x right, y forward: up in the picture)."""
+
 from __future__ import annotations
 
 import cv2
@@ -37,16 +38,22 @@ class BevCanvas:
     def px(self, pts: np.ndarray) -> np.ndarray:
         """Lidar (x, y) (n,2) -> pixel coordinates (n,2) float."""
         pts = np.asarray(pts, np.float64)[:, :2]
-        return np.stack([(pts[:, 0] - self.x0 + self.margin) * self.s,
-                         (self.y1 + self.margin - pts[:, 1]) * self.s], axis=1)
+        return np.stack(
+            [(pts[:, 0] - self.x0 + self.margin) * self.s, (self.y1 + self.margin - pts[:, 1]) * self.s],
+            axis=1,
+        )
 
     def polyline(self, pts, color, thickness: int = 2, closed: bool = False) -> None:
         p = np.round(self.px(pts) * 16).astype(np.int32)
         cv2.polylines(self.img, [p], closed, color, thickness, cv2.LINE_AA, shift=4)
 
     def range_box(self) -> None:
-        self.polyline(np.array([[self.x0, self.y0], [self.x1, self.y0], [self.x1, self.y1], [self.x0, self.y1]]),
-                      (120, 120, 120), 1, closed=True)
+        self.polyline(
+            np.array([[self.x0, self.y0], [self.x1, self.y0], [self.x1, self.y1], [self.x0, self.y1]]),
+            (120, 120, 120),
+            1,
+            closed=True,
+        )
 
     def ego(self) -> None:
         x0, y0, x1, y1 = EGO_BOX
@@ -55,8 +62,14 @@ class BevCanvas:
         tip = self.px(np.array([[0.0, y1 + 1.2], [x0 * 0.6, y1 + 0.2], [x1 * 0.6, y1 + 0.2]]))
         cv2.fillPoly(self.img, [np.round(tip * 16).astype(np.int32)], (90, 90, 90), cv2.LINE_AA, shift=4)
 
-    def elements(self, elements, thickness: int = 2, with_points: bool = False, with_scores: bool = False,
-                 arrows: bool = True) -> None:
+    def elements(
+        self,
+        elements,
+        thickness: int = 2,
+        with_points: bool = False,
+        with_scores: bool = False,
+        arrows: bool = True,
+    ) -> None:
         for e in elements:
             color = class_color(e.cls)
             if len(e.pts) < 2:
@@ -65,20 +78,39 @@ class BevCanvas:
             p = self.px(e.pts)
             if with_points:
                 for q in p:
-                    cv2.circle(self.img, tuple(int(v) for v in np.round(q)), thickness + 1, color, -1, cv2.LINE_AA)
+                    cv2.circle(
+                        self.img, tuple(int(v) for v in np.round(q)), thickness + 1, color, -1, cv2.LINE_AA
+                    )
             if arrows and e.cls == 3:  # centerlines are directed: an arrow head at the middle
                 mid, d = _midpoint_direction(p)
                 if d is not None:
                     a, b = mid - d * 0.8 * self.s, mid + d * 0.8 * self.s
-                    cv2.arrowedLine(self.img, tuple(int(v) for v in np.round(a)), tuple(int(v) for v in np.round(b)),
-                                    color, thickness, cv2.LINE_AA, tipLength=0.6)
+                    cv2.arrowedLine(
+                        self.img,
+                        tuple(int(v) for v in np.round(a)),
+                        tuple(int(v) for v in np.round(b)),
+                        color,
+                        thickness,
+                        cv2.LINE_AA,
+                        tipLength=0.6,
+                    )
             if with_scores and e.score is not None:
                 q = np.round(p[0]).astype(int)
-                cv2.putText(self.img, f"{e.score:.2f}", (int(q[0]) + 3, int(q[1]) - 3), cv2.FONT_HERSHEY_SIMPLEX,
-                            0.32, color, 1, cv2.LINE_AA)
+                cv2.putText(
+                    self.img,
+                    f"{e.score:.2f}",
+                    (int(q[0]) + 3, int(q[1]) - 3),
+                    cv2.FONT_HERSHEY_SIMPLEX,
+                    0.32,
+                    color,
+                    1,
+                    cv2.LINE_AA,
+                )
 
     def label(self, text: str, row: int = 0) -> None:
-        cv2.putText(self.img, text, (4, 14 + 14 * row), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(
+            self.img, text, (4, 14 + 14 * row), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA
+        )
 
 
 def _legend(img: np.ndarray, class_names) -> None:
@@ -88,8 +120,14 @@ def _legend(img: np.ndarray, class_names) -> None:
         cv2.putText(img, name, (26, y), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (0, 0, 0), 1, cv2.LINE_AA)
 
 
-def draw_bev_panel(elements, title: str = "", pc_range=DEFAULT_PC_RANGE, px_per_m: float = 10.0,
-                   class_names=CLASS_NAMES, scores: bool = False) -> np.ndarray:
+def draw_bev_panel(
+    elements,
+    title: str = "",
+    pc_range=DEFAULT_PC_RANGE,
+    px_per_m: float = 10.0,
+    class_names=CLASS_NAMES,
+    scores: bool = False,
+) -> np.ndarray:
     """One BEV panel (H,W,3) uint8 BGR: range box, ego car, the elements in class colours."""
     c = BevCanvas(pc_range, px_per_m)
     c.range_box()
@@ -101,8 +139,15 @@ def draw_bev_panel(elements, title: str = "", pc_range=DEFAULT_PC_RANGE, px_per_
     return c.img
 
 
-def draw_bev(gt=None, pred=None, score_threshold: float = 0.0, title: str = "", pc_range=DEFAULT_PC_RANGE,
-             px_per_m: float = 10.0, class_names=CLASS_NAMES) -> np.ndarray:
+def draw_bev(
+    gt=None,
+    pred=None,
+    score_threshold: float = 0.0,
+    title: str = "",
+    pc_range=DEFAULT_PC_RANGE,
+    px_per_m: float = 10.0,
+    class_names=CLASS_NAMES,
+) -> np.ndarray:
     """GT and prediction panels side by side (or one of them) as one BGR picture.
 
     ``gt``: vectors / (cls, pts) list; ``pred``: (cls, score, pts) list or a Prediction; predictions
@@ -112,8 +157,16 @@ def draw_bev(gt=None, pred=None, score_threshold: float = 0.0, title: str = "", 
         panels.append(draw_bev_panel(gt, "ground truth", pc_range, px_per_m, class_names))
     if pred is not None:
         kept = [e for e in as_elements(pred) if e.score is None or e.score >= score_threshold]
-        panels.append(draw_bev_panel(kept, f"prediction (score >= {score_threshold:.2f})", pc_range,
-                                     px_per_m, class_names, scores=True))
+        panels.append(
+            draw_bev_panel(
+                kept,
+                f"prediction (score >= {score_threshold:.2f})",
+                pc_range,
+                px_per_m,
+                class_names,
+                scores=True,
+            )
+        )
     if not panels:
         raise ValueError("draw_bev needs gt, pred or both")
     gap = np.full((panels[0].shape[0], 6, 3), 200, np.uint8)
@@ -125,7 +178,15 @@ def draw_bev(gt=None, pred=None, score_threshold: float = 0.0, title: str = "", 
     return img
 
 
-def save_bev_png(path: str, gt=None, pred=None, class_names=CLASS_NAMES, title: str = "",
-                 score_threshold: float = 0.0, pc_range=DEFAULT_PC_RANGE, px_per_m: float = 10.0) -> str:
+def save_bev_png(
+    path: str,
+    gt=None,
+    pred=None,
+    class_names=CLASS_NAMES,
+    title: str = "",
+    score_threshold: float = 0.0,
+    pc_range=DEFAULT_PC_RANGE,
+    px_per_m: float = 10.0,
+) -> str:
     """Write :func:`draw_bev` to ``path`` (PNG); returns the path."""
     return save_png(path, draw_bev(gt, pred, score_threshold, title, pc_range, px_per_m, tuple(class_names)))

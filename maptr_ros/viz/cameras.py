@@ -1,4 +1,5 @@
 """Map elements (lidar frame) projected onto the camera images."""
+
 from __future__ import annotations
 
 import cv2
@@ -30,8 +31,9 @@ def project_polyline(pts: np.ndarray, lidar2img: np.ndarray, ground_z: float) ->
     return runs
 
 
-def draw_on_cameras(images, intrinsics, cam2ego, lidar2ego, elements, thickness: int = 2,
-                    ground_z: float | None = None) -> list:
+def draw_on_cameras(
+    images, intrinsics, cam2ego, lidar2ego, elements, thickness: int = 2, ground_z: float | None = None
+) -> list:
     """Copies of ``images`` (list (N) of (H,W,3) BGR) with ``elements`` (see ``as_elements``) drawn in
     class colours. ``intrinsics`` (N,3,3) must belong to the given image size; 2-D element points
     lie on the ground, ``ground_z`` (default: -lidar height above the ground, -lidar2ego[2,3])."""
@@ -47,7 +49,14 @@ def draw_on_cameras(images, intrinsics, cam2ego, lidar2ego, elements, thickness:
         for e in elements:
             for run in project_polyline(e.pts, proj[k], z):
                 run = np.clip(run, -lim, lim)
-                cv2.polylines(canvas, [np.round(run * 16).astype(np.int32)], False, class_color(e.cls), thickness,
-                              cv2.LINE_AA, shift=4)
+                cv2.polylines(
+                    canvas,
+                    [np.round(run * 16).astype(np.int32)],
+                    False,
+                    class_color(e.cls),
+                    thickness,
+                    cv2.LINE_AA,
+                    shift=4,
+                )
         out.append(canvas)
     return out

@@ -1,4 +1,5 @@
 """Common element form for the pictures, class colours and names."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,8 +35,10 @@ def as_elements(items) -> list:
     if items is None:
         return []
     if hasattr(items, "labels") and hasattr(items, "scores") and hasattr(items, "pts"):
-        return [DrawElement(int(c), float(s), np.asarray(p, np.float64))
-                for c, s, p in zip(items.labels, items.scores, items.pts)]
+        return [
+            DrawElement(int(c), float(s), np.asarray(p, np.float64))
+            for c, s, p in zip(items.labels, items.scores, items.pts)
+        ]
     out = []
     for it in items:
         if isinstance(it, DrawElement):
@@ -49,6 +52,8 @@ def as_elements(items) -> list:
         elif len(it) == 3:
             out.append(DrawElement(int(it[0]), float(it[1]), np.asarray(it[2], np.float64)))
         else:
-            raise ValueError(f"cannot draw element {type(it).__name__} of length {len(it)}: expected "
-                             "dict(cls, pts), (cls, pts) or (cls, score, pts)")
+            raise ValueError(
+                f"cannot draw element {type(it).__name__} of length {len(it)}: expected "
+                "dict(cls, pts), (cls, pts) or (cls, score, pts)"
+            )
     return out

@@ -1,4 +1,5 @@
 """Tiling camera images into one picture and writing PNGs."""
+
 from __future__ import annotations
 
 import os
@@ -7,8 +8,10 @@ import cv2
 import numpy as np
 
 # picture layout of the six nuScenes cameras: front row left-to-right, back row left-to-right
-CAMERA_GRID = (("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"),
-               ("CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"))
+CAMERA_GRID = (
+    ("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT"),
+    ("CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"),
+)
 
 
 def save_png(path: str, image: np.ndarray) -> str:
@@ -39,7 +42,11 @@ def tile_cameras(images, cam_names, width: int | None = None, labels: bool = Tru
         cells = []
         for name in row:
             im = by_name.get(name)
-            cell = np.full((h, w, 3), 128, np.uint8) if im is None else cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+            cell = (
+                np.full((h, w, 3), 128, np.uint8)
+                if im is None
+                else cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+            )
             cells.append(_labelled(cell, name) if labels else cell)
         rows.append(np.concatenate(cells, axis=1))
     return np.concatenate(rows, axis=0)

@@ -12,6 +12,7 @@ by frame index (``CAM:FIRST:LAST``): ``--corrupt`` (bytes that are not a JPEG), 
 transforms. Every frame is logged as a JSON line to ``--log``.
 Runs until ``--frames`` frames are out or SIGTERM / SIGINT.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,18 +23,18 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from geometry_msgs.msg import TransformStamped  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image  # noqa: E402
-from tf2_msgs.msg import TFMessage  # noqa: E402
+import numpy as np
+import rclpy
+from frames import frame_image, make_rig, stamp_ns
+from geometry_msgs.msg import TransformStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from tf2_msgs.msg import TFMessage
 
-from frames import frame_image, make_rig, stamp_ns  # noqa: E402
-from maptr_ros.ros.convert import ns_to_time  # noqa: E402
-from maptr_ros.ros.image_codec import encode_compressed, encode_raw_fields  # noqa: E402
-from maptr_ros.ros.tf_buffer import matrix_to_quat  # noqa: E402
+from maptr_ros.ros.convert import ns_to_time
+from maptr_ros.ros.image_codec import encode_compressed, encode_raw_fields
+from maptr_ros.ros.tf_buffer import matrix_to_quat
 
 
 def _ranges(items):
@@ -74,9 +75,13 @@ def main(argv=None):
     ap.add_argument("--map-tf-until", type=int, default=1 << 30)
     ap.add_argument("--map-tf-gap", default="", help="FIRST:LAST frames without /tf")
     ap.add_argument("--cam-offset-ms", type=float, default=0.0)
-    ap.add_argument("--cycle", type=int, default=0,
-                    help="reuse the encoded images of frame i %% N (0: every frame new); keeps the "
-                         "publisher cheap at full resolution")
+    ap.add_argument(
+        "--cycle",
+        type=int,
+        default=0,
+        help="reuse the encoded images of frame i %% N (0: every frame new); keeps the "
+        "publisher cheap at full resolution",
+    )
     ap.add_argument("--log", default="")
     args = ap.parse_args(argv)
     rclpy.init()
@@ -90,8 +95,9 @@ def main(argv=None):
     pub_img = {c: node.create_publisher(img_type, f"/{c}/{suffix}", 5) for c in cams}
     pub_info = {c: node.create_publisher(CameraInfo, f"/{c}/camera_info", 5) for c in cams}
     pub_tf = node.create_publisher(TFMessage, "/tf", 100)
-    static_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    static_qos = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     pub_static = node.create_publisher(TFMessage, "/tf_static", static_qos)
     log = open(args.log, "w") if args.log else None
     statics_sent = set()
@@ -105,8 +111,9 @@ def main(argv=None):
             statics = {"lidar_top"} | {c for c in cams if tf_from.get(c, 0) <= i}
             if statics != statics_sent:
                 tfs = [_tf("base_link", "lidar_top", rig.lidar2ego, stamp)]
-                tfs += [_tf("base_link", c, rig.cam2ego[k], stamp) for k, c in enumerate(cams)
-                        if c in statics]
+                tfs += [
+                    _tf("base_link", c, rig.cam2ego[k], stamp) for k, c in enumerate(cams) if c in statics
+                ]
                 pub_static.publish(TFMessage(transforms=tfs))
                 statics_sent = statics
             gap = [int(v) for v in args.map_tf_gap.split(":")] if args.map_tf_gap else [-1, -1]
@@ -119,10 +126,15 @@ def main(argv=None):
                 if c in stop and i >= stop[c]:
                     continue
                 k_mat = rig.intrinsics[k]
-                info = CameraInfo(width=rig.width, height=rig.height, distortion_model="plumb_bob",
-                                  k=k_mat.ravel().tolist(), d=[0.0] * 5,
-                                  r=np.eye(3).ravel().tolist(),
-                                  p=np.hstack([k_mat, np.zeros((3, 1))]).ravel().tolist())
+                info = CameraInfo(
+                    width=rig.width,
+                    height=rig.height,
+                    distortion_model="plumb_bob",
+                    k=k_mat.ravel().tolist(),
+                    d=[0.0] * 5,
+                    r=np.eye(3).ravel().tolist(),
+                    p=np.hstack([k_mat, np.zeros((3, 1))]).ravel().tolist(),
+                )
                 cam_stamp = ns_to_time(stamp_ns(i, args.rate) + int(k * args.cam_offset_ms * 1e6))
                 info.header.stamp, info.header.frame_id = cam_stamp, c
                 pub_info[c].publish(info)
@@ -131,8 +143,9 @@ def main(argv=None):
                     img = frame_image(k, content, rig.width, rig.height)
                     if _active(wrong, c, i):
                         img = np.ascontiguousarray(img[::2, ::2])
-                    payload = encode_raw_fields(img, args.raw) if args.raw else \
-                        encode_compressed(img, "jpeg", 90)
+                    payload = (
+                        encode_raw_fields(img, args.raw) if args.raw else encode_compressed(img, "jpeg", 90)
+                    )
                     if args.cycle and not _active(wrong, c, i):
                         cache[(k, content)] = payload
                 else:
@@ -140,8 +153,11 @@ def main(argv=None):
                 if args.raw:
                     fields = dict(payload)
                     if _active(bad_enc, c, i):
-                        fields.update(encoding="16UC1", step=fields["width"] * 2,
-                                      data=fields["data"][: fields["width"] * 2 * fields["height"]])
+                        fields.update(
+                            encoding="16UC1",
+                            step=fields["width"] * 2,
+                            data=fields["data"][: fields["width"] * 2 * fields["height"]],
+                        )
                     msg = Image(**fields)
                 else:
                     data = payload
@@ -152,8 +168,10 @@ def main(argv=None):
                 pub_img[c].publish(msg)
                 sent.append(c)
             if log:
-                log.write(json.dumps({"i": i, "stamp_ns": stamp_ns(i, args.rate), "cams": sent,
-                                      "t": time.time()}) + "\n")
+                log.write(
+                    json.dumps({"i": i, "stamp_ns": stamp_ns(i, args.rate), "cams": sent, "t": time.time()})
+                    + "\n"
+                )
                 log.flush()
             rclpy.spin_once(node, timeout_sec=0.0)
             delay = t_start + (i + 1) / args.rate - time.monotonic()

@@ -3,6 +3,7 @@
 The publisher process and the test process both call these, so a test can recompute exactly the
 images behind any published stamp and compare the node's output with :class:`MapPipeline`'s.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,7 +30,7 @@ def frame_image(cam_index: int, index: int, width: int, height: int) -> np.ndarr
     img[:horizon] = (200, 170, 120)
     img[horizon:] = (90, 90, 90)
     cols = (np.arange(width) + 7 * index + 40 * cam_index) % 64 < 6
-    img[horizon + height // 8:, cols] = 250
+    img[horizon + height // 8 :, cols] = 250
     rng = np.random.default_rng(cam_index * 100_003 + index)
     noise = rng.integers(0, 24, (-(-height // 4), -(-width // 4), 1), dtype=np.uint8)
     img += np.kron(noise, np.ones((4, 4, 1), np.uint8))[:height, :width]

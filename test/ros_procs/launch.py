@@ -1,4 +1,5 @@
 """Start the map node (resolved like ``ros2 run``) and the helper processes, read their records."""
+
 from __future__ import annotations
 
 import json
@@ -24,8 +25,9 @@ class RosProcesses:
 
     def _start(self, name, argv):
         self._logs[name] = log = open(self.workdir / f"{name}.log", "w")
-        self.procs[name] = subprocess.Popen(argv, env=self.env, stdout=log,
-                                            stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs[name] = subprocess.Popen(
+            argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
         return self.procs[name]
 
     def start_node(self, *ros_args: str):
@@ -33,12 +35,28 @@ class RosProcesses:
         return self._start("node", ros2_run_argv("maptr_ros", "map_node", "--ros-args", *ros_args))
 
     def start_listener(self, *args: str):
-        return self._start("listener", [sys.executable, str(HERE / "map_listener.py"),
-                                        "--out", str(self.workdir / "listener.jsonl"), *args])
+        return self._start(
+            "listener",
+            [
+                sys.executable,
+                str(HERE / "map_listener.py"),
+                "--out",
+                str(self.workdir / "listener.jsonl"),
+                *args,
+            ],
+        )
 
     def start_publisher(self, *args: str):
-        return self._start("publisher", [sys.executable, str(HERE / "camera_publisher.py"),
-                                         "--log", str(self.workdir / "publisher.jsonl"), *args])
+        return self._start(
+            "publisher",
+            [
+                sys.executable,
+                str(HERE / "camera_publisher.py"),
+                "--log",
+                str(self.workdir / "publisher.jsonl"),
+                *args,
+            ],
+        )
 
     def records(self, name: str) -> list:
         path = self.workdir / f"{name}.jsonl"
@@ -48,7 +66,7 @@ class RosProcesses:
         for line in path.read_text().splitlines():
             try:
                 out.append(json.loads(line))
-            except json.JSONDecodeError:     # a line being written
+            except json.JSONDecodeError:  # a line being written
                 pass
         return out
 
@@ -66,8 +84,9 @@ class RosProcesses:
             if dead:
                 raise AssertionError(f"{dead} exited while waiting for {what}:\n{self.log(dead[0])}")
             time.sleep(0.2)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}; node log:\n"
-                             f"{self.log('node')[-3000:]}")
+        raise AssertionError(
+            f"timed out after {timeout} s waiting for {what}; node log:\n{self.log('node')[-3000:]}"
+        )
 
     def stop(self, name: str, sig=signal.SIGTERM, timeout: float = 15.0) -> int:
         """Send ``sig`` and return the exit code (the process is killed after ``timeout``)."""
@@ -91,9 +110,21 @@ class RosProcesses:
 
 def lifecycle(env: dict, *steps: str, node: str = "map_node", timeout: float = 60.0) -> list:
     """Run ``lifecycle_client.py`` (``get`` / transition labels) and return its JSON records."""
-    out = subprocess.run([sys.executable, str(HERE / "lifecycle_client.py"), "--node", node,
-                          "--timeout", str(timeout), *steps], env=env, capture_output=True,
-                         text=True, timeout=timeout * (len(steps) + 1) + 30)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(HERE / "lifecycle_client.py"),
+            "--node",
+            node,
+            "--timeout",
+            str(timeout),
+            *steps,
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout * (len(steps) + 1) + 30,
+    )
     if out.returncode != 0:
         raise AssertionError(f"lifecycle client failed ({out.returncode}): {out.stderr[-2000:]}")
     return [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]

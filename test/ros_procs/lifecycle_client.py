@@ -5,6 +5,7 @@
 ``get`` prints the current state; a transition label calls ``<node>/change_state`` and then prints
 ``{"step", "success", "state"}``. What ``ros2 lifecycle set`` does, without ros2cli (not on PyPI).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,8 +41,9 @@ def main(argv=None):
         for step in args.steps:
             rec = {"step": step}
             if step != "get":
-                resp = call(node, change_state,
-                            ChangeState.Request(transition=Transition(label=step)), args.timeout)
+                resp = call(
+                    node, change_state, ChangeState.Request(transition=Transition(label=step)), args.timeout
+                )
                 rec["success"] = bool(resp.success)
             rec["state"] = call(node, get_state, GetState.Request(), args.timeout).current_state.label
             print(json.dumps(rec), flush=True)

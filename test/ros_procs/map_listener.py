@@ -4,6 +4,7 @@ One line per message: ``{"topic", "t" (receive wall time), "stamp_ns", "frame_id
 carry class ids/names, scores and points, markers their actions/types/namespaces/point counts,
 diagnostics the key-values of every status. Runs until SIGTERM / SIGINT or ``--duration`` s.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,8 +27,11 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--points", action="store_true", help="also record element points")
-    ap.add_argument("--diagnostics-only", action="store_true",
-                    help="subscribe to /diagnostics only (nobody listens to the map)")
+    ap.add_argument(
+        "--diagnostics-only",
+        action="store_true",
+        help="subscribe to /diagnostics only (nobody listens to the map)",
+    )
     args = ap.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node("test_map_listener")
@@ -39,20 +43,34 @@ def main(argv=None):
         out.flush()
 
     def on_elements(m):
-        rec = {"topic": "elements", "stamp_ns": time_to_ns(m.header.stamp),
-               "frame_id": m.header.frame_id, "model_name": m.model_name,
-               "class_names": list(m.class_names), "class_ids": [e.class_id for e in m.elements],
-               "names": [e.class_name for e in m.elements], "scores": [e.score for e in m.elements],
-               "closed": [e.closed for e in m.elements], "n_points": [len(e.points) for e in m.elements]}
+        rec = {
+            "topic": "elements",
+            "stamp_ns": time_to_ns(m.header.stamp),
+            "frame_id": m.header.frame_id,
+            "model_name": m.model_name,
+            "class_names": list(m.class_names),
+            "class_ids": [e.class_id for e in m.elements],
+            "names": [e.class_name for e in m.elements],
+            "scores": [e.score for e in m.elements],
+            "closed": [e.closed for e in m.elements],
+            "n_points": [len(e.points) for e in m.elements],
+        }
         if args.points:
             rec["points"] = [[[p.x, p.y, p.z] for p in e.points] for e in m.elements]
         write(rec)
 
     def on_markers(m):
-        write({"topic": "markers", "stamps_ns": [time_to_ns(k.header.stamp) for k in m.markers],
-               "frame_ids": sorted({k.header.frame_id for k in m.markers}),
-               "actions": [k.action for k in m.markers], "types": [k.type for k in m.markers],
-               "ns": [k.ns for k in m.markers], "n_points": [len(k.points) for k in m.markers]})
+        write(
+            {
+                "topic": "markers",
+                "stamps_ns": [time_to_ns(k.header.stamp) for k in m.markers],
+                "frame_ids": sorted({k.header.frame_id for k in m.markers}),
+                "actions": [k.action for k in m.markers],
+                "types": [k.type for k in m.markers],
+                "ns": [k.ns for k in m.markers],
+                "n_points": [len(k.points) for k in m.markers],
+            }
+        )
 
     def on_diag(m):
         write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})

@@ -1,4 +1,5 @@
 """A real model file with random weights (the tiny config) for node tests and the benchmark."""
+
 from __future__ import annotations
 
 import torch

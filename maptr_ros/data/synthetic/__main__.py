@@ -2,6 +2,7 @@
 
 Renders frames of one scene and writes one PNG per frame (cameras with the GT projected + BEV).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -11,7 +12,9 @@ from tqdm import tqdm
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m maptr_ros.data.synthetic", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m maptr_ros.data.synthetic", description=__doc__.splitlines()[0]
+    )
     p.add_argument("--split", default="val", choices=("train", "val"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scene", type=int, default=0)
@@ -24,8 +27,14 @@ def main(argv=None) -> int:
     from ...viz.tile import save_png
     from .dataset import SyntheticDataset
 
-    ds = SyntheticDataset(a.split, num_scenes=a.scene + 1, frames_per_scene=a.frames, seed=a.seed,
-                          image_scale=a.scale, kind=a.kind)
+    ds = SyntheticDataset(
+        a.split,
+        num_scenes=a.scene + 1,
+        frames_per_scene=a.frames,
+        seed=a.seed,
+        image_scale=a.scale,
+        kind=a.kind,
+    )
     stem, ext = os.path.splitext(a.out)
     for k in tqdm(range(a.frames), desc="rendering", unit="frame"):
         sample = ds[a.scene * a.frames + k]

@@ -1,5 +1,6 @@
 """Box solids of the synthetic world (vehicles as body + cabin, buildings) and their z-buffered
 drawing into a camera."""
+
 from __future__ import annotations
 
 import cv2
@@ -24,7 +25,10 @@ def vehicle_boxes(v: Vehicle) -> list:
     else:
         parts.append(((-0.08 * L, 0.55 * L, 0.88 * W, 0.55 * H, H), (55.0, 50.0, 45.0)))
     for (cx, l, w, z0, z1), color in parts:
-        xy = np.array([[cx + l / 2, w / 2], [cx - l / 2, w / 2], [cx - l / 2, -w / 2], [cx + l / 2, -w / 2]]) @ R.T
+        xy = (
+            np.array([[cx + l / 2, w / 2], [cx - l / 2, w / 2], [cx - l / 2, -w / 2], [cx + l / 2, -w / 2]])
+            @ R.T
+        )
         xy += [v.x, v.y]
         corners = np.concatenate([np.c_[xy, np.full(4, z0)], np.c_[xy, np.full(4, z1)]])
         out.append((corners, np.asarray(color, dtype=np.float32)))
@@ -50,8 +54,9 @@ def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
     return np.array(out) if len(out) >= 3 else np.zeros((0, 3))
 
 
-def draw_boxes(boxes_cam: list, K: np.ndarray, zbuf: np.ndarray, rays: np.ndarray, image=None,
-               light=None) -> None:
+def draw_boxes(
+    boxes_cam: list, K: np.ndarray, zbuf: np.ndarray, rays: np.ndarray, image=None, light=None
+) -> None:
     """Z-buffered drawing of boxes (list of ((8,3) camera-frame corners, BGR colour)) into ``zbuf``
     (H,W) float32 (inf = empty) and, when given, ``image`` (H,W,3) float32."""
     H, W = zbuf.shape
@@ -81,16 +86,21 @@ def draw_boxes(boxes_cam: list, K: np.ndarray, zbuf: np.ndarray, rays: np.ndarra
             if x1 < x0 or y1 < y0:
                 continue
             mask = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
-            cv2.fillConvexPoly(mask, np.round((uv - [x0, y0]) * (1 << SHIFT)).astype(np.int32), 1,
-                               lineType=cv2.LINE_8, shift=SHIFT)
-            denom = rays[y0:y1 + 1, x0:x1 + 1] @ normals[f].astype(np.float32)
+            cv2.fillConvexPoly(
+                mask,
+                np.round((uv - [x0, y0]) * (1 << SHIFT)).astype(np.int32),
+                1,
+                lineType=cv2.LINE_8,
+                shift=SHIFT,
+            )
+            denom = rays[y0 : y1 + 1, x0 : x1 + 1] @ normals[f].astype(np.float32)
             depth = np.float32(offsets[f]) / np.where(np.abs(denom) > 1e-9, denom, np.float32(1e-9))
-            sub = zbuf[y0:y1 + 1, x0:x1 + 1]
+            sub = zbuf[y0 : y1 + 1, x0 : x1 + 1]
             hit = (mask > 0) & (depth > 0) & (depth < sub)
             sub[hit] = depth[hit]
             if image is not None:
                 shade = 0.55 + 0.45 * abs(float(normals[f] @ light)) if light is not None else 1.0
-                image[y0:y1 + 1, x0:x1 + 1][hit] = color * shade
+                image[y0 : y1 + 1, x0 : x1 + 1][hit] = color * shade
 
 
 def building_box(b: Building) -> tuple:

@@ -4,6 +4,7 @@ Scene ``j`` of a split is generated from its own seed stream ``(seed, split, j)`
 share a layout and every sample is reproducible on its own (random access is cheap: a scene's
 layout, drive and vehicles are cached, frames are rendered on demand).
 """
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -45,11 +46,23 @@ def _vectorise(layout: Layout, lidar2global: np.ndarray, with_centerline: bool) 
 
     inputs = getattr(layout, "_gt_inputs", None)
     if inputs is None:
-        lanes = [LaneRecord(lane.id, np.asarray(lane.line.coords), lane.polygon, tuple(lane.predecessors),
-                            tuple(lane.successors)) for lane in layout.lanes.values()]
-        inputs = ([d.line for d in layout.dividers if d.is_road_divider]
-                  + [d.line for d in layout.dividers if not d.is_road_divider],
-                  [c.polygon for c in layout.crossings], list(layout.drivable.geoms), lanes)
+        lanes = [
+            LaneRecord(
+                lane.id,
+                np.asarray(lane.line.coords),
+                lane.polygon,
+                tuple(lane.predecessors),
+                tuple(lane.successors),
+            )
+            for lane in layout.lanes.values()
+        ]
+        inputs = (
+            [d.line for d in layout.dividers if d.is_road_divider]
+            + [d.line for d in layout.dividers if not d.is_road_divider],
+            [c.polygon for c in layout.crossings],
+            list(layout.drivable.geoms),
+            lanes,
+        )
         layout._gt_inputs = inputs
     dividers, crossings, roads, lanes = inputs
     patch = patch_from_lidar2global(lidar2global)
@@ -61,7 +74,8 @@ def _vectorise(layout: Layout, lidar2global: np.ndarray, with_centerline: bool) 
         ped_crossings=[g for g in crossings if g.intersects(near)],
         road_polygons=[g.intersection(near) for g in roads if g.intersects(near)],
         lanes=[r for r in lanes if r.polygon.intersects(near)],
-        class_ids=class_ids)
+        class_ids=class_ids,
+    )
 
 
 def make_scene(seed: int, split: str, index: int, frames: int, kind: str | None = None) -> Scene:
@@ -78,7 +92,9 @@ def make_scene(seed: int, split: str, index: int, frames: int, kind: str | None 
 
     name = f"syn-{split}-{int(seed)}-{int(index):05d}"
     drive = 12.0 * max(frames - 1, 1) / FRAME_RATE_HZ  # at the top speed
-    layout = generate_layout(stream(0), name, kind, min_arm_length=max(ARM_LENGTH, drive + 2 * END_MARGIN + 40.0))
+    layout = generate_layout(
+        stream(0), name, kind, min_arm_length=max(ARM_LENGTH, drive + 2 * END_MARGIN + 40.0)
+    )
     rng = stream(1)
     route, junction_s = plan_route(layout, rng)
     poses = sample_drive(route, junction_s, frames, rng)
@@ -93,9 +109,19 @@ class SyntheticDataset:
     ``with_depth`` adds ``depth`` (N,H,W); ``with_centerline`` keeps class-3 vectors;
     ``noise`` is the std of the additive pixel noise; ``kind`` fixes the layout kind."""
 
-    def __init__(self, split: str = "train", num_scenes: int = 10, frames_per_scene: int = 20, seed: int = 0,
-                 image_scale: float = 1.0, with_depth: bool = True, with_centerline: bool = True,
-                 noise: float = 2.0, kind: str | None = None, rig: Rig | None = None):
+    def __init__(
+        self,
+        split: str = "train",
+        num_scenes: int = 10,
+        frames_per_scene: int = 20,
+        seed: int = 0,
+        image_scale: float = 1.0,
+        with_depth: bool = True,
+        with_centerline: bool = True,
+        noise: float = 2.0,
+        kind: str | None = None,
+        rig: Rig | None = None,
+    ):
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r} (expected one of {sorted(SPLITS)})")
         if num_scenes < 1 or frames_per_scene < 1:
@@ -153,7 +179,9 @@ class SyntheticDataset:
         return {
             "token": f"{scene.name}-{k:03d}",
             "scene": scene.name,
-            "timestamp": _BASE_TIME_US + (i // self.frames_per_scene) * 10**9 + int(round(k * 1e6 / FRAME_RATE_HZ)),
+            "timestamp": _BASE_TIME_US
+            + (i // self.frames_per_scene) * 10**9
+            + int(round(k * 1e6 / FRAME_RATE_HZ)),
             "cam_names": list(self.rig.cam_names),
             "intrinsics": self.rig.intrinsics.copy(),
             "cam2ego": self.rig.cam2ego.copy(),
@@ -165,8 +193,9 @@ class SyntheticDataset:
     def __getitem__(self, i: int) -> dict:
         sample = self.ground_truth(i)
         scene, k, ego2global = self.frame_pose(i)
-        rng = np.random.default_rng(np.random.SeedSequence([self.seed, SPLITS[self.split], i // self.frames_per_scene,
-                                                            k, 7]))
+        rng = np.random.default_rng(
+            np.random.SeedSequence([self.seed, SPLITS[self.split], i // self.frames_per_scene, k, 7])
+        )
         images, depth = self.renderer.render(scene.layout, ego2global, scene.vehicles, rng, self.with_depth)
         sample["images"] = images
         if self.with_depth:

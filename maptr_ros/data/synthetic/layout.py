@@ -10,6 +10,7 @@ What a layout holds is exactly what gets painted and what the ground truth is ma
 centres with their paint style), ``crossings`` (zebra crossing polygons and their stripes) and
 ``lanes`` (directed lane centrelines with their successors, connectors through junctions included).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -139,7 +140,9 @@ def _reference(origin, heading, length, rng, curvy: bool) -> tuple:
         kappa[(s >= s_start) & (s < s_start + s_len)] = k
     theta = heading + np.concatenate([[0.0], np.cumsum(kappa[:-1] * STEP)])
     t = np.stack([np.cos(theta), np.sin(theta)], axis=1)
-    pts = np.asarray(origin, dtype=np.float64) + np.concatenate([[[0.0, 0.0]], np.cumsum(t[:-1] * STEP, axis=0)])
+    pts = np.asarray(origin, dtype=np.float64) + np.concatenate(
+        [[[0.0, 0.0]], np.cumsum(t[:-1] * STEP, axis=0)]
+    )
     normal = np.stack([-t[:, 1], t[:, 0]], axis=1)
     return pts, normal
 
@@ -181,15 +184,21 @@ def _bezier(p0, t0, p3, t3, n: int = 200) -> np.ndarray:
     L = 0.42 * chord
     c1, c2 = p0 + t0 * L, p3 - t3 * L
     u = np.linspace(0.0, 1.0, n)[:, None]
-    pts = (1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * c1 + 3 * (1 - u) * u ** 2 * c2 + u ** 3 * p3
+    pts = (1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * c1 + 3 * (1 - u) * u**2 * c2 + u**3 * p3
     return resample_by_step(pts, STEP)
 
 
-
-_GROUND_COLORS = [np.array(c, dtype=np.float64) for c in (
-    (40, 120, 60), (30, 95, 50), (60, 140, 90),   # grass (BGR)
-    (50, 95, 140), (70, 120, 160), (40, 75, 110),  # dirt / sand
-)]
+_GROUND_COLORS = [
+    np.array(c, dtype=np.float64)
+    for c in (
+        (40, 120, 60),
+        (30, 95, 50),
+        (60, 140, 90),  # grass (BGR)
+        (50, 95, 140),
+        (70, 120, 160),
+        (40, 75, 110),  # dirt / sand
+    )
+]
 
 
 def _style(rng) -> dict:
@@ -218,13 +227,32 @@ def _arm_markings(arm: Arm, s0: float, s1: float, rng, style: dict, center_style
     cstyle, ccolor = center_style
     w_center = rng.uniform(0.12, 0.2)
     dash, period = style["dash"], style["period"]
-    out.append(Divider(LineString(arm.offset_points(0.0, s0, s1)), cstyle, ccolor, w_center, dash, period,
-                       phase=rng.uniform(0.0, period), is_road_divider=True))
+    out.append(
+        Divider(
+            LineString(arm.offset_points(0.0, s0, s1)),
+            cstyle,
+            ccolor,
+            w_center,
+            dash,
+            period,
+            phase=rng.uniform(0.0, period),
+            is_road_divider=True,
+        )
+    )
     for fwd, n in ((True, arm.n_fwd), (False, arm.n_bwd)):
         for k in range(1, n):
             d = -k * arm.lane_width if fwd else k * arm.lane_width
-            out.append(Divider(LineString(arm.offset_points(d, s0, s1)), "dashed", "white",
-                               rng.uniform(0.12, 0.18), dash, period, phase=rng.uniform(0.0, period)))
+            out.append(
+                Divider(
+                    LineString(arm.offset_points(d, s0, s1)),
+                    "dashed",
+                    "white",
+                    rng.uniform(0.12, 0.18),
+                    dash,
+                    period,
+                    phase=rng.uniform(0.0, period),
+                )
+            )
     return out
 
 
@@ -253,8 +281,9 @@ def _center_style(rng, n_fwd: int, n_bwd: int) -> tuple:
     return ("dashed", "white")
 
 
-def generate_layout(rng: np.random.Generator, name: str, kind: str | None = None,
-                    min_arm_length: float = 120.0) -> Layout:
+def generate_layout(
+    rng: np.random.Generator, name: str, kind: str | None = None, min_arm_length: float = 120.0
+) -> Layout:
     """A random layout. ``kind`` 'road' | 'tjunction' | 'crossing' (random when None);
     arms are at least ``min_arm_length`` metres long."""
     if kind is None:
@@ -317,7 +346,10 @@ def generate_layout(rng: np.random.Generator, name: str, kind: str | None = None
             ref, normal = _reference(origin, h, min_arm_length, rng, curvy=rng.random() < 0.35)
             arm = Arm(ref, normal, lanes_fwd[a], lanes_bwd[a], lane_width, shoulder)
             arms.append(arm)
-            hull_pts += [arm.offset_points(arm.d_right, 0.0, 0.0)[0], arm.offset_points(arm.d_left, 0.0, 0.0)[0]]
+            hull_pts += [
+                arm.offset_points(arm.d_right, 0.0, 0.0)[0],
+                arm.offset_points(arm.d_left, 0.0, 0.0)[0],
+            ]
             s_mark = 1.0
             if rng.random() < 0.8:
                 depth = rng.uniform(3.0, 5.0)
@@ -362,7 +394,9 @@ def _buildings(layout: Layout, rng) -> list:
     out, placed = [], []
     for arm in layout.arms:
         for side in (-1, 1):
-            edge = (arm.d_left if side > 0 else arm.d_right) + side * (st["kerb_width"] + st["sidewalk_width"])
+            edge = (arm.d_left if side > 0 else arm.d_right) + side * (
+                st["kerb_width"] + st["sidewalk_width"]
+            )
             s = rng.uniform(0.0, 15.0)
             while s < arm.length - 5.0:
                 length = rng.uniform(10.0, 30.0)
@@ -370,9 +404,15 @@ def _buildings(layout: Layout, rng) -> list:
                 d0 = edge + side * (setback + rng.uniform(0.0, 2.0))
                 d1 = d0 + side * depth
                 s1 = min(s + length, arm.length)
-                corners = np.array([arm.offset_points(d, ss, ss)[0] for d, ss in ((d0, s), (d0, s1), (d1, s1), (d1, s))])
+                corners = np.array(
+                    [arm.offset_points(d, ss, ss)[0] for d, ss in ((d0, s), (d0, s1), (d1, s1), (d1, s))]
+                )
                 foot = Polygon(corners)
-                if foot.is_valid and not foot.intersects(keep_out) and not any(foot.intersects(p) for p in placed):
+                if (
+                    foot.is_valid
+                    and not foot.intersects(keep_out)
+                    and not any(foot.intersects(p) for p in placed)
+                ):
                     color = tuple(float(c) for c in np.clip(base + rng.uniform(-50, 50, 3), 30, 235))
                     out.append(Building(corners, float(rng.uniform(4.0, 18.0)), color))
                     placed.append(foot)
@@ -402,7 +442,8 @@ def _connect(arms: list, lanes: dict, lane_width: float) -> None:
                 pts = _bezier(p_in[i], t_in, p_out, t_out)
                 cid = f"c{a}b{i}-{b}f{j}"
                 src, dst = f"a{a}b{i}", f"a{b}f{j}"
-                lanes[cid] = Lane(cid, LineString(pts), lane_width, successors=[dst], predecessors=[src],
-                                  is_connector=True)
+                lanes[cid] = Lane(
+                    cid, LineString(pts), lane_width, successors=[dst], predecessors=[src], is_connector=True
+                )
                 lanes[src].successors.append(cid)
                 lanes[dst].predecessors.append(cid)

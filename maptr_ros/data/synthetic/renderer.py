@@ -7,6 +7,7 @@ painted (grass/dirt, sidewalk, kerb band, asphalt, markings, vehicle shadows; wo
 looked up with one ``cv2.remap`` per camera. Box vehicles and buildings are drawn on top with a
 z-buffer (``boxes``). Small images are rendered ``supersample`` times larger and area-averaged down.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -42,7 +43,9 @@ class CameraMaps:
     def zbuf(self) -> np.ndarray:
         """A fresh depth buffer (H,W) float32: the ground depth, inf for the sky."""
         if not hasattr(self, "_zbuf0"):
-            self._zbuf0 = np.where(self.ground_depth > 0, self.ground_depth, np.float32(np.inf)).astype(np.float32)
+            self._zbuf0 = np.where(self.ground_depth > 0, self.ground_depth, np.float32(np.inf)).astype(
+                np.float32
+            )
         return self._zbuf0.copy()
 
 
@@ -63,8 +66,9 @@ class TextureGrid:
         return self.col0 + (self.half - y) / self.res - 0.5, (self.half - x) / self.res - 0.5
 
 
-def _camera_maps(K: np.ndarray, cam2ego: np.ndarray, width: int, height: int, near: TextureGrid,
-                 far: TextureGrid) -> CameraMaps:
+def _camera_maps(
+    K: np.ndarray, cam2ego: np.ndarray, width: int, height: int, near: TextureGrid, far: TextureGrid
+) -> CameraMaps:
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
     d = rays @ cam2ego[:3, :3].T
@@ -82,9 +86,14 @@ def _camera_maps(K: np.ndarray, cam2ego: np.ndarray, width: int, height: int, ne
     map_y = np.where(in_near, rn, np.where(ground, rf, 0.0)).astype(np.float32)
     norm = np.linalg.norm(d, axis=-1)
     elevation = np.clip(np.arcsin(np.clip(d[..., 2] / norm, -1, 1)) / np.deg2rad(35.0), 0.0, 1.0)
-    return CameraMaps(map_x, map_y, np.where(ground, dist, np.inf).astype(np.float32),
-                      elevation.astype(np.float32), np.where(ground, lam, 0.0).astype(np.float32),
-                      rays.astype(np.float32))
+    return CameraMaps(
+        map_x,
+        map_y,
+        np.where(ground, dist, np.inf).astype(np.float32),
+        elevation.astype(np.float32),
+        np.where(ground, lam, 0.0).astype(np.float32),
+        rays.astype(np.float32),
+    )
 
 
 def _affine_inverse(M: np.ndarray) -> np.ndarray:
@@ -130,7 +139,9 @@ def paint_layers(layout: Layout) -> list:
     st = layout.style
     layers = []
     if st["sidewalk_width"] > 0:
-        layers.append((st["sidewalk"], _rings(layout.drivable.buffer(st["kerb_width"] + st["sidewalk_width"]))))
+        layers.append(
+            (st["sidewalk"], _rings(layout.drivable.buffer(st["kerb_width"] + st["sidewalk_width"])))
+        )
     layers.append((st["kerb"], _rings(layout.drivable.buffer(st["kerb_width"]))))
     layers.append((st["asphalt"], _rings(layout.drivable)))
     white, yellow = [], []
@@ -150,7 +161,9 @@ class Renderer:
     ``render(layout, ego2global, vehicles, rng)`` -> (images list (N) uint8 BGR (H,W,3),
     depth (N,H,W) float32 metres along the optical axis, 0 = sky)."""
 
-    def __init__(self, rig: Rig, image_scale: float = 1.0, supersample: int | None = None, noise: float = 2.0):
+    def __init__(
+        self, rig: Rig, image_scale: float = 1.0, supersample: int | None = None, noise: float = 2.0
+    ):
         self.rig = rig.scaled(image_scale) if image_scale != 1.0 else rig
         self.ss = supersample if supersample is not None else (2 if image_scale < 0.5 else 1)
         self.noise = noise
@@ -165,10 +178,18 @@ class Renderer:
         Kss[:, :2, :] *= self.ss
         Kss[:, :2, 2] += (self.ss - 1) / 2.0  # pixel centres of the finer grid
         self.K_ss = Kss
-        self.maps = [_camera_maps(K, T, W * self.ss, H * self.ss, self.near, self.far)
-                     for K, T in zip(Kss, self.rig.cam2ego)]
-        self.out_maps = self.maps if self.ss == 1 else [
-            _camera_maps(K, T, W, H, self.near, self.far) for K, T in zip(self.rig.intrinsics, self.rig.cam2ego)]
+        self.maps = [
+            _camera_maps(K, T, W * self.ss, H * self.ss, self.near, self.far)
+            for K, T in zip(Kss, self.rig.cam2ego)
+        ]
+        self.out_maps = (
+            self.maps
+            if self.ss == 1
+            else [
+                _camera_maps(K, T, W, H, self.near, self.far)
+                for K, T in zip(self.rig.intrinsics, self.rig.cam2ego)
+            ]
+        )
         self._paint_cache = (None, None)
         self._atmo_cache = (None, None)
         tile = _periodic_noise(np.random.default_rng(12345))
@@ -192,7 +213,8 @@ class Renderer:
             for maps in self.maps:
                 f = (1.0 - np.exp(-maps.dist / float(st["fog"])))[..., None]
                 bg = st["sky_bottom"].astype(np.float32) + maps.elevation[..., None] * (
-                    st["sky_top"] - st["sky_bottom"]).astype(np.float32)
+                    st["sky_top"] - st["sky_bottom"]
+                ).astype(np.float32)
                 out.append((np.repeat(1.0 - f, 3, axis=2).astype(np.float32), (bg * f).astype(np.float32)))
             self._atmo_cache = (layout, out)
         return self._atmo_cache[1][k]
@@ -206,11 +228,12 @@ class Renderer:
         b = np.array([grid.col0 + grid.half / grid.res - 0.5, grid.half / grid.res - 0.5]) - A @ t
         return np.c_[A, b]
 
-    def _draw_texture(self, atlas: np.ndarray, grid: TextureGrid, layout: Layout, ego2global: np.ndarray,
-                      shadows: list) -> None:
+    def _draw_texture(
+        self, atlas: np.ndarray, grid: TextureGrid, layout: Layout, ego2global: np.ndarray, shadows: list
+    ) -> None:
         M = self._global_to_px(grid, ego2global)
         n = grid.size
-        view = atlas[:n, grid.col0:grid.col0 + n]
+        view = atlas[:n, grid.col0 : grid.col0 + n]
         st = layout.style
         view[:] = np.clip(st["ground"], 0, 255).astype(np.uint8)
         scale = float(1 << SHIFT)
@@ -232,14 +255,25 @@ class Renderer:
         m = n // 2 + 1
         centre = T[:, :2] @ np.array([m / 2, m / 2]) + T[:, 2]
         T[:, 2] += 2 * P - np.floor(centre / P) * P  # move the centre into the tile block [2P, 3P)
-        noise = cv2.warpAffine(self._noise_tiles, T, (m, m), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                               borderMode=cv2.BORDER_REPLICATE)
+        noise = cv2.warpAffine(
+            self._noise_tiles,
+            T,
+            (m, m),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
         noise = cv2.resize(noise, (2 * m, 2 * m), interpolation=cv2.INTER_LINEAR)[:n, :n]
         gain = cv2.convertScaleAbs(noise, alpha=128.0 * st["texture_gain"], beta=128.0)
         view[:] = cv2.multiply(view, cv2.merge([gain, gain, gain]), scale=1.0 / 128.0)
 
-    def render(self, layout: Layout, ego2global: np.ndarray, vehicles: list, rng: np.random.Generator,
-               with_depth: bool = True):
+    def render(
+        self,
+        layout: Layout,
+        ego2global: np.ndarray,
+        vehicles: list,
+        rng: np.random.Generator,
+        with_depth: bool = True,
+    ):
         """Images (list (N) of (H,W,3) uint8 BGR) and depth (N,H,W) float32 (None without depth) of
         the frame at ``ego2global`` (4,4)."""
         st = layout.style
@@ -249,8 +283,11 @@ class Renderer:
         self._draw_texture(atlas, self.far, layout, ego2global, shadows)
         global2ego = rigid_inverse(ego2global)
         solids = [b for v in vehicles for b in vehicle_boxes(v)]
-        solids += [building_box(b) for b in layout.buildings
-                   if np.linalg.norm(b.corners.mean(axis=0) - ego2global[:2, 3]) < FAR_RANGE]
+        solids += [
+            building_box(b)
+            for b in layout.buildings
+            if np.linalg.norm(b.corners.mean(axis=0) - ego2global[:2, 3]) < FAR_RANGE
+        ]
         boxes = [(np.c_[c, np.ones(8)] @ global2ego.T, col) for c, col in solids]
         sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), 0.6])
         sun /= np.linalg.norm(sun)
@@ -270,7 +307,9 @@ class Renderer:
                 img = cv2.resize(img, self.out_size, interpolation=cv2.INTER_AREA)
             if self.noise > 0:
                 start = int(rng.integers(4096))
-                img = cv2.scaleAdd(self._pixel_noise[start:start + img.size].reshape(img.shape), self.noise, img)
+                img = cv2.scaleAdd(
+                    self._pixel_noise[start : start + img.size].reshape(img.shape), self.noise, img
+                )
             images.append(cv2.convertScaleAbs(img))
             if with_depth:
                 if self.ss > 1:

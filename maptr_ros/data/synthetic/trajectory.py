@@ -3,6 +3,7 @@
 A drive follows lanes (right-hand traffic) with optional lane changes and a turn or straight pass
 through the junction; poses are sampled at 12 Hz with a speed profile that slows down in curves.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -67,8 +68,8 @@ def plan_route(layout: Layout, rng) -> tuple:
     connectors = [lane for lane in layout.lanes.values() if lane.is_connector]
     conn = connectors[int(rng.integers(len(connectors)))]
     src, dst = conn.predecessors[0], conn.successors[0]
-    a, i_end = int(src[1:src.index("b")]), int(src[src.index("b") + 1:])
-    b, j0 = int(dst[1:dst.index("f")]), int(dst[dst.index("f") + 1:])
+    a, i_end = int(src[1 : src.index("b")]), int(src[src.index("b") + 1 :])
+    b, j0 = int(dst[1 : dst.index("f")]), int(dst[dst.index("f") + 1 :])
     arm_a, arm_b = layout.arms[a], layout.arms[b]
     i0 = _maybe_neighbour(i_end, arm_a.n_bwd, rng, 0.4)
     j1 = _maybe_neighbour(j0, arm_b.n_fwd, rng, 0.3)
@@ -77,8 +78,9 @@ def plan_route(layout: Layout, rng) -> tuple:
     sa = np.arange(na) * STEP
     sb = np.arange(nb) * STEP
     # lane changes end 15 m before the junction (inbound: driving towards s = 0) and start 15 m after it
-    da = _lane_change_offsets(sa[-1] - sa, arm_a.lane_offset(False, i0), arm_a.lane_offset(False, i_end), rng,
-                              0.0, sa[-1] - 15.0)
+    da = _lane_change_offsets(
+        sa[-1] - sa, arm_a.lane_offset(False, i0), arm_a.lane_offset(False, i_end), rng, 0.0, sa[-1] - 15.0
+    )
     db = _lane_change_offsets(sb, arm_b.lane_offset(True, j0), arm_b.lane_offset(True, j1), rng, 15.0, sb[-1])
     part_a = (arm_a.ref[:na] + arm_a.normal[:na] * da[:, None])[::-1]
     part_b = arm_b.ref[:nb] + arm_b.normal[:nb] * db[:, None]
