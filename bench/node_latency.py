@@ -43,7 +43,7 @@ from ros_procs.model_file import write_random_model  # noqa: E402
 from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE  # noqa: E402
 from maptr_ros.pipeline import MapPipeline  # noqa: E402
 from maptr_ros.ros.image_codec import decode_compressed, reduction_for  # noqa: E402
-from maptr_ros.ros.process import local_dds_env  # noqa: E402
+from maptr_ros.ros_process import local_dds_env  # noqa: E402
 
 
 def _pct(values, q):

@@ -7,7 +7,7 @@ import pytest
 
 # Every process of the test run talks over shared memory only, on a domain of its own.
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-from maptr_ros.ros.process import local_dds_env
+from maptr_ros.ros_process import local_dds_env
 
 _DOMAIN = 10 + (os.getpid() % 180)
 os.environ.update(local_dds_env(_DOMAIN))

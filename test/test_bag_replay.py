@@ -15,7 +15,7 @@ from maptr_ros.bag.io import BagReader, BagWriter
 from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay import ReplayOptions
 from maptr_ros.bag.score import score_bag
-from maptr_ros.ros.process import resolve_executable
+from maptr_ros.ros_process import resolve_executable
 
 FRAMES = 12
 SCALE = 0.1

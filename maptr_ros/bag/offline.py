@@ -18,7 +18,7 @@ from . import topics as T
 from .inputs import BagInputs
 from .io import BagReader, BagWriter
 from .remap import Adapter
-from .replay import ReplayOptions, copied_topics, custom_data, played_window
+from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
 
 
 def apply_node_params(params, items) -> None:

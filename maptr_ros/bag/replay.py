@@ -28,7 +28,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import messages as M
@@ -36,70 +36,15 @@ from . import topics as T
 from .inputs import IMAGE_TYPES, input_topics
 from .io import BagReader, BagWriter
 from .remap import Adapter
+from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
 from .typestore import ELEMENT_ARRAY
 
 RECORDED = {T.ELEMENTS: ELEMENT_ARRAY, T.MARKERS: M.MARKER_ARRAY, T.DIAGNOSTICS: M.DIAGNOSTIC_ARRAY}
 
 
-@dataclass
-class ReplayOptions:
-    """Settings of one replay (CLI flags of the same names)."""
-
-    rate: float = 1.0
-    start_s: float | None = None  # seconds after the bag's first message
-    stop_s: float | None = None
-    remap: list = field(default_factory=list)  # ["OLD:=NEW", ...]
-    conventional_names: bool = False
-    static_from_tf: bool = False
-    offline: bool = False
-    start_node: bool = False
-    model_file: str | None = None
-    params_file: str | None = None
-    node_params: list = field(default_factory=list)  # ["name:=value", ...] for the node
-    domain_id: int | None = None
-    wait_s: float = 120.0  # for the node to come up (model loading)
-    drain_s: float = 5.0  # quiet time after the last input before stopping
-    progress: bool = True
-
-
-def played_window(reader: BagReader, opt: ReplayOptions) -> tuple[int, int | None, int]:
-    """(first log time of the bag, start ns, stop ns or None) of the replay window."""
-    first = next(reader.messages(), None)
-    if first is None:
-        raise ValueError(f"{reader.path}: the bag holds no messages")
-    t0 = first.log_time
-    start = t0 + int((opt.start_s or 0.0) * 1e9)
-    stop = None if opt.stop_s is None else t0 + int(opt.stop_s * 1e9)
-    if stop is not None and stop <= start:
-        raise ValueError(f"--stop ({opt.stop_s}) must come after --start ({opt.start_s or 0})")
-    return t0, start, stop
-
-
-def copied_topics(played: dict) -> set:
-    """Played topics that are also copied into the output bag (small ones: tf and camera_info)."""
-    return {t for t, m in played.items() if m in (M.TF_MESSAGE, M.CAMERA_INFO)}
-
-
-def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
-    return {
-        "maptr.input_bag": str(Path(bag).resolve()),
-        "maptr.mode": mode,
-        "maptr.rate": opt.rate,
-        "maptr.start_s": opt.start_s,
-        "maptr.stop_s": opt.stop_s,
-        "maptr.remap": json.dumps(opt.remap),
-        "maptr.conventional_names": opt.conventional_names,
-        "maptr.static_from_tf": opt.static_from_tf,
-        "maptr.anchor_camera": params.anchor_camera,
-        "maptr.sync_slop_s": params.sync_slop_s,
-        "maptr.cameras": json.dumps(params.cameras),
-        "maptr.image_topic": params.image_topic if params.compressed else params.raw_image_topic,
-    }
-
-
 def node_argv(opt: ReplayOptions) -> list[str]:
     """``ros2 run maptr_ros map_node`` with the replay's parameters."""
-    from maptr_ros.ros.process import ros2_run_argv
+    from maptr_ros.ros_process import ros2_run_argv
 
     args = ["--ros-args"]
     params_file = opt.params_file or (str(T.node_config_path()) if T.node_config_path().is_file() else None)
@@ -385,7 +330,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
 
     env = None
     if opt.start_node or opt.domain_id is not None:
-        from maptr_ros.ros.process import local_dds_env
+        from maptr_ros.ros_process import local_dds_env
 
         env = local_dds_env(opt.domain_id)
         os.environ.update(env)

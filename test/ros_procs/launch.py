@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from maptr_ros.ros.process import ros2_run_argv
+from maptr_ros.ros_process import ros2_run_argv
 
 HERE = Path(__file__).resolve().parent
 

@@ -12,7 +12,7 @@ import random
 import sys
 from pathlib import Path
 
-_REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
+_REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
 SHM_PROFILE_NAME = "fastdds_shm_only.xml"
 
 

@@ -1,0 +1,67 @@
+"""The settings of one replay and what the live and the offline replay share: the played window,
+the copied topics and the output bag's ``custom_data``."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import messages as M
+from .io import BagReader
+
+
+@dataclass
+class ReplayOptions:
+    """Settings of one replay (CLI flags of the same names)."""
+
+    rate: float = 1.0
+    start_s: float | None = None  # seconds after the bag's first message
+    stop_s: float | None = None
+    remap: list = field(default_factory=list)  # ["OLD:=NEW", ...]
+    conventional_names: bool = False
+    static_from_tf: bool = False
+    offline: bool = False
+    start_node: bool = False
+    model_file: str | None = None
+    params_file: str | None = None
+    node_params: list = field(default_factory=list)  # ["name:=value", ...] for the node
+    domain_id: int | None = None
+    wait_s: float = 120.0  # for the node to come up (model loading)
+    drain_s: float = 5.0  # quiet time after the last input before stopping
+    progress: bool = True
+
+
+def played_window(reader: BagReader, opt: ReplayOptions) -> tuple[int, int | None, int]:
+    """(first log time of the bag, start ns, stop ns or None) of the replay window."""
+    first = next(reader.messages(), None)
+    if first is None:
+        raise ValueError(f"{reader.path}: the bag holds no messages")
+    t0 = first.log_time
+    start = t0 + int((opt.start_s or 0.0) * 1e9)
+    stop = None if opt.stop_s is None else t0 + int(opt.stop_s * 1e9)
+    if stop is not None and stop <= start:
+        raise ValueError(f"--stop ({opt.stop_s}) must come after --start ({opt.start_s or 0})")
+    return t0, start, stop
+
+
+def copied_topics(played: dict) -> set:
+    """Played topics that are also copied into the output bag (small ones: tf and camera_info)."""
+    return {t for t, m in played.items() if m in (M.TF_MESSAGE, M.CAMERA_INFO)}
+
+
+def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
+    return {
+        "maptr.input_bag": str(Path(bag).resolve()),
+        "maptr.mode": mode,
+        "maptr.rate": opt.rate,
+        "maptr.start_s": opt.start_s,
+        "maptr.stop_s": opt.stop_s,
+        "maptr.remap": json.dumps(opt.remap),
+        "maptr.conventional_names": opt.conventional_names,
+        "maptr.static_from_tf": opt.static_from_tf,
+        "maptr.anchor_camera": params.anchor_camera,
+        "maptr.sync_slop_s": params.sync_slop_s,
+        "maptr.cameras": json.dumps(params.cameras),
+        "maptr.image_topic": params.image_topic if params.compressed else params.raw_image_topic,
+    }
