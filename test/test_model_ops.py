@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from maptr_ros.geometry import lidar2img
 from maptr_ros.model import get_config
 from maptr_ros.model.attention import BEVDeformableAttention, deformable_sample
 from maptr_ros.model.decoder import DecoderLayer
 from maptr_ros.model.lss import bev_pool, frustum_to_lidar, make_frustum, voxel_indices
-from maptr_ros.model.preprocess import lidar2img
 
 torch.set_num_threads(1)  # robust when other processes share the cores
 

@@ -32,13 +32,10 @@ Named configurations (``get_config(name)``):
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-CLASS_NAMES = ("divider", "ped_crossing", "boundary", "centerline")
-"""Class id -> name for every config (a 3-class config uses the first three)."""
-
-CAM_NAMES = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
-"""The nuScenes / MapTRv2 camera order."""
+from ..vocabulary import CAM_NAMES, CLASS_NAMES
 
 SELF_ATTN_MODES = ("decoupled", "inter", "vanilla")
 
@@ -201,20 +198,62 @@ class ModelConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "config") -> ModelConfig:
-        """Build from ``to_dict`` output; unknown or missing keys are an error naming ``source``."""
+    def from_dict(cls, d: dict, source: str = "config", version: int | None = None) -> ModelConfig:
+        """Build from ``to_dict`` output written at config ``version`` (default: the current
+        :data:`CONFIG_VERSION`). An older version is first upgraded in memory
+        (:func:`upgrade_config_dict`); a key this version does not know, or one it needs and the
+        dict lacks, is an error naming ``source``."""
+        d = upgrade_config_dict(d, CONFIG_VERSION if version is None else version, source)
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         missing = sorted(names - set(d))
         if unknown or missing:
             raise ValueError(
-                f"{source}: model config keys do not fit this version of maptr_ros "
-                f"(unknown: {unknown}, missing: {missing})"
+                f"{source}: model config keys do not fit config version {CONFIG_VERSION} of this "
+                f"maptr_ros (unknown: {unknown}, missing: {missing})"
             )
         return cls(**d)
 
     def replace(self, **changes) -> ModelConfig:
         return dataclasses.replace(self, **changes)
+
+
+# ------------------------------------------------------------------------------ config versions
+CONFIG_VERSION = 1
+"""Version of the :class:`ModelConfig` key set. Model files and training checkpoints store it
+next to the config; bump it whenever a field is added, renamed or removed, and append the step
+that upgrades the previous version to :data:`CONFIG_UPGRADES`."""
+
+ConfigUpgrade = Callable[[dict], dict]
+
+CONFIG_UPGRADES: tuple[ConfigUpgrade, ...] = ()
+"""``CONFIG_UPGRADES[i]`` turns a version ``i + 1`` config dict into version ``i + 2`` (so
+``len(CONFIG_UPGRADES) == CONFIG_VERSION - 1``). A step gives every new field the value that
+reproduces the old behaviour, so a file written before the field existed keeps its meaning.
+Version 1 is the first versioned key set (the fields as of the first model files)."""
+
+
+def upgrade_config_dict(
+    d: dict, version: int, source: str = "config", steps: Sequence[ConfigUpgrade] | None = None
+) -> dict:
+    """A config dict written at ``version`` -> the same config at the newest version ``steps``
+    reach (default :data:`CONFIG_UPGRADES`: :data:`CONFIG_VERSION`). The input is not changed.
+
+    Raises ValueError naming ``source`` for a version that is not a positive integer or that is
+    newer than this maptr_ros reads."""
+    steps = CONFIG_UPGRADES if steps is None else tuple(steps)
+    newest = len(steps) + 1
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ValueError(f"{source}: model config version {version!r} is not a positive integer")
+    if version > newest:
+        raise ValueError(
+            f"{source}: model config version {version} is newer than this maptr_ros reads "
+            f"(up to {newest}); update maptr_ros"
+        )
+    d = dict(d)
+    for step in steps[version - 1 :]:
+        d = step(d)
+    return d
 
 
 def _arange(start, stop, step):

@@ -17,7 +17,14 @@ from pathlib import Path
 
 import torch
 
-from .checkpoint import ModelFileError, load_state_strict, save_model_file
+from ..cli_errors import cli_main
+from .checkpoint import (
+    ModelFileError,
+    disallowed_global,
+    load_error_summary,
+    load_state_strict,
+    save_model_file,
+)
 from .config import CONFIG_NAMES, ModelConfig, get_config
 from .maptrv2 import build_model
 
@@ -55,6 +62,47 @@ _RULES: list[tuple[str, object]] = [
         r"\1.\2",
     ),
 ]
+
+
+_INVERSE_ATTNS = {v: k for k, v in _ATTNS.items()}
+_INVERSE_NORMS = {v: k for k, v in _NORMS.items()}
+_INVERSE_RULES: list[tuple[str, object]] = [
+    (r"(img_backbone|img_neck)\.(.*)", r"\1.\2"),
+    (r"lss\.(depth_net|downsample)\.(.*)", r"pts_bbox_head.transformer.encoder.\1.\2"),
+    (r"reference_points\.(.*)", r"pts_bbox_head.transformer.reference_points.\1"),
+    (
+        r"decoder\.layers\.(\d+)\.(attn_inst\.attn|attn_pts\.attn|cross_attn)\.(.*)",
+        lambda m: (
+            f"pts_bbox_head.transformer.decoder.layers.{m[1]}.attentions.{_INVERSE_ATTNS[m[2]]}."
+            + ("attn." if m[2].endswith(".attn") else "")
+            + m[3]
+        ),
+    ),
+    (r"decoder\.layers\.(\d+)\.ffn\.(.*)", r"pts_bbox_head.transformer.decoder.layers.\1.ffns.0.\2"),
+    (
+        r"decoder\.layers\.(\d+)\.(norm_inst|norm_pts|norm_cross|norm_ffn)\.(.*)",
+        lambda m: f"pts_bbox_head.transformer.decoder.layers.{m[1]}.norms.{_INVERSE_NORMS[m[2]]}.{m[3]}",
+    ),
+    (
+        r"(cls_branches|reg_branches|seg_head|pv_seg_head|instance_embedding|pts_embedding)\.(.*)",
+        r"pts_bbox_head.\1.\2",
+    ),
+]
+
+
+def ours_to_official(key: str) -> str | None:
+    """The official key that :func:`official_to_ours` maps onto our parameter ``key`` (None if none)."""
+    for pattern, repl in _INVERSE_RULES:
+        m = re.fullmatch(pattern, key)
+        if m:
+            return repl(m) if callable(repl) else m.expand(repl)
+    return None
+
+
+def _official_name(ours: str) -> str:
+    """``official.key (ours: our.key)`` for messages about keys the official file lacks."""
+    official = ours_to_official(ours)
+    return f"{official} (ours: {ours})" if official else ours
 
 
 class CheckpointImportError(ModelFileError):
@@ -100,7 +148,7 @@ def convert_state_dict(
             shapes.append(f"{key}: checkpoint {tuple(value.shape)} vs {cfg.name} {tuple(own[ours].shape)}")
             continue
         out[ours] = value.to(own[ours].dtype)
-    missing = sorted(set(own) - set(out) - {official_to_ours(k) for k in state})
+    missing = [_official_name(k) for k in sorted(set(own) - set(out) - {official_to_ours(k) for k in state})]
     problems = []
     for name, items in (("unexpected", unknown), ("mis-shaped", shapes), ("missing", missing)):
         if items:
@@ -122,12 +170,15 @@ def read_official(path, trust_pickle: bool = False) -> dict[str, torch.Tensor]:
     try:
         blob = torch.load(str(path), map_location="cpu", weights_only=not trust_pickle)
     except Exception as e:
-        hint = (
-            ""
-            if trust_pickle
-            else (" (its metadata needs full unpickling: pass --trust-pickle if you trust the file)")
-        )
-        raise CheckpointImportError(f"{path}: cannot read checkpoint: {type(e).__name__}: {e}{hint}") from e
+        obj = None if trust_pickle else disallowed_global(e)
+        if obj is not None:  # a genuine checkpoint whose metadata holds arbitrary Python objects
+            raise CheckpointImportError(
+                f"{path}: the checkpoint's metadata holds the Python object {obj}, which only full "
+                "unpickling can build (it can run code): pass --trust-pickle if you trust the file"
+            ) from e
+        raise CheckpointImportError(
+            f"{path}: not a readable PyTorch checkpoint ({load_error_summary(e)})"
+        ) from e
     state = blob.get("state_dict", blob) if isinstance(blob, dict) else None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise CheckpointImportError(f"{path}: no tensor 'state_dict' in the checkpoint")
@@ -137,7 +188,10 @@ def read_official(path, trust_pickle: bool = False) -> dict[str, torch.Tensor]:
 def import_checkpoint(src, dst, config: str | None = None, trust_pickle: bool = False) -> Path:
     """Convert ``src`` (official .pth) to the model file ``dst``; returns ``dst``."""
     state = read_official(src, trust_pickle)
-    cfg = get_config(config) if config else detect_config(state)
+    try:
+        cfg = get_config(config) if config else detect_config(state)
+    except KeyError as e:
+        raise CheckpointImportError(f"{src}: {e.args[0]}") from None
     converted = convert_state_dict(state, cfg, str(src))
     model = build_model(cfg)
     load_state_strict(model, converted, str(src))
@@ -146,6 +200,7 @@ def import_checkpoint(src, dst, config: str | None = None, trust_pickle: bool = 
     )
 
 
+@cli_main("maptr-import-checkpoint")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="maptr-import-checkpoint", description=__doc__.split("\n\n")[0])
     ap.add_argument("official", help="official MapTRv2 checkpoint (.pth, mmcv format)")
@@ -160,11 +215,7 @@ def main(argv=None) -> int:
         "--trust-pickle", action="store_true", help="allow full unpickling of the checkpoint's metadata"
     )
     args = ap.parse_args(argv)
-    try:
-        out = import_checkpoint(args.official, args.out, args.config, args.trust_pickle)
-    except (FileNotFoundError, KeyError, ValueError) as e:
-        print(f"maptr-import-checkpoint: error: {e}", file=sys.stderr)
-        return 1
+    out = import_checkpoint(args.official, args.out, args.config, args.trust_pickle)
     print(f"wrote {out}")
     return 0
 

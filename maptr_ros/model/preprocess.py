@@ -115,22 +115,3 @@ def preprocess(
     return collate(
         [preprocess_sample(im, c, cfg, f"sample {b}") for b, (im, c) in enumerate(zip(images, calib))], device
     )
-
-
-def lidar2img(intrinsics, cam2ego, lidar2ego, img_aug):
-    """LiDAR -> network-input pixel projection (..., N, 4, 4) = img_aug @ K @ inv(cam2ego) @ lidar2ego.
-
-    Takes the model's batch tensors (torch, (B,N,...)) or one sample's numpy arrays ((N,...)).
-    Dividing rows 0 and 1 by row 2 gives pixels of the padded network input.
-    """
-    if isinstance(intrinsics, torch.Tensor):
-        eye, inv = torch.eye(4, dtype=intrinsics.dtype, device=intrinsics.device), torch.inverse
-        k4 = eye.expand(*intrinsics.shape[:-2], 4, 4).clone()
-    else:
-        intrinsics, cam2ego, lidar2ego, img_aug = (
-            np.asarray(a, np.float64) for a in (intrinsics, cam2ego, lidar2ego, img_aug)
-        )
-        inv = np.linalg.inv
-        k4 = np.broadcast_to(np.eye(4), intrinsics.shape[:-2] + (4, 4)).copy()
-    k4[..., :3, :3] = intrinsics
-    return img_aug @ k4 @ inv(cam2ego) @ lidar2ego[..., None, :, :]

@@ -15,8 +15,9 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from ..geometry import lidar2img
 from ..model.config import ModelConfig
-from ..model.preprocess import image_geometry, lidar2img
+from ..model.preprocess import image_geometry
 from .permutations import build_gt_orders
 
 NO_DEPTH = 1e5
