@@ -92,3 +92,58 @@ def test_known_period_completes_without_waiting():
         out += feed(sync, "a", 100 * i)
     assert [f.stamp_ns for f in out][-3:] == [200 * MS, 300 * MS, 400 * MS]
     assert all(f.stamps_ns["b"] == f.stamp_ns - 40 * MS for f in out)
+
+
+HOUR_MS = 3_600_000
+
+
+def play(sync, frames_ms, cams=CAMS):
+    """Every camera at each stamp of ``frames_ms`` (in camera order); the completed sets' stamps (ms)."""
+    out = []
+    for t in frames_ms:
+        for c in cams:
+            out += feed(sync, c, t)
+    return [fs.stamp_ns // MS for fs in out]
+
+
+@pytest.mark.parametrize("cam", CAMS)
+def test_one_frame_stamped_far_in_the_future_loses_only_its_set(cam):
+    """Regression (issue 12): one image stamped +1 h made every later frame of that camera 'out of
+    order', so no set ever completed again."""
+    sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
+    assert play(sync, [0, 100, 200]) == [0, 100, 200]
+    before = play(sync, [300], [c for c in CAMS if c != cam])
+    assert feed(sync, cam, 300 + HOUR_MS) == []
+    after = play(sync, [400, 500, 600])
+    assert before == [] and after == [400, 500, 600]
+    assert sync.stats.time_jumps == 1 and "dropped one frame" in sync.stats.last_jump
+    assert cam in sync.stats.last_jump and sync.pending() == 0
+
+
+def test_clock_step_back_resets_and_sets_resume():
+    """A bag played in a loop: every camera steps back 10 s; the synchroniser resets once, and
+    the frames still in flight from the old timeline do not trigger a second reset."""
+    sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
+    assert play(sync, [10_000, 10_100, 10_200]) == [10_000, 10_100, 10_200]
+    out = feed(sync, "front", 0) + feed(sync, "left", 10_300)  # left: last frame of the old loop
+    out += feed(sync, "right", 0) + feed(sync, "left", 0)
+    assert [fs.stamp_ns // MS for fs in out] == [0]
+    assert play(sync, [100, 200]) == [100, 200]
+    assert sync.stats.time_jumps == 1 and "stepped back 10.200 s" in sync.stats.last_jump
+
+
+def test_forward_step_of_every_camera_needs_no_reset():
+    sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
+    assert play(sync, [0, 100]) == [0, 100]
+    assert play(sync, [60_000, 60_100, 60_200]) == [60_000, 60_100, 60_200]
+    assert sync.stats.time_jumps == 0
+
+
+def test_small_reordering_is_not_a_jump():
+    sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
+    play(sync, [0, 100, 200])
+    assert feed(sync, "left", 150) == []  # late by half a second at most: dropped as out of order
+    assert sync.stats.out_of_order == 1 and sync.stats.time_jumps == 0
+    assert play(sync, [300]) == [300]
+    with pytest.raises(ValueError, match="jump_ns"):
+        CameraSync(CAMS, "front", slop_ns=20 * MS, jump_ns=10 * MS)

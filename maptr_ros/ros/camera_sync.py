@@ -9,12 +9,32 @@ delivered a frame newer than anchor + slop; cameras arrive in stamp order) or wh
 ``max_pending`` sets wait (a camera that stopped). Completing a set gives up every older pending set.
 All buffers are bounded; every give-up is counted with the cameras that were missing. No ROS
 imports; the items stored with each frame are opaque (the node stores the image messages).
+
+Time jumps (a frame stamp more than ``jump_ns``, default :data:`TIME_JUMP_NS`, away from the
+camera's previous one) would otherwise silence the synchroniser: a camera whose newest stamp lies
+in the future drops every later frame as out of order. Two cases, both counted in
+:attr:`SyncStats.time_jumps` with a line in :attr:`SyncStats.last_jump`:
+
+* a single outlier: a frame far from its neighbours (one image stamped an hour ahead) is removed
+  as soon as the camera's next frame continues its earlier timeline (the outlier's pending set,
+  if the camera is the anchor, goes too; nothing else is lost);
+* a clock step back (a bag played in a loop, a time-sync correction): every buffer and pending
+  set is cleared and the new timeline starts; for the next few frames, frames of cameras still on
+  the old timeline (more than ``jump_ns`` after the step) are dropped instead of triggering
+  another reset.
+
+A forward step of every camera (the rig paused, then resumed) needs nothing: the old frames can
+no longer match and age out of the bounded buffers.
 """
 
 from __future__ import annotations
 
 import collections
 from dataclasses import dataclass, field
+
+TIME_JUMP_NS = 1_000_000_000
+"""Default bound of a time jump (1 s): far above frame intervals and the sync slop (0.1 s), far
+below the jumps that silence a stream (a clock stepped by minutes, a bag loop)."""
 
 
 @dataclass
@@ -41,6 +61,8 @@ class SyncStats:
     incomplete: int = 0
     missing: collections.Counter = field(default_factory=collections.Counter)  # camera -> sets it missed
     out_of_order: int = 0
+    time_jumps: int = 0  # outliers removed + clock steps back (each reset once)
+    last_jump: str = ""  # what the latest jump was
 
 
 class CameraSync:
@@ -52,9 +74,19 @@ class CameraSync:
         slop_ns: largest |stamp - anchor stamp| accepted, in nanoseconds.
         max_pending: how many anchor frames may wait for the other cameras.
         history: frames kept per camera.
+        jump_ns: a stamp this far (ns) from the camera's previous one is a time jump (see the
+            module docstring); must exceed ``slop_ns``.
     """
 
-    def __init__(self, cameras, anchor: str, slop_ns: int, max_pending: int = 3, history: int = 8):
+    def __init__(
+        self,
+        cameras,
+        anchor: str,
+        slop_ns: int,
+        max_pending: int = 3,
+        history: int = 8,
+        jump_ns: int = TIME_JUMP_NS,
+    ):
         self.cameras = list(cameras)
         if len(set(self.cameras)) != len(self.cameras) or not self.cameras:
             raise ValueError(f"camera names must be unique and non-empty: {self.cameras}")
@@ -62,11 +94,15 @@ class CameraSync:
             raise ValueError(f"anchor camera '{anchor}' is not one of {self.cameras}")
         if slop_ns < 0 or max_pending < 1 or history < 1:
             raise ValueError("slop must be >= 0, max_pending and history >= 1")
+        if jump_ns <= slop_ns:
+            raise ValueError(f"jump_ns ({jump_ns}) must exceed slop_ns ({slop_ns})")
         self.anchor = anchor
         self.slop_ns = int(slop_ns)
+        self.jump_ns = int(jump_ns)
         self.max_pending = max_pending
         self._frames = {c: collections.deque(maxlen=history) for c in self.cameras}
         self._pending: collections.deque = collections.deque()  # anchor stamps, ascending
+        self._horizon = None  # after a step back: (latest stamp of the new timeline, frames left)
         self.stats = SyncStats()
 
     def add(self, camera: str, stamp_ns: int, item) -> list[FrameSet]:
@@ -75,6 +111,14 @@ class CameraSync:
             raise KeyError(f"unknown camera '{camera}' (expected one of {self.cameras})")
         frames = self._frames[camera]
         self.stats.frames[camera] += 1
+        if self._horizon is not None:
+            limit, left = self._horizon
+            self._horizon = (limit, left - 1) if left > 1 else None
+            if stamp_ns > limit + self.jump_ns:  # a straggler of the timeline before the step
+                self.stats.out_of_order += 1
+                return []
+        if frames and stamp_ns < frames[-1][0] - self.jump_ns:
+            self._time_jump(camera, stamp_ns)
         if frames and stamp_ns <= frames[-1][0]:
             self.stats.out_of_order += 1
             if stamp_ns == frames[-1][0]:
@@ -86,6 +130,28 @@ class CameraSync:
             while len(self._pending) > self.max_pending:
                 self._give_up(self._pending.popleft())
         return self._resolve()
+
+    def _time_jump(self, camera: str, stamp_ns: int) -> None:
+        """``stamp_ns`` lies far before ``camera``'s newest frame: drop an outlier, or reset all."""
+        frames = self._frames[camera]
+        newest = frames[-1][0]
+        self.stats.time_jumps += 1
+        jump_s = (newest - stamp_ns) / 1e9
+        if len(frames) > 1 and abs(stamp_ns - frames[-2][0]) <= self.jump_ns:
+            frames.pop()  # a single outlier: the stream goes on where it was before it
+            if camera == self.anchor and newest in self._pending:
+                self._pending.remove(newest)
+            self.stats.last_jump = (
+                f"{camera}: dropped one frame stamped {jump_s:.3f} s after the stream around it"
+            )
+            return
+        for f in self._frames.values():
+            f.clear()
+        self._pending.clear()
+        self._horizon = (stamp_ns, 2 * len(self.cameras))
+        self.stats.last_jump = (
+            f"{camera}: time stepped back {jump_s:.3f} s; synchroniser reset (all buffered frames dropped)"
+        )
 
     def _match(self, camera: str, stamp_ns: int):
         best = None
@@ -107,6 +173,11 @@ class CameraSync:
         latest = self._frames[camera][-1][0]
         period = self._period(camera)
         return latest >= stamp_ns - (period // 2 if period else 0)
+
+    def _passed(self, camera: str, stamp_ns: int) -> bool:
+        """True when ``camera`` already delivered a frame after ``stamp_ns`` + slop (so none can
+        match any more); a frame a time jump ahead is no evidence (it may be an outlier)."""
+        return any(stamp_ns + self.slop_ns < s <= stamp_ns + self.jump_ns for s, _ in self._frames[camera])
 
     def _missing(self, stamp_ns: int) -> list[str]:
         return [c for c in self.cameras if self._match(c, stamp_ns) is None]
@@ -136,7 +207,7 @@ class CameraSync:
             if not missing:  # all matched, some may still improve
                 i += 1
                 continue
-            hopeless = any(self._frames[c] and self._frames[c][-1][0] > t + self.slop_ns for c in missing)
+            hopeless = any(self._passed(c, t) for c in missing)
             if hopeless:
                 del self._pending[i]
                 self.stats.incomplete += 1
