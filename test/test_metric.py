@@ -297,17 +297,74 @@ def test_cli_table_and_json(tmp_path, capsys):
 
 def test_cli_lists_unmatched_tokens(tmp_path, capsys):
     _, _, _, gt_path, pred_path = _write_pair(tmp_path, extra_pred_token="stray-token")
-    assert cli.main(["--gt", str(gt_path), "--pred", str(pred_path)]) == 2
+    assert cli.main(["--gt", str(gt_path), "--pred", str(pred_path)]) == 1
     err = capsys.readouterr().err
-    assert "stray-token" in err and "pred.json" in err
+    assert "stray-token" in err and "pred.json" in err and err.count("\n") == 1
 
 
 def test_cli_bad_file(tmp_path, capsys):
     bad = tmp_path / "broken.json"
     bad.write_text("[]")
     _, _, _, gt_path, _ = _write_pair(tmp_path)
-    assert cli.main(["--gt", str(gt_path), "--pred", str(bad)]) == 2
+    assert cli.main(["--gt", str(gt_path), "--pred", str(bad)]) == 1
     assert "broken.json" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("which", ["gt", "pred"])
+@pytest.mark.parametrize("content", [b"\x00\xff\xfe garbage \x9c", b"", None])
+def test_cli_missing_or_garbage_file_one_line(tmp_path, capsys, which, content):
+    _, _, _, gt_path, pred_path = _write_pair(tmp_path)
+    bad = tmp_path / f"bad_{which}.json"
+    if content is not None:
+        bad.write_bytes(content)
+    args = {"gt": gt_path, "pred": pred_path, which: bad}
+    assert cli.main(["--gt", str(args["gt"]), "--pred", str(args["pred"])]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"maptr-eval: {bad}: ") and err.count("\n") == 1 and "Traceback" not in err
+
+
+def _results_with(tmp_path, **vector):
+    doc = {
+        "results": [
+            {"sample_token": "a", "vectors": [{"pts": [[0, 0], [1, 1]], "type": 0, "confidence_level": 0.5}]},
+            {"sample_token": "b", "vectors": [{"pts": [[0, 0], [1, 1]], "type": 0, "confidence_level": 0.5}]},
+        ]
+    }
+    doc["results"][1]["vectors"].append(
+        {"pts": [[0, 0], [2, 2]], "type": 1, "confidence_level": 0.5, **vector}
+    )
+    path = tmp_path / "scores.json"
+    path.write_text(json.dumps(doc))  # json writes NaN / Infinity literals, as Python's json reads them
+    return path
+
+
+@pytest.mark.parametrize("score", [float("nan"), float("inf"), float("-inf"), -0.01, 1.5])
+def test_bad_confidence_is_refused_naming_the_entry(tmp_path, score):
+    path = _results_with(tmp_path, confidence_level=score)
+    with pytest.raises(ValueError, match=r"scores\.json: result vector 1 of sample 'b' has confidence_level"):
+        formats.read_results_json(str(path))
+
+
+def test_confidence_bounds_are_allowed(tmp_path):
+    for score in (0.0, 1.0):
+        preds, _ = formats.read_results_json(str(_results_with(tmp_path, confidence_level=score)))
+        assert preds["b"][1][1] == score
+
+
+def test_unknown_class_id_is_refused_naming_the_entry(tmp_path, capsys):
+    path = _results_with(tmp_path, type=-1)
+    with pytest.raises(
+        ValueError, match=r"scores\.json: result vector 1 of sample 'b' has the negative class id -1"
+    ):
+        formats.read_results_json(str(path))
+    _, _, _, gt_path, _ = _write_pair(tmp_path)
+    path = _results_with(tmp_path, type=7)  # the GT names 3 classes
+    assert cli.main(["--gt", str(gt_path), "--pred", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "scores.json: result vector 1 of sample 'b' has class id 7, unknown to the 3 classes" in err
+    path = _results_with(tmp_path, type=1)
+    assert cli.main(["--gt", str(gt_path), "--pred", str(path), "--classes", "divider"]) == 1
+    assert "has class id 1, unknown to the 1 classes ['divider']" in capsys.readouterr().err
 
 
 def test_matches_reference_on_map_like_scenes_near_thresholds():

@@ -14,18 +14,16 @@ import argparse
 import json
 import sys
 
-from ..model.config import CLASS_NAMES
+from ..cli_errors import ToolError, cli_main
+from ..vocabulary import class_name
 from .chamfer_ap import DEFAULT_THRESHOLDS, evaluate
-from .formats import read_gt_json, read_results_json
+from .formats import check_class_ids, read_gt_json, read_results_json
 
 
 def infer_class_names(gts: dict, names_in_file: dict) -> list[str]:
     """The 3 official classes, or more when the GT holds higher class ids (centerline = 3)."""
     max_id = max([c for items in gts.values() for c, _ in items] + list(names_in_file) + [2])
-    return [
-        names_in_file.get(i, CLASS_NAMES[i] if i < len(CLASS_NAMES) else f"class_{i}")
-        for i in range(max_id + 1)
-    ]
+    return [names_in_file.get(i, class_name(i)) for i in range(max_id + 1)]
 
 
 def format_table(metrics: dict) -> str:
@@ -66,6 +64,11 @@ def metrics_json(metrics: dict) -> dict:
     return out
 
 
+def _tokens(n: int, tokens: list, path: str) -> str:
+    return f"{n} token(s) only in {path}: " + ", ".join(tokens[:20]) + (" ..." if n > 20 else "")
+
+
+@cli_main("maptr-eval")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="maptr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -90,32 +93,17 @@ def main(argv=None) -> int:
             raise ValueError
     except ValueError:
         ap.error(f"--thresholds must be positive numbers separated by commas, got {args.thresholds!r}")
-    try:
-        gts, names = read_gt_json(args.gt)
-        preds, _meta = read_results_json(args.pred)
-        missing = [t for t in gts if t not in preds]
-        extra = [t for t in preds if t not in gts]
-        if missing or extra:
-            msg = [f"maptr-eval: {args.gt} and {args.pred} do not pair by sample_token"]
-            if missing:
-                msg.append(
-                    f"  {len(missing)} token(s) only in {args.gt}: "
-                    + ", ".join(missing[:20])
-                    + (" ..." if len(missing) > 20 else "")
-                )
-            if extra:
-                msg.append(
-                    f"  {len(extra)} token(s) only in {args.pred}: "
-                    + ", ".join(extra[:20])
-                    + (" ..." if len(extra) > 20 else "")
-                )
-            print("\n".join(msg), file=sys.stderr)
-            return 2
-        class_names = args.classes.split(",") if args.classes else infer_class_names(gts, names)
-        metrics = evaluate(gts, preds, class_names, thresholds, progress=True)
-    except ValueError as e:
-        print(f"maptr-eval: {e}", file=sys.stderr)
-        return 2
+    gts, names = read_gt_json(args.gt)
+    preds, _meta = read_results_json(args.pred)
+    missing = [t for t in gts if t not in preds]
+    extra = [t for t in preds if t not in gts]
+    if missing or extra:
+        parts = [_tokens(len(missing), missing, args.gt)] if missing else []
+        parts += [_tokens(len(extra), extra, args.pred)] if extra else []
+        raise ToolError(f"{args.gt} and {args.pred} do not pair by sample_token: " + "; ".join(parts))
+    class_names = args.classes.split(",") if args.classes else infer_class_names(gts, names)
+    check_class_ids(args.pred, preds, class_names)
+    metrics = evaluate(gts, preds, class_names, thresholds, progress=True)
     print(format_table(metrics))
     if args.out:
         with open(args.out, "w") as fh:

@@ -19,12 +19,13 @@ order) and raise ``ValueError`` naming the file and the problem for anything mal
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..model.config import CLASS_NAMES
+from ..vocabulary import CLASS_NAMES
 
 
 def _load(path: str, top_key: str) -> dict:
@@ -75,9 +76,12 @@ def _entries(path: str, data: dict, top_key: str):
 
 def _type(path: str, where: str, vec: dict) -> int:
     try:
-        return int(vec["type"])
-    except (KeyError, TypeError, ValueError):
+        cls = int(vec["type"])
+    except (KeyError, TypeError, ValueError, OverflowError):
         raise ValueError(f"{path}: {where} has no integer 'type' (class id)") from None
+    if cls < 0:
+        raise ValueError(f"{path}: {where} has the negative class id {cls} ('type')")
+    return cls
 
 
 def _vectors(path: str, data: dict, top_key: str, what: str):
@@ -117,9 +121,25 @@ def read_results_json(path: str) -> tuple[dict, dict]:
                 score = float(vec["confidence_level"])
             except (KeyError, TypeError, ValueError):
                 raise ValueError(f"{path}: {where} has no numeric 'confidence_level'") from None
+            if not (math.isfinite(score) and 0.0 <= score <= 1.0):
+                raise ValueError(
+                    f"{path}: {where} has confidence_level {score!r}, expected a finite number in [0, 1]"
+                )
             out.append((cls, score, _points(path, where, vec, 0)))
         preds[token] = out
     return preds, data.get("meta") or {}
+
+
+def check_class_ids(path: str, preds: Mapping[str, list], class_names: Sequence[str]) -> None:
+    """Raise ValueError naming ``path`` and the entry for a prediction whose class id has no name in
+    ``class_names`` (``preds`` as :func:`read_results_json` returns them, vectors in file order)."""
+    for token, items in preds.items():
+        for j, (cls, _, _) in enumerate(items):
+            if not 0 <= cls < len(class_names):
+                raise ValueError(
+                    f"{path}: result vector {j} of sample {token!r} has class id {cls}, unknown to the "
+                    f"{len(class_names)} classes {list(class_names)}"
+                )
 
 
 def _vector_json(cls: int, pts: np.ndarray, class_names: Sequence[str]) -> dict:
