@@ -12,6 +12,17 @@ Conventions as tf2: ``lookup(target, source, t)`` returns the 4x4 matrix ``T_tar
 maps points given in ``source`` into ``target``. A ``TransformStamped`` from ``parent`` (header
 frame) to ``child`` stores ``T_parent_child``. Times are integer nanoseconds. No ROS imports:
 :meth:`add_tf_message` reads message attributes only.
+
+Bad input is refused, never repaired: a quaternion whose norm is off 1 by more than
+:data:`QUAT_NORM_TOLERANCE` (a |q| = 0.58 once put outputs 7 m off after silent normalisation), a
+non-finite translation, empty or equal frame ids raise ``ValueError``.
+
+Time jumps per timed edge (counted in :attr:`TransformBuffer.stats`): a transform stamped more
+than ``cache_s`` after the edge's newest one (it would evict the whole history) or more than
+``jump_s`` before it (a clock stepped back) is held aside. If the next transform of the edge
+continues from it (within ``jump_s``), the edge's clock really jumped: the history is replaced
+(stepped back) or pruned as usual (stepped forward) and both are added. If the next one continues
+the old history instead, the held one was an outlier and is dropped.
 """
 
 from __future__ import annotations
@@ -22,7 +33,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from maptr_ros.data.rig import quaternion_to_matrix  # (w, x, y, z) order
+from maptr_ros.geometry import (
+    invert_rigid,
+    matrix_to_quat_xyzw,
+    quat_norm_error,
+    slerp_xyzw,
+    transform_from_quat_xyzw,
+)
+
+QUAT_NORM_TOLERANCE = 0.01
+"""Largest accepted ||q| - 1| of a transform's quaternion. Serialised unit quaternions are off by
+~1e-7 (float32) at most; anything beyond 1 % is a broken publisher, not rounding."""
+
+TIME_JUMP_S = 1.0
+"""Default bound of a backward time jump of a timed edge (late transforms are rarely later)."""
+
+# Old names, kept for callers outside ros/ (bag/messages.py, test helpers): use maptr_ros.geometry.
+matrix_to_quat = matrix_to_quat_xyzw
+make_transform = transform_from_quat_xyzw
 
 
 class TransformError(LookupError):
@@ -37,59 +65,13 @@ class StaleTransformError(TransformError):
     """The frames are connected but a timed edge has no data near the requested time."""
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) (ROS order) -> 3x3 rotation matrix."""
-    x, y, z, w = q
-    return quaternion_to_matrix((w, x, y, z))
+@dataclass
+class TfStats:
+    """Counters of a :class:`TransformBuffer` (monotonic)."""
 
-
-def matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    """3x3 rotation matrix -> unit quaternion (x, y, z, w) with w >= 0."""
-    m = np.asarray(r, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
-def make_transform(translation, quaternion) -> np.ndarray:
-    """Translation (3,) + quaternion (x, y, z, w) -> 4x4 homogeneous matrix."""
-    t = np.eye(4)
-    t[:3, :3] = quat_to_matrix(quaternion)
-    t[:3, 3] = translation
-    return t
-
-
-def invert_rigid(t: np.ndarray) -> np.ndarray:
-    """Inverse of a 4x4 rigid transform (R^T, -R^T t)."""
-    out = np.eye(4)
-    out[:3, :3] = t[:3, :3].T
-    out[:3, 3] = -t[:3, :3].T @ t[:3, 3]
-    return out
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions (x, y, z, w), ``a`` in [0, 1]."""
-    d = float(np.dot(q0, q1))
-    if d < 0.0:
-        q1, d = -q1, -d
-    if d > 0.9995:
-        q = q0 + a * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(d)
-    return (np.sin((1 - a) * theta) * q0 + np.sin(a * theta) * q1) / np.sin(theta)
+    time_jumps: int = 0  # confirmed clock jumps of an edge (its history replaced or pruned)
+    outliers: int = 0  # single transforms far from their edge's timeline, dropped
+    last_jump: str = ""  # what the latest jump or outlier was
 
 
 @dataclass
@@ -102,6 +84,7 @@ class _Edge:
     trans: list = field(default_factory=list)  # (3,) arrays
     quats: list = field(default_factory=list)  # (4,) arrays
     mats: list = field(default_factory=list)  # (4, 4) arrays of the entries above
+    held: tuple | None = None  # (stamp, translation, quaternion, matrix) off the timeline, unconfirmed
 
     def at(self, stamp_ns: int | None, tolerance_ns: int, child: str) -> np.ndarray:
         if self.static or stamp_ns is None:
@@ -122,7 +105,7 @@ class _Edge:
         t0, t1 = self.stamps[i - 1], self.stamps[i]
         a = (stamp_ns - t0) / (t1 - t0)
         tr = (1 - a) * self.trans[i - 1] + a * self.trans[i]
-        return make_transform(tr, slerp(self.quats[i - 1], self.quats[i], a))
+        return transform_from_quat_xyzw(tr, slerp_xyzw(self.quats[i - 1], self.quats[i], a))
 
 
 class TransformBuffer:
@@ -132,13 +115,19 @@ class TransformBuffer:
         cache_s: how long timed transforms are kept, counted back from the newest one of an edge.
         tolerance_s: how far outside an edge's history a lookup may hold the nearest transform
             before it is considered stale.
+        jump_s: a transform this much older than its edge's newest one is a (possible) clock step
+            back (see the module docstring).
     """
 
-    def __init__(self, cache_s: float = 10.0, tolerance_s: float = 0.1):
+    def __init__(self, cache_s: float = 10.0, tolerance_s: float = 0.1, jump_s: float = TIME_JUMP_S):
         self.cache_ns = int(cache_s * 1e9)
         self.tolerance_ns = int(tolerance_s * 1e9)
+        self.jump_ns = int(jump_s * 1e9)
+        if self.jump_ns <= 0:
+            raise ValueError(f"jump_s must be > 0, got {jump_s}")
         self._edges: dict[str, _Edge] = {}
         self._lock = threading.Lock()
+        self.stats = TfStats()
 
     # ------------------------------------------------------------------ writing
     def set_transform(
@@ -146,47 +135,94 @@ class TransformBuffer:
     ) -> None:
         """Add ``T_parent_child`` (4x4) at ``stamp_ns`` (ignored for static transforms)."""
         m = np.asarray(matrix, dtype=np.float64)
-        self.set_transform_tq(parent, child, m[:3, 3], matrix_to_quat(m[:3, :3]), stamp_ns, static)
+        self.set_transform_tq(parent, child, m[:3, 3], matrix_to_quat_xyzw(m[:3, :3]), stamp_ns, static)
 
     def set_transform_tq(
         self, parent: str, child: str, translation, quaternion, stamp_ns: int = 0, static: bool = False
     ) -> None:
-        """Add ``T_parent_child`` given as translation (3,) and quaternion (x, y, z, w)."""
+        """Add ``T_parent_child`` given as translation (3,) and quaternion (x, y, z, w).
+
+        Raises:
+            ValueError: empty or equal frame ids, a quaternion off unit norm by more than
+                :data:`QUAT_NORM_TOLERANCE` (or non-finite), a non-finite translation.
+        """
         parent, child = parent.lstrip("/"), child.lstrip("/")
         if not parent or not child or parent == child:
             raise ValueError(f"invalid transform '{parent}' -> '{child}'")
-        q = np.asarray(quaternion, dtype=np.float64)
-        n = np.linalg.norm(q)
-        if not np.isfinite(n) or n < 1e-9:
-            raise ValueError(f"transform '{parent}' -> '{child}' has an invalid quaternion {q}")
+        q = np.asarray(quaternion, dtype=np.float64).reshape(4)
+        err = quat_norm_error(q)
+        if not err <= QUAT_NORM_TOLERANCE:
+            raise ValueError(
+                f"transform '{parent}' -> '{child}' has a non-unit quaternion "
+                f"(|q| = {np.linalg.norm(q):.4g}, accepted 1 +- {QUAT_NORM_TOLERANCE})"
+            )
         tr = np.asarray(translation, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(tr)):
             raise ValueError(f"transform '{parent}' -> '{child}' has a non-finite translation")
-        q = q / n
+        q = q / np.linalg.norm(q)
+        entry = (int(stamp_ns), tr, q, transform_from_quat_xyzw(tr, q))
         with self._lock:
             edge = self._edges.get(child)
             if edge is None or edge.parent != parent or edge.static != static:
                 edge = self._edges[child] = _Edge(parent, static)
-            mat = make_transform(tr, q)
             if static:
-                edge.stamps, edge.trans, edge.quats, edge.mats = [stamp_ns], [tr], [q], [mat]
+                edge.stamps, edge.trans, edge.quats, edge.mats = ([v] for v in entry)
                 return
-            i = bisect.bisect_left(edge.stamps, stamp_ns)
-            if i < len(edge.stamps) and edge.stamps[i] == stamp_ns:
-                edge.trans[i], edge.quats[i], edge.mats[i] = tr, q, mat
-            else:
-                edge.stamps.insert(i, stamp_ns)
-                edge.trans.insert(i, tr)
-                edge.quats.insert(i, q)
-                edge.mats.insert(i, mat)
-            cut = bisect.bisect_left(edge.stamps, edge.stamps[-1] - self.cache_ns)
-            if cut:
-                del edge.stamps[:cut], edge.trans[:cut], edge.quats[:cut], edge.mats[:cut]
+            if self._off_timeline(edge, entry[0]):
+                held, edge.held = edge.held, entry
+                if held is None:
+                    return
+                if abs(held[0] - entry[0]) > self.jump_ns:  # two unrelated outliers: keep the newer
+                    self._outlier(parent, child, edge, held[0])
+                    return
+                self.stats.time_jumps += 1
+                newest = edge.stamps[-1]
+                if entry[0] < newest:  # stepped back: the old history is of another clock
+                    edge.stamps, edge.trans, edge.quats, edge.mats = [], [], [], []
+                self.stats.last_jump = (
+                    f"{parent} -> {child}: time jumped {(held[0] - newest) / 1e9:+.3f} s; "
+                    + ("history dropped" if not edge.stamps else "older history pruned")
+                )
+                edge.held = None
+                self._insert(edge, held)
+            elif edge.held is not None:
+                self._outlier(parent, child, edge, edge.held[0])
+                edge.held = None
+            self._insert(edge, entry)
 
-    def add_tf_message(self, msg, static: bool = False) -> int:
+    def _off_timeline(self, edge: _Edge, stamp_ns: int) -> bool:
+        """True when a stamp would evict the whole history (far future) or lies a time jump back."""
+        if not edge.stamps:
+            return False
+        newest = edge.stamps[-1]
+        return stamp_ns > newest + self.cache_ns or stamp_ns < newest - self.jump_ns
+
+    def _outlier(self, parent: str, child: str, edge: _Edge, stamp_ns: int) -> None:
+        self.stats.outliers += 1
+        self.stats.last_jump = (
+            f"{parent} -> {child}: dropped one transform stamped "
+            f"{(stamp_ns - edge.stamps[-1]) / 1e9:+.3f} s from the edge's newest"
+        )
+
+    def _insert(self, edge: _Edge, entry: tuple) -> None:
+        stamp_ns, tr, q, mat = entry
+        i = bisect.bisect_left(edge.stamps, stamp_ns)
+        if i < len(edge.stamps) and edge.stamps[i] == stamp_ns:
+            edge.trans[i], edge.quats[i], edge.mats[i] = tr, q, mat
+        else:
+            edge.stamps.insert(i, stamp_ns)
+            edge.trans.insert(i, tr)
+            edge.quats.insert(i, q)
+            edge.mats.insert(i, mat)
+        cut = bisect.bisect_left(edge.stamps, edge.stamps[-1] - self.cache_ns)
+        if cut:
+            del edge.stamps[:cut], edge.trans[:cut], edge.quats[:cut], edge.mats[:cut]
+
+    def add_tf_message(self, msg, static: bool = False, problems: list | None = None) -> int:
         """Add every ``TransformStamped`` of a ``tf2_msgs/TFMessage``; returns how many were valid.
 
-        Invalid entries (empty frame ids, zero quaternion, NaN) are skipped; the count tells.
+        Invalid entries (empty frame ids, a non-unit or non-finite quaternion, NaN) are skipped;
+        the count tells, and ``problems`` (when given) gets one line per skipped entry.
         """
         added = 0
         for ts in msg.transforms:
@@ -202,8 +238,9 @@ class TransformBuffer:
                     static,
                 )
                 added += 1
-            except ValueError:
-                continue
+            except ValueError as exc:
+                if problems is not None:
+                    problems.append(str(exc))
         return added
 
     # ------------------------------------------------------------------ reading
