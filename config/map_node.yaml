@@ -14,7 +14,9 @@
     raw_image_topic: "/{camera}/image_raw"            # used when compressed is false (bgr8/rgb8/mono8)
     jpeg_reduced_decode: true                         # decode JPEGs at 1/2, 1/4 or 1/8 size when the
                                                       # model input is still covered (DCT scaling)
-    camera_info_topic: "/{camera}/camera_info"
+    camera_info_topic: "/{camera}/camera_info"          # "" = no camera_info (rig_file intrinsics)
+    camera_info_wait_s: 2.0                           # wait this long for camera_info (from the first
+                                                      # frame set) before rig_file intrinsics stand in
     image_qos: sensor_data                            # sensor_data (best effort) | reliable
     image_qos_depth: 5
     # --- model --------------------------------------------------------------------------------

@@ -20,13 +20,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .calibration import Calibration
+from .elements import MapElement, elements_from_prediction
+from .elements import transform_elements as transform_elements
+from .geometry import transform_points as transform_points
+from .vocabulary import DEFAULT_SCORE_THRESHOLD
+
+# Re-exports (``import x as x``): transform_points / transform_elements live in maptr_ros.geometry /
+# maptr_ros.elements; the names stay importable from here while the bag tools (bag/score.py,
+# demo_bag.py, draw.py) and their tests still import them from here.
+
 PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16, "bf16all": torch.bfloat16}
 """precision -> autocast dtype. ``fp16`` / ``bf16``: backbone and neck in low precision, LSS,
 decoder and heads in float32 (the official mixed-precision policy); ``bf16all``: the whole network
 under bf16 autocast (the fastest on CPUs with AMX; sampling locations, BEV pooling, geometry and
 point refinement still run in float32)."""
-CLOSED_CLASSES = ("ped_crossing",)
-DIRECTED_CLASSES = ("centerline",)
 
 
 class NonFiniteOutputError(RuntimeError):
@@ -34,71 +42,20 @@ class NonFiniteOutputError(RuntimeError):
 
 
 @dataclass
-class Element:
-    """One predicted map element.
-
-    Attributes:
-        class_id: index into the model's class names.
-        class_name: e.g. ``"divider"``.
-        score: confidence in [0, 1].
-        points: (P, 3) float64 metres (the lidar frame from :meth:`MapPipeline.run`; z = 0 for 2-D
-            models).
-        closed: the polyline is a polygon (ped crossings).
-        directed: the point order is the driving direction (centerlines).
-        instance_id: track id, 0 = untracked.
-    """
-
-    class_id: int
-    class_name: str
-    score: float
-    points: np.ndarray
-    closed: bool
-    directed: bool
-    instance_id: int = 0
-
-
-@dataclass
 class MapResult:
-    """Output of :meth:`MapPipeline.run`: elements and seconds per stage
-    (``preprocess``, ``model``, ``decode``, ``total``)."""
+    """Output of :meth:`MapPipeline.run`: elements (:class:`~maptr_ros.elements.MapElement`, lidar
+    frame) and seconds per stage (``preprocess``, ``model``, ``decode``, ``total``)."""
 
-    elements: list
+    elements: list[MapElement]
     timings: dict = field(default_factory=dict)
 
 
-def transform_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to (P, 3) points (or (P, 2), taken at z = 0); returns (P, 3) float64."""
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
-        raise ValueError(f"points must be (P, 2) or (P, 3), got {pts.shape}")
-    if pts.shape[1] == 2:
-        pts = np.concatenate([pts, np.zeros((len(pts), 1))], axis=1)
-    t = np.asarray(matrix, dtype=np.float64)
-    return pts @ t[:3, :3].T + t[:3, 3]
-
-
-def transform_elements(matrix: np.ndarray, elements: list) -> list:
-    """Copies of ``elements`` with their points moved by the 4x4 ``matrix``."""
-    return [
-        Element(
-            e.class_id,
-            e.class_name,
-            e.score,
-            transform_points(matrix, e.points),
-            e.closed,
-            e.directed,
-            e.instance_id,
-        )
-        for e in elements
-    ]
-
-
 def resolve_thresholds(score_threshold, class_names) -> np.ndarray:
-    """One float or {class name or id: threshold} -> (C,) thresholds (missing classes: 0.3 if
-    a dict names none of them, else the dict's ``"default"`` entry)."""
+    """One float or {class name or id: threshold} -> (C,) thresholds (classes a dict does not name:
+    its ``"default"`` entry, else :data:`~maptr_ros.vocabulary.DEFAULT_SCORE_THRESHOLD`)."""
     names = list(class_names)
     if isinstance(score_threshold, dict):
-        default = float(score_threshold.get("default", 0.3))
+        default = float(score_threshold.get("default", DEFAULT_SCORE_THRESHOLD))
         out = np.full(len(names), default, dtype=np.float32)
         for key, value in score_threshold.items():
             if key == "default":
@@ -114,25 +71,13 @@ def resolve_thresholds(score_threshold, class_names) -> np.ndarray:
     return out
 
 
-def _check_inputs(images, calib, num_cams: int) -> None:
+def _check_images(images, num_cams: int) -> None:
     if len(images) != num_cams:
         raise ValueError(f"expected {num_cams} camera images, got {len(images)}")
     for i, img in enumerate(images):
         if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
             desc = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
             raise ValueError(f"image {i} must be uint8 BGR (H, W, 3), got {desc}")
-    for key, shape in (
-        ("intrinsics", (num_cams, 3, 3)),
-        ("cam2ego", (num_cams, 4, 4)),
-        ("lidar2ego", (4, 4)),
-    ):
-        if key not in calib:
-            raise ValueError(f"calibration lacks '{key}'")
-        arr = np.asarray(calib[key])
-        if arr.shape != shape:
-            raise ValueError(f"calibration '{key}' must be {shape}, got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"calibration '{key}' contains NaN or inf")
 
 
 class MapPipeline:
@@ -156,7 +101,7 @@ class MapPipeline:
         model_file=None,
         device: str = "cpu",
         precision: str = "fp32",
-        score_threshold=0.3,
+        score_threshold=DEFAULT_SCORE_THRESHOLD,
         max_elements: int | None = None,
     ):
         from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE, load_model_file
@@ -175,7 +120,7 @@ class MapPipeline:
         cfg,
         device: str = "cpu",
         precision: str = "fp32",
-        score_threshold=0.3,
+        score_threshold=DEFAULT_SCORE_THRESHOLD,
         max_elements: int | None = None,
         name: str = "",
         meta: dict | None = None,
@@ -234,24 +179,26 @@ class MapPipeline:
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
 
-    def run(self, images, calib: dict) -> MapResult:
+    def run(self, images, calib: Calibration | dict) -> MapResult:
         """One frame set -> elements in the lidar frame.
 
         Args:
             images: list (N) of uint8 BGR (H, W, 3), camera order of the model config.
-            calib: dict(intrinsics (N, 3, 3) for the images as given, cam2ego (N, 4, 4),
-                lidar2ego (4, 4)).
+            calib: a :class:`~maptr_ros.calibration.Calibration` (or a dict of its fields:
+                intrinsics (N, 3, 3) for the images as given, cam2ego (N, 4, 4), lidar2ego (4, 4)).
 
         Raises:
-            ValueError: malformed images or calibration.
+            ValueError: malformed images or calibration (implausible intrinsics included).
             NonFiniteOutputError: the network output contains NaN or inf.
         """
         from maptr_ros.model import decode, preprocess
 
-        _check_inputs(images, calib, self.num_cams)
+        _check_images(images, self.num_cams)
+        calib = Calibration.of(calib, self.num_cams)
+        calib.check_image_sizes([img.shape[:2] for img in images])
         timings = {}
         t0 = time.perf_counter()
-        batch = preprocess([list(images)], [calib], self.cfg)
+        batch = preprocess([list(images)], [calib.as_dict()], self.cfg)
         batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
         self._sync()
         t1 = time.perf_counter()
@@ -276,19 +223,7 @@ class MapPipeline:
         timings["total"] = t3 - t0
         return MapResult(elements, timings)
 
-    def _to_elements(self, pred) -> list:
-        labels = np.asarray(pred.labels.cpu() if torch.is_tensor(pred.labels) else pred.labels)
-        scores = np.asarray(
-            pred.scores.cpu() if torch.is_tensor(pred.scores) else pred.scores, dtype=np.float32
-        )
-        pts = np.asarray(pred.pts.cpu() if torch.is_tensor(pred.pts) else pred.pts, np.float64)
-        keep = scores >= self.thresholds[labels]
-        out = []
-        for label, score, p in zip(labels[keep], scores[keep], pts[keep]):
-            name = self.class_names[int(label)]
-            if p.shape[1] == 2:
-                p = np.concatenate([p, np.zeros((len(p), 1))], axis=1)
-            out.append(
-                Element(int(label), name, float(score), p, name in CLOSED_CLASSES, name in DIRECTED_CLASSES)
-            )
-        return out
+    def _to_elements(self, pred) -> list[MapElement]:
+        """Decoded prediction -> the elements above their class's threshold, in decode order."""
+        elements = elements_from_prediction(pred, self.class_names)
+        return [e for e in elements if e.score >= self.thresholds[e.class_id]]

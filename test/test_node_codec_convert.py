@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import CompressedImage, Image
 
-from maptr_ros.pipeline import Element
+from maptr_ros.elements import MapElement
 from maptr_ros.ros.convert import (
     elements_to_markers,
     elements_to_msg,
@@ -68,10 +68,10 @@ def _elements():
     line = np.stack([np.linspace(0, 9, 10), np.zeros(10), np.zeros(10)], 1)
     square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
     return [
-        Element(0, "divider", 0.9, line, False, False),
-        Element(1, "ped_crossing", 0.5, square, True, False),
-        Element(0, "divider", 0.1, line + 1, False, False),
-        Element(3, "centerline", 0.7, line * 2, False, True),
+        MapElement(0, "divider", 0.9, line, False, False),
+        MapElement(1, "ped_crossing", 0.5, square, True, False),
+        MapElement(0, "divider", 0.1, line + 1, False, False),
+        MapElement(3, "centerline", 0.7, line * 2, False, True),
     ]
 
 

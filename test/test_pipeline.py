@@ -7,13 +7,9 @@ from ros_procs.model_file import write_random_model
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, preprocess
-from maptr_ros.pipeline import (
-    MapPipeline,
-    NonFiniteOutputError,
-    resolve_thresholds,
-    transform_elements,
-    transform_points,
-)
+from maptr_ros.elements import MapElement, transform_elements
+from maptr_ros.geometry import transform_points
+from maptr_ros.pipeline import MapPipeline, NonFiniteOutputError, resolve_thresholds
 
 
 @pytest.fixture(scope="module")
@@ -101,9 +97,7 @@ def test_transform_points_and_elements():
     np.testing.assert_allclose(transform_points(t, pts), [[11, 0, 2], [1, -3, 2]])
     with pytest.raises(ValueError, match=r"\(P, 2\) or \(P, 3\)"):
         transform_points(t, np.zeros((4, 4)))
-    from maptr_ros.pipeline import Element
-
-    (moved,) = transform_elements(t, [Element(0, "divider", 0.5, np.zeros((2, 3)), False, False)])
+    (moved,) = transform_elements(t, [MapElement(0, "divider", 0.5, np.zeros((2, 3)), False, False)])
     np.testing.assert_allclose(moved.points, [[1, 0, 2], [1, 0, 2]])
 
 

@@ -3,8 +3,9 @@
 :class:`BagInputs` applies the replay's topic/frame adaptation (:class:`~maptr_ros.bag.remap.Adapter`),
 loads every transform of the bag into a :class:`~maptr_ros.ros.tf_buffer.TransformBuffer`, keeps
 camera_info in a :class:`~maptr_ros.ros.calibration.CalibrationSource` and synchronises the
-cameras with the node's :class:`~maptr_ros.ros.camera_sync.CameraSync`, all configured from the
-node's parameters. Used by the offline replay and by the pictures.
+cameras with the node's :class:`~maptr_ros.ros.camera_sync.CameraSync`, all built from the node's
+parameters by the node's own ``build_*`` functions (:mod:`maptr_ros.ros.assembly`). Used by the
+offline replay and by the pictures.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from .remap import Adapter
 
 NOT_PLAYED = {T.GT, T.ELEMENTS, T.MARKERS, T.DIAGNOSTICS, T.REPLAY_LOG}
 IMAGE_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE)
+WHOLE_BAG_CACHE_S = 1e7
+"""Transform history of a bag's buffer: every transform is loaded before the first frame set."""
 
 
 def input_topics(reader: BagReader, adapter: Adapter) -> dict:
@@ -27,12 +30,13 @@ def input_topics(reader: BagReader, adapter: Adapter) -> dict:
     }
 
 
-def load_transforms(reader: BagReader, adapter: Adapter | None = None, tolerance_s: float = 0.1):
-    """Every ``/tf`` and ``/tf_static`` transform of a bag (after adaptation) in one buffer."""
+def load_transforms(reader: BagReader, adapter: Adapter | None = None, tolerance_s: float = 0.1, tf=None):
+    """Every ``/tf`` and ``/tf_static`` transform of a bag (after adaptation) in one buffer
+    (``tf``: the buffer to fill, default a new one keeping the whole bag)."""
     from maptr_ros.ros.tf_buffer import TransformBuffer
 
     adapter = adapter or Adapter()
-    tf = TransformBuffer(cache_s=1e7, tolerance_s=tolerance_s)
+    tf = tf if tf is not None else TransformBuffer(cache_s=WHOLE_BAG_CACHE_S, tolerance_s=tolerance_s)
     first = next(reader.messages(), None)
     static = adapter.static_message(first.log_time if first else 0)
     if static is not None:
@@ -51,12 +55,20 @@ class BagInputs:
         reader: the bag.
         params: :class:`maptr_ros.ros.node_params.NodeParams`.
         adapter: topic / frame adaptation (none by default).
-        ground_plane: outputs of a 2-D model go to the ground plane (as the node does for them).
+        pipeline_cfg: the model's config (2-D models put their outputs on the ground plane, as
+            the node does; None: the ground plane).
+
+    The camera_info wait (``camera_info_wait_s``) runs on the frame sets' stamps
+    (:meth:`missing`), where the node uses its clock.
     """
 
-    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None, ground_plane: bool = True):
-        from maptr_ros.ros.calibration import CalibrationSource
-        from maptr_ros.ros.camera_sync import CameraSync
+    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None, pipeline_cfg=None):
+        from maptr_ros.ros.assembly import (
+            build_calibration,
+            build_camera_sync,
+            build_rig,
+            build_transform_buffer,
+        )
 
         self.reader, self.params = reader, params
         self.adapter = adapter or Adapter()
@@ -64,7 +76,11 @@ class BagInputs:
         self.played = {self.adapter.topic(t, m): m for t, m in self.sources.items()}
         template = params.image_topic if params.compressed else params.raw_image_topic
         self.image_cam = {params.topic(template, c): c for c in params.cameras}
-        self.info_cam = {params.topic(params.camera_info_topic, c): c for c in params.cameras}
+        self.info_cam = (
+            {params.topic(params.camera_info_topic, c): c for c in params.cameras}
+            if params.camera_info_topic
+            else {}
+        )
         missing = [t for t in self.image_cam if t not in self.played]
         if missing:
             raise ValueError(
@@ -72,29 +88,11 @@ class BagInputs:
                 f"(topics after adaptation: {sorted(self.played)}); use --remap or "
                 f"--conventional-names"
             )
-        self.tf = load_transforms(reader, self.adapter, params.tf_tolerance_s)
-        rig = None
-        if params.rig_file:
-            from maptr_ros.data.rig import load_rig_yaml
-
-            rig = load_rig_yaml(params.rig_file)
-        self.calib = CalibrationSource(
-            params.cameras,
-            self.tf,
-            params.base_frame,
-            params.lidar_frame,
-            params.fixed_frame,
-            params.output_frame,
-            params.motion_compensation,
-            rig,
-            ground_plane=ground_plane,
+        self.tf = load_transforms(
+            reader, self.adapter, tf=build_transform_buffer(params, cache_s=WHOLE_BAG_CACHE_S)
         )
-        self.sync = CameraSync(
-            params.cameras,
-            params.anchor_camera,
-            int(params.sync_slop_s * 1e9),
-            max_pending=params.max_pending_sets,
-        )
+        self.calib = build_calibration(params, self.tf, build_rig(params), pipeline_cfg)
+        self.sync = build_camera_sync(params)
         self.bad_camera_info: list[str] = []
 
     def stream(self, start: int | None = None, stop: int | None = None, topics=None):
@@ -121,6 +119,12 @@ class BagInputs:
                 for fs in self.sync.add(self.image_cam[a.topic], M.cdr_header_stamp_ns(a.data), a):
                     yield "set", fs
 
+    def missing(self, fs, frames: dict) -> list[str]:
+        """What the node would still wait for at frame set ``fs`` (the camera_info wait starts
+        at the first set and runs on set stamps); ``frames``: camera -> image frame id."""
+        self.calib.start_camera_info_wait(fs.stamp_ns)
+        return self.calib.missing(frames, now_ns=fs.stamp_ns)
+
     def decode_images(self, fs) -> tuple[list, dict, dict]:
         """(images (N) uint8 BGR in camera order, camera -> (H, W), camera -> frame id).
 
@@ -137,8 +141,9 @@ class BagInputs:
             sizes[cam], frames[cam] = img.shape[:2], msg.header.frame_id
         return images, sizes, frames
 
-    def calibrate(self, fs, sizes: dict, frames: dict) -> tuple[dict, object]:
-        """(calibration dict for the pipeline, T_output_lidar (4,4)) of a frame set.
+    def calibrate(self, fs, sizes: dict, frames: dict) -> tuple:
+        """(:class:`~maptr_ros.calibration.Calibration` for the pipeline, T_output_lidar (4,4)) of
+        a frame set.
 
         Raises:
             WrongImageSizeError, MissingCameraInfoError, MissingTransformError, StaleTransformError.

@@ -1,17 +1,22 @@
 """``maptr-replay --offline``: the node's processing, in-process, over every frame set of a bag.
 
-The same pieces as ``map_node`` (its parameters, :class:`~maptr_ros.ros.camera_sync.CameraSync`,
-:class:`~maptr_ros.ros.tf_buffer.TransformBuffer`, :class:`~maptr_ros.ros.calibration.CalibrationSource`
-and its :class:`~maptr_ros.ros.frame_processor.FrameSetProcessor`), without DDS and without a
+The same pieces as ``map_node``, built by the same functions (:mod:`maptr_ros.ros.assembly`: its
+parameters parsed by :class:`~maptr_ros.ros.node_params.NodeParams`, the pipeline,
+:class:`~maptr_ros.ros.camera_sync.CameraSync`, :class:`~maptr_ros.ros.tf_buffer.TransformBuffer`,
+:class:`~maptr_ros.ros.calibration.CalibrationSource`) and its
+:class:`~maptr_ros.ros.frame_processor.FrameSetProcessor`, without DDS and without a
 latest-frame policy: every complete frame set is processed, in stamp order, so the result is
-deterministic. All transforms of the bag are known from the start. Outputs are written at their
+deterministic. All transforms of the bag are known from the start; the camera_info wait runs on
+the frame sets' stamps. Outputs are written at their
 input stamp; the output bag has the layout of a live replay (without ``/replay/published``) and
 ends with one ``/diagnostics`` message holding the counters.
 """
 
 from __future__ import annotations
 
-import yaml
+import dataclasses
+
+from maptr_ros.vocabulary import DiagKey
 
 from . import messages as M
 from . import topics as T
@@ -21,38 +26,13 @@ from .remap import Adapter
 from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
 
 
-def apply_node_params(params, items) -> None:
-    """Apply ``["name:=value", ...]`` (YAML values) to a NodeParams, like ``-p name:=value``."""
-    for item in items or ():
-        name, sep, value = item.partition(":=")
-        if not sep:
-            raise ValueError(f"node parameter '{item}' must look like NAME:=VALUE")
-        parsed = yaml.safe_load(value) if value else ""
-        if name.startswith("score_threshold."):
-            cls = name.split(".", 1)[1]
-            if cls == "default":
-                params.score_threshold_default = float(parsed)
-            else:
-                params.score_thresholds[cls] = float(parsed)
-        elif hasattr(params, name):
-            setattr(params, name, parsed)
-        else:
-            raise ValueError(f"unknown node parameter '{name}'")
-    params.validate()
-
-
-def build_pipeline(params):
-    """MapPipeline with the node's model, device, precision and per-class thresholds."""
-    from maptr_ros.pipeline import MapPipeline
-
-    pipe = MapPipeline(
-        params.model_file or None,
-        device=params.device,
-        precision=params.precision,
-        max_elements=params.max_elements or None,
-    )
-    pipe.set_thresholds(params.thresholds(pipe.cfg.class_names))
-    return pipe
+def offline_params(opt: ReplayOptions):
+    """The node's parameters of a replay: the parameter file (default config/map_node.yaml),
+    then ``opt.node_params`` (``name:=value``, parsed like ``-p``), then ``opt.model_file``."""
+    params = T.node_params(opt.params_file).with_overrides(opt.node_params)
+    if opt.model_file:
+        params = dataclasses.replace(params, model_file=str(opt.model_file))
+    return params
 
 
 def replay_offline(bag, out, opt: ReplayOptions) -> dict:
@@ -60,29 +40,24 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
     from rclpy.serialization import serialize_message
     from tqdm import tqdm
 
+    from maptr_ros.ros.assembly import build_pipeline
     from maptr_ros.ros.convert import ns_to_time
     from maptr_ros.ros.diagnostics import NodeStats, stats_to_msg
     from maptr_ros.ros.frame_processor import FrameSetProcessor
 
-    params = T.node_params(opt.params_file)
-    apply_node_params(params, opt.node_params)
-    if opt.model_file:
-        params.model_file = str(opt.model_file)
-    if params.torch_threads > 0:
-        import torch
-
-        torch.set_num_threads(params.torch_threads)
+    params = offline_params(opt)
     reader = BagReader(bag)
     _, start, stop = played_window(reader, opt)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
     pipeline = build_pipeline(params)
-    inputs = BagInputs(reader, params, adapter, ground_plane=pipeline.cfg.code_size == 2)
+    inputs = BagInputs(reader, params, adapter, pipeline.cfg)
     copies = copied_topics(inputs.played)
     stats = NodeStats(params.cameras)
     process = FrameSetProcessor(params, inputs.calib, pipeline, stats)
 
     writer = BagWriter(out, custom_data(bag, opt, "offline", params))
     last = start
+    stand_ins = None  # what the rig file filled in when inference started
     bar = tqdm(desc="offline", unit="set", disable=not opt.progress)
     try:
         static = adapter.static_message(start)
@@ -98,11 +73,14 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
                 continue
             bar.update(1)
             images = {cam: m.decode() for cam, m in item.items.items()}
-            missing = inputs.calib.missing({c: m.header.frame_id for c, m in images.items()})
+            frames = {c: m.header.frame_id for c, m in images.items()}
+            missing = inputs.missing(item, frames)
             stats.set_waiting(missing)
             if missing:
-                stats.count("waiting")
+                stats.count(DiagKey.WAITING)
                 continue
+            if stand_ins is None:
+                stand_ins = inputs.calib.stand_ins(frames)
             result = process(item.stamp_ns, item.stamps_ns, images)
             if result is not None:
                 stats.published()
@@ -128,8 +106,9 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
         "out": str(out),
         "sets_complete": inputs.sync.stats.complete,
         "sets_incomplete": inputs.sync.stats.incomplete,
-        "outputs": counts.get("published", 0),
-        "waiting": counts.get("waiting", 0),
+        "outputs": counts.get(DiagKey.PUBLISHED, 0),
+        "waiting": counts.get(DiagKey.WAITING, 0),
+        "rig_stands_in": stand_ins or [],
         "faults": snap["faults"],
         "mean_ms": {k: v[0] for k, v in snap["stages"].items()},
     }

@@ -5,14 +5,24 @@ to the node's camera names case-insensitively) fills in: its intrinsics (rescale
 image size) stand in for a missing CameraInfo and its ``cam2ego`` / ``lidar2ego`` for transforms
 missing from ``/tf_static`` and ``/tf``. Ego motion between camera exposures is compensated through
 the fixed frame (``map``) when it is on ``/tf``: camera(t_cam) -> map -> base_link(t_anchor).
+
+Start-up: the rig's intrinsics stand in for a camera's CameraInfo only once ``camera_info_wait_s``
+has passed since the first frame set (:meth:`CalibrationSource.start_camera_info_wait`) without one; the
+lidar pose and the output transform follow the same lidar pose as :meth:`CalibrationSource.calib`
+(tf, else the rig). :meth:`CalibrationSource.stand_ins` says what the rig fills in.
 No ROS imports (messages are read by attribute).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from maptr_ros.calibration import Calibration, check_intrinsics
+from maptr_ros.geometry import output_from_lidar
+from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, MAP_FRAME
 
 from .tf_buffer import MissingTransformError, TransformBuffer
 
@@ -36,10 +46,10 @@ class CameraInfo:
 
 
 def camera_info_from_msg(msg) -> CameraInfo:
-    """``sensor_msgs/CameraInfo`` -> :class:`CameraInfo`; raises ValueError for an unusable K."""
+    """``sensor_msgs/CameraInfo`` -> :class:`CameraInfo`; raises ValueError for an unusable K
+    (:func:`maptr_ros.calibration.check_intrinsics` against the message's width and height)."""
     k = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
-    if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0 or k[2, 2] != 1:
-        raise ValueError(f"camera_info '{msg.header.frame_id}' has an unusable K {k.ravel().tolist()}")
+    check_intrinsics(k, int(msg.width), int(msg.height), f"camera_info '{msg.header.frame_id}'")
     return CameraInfo(k, int(msg.width), int(msg.height), msg.header.frame_id.lstrip("/"))
 
 
@@ -51,28 +61,37 @@ class CalibrationSource:
         tf: the node's transform buffer.
         base_frame, lidar_frame, fixed_frame, output_frame: frame names.
         motion_compensation: compensate ego motion through ``fixed_frame`` when it is known.
-        rig: optional ``maptr_ros.data.rig.Rig`` used where inputs lack data.
+        rig: optional ``maptr_ros.data.rig.Rig`` used where inputs lack data (its intrinsics are
+            checked here: ValueError for an implausible K).
         ground_plane: move outputs from the lidar plane (z_lidar = 0, where 2-D models put them)
             down to the ego ground plane (z_base = 0) before the output transform.
+        camera_info_wait_s: how long CameraInfo is waited for before the rig's intrinsics stand
+            in (0: at once; without CameraInfo topics the node passes 0).
+        clock_ns: the clock of that wait (default ``time.monotonic_ns``; offline: bag time).
     """
 
     def __init__(
         self,
         cameras,
         tf: TransformBuffer,
-        base_frame="base_link",
-        lidar_frame="lidar_top",
-        fixed_frame="map",
-        output_frame="base_link",
+        base_frame=BASE_FRAME,
+        lidar_frame=LIDAR_FRAME,
+        fixed_frame=MAP_FRAME,
+        output_frame=BASE_FRAME,
         motion_compensation=True,
         rig=None,
         ground_plane=True,
+        camera_info_wait_s: float = 0.0,
+        clock_ns=time.monotonic_ns,
     ):
         self.cameras = list(cameras)
         self.tf = tf
         self.base, self.lidar, self.fixed, self.output = base_frame, lidar_frame, fixed_frame, output_frame
         self.motion_compensation = motion_compensation
         self.ground_plane = ground_plane
+        self.camera_info_wait_ns = int(camera_info_wait_s * 1e9)
+        self.clock_ns = clock_ns
+        self._wait_start_ns = None  # first readiness query
         self.info: dict = {}
         self.rig_k, self.rig_c2e, self.rig_size, self.rig_l2e = {}, {}, None, None
         if rig is not None:
@@ -80,7 +99,9 @@ class CalibrationSource:
             for cam in self.cameras:
                 if cam.lower() in by_name:
                     i = by_name[cam.lower()]
-                    self.rig_k[cam], self.rig_c2e[cam] = rig.intrinsics[i], rig.cam2ego[i]
+                    what = f"rig camera {rig.cam_names[i]}"
+                    self.rig_k[cam] = check_intrinsics(rig.intrinsics[i], rig.width, rig.height, what)
+                    self.rig_c2e[cam] = rig.cam2ego[i]
             self.rig_size = (rig.height, rig.width)
             self.rig_l2e = rig.lidar2ego
 
@@ -92,12 +113,29 @@ class CalibrationSource:
         return (info.frame_id if info and info.frame_id else image_frame.lstrip("/")) or camera
 
     # ------------------------------------------------------------------ readiness
-    def missing(self, image_frames: dict | None = None) -> list[str]:
-        """What is still unknown before inference can run (empty = ready)."""
+    def start_camera_info_wait(self, now_ns: int | None = None) -> None:
+        """Start the wait for CameraInfo (the first frame set calls it; later calls do nothing)."""
+        if self._wait_start_ns is None:
+            self._wait_start_ns = self.clock_ns() if now_ns is None else int(now_ns)
+
+    def rig_intrinsics_usable(self, now_ns: int | None = None) -> bool:
+        """The rig may stand in for missing CameraInfo: ``camera_info_wait_s`` has passed since
+        :meth:`start_camera_info_wait` (at once when the wait is 0)."""
+        if self.camera_info_wait_ns <= 0:
+            return True
+        if self._wait_start_ns is None:
+            return False
+        now = self.clock_ns() if now_ns is None else int(now_ns)
+        return now - self._wait_start_ns >= self.camera_info_wait_ns
+
+    def missing(self, image_frames: dict | None = None, now_ns: int | None = None) -> list[str]:
+        """What is still unknown before inference can run (empty = ready); ``now_ns``: the time
+        of the camera_info wait (default: ``clock_ns()``)."""
         frames = image_frames or {}
+        rig_ok = self.rig_intrinsics_usable(now_ns)
         out = []
         for cam in self.cameras:
-            if cam not in self.info and cam not in self.rig_k:
+            if cam not in self.info and not (cam in self.rig_k and rig_ok):
                 out.append(f"camera_info of {cam}")
         if self.rig_l2e is None and not self.tf.can_transform(self.base, self.lidar):
             out.append(f"transform {self.base} -> {self.lidar}")
@@ -107,8 +145,22 @@ class CalibrationSource:
             frame = self.camera_frame(cam, frames.get(cam, ""))
             if not self.tf.can_transform(self.base, frame):
                 out.append(f"transform {self.base} -> {frame}")
-        if self.output not in (self.base, self.lidar) and not self.tf.can_transform(self.output, self.lidar):
-            out.append(f"transform {self.output} -> {self.lidar}")
+        # the output transform goes through base_frame with the lidar pose of calib() (tf or rig)
+        if self.output not in (self.base, self.lidar) and not self.tf.can_transform(self.output, self.base):
+            out.append(f"transform {self.output} -> {self.base}")
+        return out
+
+    def stand_ins(self, image_frames: dict | None = None) -> list[str]:
+        """What the rig fills in right now (e.g. ``camera_info of cam_back``,
+        ``transform base_link -> lidar_top``), for one log line."""
+        frames = image_frames or {}
+        out = [f"camera_info of {c}" for c in self.cameras if c not in self.info and c in self.rig_k]
+        if self.rig_l2e is not None and not self.tf.can_transform(self.base, self.lidar):
+            out.append(f"transform {self.base} -> {self.lidar}")
+        for cam in self.cameras:
+            frame = self.camera_frame(cam, frames.get(cam, ""))
+            if cam in self.rig_c2e and not self.tf.can_transform(self.base, frame):
+                out.append(f"transform {self.base} -> {frame}")
         return out
 
     # ------------------------------------------------------------------ per frame set
@@ -167,7 +219,7 @@ class CalibrationSource:
         image_frames: dict,
         reductions: dict | None = None,
     ) -> tuple:
-        """Calibration dict for the pipeline and ``T_output_lidar``.
+        """Calibration for the pipeline and ``T_output_lidar``.
 
         Args:
             stamp_ns: the anchor stamp (ego time every camera is compensated to).
@@ -175,11 +227,12 @@ class CalibrationSource:
             reductions: camera -> decode reduction of its image (default 1).
 
         Returns:
-            (dict(intrinsics (N,3,3), cam2ego (N,4,4), lidar2ego (4,4)), T_output_lidar (4,4))
+            (:class:`~maptr_ros.calibration.Calibration` (intrinsics (N,3,3), cam2ego (N,4,4),
+            lidar2ego (4,4)), T_output_lidar (4,4))
 
         Raises:
             WrongImageSizeError, MissingCameraInfoError, MissingTransformError,
-            StaleTransformError.
+            StaleTransformError; ValueError for an implausible result.
         """
         compensate = (
             self.motion_compensation
@@ -197,15 +250,8 @@ class CalibrationSource:
                 mount = motion @ mount
             c2e.append(mount)
         l2e = self._static_or_rig(self.base, self.lidar, self.rig_l2e)
-        if self.output == self.lidar:
-            out = np.eye(4)
-        elif self.output == self.base:
-            out = l2e
-        else:
-            out = self.tf.lookup(self.output, self.base, stamp_ns) @ l2e
-        if self.ground_plane:  # 2-D outputs lie on the lidar plane: drop them to z_ego = 0
-            drop = np.eye(4)
-            drop[2, 3] = -l2e[2, 3]
-            out = out @ drop
-        calib = dict(intrinsics=np.stack(ks), cam2ego=np.stack(c2e), lidar2ego=l2e)
-        return calib, out
+        output_from_ego = None
+        if self.output not in (self.base, self.lidar):
+            output_from_ego = self.tf.lookup(self.output, self.base, stamp_ns)
+        out = output_from_lidar(l2e, output_from_ego, self.output == self.lidar, self.ground_plane)
+        return Calibration(np.stack(ks), np.stack(c2e), l2e), out

@@ -1,7 +1,8 @@
 """Map elements <-> ROS messages: ``maptr_msgs/MapElementArray`` and ``visualization_msgs/MarkerArray``.
 
-Elements are :class:`maptr_ros.pipeline.Element` (class id/name, score, points (P, 3) metres,
-closed, directed). Points are written as ``geometry_msgs/Point`` objects built from Python floats
+Elements are :class:`maptr_ros.elements.MapElement` (class id/name, score, points (P, 3) metres,
+closed, directed, instance id); colours are the project's one palette
+(:func:`maptr_ros.vocabulary.class_color_rgba`). Points are written as ``geometry_msgs/Point`` objects built from Python floats
 (``ndarray.tolist()``), never through a per-element array setter.
 """
 
@@ -10,19 +11,13 @@ from __future__ import annotations
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point
-from maptr_msgs.msg import MapElement, MapElementArray
+from maptr_msgs.msg import MapElement as MapElementMsg
+from maptr_msgs.msg import MapElementArray
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-# RGBA per class name (divider orange, ped crossing blue, boundary red, centerline green);
-# any other class gets a colour from FALLBACK_COLOURS by class id.
-CLASS_COLOURS = {
-    "divider": (1.0, 0.65, 0.0, 1.0),
-    "ped_crossing": (0.1, 0.45, 1.0, 1.0),
-    "boundary": (0.95, 0.1, 0.1, 1.0),
-    "centerline": (0.1, 0.85, 0.2, 1.0),
-}
-FALLBACK_COLOURS = [(0.8, 0.2, 0.8, 1.0), (0.2, 0.8, 0.8, 1.0), (0.8, 0.8, 0.2, 1.0)]
+from maptr_ros.elements import MapElement
+from maptr_ros.vocabulary import class_color_rgba
 
 
 def ns_to_time(stamp_ns: int) -> Time:
@@ -38,10 +33,6 @@ def time_to_ns(stamp) -> int:
 def seconds_to_duration(seconds: float) -> Duration:
     ns = max(0, int(round(seconds * 1e9)))
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def class_colour(class_id: int, class_name: str) -> tuple:
-    return CLASS_COLOURS.get(class_name, FALLBACK_COLOURS[class_id % len(FALLBACK_COLOURS)])
 
 
 def _points(arr: np.ndarray) -> list:
@@ -77,14 +68,14 @@ def elements_to_msg(
     out.class_names = list(class_names)
     out.score_threshold = float(score_threshold)
     out.elements = [
-        MapElement(
+        MapElementMsg(
             class_id=int(e.class_id),
             class_name=e.class_name,
             score=float(e.score),
             points=pts,
             closed=bool(e.closed),
             directed=bool(e.directed),
-            instance_id=int(getattr(e, "instance_id", 0)),
+            instance_id=int(e.instance_id),
         )
         for e, pts in zip(elements, points)
     ]
@@ -109,7 +100,7 @@ def elements_to_markers(
         arr = e.points
         if e.closed and len(arr) > 2 and not np.allclose(arr[0], arr[-1]):
             pts = pts + pts[:1]
-        r, g, b, _ = class_colour(int(e.class_id), e.class_name)
+        r, g, b, _ = class_color_rgba(int(e.class_id), e.class_name)
         idx = counters.get(e.class_name, 0)
         counters[e.class_name] = idx + 1
         m = Marker(
@@ -128,12 +119,10 @@ def elements_to_markers(
     return MarkerArray(markers=markers)
 
 
-def msg_to_elements(msg: MapElementArray) -> list:
-    """``MapElementArray`` -> list of :class:`maptr_ros.pipeline.Element` (points in the header frame)."""
-    from maptr_ros.pipeline import Element
-
+def msg_to_elements(msg: MapElementArray) -> list[MapElement]:
+    """``MapElementArray`` -> :class:`~maptr_ros.elements.MapElement` list (points in the header frame)."""
     return [
-        Element(
+        MapElement(
             class_id=int(e.class_id),
             class_name=e.class_name,
             score=float(e.score),

@@ -16,17 +16,7 @@ import time
 
 import numpy as np
 
-# Fault kinds counted by the node (keys of NodeStats.faults).
-FAULT_KINDS = (
-    "decode",
-    "wrong_size",
-    "missing_camera_info",
-    "missing_transform",
-    "stale_transform",
-    "nonfinite_output",
-    "bad_input",
-    "inference",
-)
+from maptr_ros.vocabulary import FAULT_KINDS, DiagKey
 
 
 class _Rate:
@@ -92,7 +82,7 @@ class NodeStats:
 
     def published(self) -> None:
         with self._lock:
-            self.counts["published"] += 1
+            self.counts[DiagKey.PUBLISHED] += 1
             self._out_rate.tick(time.monotonic())
 
     def set_waiting(self, items) -> None:
@@ -138,14 +128,14 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
 
     ok, warn = DiagnosticStatus.OK, DiagnosticStatus.WARN
     sync = snap["sync"]
-    inputs = [kv(f"rate_hz/{c}", r) for c, r in snap["rates"].items()]
+    inputs = [kv(DiagKey.rate(c), r) for c, r in snap["rates"].items()]
     inputs += [
-        kv("sets_complete", sync.get("complete", 0)),
-        kv("sets_incomplete", sync.get("incomplete", 0)),
-        kv("out_of_order_frames", sync.get("out_of_order", 0)),
+        kv(DiagKey.SETS_COMPLETE, sync.get("complete", 0)),
+        kv(DiagKey.SETS_INCOMPLETE, sync.get("incomplete", 0)),
+        kv(DiagKey.OUT_OF_ORDER, sync.get("out_of_order", 0)),
     ]
-    inputs += [kv(f"missing/{c}", n) for c, n in sorted(sync.get("missing", {}).items())]
-    inputs += [kv("waiting_for", ", ".join(snap["waiting_for"]))]
+    inputs += [kv(DiagKey.missing(c), n) for c, n in sorted(sync.get("missing", {}).items())]
+    inputs += [kv(DiagKey.WAITING_FOR, ", ".join(snap["waiting_for"]))]
     dead = [c for c, r in snap["rates"].items() if r == 0.0]
     if snap["waiting_for"]:
         in_level, in_msg = warn, "waiting for " + ", ".join(snap["waiting_for"])
@@ -155,30 +145,38 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
         in_level, in_msg = ok, "all cameras streaming"
 
     counts = snap["counts"]
-    inf = [kv("output_hz", snap["output_hz"])]
-    inf += [kv(k, counts.get(k, 0)) for k in ("published", "dropped", "no_subscribers", "waiting")]
+    inf = [kv(DiagKey.OUTPUT_HZ, snap["output_hz"])]
+    inf += [kv(k, counts.get(k, 0)) for k in DiagKey.COUNTERS]
     for stage, (mean, peak) in sorted(snap["stages"].items()):
-        inf += [kv(f"latency_ms/{stage}", mean), kv(f"latency_max_ms/{stage}", peak)]
+        inf += [kv(DiagKey.latency(stage), mean), kv(DiagKey.latency_max(stage), peak)]
     inf_level = ok if snap["output_hz"] > 0 else warn
     inf_msg = f"publishing at {snap['output_hz']:.1f} Hz" if inf_level == ok else "no output"
 
     faults = snap["faults"]
     fault_kv = [kv(k, faults.get(k, 0)) for k in FAULT_KINDS]
-    fault_kv += [kv(f"last/{k}", m) for k, m in sorted(snap["last_fault"].items())]
+    fault_kv += [kv(DiagKey.last_fault(k), m) for k, m in sorted(snap["last_fault"].items())]
     total = sum(faults.values())
     fault_msg = "no faults" if not total else "; ".join(f"{k}: {n}" for k, n in sorted(faults.items()) if n)
 
     arr = DiagnosticArray(header=Header(stamp=stamp))
     arr.status = [
         DiagnosticStatus(
-            level=in_level, name=f"{name}: inputs", message=in_msg, hardware_id=hardware_id, values=inputs
+            level=in_level,
+            name=DiagKey.status_name(name, DiagKey.INPUTS),
+            message=in_msg,
+            hardware_id=hardware_id,
+            values=inputs,
         ),
         DiagnosticStatus(
-            level=inf_level, name=f"{name}: inference", message=inf_msg, hardware_id=hardware_id, values=inf
+            level=inf_level,
+            name=DiagKey.status_name(name, DiagKey.INFERENCE),
+            message=inf_msg,
+            hardware_id=hardware_id,
+            values=inf,
         ),
         DiagnosticStatus(
             level=warn if total else ok,
-            name=f"{name}: faults",
+            name=DiagKey.status_name(name, DiagKey.FAULTS),
             message=fault_msg,
             hardware_id=hardware_id,
             values=fault_kv,

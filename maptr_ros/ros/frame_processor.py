@@ -16,14 +16,16 @@ import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-from maptr_ros.pipeline import NonFiniteOutputError, transform_elements
+from maptr_ros.elements import transform_elements
+from maptr_ros.pipeline import NonFiniteOutputError
 
 from .calibration import MissingCameraInfoError, WrongImageSizeError
 from .convert import element_points, elements_to_markers, elements_to_msg, ns_to_time
 from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
 from .tf_buffer import MissingTransformError, StaleTransformError
 
-# Exception of one frame set -> fault kind (first match; subclasses before their bases).
+# Exception of one frame set -> fault kind of maptr_ros.vocabulary.FAULT_KINDS (first match;
+# subclasses before their bases).
 FAULT_OF_EXCEPTION = (
     (ImageDecodeError, "decode"),
     (WrongImageSizeError, "wrong_size"),
@@ -33,6 +35,8 @@ FAULT_OF_EXCEPTION = (
     (NonFiniteOutputError, "nonfinite_output"),
     (ValueError, "bad_input"),
 )
+UNEXPECTED_FAULT = "inference"
+"""Fault kind of any other exception (a bug or an environment problem)."""
 
 
 def fault_kind(exc: BaseException) -> str | None:
@@ -100,7 +104,7 @@ class FrameSetProcessor:
             return self._process(stamp_ns, stamps_ns, image_msgs, decoding)
         except Exception as exc:
             kind = fault_kind(exc)
-            self.on_fault(kind or "inference", str(exc) if kind else f"{type(exc).__name__}: {exc}")
+            self.on_fault(kind or UNEXPECTED_FAULT, str(exc) if kind else f"{type(exc).__name__}: {exc}")
             return None
 
     def _process(self, stamp_ns, stamps_ns, image_msgs, decoding):

@@ -46,15 +46,15 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from maptr_ros.pipeline import MapPipeline
+from maptr_ros.vocabulary import DiagKey
 
-from .calibration import CalibrationSource, camera_info_from_msg
-from .camera_sync import CameraSync, FrameSet
+from .assembly import build_calibration, build_camera_sync, build_pipeline, build_rig, build_transform_buffer
+from .calibration import camera_info_from_msg
+from .camera_sync import FrameSet
 from .convert import time_to_ns
 from .diagnostics import NodeStats, stats_to_msg
 from .frame_processor import FrameSetProcessor
 from .node_params import coerce_param, declare_params, read_params
-from .tf_buffer import TransformBuffer
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
@@ -64,7 +64,7 @@ class MapNode(LifecycleNode):
 
     def __init__(self, **kwargs):
         super().__init__("map_node", **kwargs)
-        declare_params(self)
+        self._refused_params = declare_params(self)  # out-of-range overrides: configure fails
         self.params = None
         self.pipeline = None
         self.processor = None
@@ -96,9 +96,16 @@ class MapNode(LifecycleNode):
 
     def on_activate(self, state) -> TransitionCallbackReturn:
         ret = super().on_activate(state)  # enables the lifecycle publishers
-        if ret == SUCCESS:
+        if ret != SUCCESS:
+            return ret
+        try:
             self._activate()
-        return ret
+        except Exception as exc:
+            self.get_logger().error(f"activate failed: {type(exc).__name__}: {exc}")
+            self._deactivate()
+            super().on_deactivate(state)  # back to inactive: disable the publishers again
+            return FAILURE
+        return SUCCESS
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         self._deactivate()
@@ -133,48 +140,22 @@ class MapNode(LifecycleNode):
         return entity
 
     def _configure(self) -> None:
-        self.params = p = read_params(self)
+        self.params = p = read_params(self, self._refused_params)
         self.stats = NodeStats(p.cameras)
         self._ready, self._frames, self._last_log = False, {}, {}
         log = self.get_logger()
-        self.pipeline = self._torch.submit(self._load_pipeline, p).result()
+        self.pipeline = self._torch.submit(build_pipeline, p).result()  # on the torch thread
         cfg = self.pipeline.cfg
-        self.pipeline.set_thresholds(p.thresholds(cfg.class_names))
-        if len(p.cameras) != cfg.num_cams:
-            raise ValueError(
-                f"parameter 'cameras' names {len(p.cameras)} cameras but model "
-                f"'{self.pipeline.model_name}' expects {cfg.num_cams} "
-                f"({', '.join(cfg.cam_names)})"
-            )
         log.info(
             f"model '{self.pipeline.model_name}' ({cfg.name}, classes "
             f"{', '.join(cfg.class_names)}) on {p.device}/{p.precision}"
         )
-        rig = None
-        if p.rig_file:
-            from maptr_ros.data.rig import load_rig_yaml
-
-            rig = load_rig_yaml(p.rig_file)
+        rig = build_rig(p)
+        if rig is not None:
             log.info(f"rig file {p.rig_file} fills in missing camera_info and extrinsics")
-        self.tf = TransformBuffer(cache_s=p.tf_cache_s, tolerance_s=p.tf_tolerance_s)
-        self.calib = CalibrationSource(
-            p.cameras,
-            self.tf,
-            p.base_frame,
-            p.lidar_frame,
-            p.fixed_frame,
-            p.output_frame,
-            p.motion_compensation,
-            rig,
-            ground_plane=self.pipeline.cfg.code_size == 2,
-        )
-        self.sync = CameraSync(
-            p.cameras,
-            p.anchor_camera,
-            int(p.sync_slop_s * 1e9),
-            max_pending=p.max_pending_sets,
-            history=p.max_pending_sets + 2,
-        )  # bounded image memory
+        self.tf = build_transform_buffer(p)
+        self.calib = build_calibration(p, self.tf, rig, cfg)
+        self.sync = build_camera_sync(p)  # bounded image memory
         static_qos = QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
@@ -183,7 +164,7 @@ class MapNode(LifecycleNode):
         self._keep(
             sub, self.create_subscription(TFMessage, "/tf_static", lambda m: self._on_tf(m, True), static_qos)
         )
-        for cam in p.cameras:
+        for cam in p.cameras if p.camera_info_topic else ():
             self._keep(
                 sub,
                 self.create_subscription(
@@ -208,17 +189,6 @@ class MapNode(LifecycleNode):
         )
         self._keep(self.destroy_timer, self.create_timer(p.diagnostics_period_s, self._on_diagnostics_timer))
         self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
-
-    @staticmethod
-    def _load_pipeline(p) -> MapPipeline:
-        """On the torch thread: its OpenMP thread count, then the model."""
-        if p.torch_threads > 0:
-            import torch
-
-            torch.set_num_threads(p.torch_threads)
-        return MapPipeline(
-            p.model_file or None, device=p.device, precision=p.precision, max_elements=p.max_elements or None
-        )
 
     def _activate(self) -> None:
         p = self.params
@@ -290,28 +260,33 @@ class MapNode(LifecycleNode):
 
     def _offer(self, fs: FrameSet) -> None:
         if not self._ready:
+            self.calib.start_camera_info_wait()
             missing = self.calib.missing(self._frames)
             self.stats.set_waiting(missing)
             if missing:
-                self.stats.count("waiting")
+                self.stats.count(DiagKey.WAITING)
                 self.get_logger().info(
                     "waiting for " + ", ".join(missing), throttle_duration_sec=self.params.log_throttle_s
                 )
                 return
             self._ready = True
-            self.get_logger().info("camera_info and extrinsics known: running inference")
+            stand_ins = self.calib.stand_ins(self._frames)
+            self.get_logger().info(
+                "camera_info and extrinsics known: running inference"
+                + (f"; the rig file stands in for {', '.join(stand_ins)}" if stand_ins else "")
+            )
         if (
             self.params.skip_without_subscribers
             and self.pub_elements.get_subscription_count() == 0
             and self.pub_markers.get_subscription_count() == 0
         ):
-            self.stats.count("no_subscribers")
+            self.stats.count(DiagKey.NO_SUBSCRIBERS)
             return
         received = time.monotonic()
         decoding = self.processor.start_decode(fs.items)
         with self._cond:
             if self._mailbox is not None:
-                self.stats.count("dropped")
+                self.stats.count(DiagKey.DROPPED)
                 self.processor.cancel(self._mailbox[1])
             self._mailbox = (fs, decoding, received)
             self._cond.notify()

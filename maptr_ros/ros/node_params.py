@@ -1,76 +1,220 @@
-"""The map node's deployment parameters: one dataclass, declared as ROS parameters from its defaults.
+"""The map node's deployment parameters: one dataclass, one parser, declared as ROS parameters.
 
 Model parameters (classes, dimensions, normalisation) travel with the model file; everything here
 is deployment: topics, thresholds, frames, sync tolerance, QoS. ``config/map_node.yaml`` lists
 every field under ``/**: ros__parameters:``; per-class thresholds are the nested parameters
-``score_threshold.<class name>``.
+``score_threshold.<class name>`` (``score_threshold.default`` for any other class).
+
+Each field carries its description and, where one exists, its range (:class:`Spec`); the ROS
+declaration (:func:`declare_params`), :meth:`NodeParams.validate`, ``ros2 param describe`` and the
+README table all follow from them. Values from the node (:func:`read_params`), from a parameter
+file (:meth:`NodeParams.from_yaml`) and from ``name:=value`` overrides
+(:meth:`NodeParams.with_overrides`, parsed like ``-p name:=value``) go through the same
+:meth:`NodeParams.from_ros_values`: the same type coercion and the same validation.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
-from maptr_ros.model.config import CLASS_NAMES
+from maptr_ros.vocabulary import (
+    BASE_FRAME,
+    CLASS_NAMES,
+    DEFAULT_SCORE_THRESHOLD,
+    LIDAR_FRAME,
+    MAP_FRAME,
+    ROS_CAMERA_NAMES,
+)
 
-CAMERAS = ("cam_front", "cam_front_right", "cam_front_left", "cam_back", "cam_back_left", "cam_back_right")
+THRESHOLD_PREFIX = "score_threshold."
+IMAGE_QOS = ("sensor_data", "reliable")
+PRECISION_NAMES = ("fp32", "fp16", "bf16", "bf16all")  # maptr_ros.pipeline.PRECISIONS (no torch here)
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What is known about one parameter besides its default.
+
+    Attributes:
+        doc: one-line description (``ros2 param describe``).
+        lo, hi: inclusive bounds (None = unbounded).
+        lo_open: the lower bound itself is excluded (``> lo``).
+        choices: the allowed values of a string parameter.
+    """
+
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple = ()
+
+    def check(self, name: str, value) -> None:
+        """Raise ValueError when ``value`` lies outside the range or the choices (or is NaN)."""
+        if self.choices and value not in self.choices:
+            raise ValueError(f"parameter '{name}' must be one of {'|'.join(self.choices)}, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"parameter '{name}' must be a finite number, got {value}")
+        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
+            raise ValueError(
+                f"parameter '{name}' must be {'>' if self.lo_open else '>='} {self.lo}, got {value}"
+            )
+        if self.hi is not None and value > self.hi:
+            raise ValueError(f"parameter '{name}' must be <= {self.hi}, got {value}")
+
+
+def _param(default, doc: str, **spec):
+    """A dataclass field with its :class:`Spec` in the metadata."""
+    meta = {"spec": Spec(doc, **spec)}
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+THRESHOLD_SPEC = Spec("score threshold of the class (elements below it are not published)", 0.0, 1.0)
+DEFAULT_THRESHOLD_SPEC = Spec(
+    "score threshold of classes without their own score_threshold.<class>", 0.0, 1.0
+)
 
 
 @dataclass
 class NodeParams:
-    """Every parameter of ``map_node`` (names = ROS parameter names)."""
+    """Every parameter of ``map_node`` (names = ROS parameter names; thresholds: see the module)."""
 
-    autostart: bool = True  # configure + activate at start (False: wait
-    # for lifecycle transitions, e.g. ros2 lifecycle)
-    cameras: list = field(default_factory=lambda: list(CAMERAS))  # model camera order
-    compressed: bool = True  # CompressedImage (True) or Image (False)
-    image_topic: str = "/{camera}/image_raw/compressed"  # {camera} = camera name
-    raw_image_topic: str = "/{camera}/image_raw"
-    jpeg_reduced_decode: bool = True  # decode JPEGs at 1/2, 1/4, 1/8 when the model
-    # input is that much smaller (much faster)
-    camera_info_topic: str = "/{camera}/camera_info"
-    model_file: str = ""  # "" = the shipped default weights
-    device: str = "cpu"  # cpu | cuda | cuda:N
-    precision: str = "fp32"  # fp32 | fp16 (cuda) | bf16 | bf16all
-    torch_threads: int = 0  # 0 = torch's default
-    score_threshold_default: float = 0.3  # classes without their own threshold
-    score_thresholds: dict = field(default_factory=lambda: dict.fromkeys(CLASS_NAMES, 0.3))
-    max_elements: int = 0  # top-k before thresholds (0 = model's max_num)
-    anchor_camera: str = "cam_front"
-    sync_slop_s: float = 0.1  # |stamp - anchor stamp| accepted
-    max_pending_sets: int = 3  # anchor frames waiting for other cameras
-    base_frame: str = "base_link"
-    lidar_frame: str = "lidar_top"  # the model's output frame
-    fixed_frame: str = "map"  # for ego-motion compensation between cameras
-    motion_compensation: bool = True  # when fixed_frame is on /tf
-    output_frame: str = "base_link"
-    tf_tolerance_s: float = 0.1  # max gap to a timed transform before "stale"
-    tf_cache_s: float = 10.0
-    rig_file: str = ""  # rig YAML used where tf / camera_info lack data
-    marker_lifetime_s: float = 0.25  # about two frame periods at 12 Hz
-    marker_line_width: float = 0.15
-    image_qos: str = "sensor_data"  # sensor_data (best effort) | reliable
-    image_qos_depth: int = 5
-    output_qos_depth: int = 10
-    skip_without_subscribers: bool = True
-    diagnostics_period_s: float = 1.0
-    log_throttle_s: float = 5.0
+    autostart: bool = _param(True, "configure + activate at start (false: wait for lifecycle transitions)")
+    cameras: list = _param(list(ROS_CAMERA_NAMES), "camera names in the model's camera order")
+    compressed: bool = _param(True, "subscribe to CompressedImage (true) or raw Image (false)")
+    image_topic: str = _param("/{camera}/image_raw/compressed", "compressed image topic ({camera} = name)")
+    raw_image_topic: str = _param("/{camera}/image_raw", "raw image topic, used when compressed is false")
+    jpeg_reduced_decode: bool = _param(
+        True, "decode JPEGs at 1/2, 1/4 or 1/8 size when the model input stays covered"
+    )
+    camera_info_topic: str = _param("/{camera}/camera_info", "CameraInfo topic ('' = none: rig_file only)")
+    camera_info_wait_s: float = _param(
+        2.0, "how long camera_info is waited for before rig_file intrinsics stand in", lo=0.0
+    )
+    model_file: str = _param("", "model file ('' = the shipped default weights)")
+    device: str = _param("cpu", "torch device: cpu | cuda | cuda:N")
+    precision: str = _param("fp32", "fp32 | fp16 (cuda) | bf16 | bf16all", choices=PRECISION_NAMES)
+    torch_threads: int = _param(0, "CPU threads for torch (0 = torch's default)", lo=0)
+    score_threshold_default: float = _param(
+        DEFAULT_SCORE_THRESHOLD, DEFAULT_THRESHOLD_SPEC.doc, lo=0.0, hi=1.0
+    )
+    score_thresholds: dict = _param(dict.fromkeys(CLASS_NAMES, DEFAULT_SCORE_THRESHOLD), THRESHOLD_SPEC.doc)
+    max_elements: int = _param(0, "top-k before the thresholds (0 = the model's max_num)", lo=0)
+    anchor_camera: str = _param(ROS_CAMERA_NAMES[0], "its frames trigger sets; outputs carry its stamp")
+    sync_slop_s: float = _param(0.1, "largest |camera stamp - anchor stamp| accepted (s)", lo=0.0)
+    max_pending_sets: int = _param(3, "anchor frames that may wait for the other cameras", lo=1)
+    base_frame: str = _param(BASE_FRAME, "ego frame (x forward, y left, z up, ground at z = 0)")
+    lidar_frame: str = _param(LIDAR_FRAME, "the model's output frame (x right, y forward)")
+    fixed_frame: str = _param(MAP_FRAME, "fixed frame for ego-motion compensation between cameras")
+    motion_compensation: bool = _param(True, "compensate ego motion through fixed_frame when it is on /tf")
+    output_frame: str = _param(BASE_FRAME, "frame of /map/elements and /map/markers")
+    tf_tolerance_s: float = _param(0.1, "largest gap to a timed transform before it is stale (s)", lo=0.0)
+    tf_cache_s: float = _param(10.0, "history of timed transforms kept (s)", lo=0.0)
+    rig_file: str = _param("", "rig YAML standing in for missing camera_info and extrinsics")
+    marker_lifetime_s: float = _param(0.25, "marker lifetime (s, 0 = forever)", lo=0.0)
+    marker_line_width: float = _param(0.15, "marker line width (m)", lo=0.0, lo_open=True)
+    image_qos: str = _param("sensor_data", "sensor_data (best effort) | reliable", choices=IMAGE_QOS)
+    image_qos_depth: int = _param(5, "image subscription depth", lo=1)
+    output_qos_depth: int = _param(10, "depth of the map outputs (reliable, volatile)", lo=1)
+    skip_without_subscribers: bool = _param(True, "no inference while nobody subscribes to the map outputs")
+    diagnostics_period_s: float = _param(1.0, "period of /diagnostics (s)", lo=0.0, lo_open=True)
+    log_throttle_s: float = _param(5.0, "throttle of repeated warnings (s)", lo=0.0)
 
+    # ------------------------------------------------------------------ validation
     def validate(self) -> None:
-        """Raise ValueError naming the first inconsistent parameter."""
-        if not self.cameras or len(set(self.cameras)) != len(self.cameras):
-            raise ValueError(f"parameter 'cameras' must list unique names, got {self.cameras}")
+        """Raise ValueError naming the first parameter of the wrong type, out of its range or
+        inconsistent with another."""
+        defaults = ros_defaults()
+        for name, value in self.ros_values().items():
+            coerce_param(name, value, defaults.get(name, DEFAULT_SCORE_THRESHOLD))
+            spec(name).check(name, value)
+        if not self.cameras or len(set(self.cameras)) != len(self.cameras) or not all(self.cameras):
+            raise ValueError(f"parameter 'cameras' must list unique, non-empty names, got {self.cameras}")
         if self.anchor_camera not in self.cameras:
             raise ValueError(
                 f"parameter 'anchor_camera' '{self.anchor_camera}' is not in 'cameras' {self.cameras}"
             )
-        if self.sync_slop_s < 0 or self.tf_tolerance_s < 0 or self.max_pending_sets < 1:
-            raise ValueError("sync_slop_s and tf_tolerance_s must be >= 0, max_pending_sets >= 1")
-        if self.image_qos not in ("sensor_data", "reliable"):
-            raise ValueError(f"parameter 'image_qos' must be sensor_data or reliable, got '{self.image_qos}'")
         for key in ("image_topic", "raw_image_topic", "camera_info_topic"):
-            if "{camera}" not in getattr(self, key):
+            value = getattr(self, key)
+            if "{camera}" not in value and not (key == "camera_info_topic" and value == ""):
                 raise ValueError(f"parameter '{key}' must contain '{{camera}}'")
+        for key in ("base_frame", "lidar_frame", "output_frame"):
+            if not getattr(self, key):
+                raise ValueError(f"parameter '{key}' must name a frame")
+
+    # ------------------------------------------------------------------ values
+    def ros_values(self) -> dict:
+        """{ROS parameter name: value} (thresholds as ``score_threshold.<class>``)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            if f.name == "score_thresholds":
+                out.update({THRESHOLD_PREFIX + c: v for c, v in self.score_thresholds.items()})
+            elif f.name == "score_threshold_default":
+                out[THRESHOLD_PREFIX + "default"] = self.score_threshold_default
+            else:
+                out[f.name] = getattr(self, f.name)
+        return out
+
+    @classmethod
+    def from_ros_values(cls, values: dict, where: str = "") -> NodeParams:
+        """Parameters from {ROS parameter name: value} (missing ones: defaults), coerced to the
+        defaults' types and validated. Unknown names and bad values raise ValueError (prefixed by
+        ``where``, e.g. the file)."""
+        prefix = f"{where}: " if where else ""
+        defaults = ros_defaults()
+        fields = {}
+        thresholds = dict(NodeParams().score_thresholds)
+        try:
+            for name, value in values.items():
+                if name.startswith(THRESHOLD_PREFIX) and name != THRESHOLD_PREFIX + "default":
+                    thresholds[name[len(THRESHOLD_PREFIX) :]] = coerce_param(
+                        name, value, DEFAULT_SCORE_THRESHOLD
+                    )
+                elif name in defaults:
+                    fields[_field_name(name)] = coerce_param(name, value, defaults[name])
+                else:
+                    raise ValueError(f"unknown node parameter '{name}'")
+            params = cls(**fields, score_thresholds=thresholds)
+            params.validate()
+        except ValueError as exc:
+            raise ValueError(f"{prefix}{exc}") from None
+        return params
+
+    @classmethod
+    def from_yaml(cls, path) -> NodeParams:
+        """Parameters of a ROS parameter file (``<node or /**>: ros__parameters:``, nested names
+        flattened with dots as ``--params-file`` does), on top of the defaults.
+
+        Raises:
+            ValueError: an unreadable file, an unknown parameter or a bad value, naming the file.
+        """
+        import yaml
+        from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
+
+        try:
+            msgs = parameter_dict_from_yaml_file(str(path), use_wildcard=True)
+        except (OSError, RuntimeError, yaml.YAMLError, AttributeError, TypeError) as exc:
+            raise ValueError(f"{path}: not a readable ROS parameter file ({exc})") from None
+        values = {name: parameter_value_to_python(m.value) for name, m in msgs.items()}
+        return cls.from_ros_values(values, str(path))
+
+    def with_overrides(self, items) -> NodeParams:
+        """A copy with ``["name:=value", ...]`` applied, each value parsed as ``-p name:=value``
+        parses it (YAML)."""
+        from rclpy.parameter import get_parameter_value, parameter_value_to_python
+
+        values = self.ros_values()
+        for item in items or ():
+            name, sep, value = str(item).partition(":=")
+            if not sep or not name:
+                raise ValueError(f"node parameter '{item}' must look like NAME:=VALUE")
+            values[name] = parameter_value_to_python(get_parameter_value(value))
+        return NodeParams.from_ros_values(values)
 
     def thresholds(self, class_names) -> dict:
         """Thresholds for a model's classes ({class: thr, "default": thr}); parameters of classes
@@ -82,6 +226,24 @@ class NodeParams:
         return template.replace("{camera}", camera)
 
 
+def _field_name(ros_name: str) -> str:
+    return "score_threshold_default" if ros_name == THRESHOLD_PREFIX + "default" else ros_name
+
+
+def ros_defaults() -> dict:
+    """{ROS parameter name: default} of every parameter."""
+    return NodeParams().ros_values()
+
+
+def spec(ros_name: str) -> Spec:
+    """The :class:`Spec` of a ROS parameter name."""
+    if ros_name == THRESHOLD_PREFIX + "default":
+        return DEFAULT_THRESHOLD_SPEC
+    if ros_name.startswith(THRESHOLD_PREFIX):
+        return THRESHOLD_SPEC
+    return {f.name: f.metadata["spec"] for f in dataclasses.fields(NodeParams)}[ros_name]
+
+
 def coerce_param(name: str, value, default):
     """A parameter value as the type of its default (ints accepted for floats: ``-p x:=0``)."""
     if isinstance(default, bool):
@@ -91,57 +253,82 @@ def coerce_param(name: str, value, default):
     if isinstance(default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
     if isinstance(default, list) and isinstance(value, (list, tuple)):
-        return [str(v) for v in value]
+        if not all(isinstance(v, str) for v in value):
+            raise ValueError(f"parameter '{name}' must be a list of strings, got {list(value)!r}")
+        return list(value)
     if type(value) is not type(default):
         raise ValueError(f"parameter '{name}' must be a {type(default).__name__}, got {value!r}")
     return value
 
 
-def _ros_names():
-    """(dataclass field, ROS parameter name or None for the per-class thresholds) pairs."""
-    for f in dataclasses.fields(NodeParams):
-        if f.name == "score_thresholds":
-            yield f.name, None
-        elif f.name == "score_threshold_default":
-            yield f.name, "score_threshold.default"
-        else:
-            yield f.name, f.name
+# ---------------------------------------------------------------------------------- ROS side
+def descriptor(name: str, default):
+    """A ``ParameterDescriptor`` of its own for one parameter: description, type, range.
+
+    Dynamically typed, so that ``-p x:=1`` for a float arrives and :func:`coerce_param` decides
+    (rclpy writes the value's type into the descriptor at declaration)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    from rclpy.parameter import Parameter
+
+    s = spec(name)
+    text = s.doc + (f" ({' | '.join(s.choices)})" if s.choices and " | " not in s.doc else "")
+    d = ParameterDescriptor(
+        name=name,
+        type=Parameter.Type.from_parameter_value(default).value,
+        description=text,
+        dynamic_typing=True,
+    )
+    if isinstance(default, float) and (s.lo is not None or s.hi is not None):
+        d.floating_point_range = [
+            FloatingPointRange(
+                from_value=float(s.lo if s.lo is not None else -math.inf),
+                to_value=float(s.hi if s.hi is not None else math.inf),
+                step=0.0,
+            )
+        ]
+    elif (
+        isinstance(default, int) and not isinstance(default, bool) and (s.lo is not None or s.hi is not None)
+    ):
+        d.integer_range = [
+            IntegerRange(
+                from_value=int(s.lo if s.lo is not None else -(2**63)),
+                to_value=int(s.hi if s.hi is not None else 2**63 - 1),
+                step=1,
+            )
+        ]
+    if s.lo_open:
+        d.additional_constraints = f"> {s.lo}"
+    return d
 
 
-def declare_params(node) -> None:
-    """Declare every field of :class:`NodeParams` on ``node`` with its default (any type accepted
-    here; :func:`read_params` checks the types)."""
-    from rcl_interfaces.msg import ParameterDescriptor
+def declare_params(node) -> dict:
+    """Declare every parameter on ``node`` with its default and its own descriptor.
 
-    loose = ParameterDescriptor(dynamic_typing=True)
-    defaults = NodeParams()
-    for field_name, ros_name in _ros_names():
-        if ros_name is None:
-            for c, v in defaults.score_thresholds.items():
-                node.declare_parameter(f"score_threshold.{c}", v, loose)
-        else:
-            node.declare_parameter(ros_name, getattr(defaults, field_name), loose)
+    An override that rclpy refuses at declaration (out of its range) is not fatal here: the
+    parameter keeps its default and the refused value is returned ({name: value}), so that
+    :func:`read_params` fails the configure transition with the reason instead of the node
+    dying in its constructor."""
+    from rclpy.exceptions import InvalidParameterValueException
+
+    refused = {}
+    for name, default in ros_defaults().items():
+        try:
+            node.declare_parameter(name, default, descriptor(name, default))
+        except InvalidParameterValueException:
+            # rclpy keeps the command-line / file overrides here (no public accessor)
+            override = node._parameter_overrides.get(name)
+            refused[name] = override.value if override is not None else None
+            node.declare_parameter(name, default, descriptor(name, default), ignore_override=True)
+    return refused
 
 
-def read_params(node) -> NodeParams:
-    """The declared parameters' current values as a validated :class:`NodeParams`.
+def read_params(node, refused: dict | None = None) -> NodeParams:
+    """The declared parameters' current values as a validated :class:`NodeParams`
+    (``refused``: values from :func:`declare_params` that rclpy did not accept).
 
     Raises:
-        ValueError: a parameter of the wrong type or an inconsistent combination.
+        ValueError: a parameter of the wrong type, out of range or an inconsistent combination.
     """
-
-    def read(name, default):
-        return coerce_param(name, node.get_parameter(name).value, default)
-
-    defaults = NodeParams()
-    values = {}
-    for field_name, ros_name in _ros_names():
-        if ros_name is None:
-            values[field_name] = {
-                c: read(f"score_threshold.{c}", v) for c, v in defaults.score_thresholds.items()
-            }
-        else:
-            values[field_name] = read(ros_name, getattr(defaults, field_name))
-    params = NodeParams(**values)
-    params.validate()
-    return params
+    values = {name: node.get_parameter(name).value for name in ros_defaults()}
+    values.update(refused or {})
+    return NodeParams.from_ros_values(values)
