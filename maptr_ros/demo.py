@@ -1,4 +1,4 @@
-"""``maptr-demo``: the whole system end to end on a synthetic drive.
+"""The whole system end to end on a synthetic drive (``maptr-demo``, :mod:`maptr_ros.tools.demo`):
 
 1. make a demo bag (six JPEG cameras at 12 Hz, camera_info, tf, ground truth);
 2. start ``map_node`` with the shipped weights (``ros2 run`` resolution, local-only DDS on a
@@ -6,16 +6,12 @@
 3. score the recording (official Chamfer AP, latency, drops);
 4. draw it (BEV and camera PNGs, a video).
 
-Everything lands in one folder (printed at the start and the end). A few minutes on 2 CPU cores.
+Everything lands in one folder. A few minutes on 2 CPU cores.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import sys
-import time
 from pathlib import Path
 
 
@@ -38,8 +34,12 @@ def run_demo(
     """Run the four steps into ``out_dir``; returns the score report."""
     from maptr_ros.bag.demo_bag import write_demo_bag
     from maptr_ros.bag.draw import draw_bag
-    from maptr_ros.bag.replay import ReplayOptions, replay_live
+    from maptr_ros.bag.replay import replay_live
+    from maptr_ros.bag.replay_options import ReplayOptions
     from maptr_ros.bag.score import format_report, score_bag
+    from maptr_ros.ros_process import clean_stale_shm
+
+    clean_stale_shm()  # segments of hard-killed DDS processes of earlier runs
 
     out_dir.mkdir(parents=True, exist_ok=True)
     bag, rec, pictures = out_dir / "demo_bag", out_dir / "recording", out_dir / "pictures"
@@ -77,73 +77,3 @@ def run_demo(
     info = draw_bag(rec, pictures, every=12)
     print(f"{len(info['png'])} PNGs, video {info['video']}")
     return report
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maptr-demo", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out-dir", default=None, help="output folder (default: ./maptr_demo_<date>_<time>)")
-    p.add_argument("--frames", type=int, default=48, help="frames at 12 Hz (default 48 = 4 s)")
-    p.add_argument(
-        "--image-scale", type=float, default=0.5, help="camera image size relative to 1600x900 (default 0.5)"
-    )
-    p.add_argument(
-        "--rate", type=float, default=0.25, help="replay speed (default 0.25: 3 frame sets/s for a CPU)"
-    )
-    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
-    p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
-    p.add_argument(
-        "--kind",
-        default="crossing",
-        choices=("road", "tjunction", "crossing"),
-        help="road layout of the drive (default: crossing)",
-    )
-    p.add_argument(
-        "--offline", action="store_true", help="run the pipeline in-process instead of through the ROS node"
-    )
-    p.add_argument(
-        "--node-param",
-        dest="node_params",
-        action="append",
-        default=[],
-        metavar="NAME:=VALUE",
-        help="extra node parameter (repeatable)",
-    )
-    p.add_argument(
-        "--domain-id",
-        type=int,
-        default=None,
-        help="ROS_DOMAIN_ID for the node and the replay (default: a random one)",
-    )
-    a = p.parse_args(argv)
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    out_dir = Path(a.out_dir or time.strftime("maptr_demo_%Y%m%d_%H%M%S")).resolve()
-    if (out_dir / "demo_bag").exists() or (out_dir / "recording").exists():
-        p.error(f"{out_dir} holds an earlier demo; give a new --out-dir")
-    print(f"maptr-demo: outputs go to {out_dir}")
-    t0 = time.time()
-    try:
-        report = run_demo(
-            out_dir,
-            a.frames,
-            a.image_scale,
-            a.rate,
-            a.model_file,
-            a.seed,
-            a.offline,
-            a.node_params,
-            a.domain_id,
-            a.kind,
-        )
-    except (RuntimeError, TimeoutError, ValueError, FileNotFoundError) as exc:
-        print(f"\nmaptr-demo failed: {exc}", file=sys.stderr)
-        return 1
-    acc = report["accuracy"].get("all_frames", {})
-    print(
-        f"\ndone in {time.time() - t0:.0f} s: mAP {acc.get('mAP', float('nan')):.4f}; "
-        f"outputs in {out_dir} (score.json, pictures/, recording/, demo_bag/)"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

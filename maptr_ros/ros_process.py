@@ -79,3 +79,26 @@ def resolve_executable(package: str, executable: str) -> Path:
 def ros2_run_argv(package: str, executable: str, *args: str) -> list[str]:
     """argv that runs ``ros2 run <package> <executable> <args...>`` (exec'd directly, no wrapper)."""
     return [str(resolve_executable(package, executable)), *args]
+
+
+def clean_stale_shm(timeout_s: float = 30.0) -> bool:
+    """``fastdds shm clean``: remove the Fast DDS shared-memory segments and port locks that
+    hard-killed processes left behind (segments of live processes are kept). True when it ran.
+
+    Added by the bag-tools helper: the demo and the replay call it before they start DDS.
+    """
+    import shutil
+    import subprocess
+
+    exe = Path(sys.prefix) / "bin" / "fastdds"
+    exe = str(exe) if exe.is_file() else shutil.which("fastdds")
+    if not exe:
+        return False
+    try:
+        done = subprocess.run(
+            [exe, "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=timeout_s
+        )
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return done.returncode == 0
+

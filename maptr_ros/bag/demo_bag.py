@@ -1,4 +1,4 @@
-"""``maptr-make-demo-bag OUT``: a rosbag2 MCAP bag of one synthetic drive.
+"""A rosbag2 MCAP bag of one synthetic drive (the ``maptr-make-demo-bag`` tool writes it).
 
 Contents (docs/DESIGN.md "ROS topics"):
 
@@ -13,61 +13,44 @@ Contents (docs/DESIGN.md "ROS topics"):
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 
-from maptr_ros.pipeline import transform_points
+from maptr_ros.elements import elements_from_vectors, transform_elements
+from maptr_ros.geometry import output_from_lidar
 from maptr_ros.ros.image_codec import encode_compressed
+from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME
 
 from . import messages as M
 from . import topics as T
 from .io import BagWriter
+from .typestore import ELEMENT_ARRAY
 
 # Start of the bag's clock (2024-01-01T00:00:00Z): stamps never start at 0 (tf's "latest").
 DEFAULT_START_NS = 1_704_067_200_000_000_000
 
 
-def ground_drop(lidar2ego: np.ndarray) -> np.ndarray:
-    """Moves 2-D map points from the lidar plane (z_lidar = 0) down to the ground (z_ego = 0),
-    as the node does with its outputs."""
-    drop = np.eye(4)
-    drop[2, 3] = -float(np.asarray(lidar2ego)[2, 3])
-    return drop
-
-
-def output_from_lidar(frame: str, lidar2ego: np.ndarray, ego2global: np.ndarray) -> np.ndarray:
-    """``T_frame_lidar`` (4x4) for an output frame of ``lidar_top``, ``base_link`` or ``map``,
-    with the points put on the ground plane (:func:`ground_drop`)."""
-    lidar2ego = np.asarray(lidar2ego, dtype=np.float64)
-    if frame == T.LIDAR_FRAME:
-        out = np.eye(4)
-    elif frame == T.BASE_FRAME:
-        out = lidar2ego
-    elif frame == T.MAP_FRAME:
-        out = np.asarray(ego2global, dtype=np.float64) @ lidar2ego
-    else:
-        raise ValueError(
-            f"output frame must be {T.LIDAR_FRAME}, {T.BASE_FRAME} or {T.MAP_FRAME}, got '{frame}'"
-        )
-    return out @ ground_drop(lidar2ego)
+def output_transform(frame: str, lidar2ego, ego2global) -> np.ndarray:
+    """``T_frame_lidar`` (4x4) for an output frame of ``lidar_top``, ``base_link`` or ``map``, points
+    on the ground plane (the rule of :func:`maptr_ros.geometry.output_from_lidar`)."""
+    if frame not in (LIDAR_FRAME, BASE_FRAME, MAP_FRAME):
+        raise ValueError(f"output frame must be {LIDAR_FRAME}, {BASE_FRAME} or {MAP_FRAME}, got '{frame}'")
+    return output_from_lidar(
+        lidar2ego, ego2global if frame == MAP_FRAME else None, output_is_lidar=frame == LIDAR_FRAME
+    )
 
 
 def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, class_names):
-    """/map/gt message: GT vectors (lidar frame, (n,2)) moved into ``frame``; score 1."""
-    elements = [
-        (v["cls"], 1.0, transform_points(out_from_lidar, v["pts"]))
-        for v in vectors
-        if int(v["cls"]) < len(class_names)
-    ]
+    """/map/gt message: GT vectors (lidar frame, (n, 2)) moved into ``frame``; score 1."""
+    elements = transform_elements(out_from_lidar, elements_from_vectors(vectors, class_names))
     return M.element_array(stamp_ns, frame, elements, class_names, model_name="ground_truth")
 
 
 def static_transforms(stamp_ns: int, cam_frames, cam2ego, lidar2ego) -> object:
     """TFMessage with ``base_link -> cameras`` and ``base_link -> lidar_top``."""
-    tfs = [M.transform_stamped(stamp_ns, T.BASE_FRAME, f, c) for f, c in zip(cam_frames, cam2ego)]
-    tfs.append(M.transform_stamped(stamp_ns, T.BASE_FRAME, T.LIDAR_FRAME, lidar2ego))
+    tfs = [M.transform_stamped(stamp_ns, BASE_FRAME, f, c) for f, c in zip(cam_frames, cam2ego)]
+    tfs.append(M.transform_stamped(stamp_ns, BASE_FRAME, LIDAR_FRAME, lidar2ego))
     return M.tf_message(tfs)
 
 
@@ -90,7 +73,6 @@ def write_demo_bag(
     from tqdm import tqdm
 
     from maptr_ros.data.synthetic import SyntheticDataset
-    from maptr_ros.model.config import CLASS_NAMES
 
     frame = output_frame or T.node_params().output_frame
     data = SyntheticDataset(
@@ -124,7 +106,7 @@ def write_demo_bag(
                 bag.write(
                     T.TF_STATIC, M.TF_MESSAGE, ns, static_transforms(ns, cams, s["cam2ego"], s["lidar2ego"])
                 )
-            ego = M.transform_stamped(ns, T.MAP_FRAME, T.BASE_FRAME, s["ego2global"])
+            ego = M.transform_stamped(ns, MAP_FRAME, BASE_FRAME, s["ego2global"])
             bag.write(T.TF, M.TF_MESSAGE, ns, M.tf_message([ego]))
             for cam, img, k in zip(cams, s["images"], s["intrinsics"]):
                 h, w = img.shape[:2]
@@ -136,10 +118,10 @@ def write_demo_bag(
                     ns,
                     M.compressed_image(ns, cam, encode_compressed(img, "jpeg", jpeg_quality)),
                 )
-            out_T = output_from_lidar(frame, s["lidar2ego"], s["ego2global"])
+            out_T = output_transform(frame, s["lidar2ego"], s["ego2global"])
             bag.write(
                 T.GT,
-                "maptr_msgs/msg/MapElementArray",
+                ELEMENT_ARRAY,
                 ns,
                 gt_message(ns, s["vectors"], out_T, frame, CLASS_NAMES),
             )
@@ -151,37 +133,3 @@ def write_demo_bag(
         "output_frame": frame,
         "path": str(out),
     }
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maptr-make-demo-bag", description=__doc__.split("\n\n")[0])
-    p.add_argument("out", help="bag folder to create (must not exist)")
-    p.add_argument("--frames", type=int, default=48, help="frames at 12 Hz (default 48 = 4 s)")
-    p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
-    p.add_argument("--split", default="val", choices=("train", "val"))
-    p.add_argument("--image-scale", type=float, default=1.0, help="render smaller images (1.0 = 1600x900)")
-    p.add_argument(
-        "--output-frame",
-        default=None,
-        help="frame of /map/gt (default: output_frame of config/map_node.yaml)",
-    )
-    p.add_argument("--jpeg-quality", type=int, default=90)
-    p.add_argument(
-        "--kind",
-        default=None,
-        choices=("road", "tjunction", "crossing"),
-        help="road layout (default: the synthetic world picks one)",
-    )
-    a = p.parse_args(argv)
-    info = write_demo_bag(
-        a.out, a.frames, a.seed, a.image_scale, a.split, a.output_frame, a.jpeg_quality, kind=a.kind
-    )
-    w, h = info["image_size"]
-    print(
-        f"wrote {a.out}: {info['frames']} frames x 6 cameras ({w}x{h}), /map/gt in '{info['output_frame']}'"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

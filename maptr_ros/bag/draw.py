@@ -1,4 +1,4 @@
-"""``maptr-draw-bag OUT``: pictures of a recorded replay.
+"""Pictures of a recorded replay (the ``maptr-draw-bag`` tool runs :func:`draw_bag`).
 
 For the frames of the recording (every ground-truth or output stamp):
 
@@ -13,7 +13,6 @@ Frames without an output (dropped by the node) show the ground truth and say so.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -21,7 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from maptr_ros.pipeline import transform_points
+from maptr_ros.elements import transform_elements
+from maptr_ros.vocabulary import BASE_FRAME
 
 from . import messages as M
 from . import topics as T
@@ -46,7 +46,7 @@ def _lidar_mover(out_bag: Path, lidar_frame: str):
         try:
             return tf.lookup(lidar_frame, frame, stamp)
         except TransformError as exc:
-            if frame.lower() == T.BASE_FRAME:
+            if frame.lower() == BASE_FRAME:
                 if not warned:
                     warned.append(1)
                     print(f"WARNING: {exc}; drawing with the nuScenes rig's lidar pose", file=sys.stderr)
@@ -112,6 +112,7 @@ def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_
             calib["cam2ego"],
             calib["lidar2ego"],
             elements if elements is not None else gt_lidar.get(fs.stamp_ns, []),
+            planar=False,  # points on the ground plane, in the lidar frame (3-D)
         )
         out[fs.stamp_ns] = tile_cameras(drawn, [c.upper() for c in params.cameras], width=480)
     return out
@@ -150,15 +151,12 @@ def draw_bag(
         raise ValueError(f"{out_bag}: neither {T.GT} nor {T.ELEMENTS} messages to draw")
     params = T.node_params()
     mover = _lidar_mover(out_bag, params.lidar_frame)
-    gt_lidar = {
-        s: [(c, transform_points(mover(rec.gt_frame, s), p)) for c, p in items] for s, items in rec.gt.items()
-    }
-    preds_lidar = {
-        s: [(c, sc, transform_points(mover(rec.pred_frame, s), p)) for c, sc, p in items]
-        for s, items in rec.preds.items()
-    }
     names = tuple(rec.pred_classes or rec.gt_classes)
-    gt_lidar = {s: [(c, p) for c, p in items if c < len(names)] for s, items in gt_lidar.items()}
+    gt_lidar = {
+        s: [e for e in transform_elements(mover(rec.gt_frame, s), items) if e.class_id < len(names)]
+        for s, items in rec.gt.items()
+    }
+    preds_lidar = {s: transform_elements(mover(rec.pred_frame, s), items) for s, items in rec.preds.items()}
     thr = 0.0 if score_threshold is None else score_threshold
     selected = set(stamps[:: max(1, every)]) | {stamps[-1]}
     input_bag = input_bag or rec.custom.get("maptr.input_bag")
@@ -194,35 +192,3 @@ def draw_bag(
     if writer is not None:
         writer.release()
     return {"png": pngs, "video": str(video_path) if video_path else None, "frames": len(stamps)}
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maptr-draw-bag", description=__doc__.split("\n\n")[0])
-    p.add_argument("bag", help="output bag of maptr-replay")
-    p.add_argument("--out-dir", default=None, help="picture folder (default: <bag>_pictures)")
-    p.add_argument("--input", default=None, help="input bag (default: the one the replay played)")
-    p.add_argument("--every", type=int, default=12, help="PNG of every N-th frame (default 12)")
-    p.add_argument("--no-video", dest="video", action="store_false")
-    p.add_argument("--no-cameras", dest="cameras", action="store_false")
-    p.add_argument(
-        "--score-threshold",
-        type=float,
-        default=None,
-        help="draw outputs with at least this score (default: all recorded)",
-    )
-    a = p.parse_args(argv)
-    out_dir = a.out_dir or f"{str(a.bag).rstrip('/')}_pictures"
-    try:
-        info = draw_bag(a.bag, out_dir, a.input, a.every, a.video, a.cameras, a.score_threshold)
-    except ValueError as exc:
-        print(f"maptr-draw-bag: {exc}", file=sys.stderr)
-        return 1
-    print(
-        f"wrote {len(info['png'])} PNGs to {out_dir}"
-        + (f" and the video {info['video']}" if info["video"] else "")
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

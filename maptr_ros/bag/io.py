@@ -92,6 +92,11 @@ class BagWriter:
         self._writer.write(self._connection(topic, msgtype), int(log_time_ns), data)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
+    def set_custom_data(self, items: dict) -> None:
+        """Add or replace ``metadata.yaml`` ``custom_data`` entries (strings) before :meth:`close`."""
+        for key, value in items.items():
+            self._writer.set_custom_data(str(key), str(value))
+
     def close(self) -> None:
         """Finish the MCAP file and write ``metadata.yaml``."""
         if self._writer is not None:
@@ -145,6 +150,8 @@ class _McapFile:
         self._counts: dict = {}
         self.time_range: tuple[int, int] | None = None  # first and last log time (ns)
         reason = None
+        if path.stat().st_size == 0:
+            raise BagError(f"{path}: empty file (0 bytes), not an MCAP bag")
         try:
             with path.open("rb") as f:
                 reader = SeekingReader(f)
@@ -261,8 +268,11 @@ class _RosbagsStorage:
         from rosbags.rosbag2 import Reader
 
         self.path = path
-        self._reader = Reader(path)
-        self._reader.open()
+        try:
+            self._reader = Reader(path)
+            self._reader.open()
+        except Exception as exc:  # rosbags' ReaderError and the sqlite3 errors
+            raise BagError(f"{path}: unreadable sqlite3 bag ({type(exc).__name__}: {exc})") from exc
         self.topics = {c.topic: c.msgtype for c in self._reader.connections}
         for c in self._reader.connections:
             if c.msgdef.data and c.msgtype not in typestore().fielddefs:
@@ -310,13 +320,22 @@ class BagReader:
             import yaml
 
             try:
-                info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+                info = yaml.safe_load(meta.read_text(errors="replace"))["rosbag2_bagfile_information"]
+                if not isinstance(info, dict):
+                    raise TypeError(f"rosbag2_bagfile_information is a {type(info).__name__}")
+                custom = info.get("custom_data") or {}
+                names = info.get("relative_file_paths") or []
+                if not isinstance(custom, dict) or not isinstance(names, list):
+                    raise TypeError("custom_data must be a mapping and relative_file_paths a list")
             except Exception as exc:
-                raise BagError(f"{meta}: unreadable rosbag2 metadata ({exc})") from exc
-            self.custom_data = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+                why = " ".join(str(exc).split())  # one line (YAML errors span several)
+                raise BagError(f"{meta}: unreadable rosbag2 metadata ({type(exc).__name__}: {why})") from exc
+            self.custom_data = {str(k): str(v) for k, v in custom.items()}
             if info.get("storage_identifier") == "sqlite3":
                 return [_RosbagsStorage(self.path)]
-            files = [self.path / name for name in info.get("relative_file_paths", [])]
+            files = [self.path / str(name) for name in names]
+            if not files:
+                raise BagError(f"{meta}: lists no bag files (relative_file_paths is empty)")
             missing = [str(f) for f in files if not f.is_file()]
             if missing:
                 raise BagError(f"{meta}: lists files that do not exist: {missing}")

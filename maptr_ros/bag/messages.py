@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from maptr_ros.elements import MapElement
+from maptr_ros.geometry import transform_to_translation_quat_xyzw
+
 from .typestore import ELEMENT, ELEMENT_ARRAY, typestore
 
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
@@ -16,9 +19,6 @@ TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 HEADER = "std_msgs/msg/Header"
-
-CLOSED_CLASSES = (1,)  # ped_crossing: polygon
-DIRECTED_CLASSES = (3,)  # centerline: point order = driving direction
 
 
 def _t(name: str):
@@ -74,11 +74,8 @@ def intrinsics_of(info) -> np.ndarray:
 
 def transform_stamped(ns: int, parent: str, child: str, matrix: np.ndarray):
     """geometry_msgs/TransformStamped carrying ``T_parent_child`` (4x4)."""
-    from maptr_ros.ros.tf_buffer import matrix_to_quat
-
-    m = np.asarray(matrix, dtype=np.float64)
-    q = matrix_to_quat(m[:3, :3])
-    vec = _t("geometry_msgs/msg/Vector3")(x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3]))
+    t, q = transform_to_translation_quat_xyzw(matrix)
+    vec = _t("geometry_msgs/msg/Vector3")(x=float(t[0]), y=float(t[1]), z=float(t[2]))
     rot = _t("geometry_msgs/msg/Quaternion")(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
     return _t("geometry_msgs/msg/TransformStamped")(
         header=header(ns, parent),
@@ -94,29 +91,25 @@ def tf_message(transforms: list):
 def element_array(
     ns: int,
     frame_id: str,
-    elements,
+    elements: list[MapElement],
     class_names,
     model_name: str = "ground_truth",
     score_threshold: float = 0.0,
 ):
-    """maptr_msgs/MapElementArray from ``elements`` = [(class_id, score, points (n,2|3))].
-
-    2-D points get z = 0. ``closed`` is set for ped crossings, ``directed`` for centerlines.
-    """
+    """maptr_msgs/MapElementArray of ``elements`` (points (P, 3) in ``frame_id``)."""
     point_t, element_t = _t("geometry_msgs/msg/Point"), _t(ELEMENT)
     out = []
-    for cls, score, pts in elements:
-        p = np.asarray(pts, dtype=np.float64)
-        z = p[:, 2] if p.shape[1] > 2 else np.zeros(len(p))
+    for e in elements:
+        p = np.asarray(e.points, dtype=np.float64)
         out.append(
             element_t(
-                class_id=int(cls),
-                class_name=class_names[int(cls)],
-                score=float(score),
-                points=[point_t(x=float(a), y=float(b), z=float(c)) for a, b, c in zip(p[:, 0], p[:, 1], z)],
-                closed=int(cls) in CLOSED_CLASSES,
-                directed=int(cls) in DIRECTED_CLASSES,
-                instance_id=0,
+                class_id=int(e.class_id),
+                class_name=e.class_name,
+                score=float(e.score),
+                points=[point_t(x=float(a), y=float(b), z=float(c)) for a, b, c in p[:, :3]],
+                closed=bool(e.closed),
+                directed=bool(e.directed),
+                instance_id=int(e.instance_id),
             )
         )
     return _t(ELEMENT_ARRAY)(
@@ -128,12 +121,22 @@ def element_array(
     )
 
 
-def elements_of(msg) -> list[tuple[int, float, np.ndarray]]:
-    """[(class_id, score, points (n,3))] of a MapElementArray (rosbags or rclpy object)."""
+def elements_of(msg) -> list[MapElement]:
+    """The elements of a MapElementArray (rosbags or rclpy object), points (P, 3) in its frame."""
     out = []
     for e in msg.elements:
         pts = np.array([(p.x, p.y, p.z) for p in e.points], dtype=np.float64).reshape(-1, 3)
-        out.append((int(e.class_id), float(e.score), pts))
+        out.append(
+            MapElement(
+                int(e.class_id),
+                str(e.class_name),
+                float(e.score),
+                pts,
+                bool(e.closed),
+                bool(e.directed),
+                int(e.instance_id),
+            )
+        )
     return out
 
 

@@ -1,4 +1,4 @@
-"""``maptr-convert-nuscenes --dataroot D --version V --scenes ... OUT``: nuScenes scenes as rosbag2 MCAP bags.
+"""nuScenes scenes as rosbag2 MCAP bags (the ``maptr-convert-nuscenes`` tool runs :func:`convert`).
 
 One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own timestamps:
 
@@ -18,26 +18,27 @@ One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from maptr_ros.geometry import invert_rigid, output_from_lidar, transform_from_quat_wxyz
+from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME, ROS_CAMERA_NAMES
+
 from . import messages as M
 from . import topics as T
-from .demo_bag import ground_drop, gt_message, static_transforms
+from .demo_bag import gt_message, static_transforms
 from .io import BagWriter
+from .typestore import ELEMENT_ARRAY
 
 LIDAR = "LIDAR_TOP"
 
 
 def _pose_matrix(rotation_wxyz, translation) -> np.ndarray:
     """4x4 of a nuScenes pose record (quaternion w, x, y, z and translation)."""
-    from maptr_ros.data.rig import make_transform, quaternion_to_matrix
-
-    return make_transform(quaternion_to_matrix(rotation_wxyz), translation)
+    return transform_from_quat_wxyz(translation, rotation_wxyz)
 
 
 @dataclass
@@ -69,7 +70,7 @@ def scene_events(
     """All messages of one scene as events (sorted) and the calibration for ``/tf_static``."""
     nusc = samples.nusc
     first = nusc.get("sample", scene["first_sample_token"])
-    cams = list(T.CAMERA_ORDER)
+    cams = list(ROS_CAMERA_NAMES)
     channels = [c.upper() for c in cams]
     events, calib = [], {"cam2ego": [], "frames": cams}
     for cam, ch in zip(cams, channels):
@@ -128,16 +129,17 @@ def scene_events(
         anchor_ns = int(c["cam_timestamps"][i]) * 1000
         ego_at_anchor = c["cam_ego2global"][i]
         lidar2global = c["lidar2global"]
-        if output_frame == T.MAP_FRAME:
-            out_from_lidar = lidar2global
+        ego_at_lidar = c["ego2global"]
+        if output_frame == MAP_FRAME:
+            out_from_ego = ego_at_lidar
+        elif output_frame in (BASE_FRAME, LIDAR_FRAME):
+            out_from_ego = invert_rigid(ego_at_anchor) @ ego_at_lidar  # base_link at the anchor image
+            if output_frame == LIDAR_FRAME:
+                out_from_ego = invert_rigid(c["lidar2ego"]) @ out_from_ego
         else:
-            out_from_lidar = np.linalg.inv(ego_at_anchor) @ lidar2global
-            if output_frame == T.LIDAR_FRAME:
-                out_from_lidar = np.linalg.inv(c["lidar2ego"]) @ out_from_lidar
-            elif output_frame != T.BASE_FRAME:
-                raise ValueError(f"output frame must be {T.BASE_FRAME}, {T.LIDAR_FRAME} or {T.MAP_FRAME}")
+            raise ValueError(f"output frame must be {BASE_FRAME}, {LIDAR_FRAME} or {MAP_FRAME}")
         vectors = samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids)
-        out_from_lidar = out_from_lidar @ ground_drop(c["lidar2ego"])
+        out_from_lidar = output_from_lidar(c["lidar2ego"], out_from_ego)
         events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar, "token": token}))
         token = nusc.get("sample", token)["next"]
     events.sort(key=lambda e: (e.stamp_ns, e.order))
@@ -155,8 +157,6 @@ def write_scene_bag(
 ) -> dict:
     """Convert one scene into the bag ``out``; returns counts."""
     from tqdm import tqdm
-
-    from maptr_ros.model.config import CLASS_NAMES
 
     events, calib = scene_events(samples, scene, output_frame, anchor_channel, keyframes_only)
     custom = {
@@ -186,7 +186,7 @@ def write_scene_bag(
                     T.TF,
                     M.TF_MESSAGE,
                     e.stamp_ns,
-                    M.tf_message([M.transform_stamped(e.stamp_ns, T.MAP_FRAME, T.BASE_FRAME, d["pose"])]),
+                    M.tf_message([M.transform_stamped(e.stamp_ns, MAP_FRAME, BASE_FRAME, d["pose"])]),
                 )
             elif e.kind == "info":
                 bag.write(
@@ -211,7 +211,7 @@ def write_scene_bag(
             else:
                 bag.write(
                     T.GT,
-                    "maptr_msgs/msg/MapElementArray",
+                    ELEMENT_ARRAY,
                     e.stamp_ns,
                     gt_message(e.stamp_ns, d["vectors"], d["T"], output_frame, CLASS_NAMES),
                 )
@@ -264,32 +264,3 @@ def convert(
             f"ground-truth frames"
         )
     return results
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maptr-convert-nuscenes", description=__doc__.split("\n\n")[0])
-    p.add_argument("--dataroot", required=True, help="nuScenes root (holds <version>/ and maps/)")
-    p.add_argument("--version", default="v1.0-mini", help="table version (default v1.0-mini)")
-    p.add_argument("--scenes", nargs="*", default=[], help="scene names (default: all)")
-    p.add_argument(
-        "--output-frame",
-        default=None,
-        help="frame of /map/gt (default: output_frame of config/map_node.yaml)",
-    )
-    p.add_argument("--keyframes-only", action="store_true", help="only the 2 Hz key frames")
-    p.add_argument("out", nargs="?", help="folder for the bags (one sub-folder per scene)")
-    a = p.parse_args(argv)
-    if a.out is None and a.scenes:  # "--scenes A B OUT": the last word is the output folder
-        a.out = a.scenes.pop()
-    if a.out is None:
-        p.error("the output folder OUT is required")
-    try:
-        convert(a.dataroot, a.version, a.scenes, a.out, a.output_frame, a.keyframes_only)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"maptr-convert-nuscenes: {exc}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,5 @@
-"""``maptr-replay BAG``: play a bag into the map node through real DDS and record what it publishes.
+"""Live replay: play a bag into the map node through real DDS and record what it publishes (the
+``maptr-replay`` tool; ``--offline`` runs :mod:`maptr_ros.bag.offline` instead).
 
 Live mode (default): every input topic of the bag (cameras, camera_info, ``/tf``, ``/tf_static``)
 is published at its recorded time, scaled by ``--rate``, between ``--start`` and ``--stop``
@@ -14,14 +15,16 @@ The output bag also holds ``/map/gt``, ``/tf``, ``/tf_static`` and the camera_in
 wall time they were played) and, per published image, a ``std_msgs/Header`` on
 ``/replay/published`` (stamp = the image's stamp, frame_id = its topic, log time = the moment it
 was sent), from which ``maptr-score-bag`` computes latencies and drops. Its ``metadata.yaml``
-``custom_data`` names the input bag (``maptr.input_bag``) and the replay settings.
+``custom_data`` names the input bag (``maptr.input_bag``), the replay settings, the outcome
+(``maptr.status``) and the damage found in the input bag (``maptr.input_problems``).
+
+Only the types the node consumes are played (images, camera_info, tf), through a fixed table of
+their rclpy classes; other topics are skipped with a warning. No module is ever imported by a name
+taken from a bag.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import json
 import os
 import signal
 import subprocess
@@ -36,10 +39,12 @@ from . import topics as T
 from .inputs import IMAGE_TYPES, input_topics
 from .io import BagReader, BagWriter
 from .remap import Adapter
-from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
+from .replay_options import ReplayOptions, copied_topics, custom_data, outcome_data, played_window
 from .typestore import ELEMENT_ARRAY
 
 RECORDED = {T.ELEMENTS: ELEMENT_ARRAY, T.MARKERS: M.MARKER_ARRAY, T.DIAGNOSTICS: M.DIAGNOSTIC_ARRAY}
+PLAYED_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE, M.CAMERA_INFO, M.TF_MESSAGE)
+"""Message types the replay publishes (what the node consumes)."""
 
 
 def node_argv(opt: ReplayOptions) -> list[str]:
@@ -57,9 +62,36 @@ def node_argv(opt: ReplayOptions) -> list[str]:
     return ros2_run_argv("maptr_ros", "map_node", *args)
 
 
-def _msg_class(msgtype: str):
-    pkg, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+def _msg_classes() -> dict:
+    """rclpy message classes of the played and recorded types (a fixed table, nothing looked up by
+    a name read from a bag)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from maptr_msgs.msg import MapElementArray
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import MarkerArray
+
+    return {
+        M.COMPRESSED_IMAGE: CompressedImage,
+        M.IMAGE: Image,
+        M.CAMERA_INFO: CameraInfo,
+        M.TF_MESSAGE: TFMessage,
+        ELEMENT_ARRAY: MapElementArray,
+        M.MARKER_ARRAY: MarkerArray,
+        M.DIAGNOSTIC_ARRAY: DiagnosticArray,
+    }
+
+
+def playable_topics(sources: dict, bag) -> dict:
+    """The input topics of types the replay plays; the others are named in a warning."""
+    skipped = {t: m for t, m in sources.items() if m not in PLAYED_TYPES}
+    if skipped:
+        print(
+            f"WARNING: {bag}: not played (types the node does not consume): "
+            + ", ".join(f"{t} ({m})" for t, m in sorted(skipped.items())),
+            file=sys.stderr,
+        )
+    return {t: m for t, m in sources.items() if m in PLAYED_TYPES}
 
 
 class _RosSide:
@@ -78,9 +110,10 @@ class _RosSide:
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
         normal = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        classes = _msg_classes()
         self.pubs = {
             topic: self.node.create_publisher(
-                _msg_class(msgtype), topic, latched if topic == T.TF_STATIC else normal
+                classes[msgtype], topic, latched if topic == T.TF_STATIC else normal
             )
             for topic, msgtype in played.items()
         }
@@ -91,7 +124,7 @@ class _RosSide:
         record_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         for topic, msgtype in RECORDED.items():
             self.node.create_subscription(
-                _msg_class(msgtype),
+                classes[msgtype],
                 topic,
                 lambda data, t=topic, m=msgtype: self._record(t, m, data),
                 record_qos,
@@ -301,14 +334,25 @@ def _drain(ros: _RosSide, proc, anchors: int, drain_s: float, diagnostics_period
         time.sleep(0.05)
 
 
+def missing_cameras(params, images) -> list[str]:
+    """Cameras of the node (``params.cameras``) whose image topic is not among ``images``."""
+    template = params.image_topic if params.compressed else params.raw_image_topic
+    return [c for c in params.cameras if params.topic(template, c) not in set(images)]
+
+
 def replay_live(bag, out, opt: ReplayOptions) -> dict:
-    """Play ``bag`` into a node through DDS and record its outputs into the bag ``out``."""
+    """Play ``bag`` into a node through DDS and record its outputs into the bag ``out``.
+
+    Raises:
+        BagError: an unreadable input bag; ValueError: bad options or nothing to play;
+        RuntimeError: the node failed or published nothing (the recording is kept, marked failed).
+    """
     if opt.rate <= 0:
         raise ValueError(f"--rate must be > 0, got {opt.rate}")
     params = T.node_params(opt.params_file)
     reader = BagReader(bag)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
-    sources = input_topics(reader, adapter)
+    sources = playable_topics(input_topics(reader, adapter), bag)
     played = {adapter.topic(t, m): m for t, m in sources.items()}
     if adapter.static_edges:
         played[T.TF_STATIC] = M.TF_MESSAGE
@@ -317,10 +361,17 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         raise ValueError(f"{bag}: no image topics to play (topics: {sorted(reader.topics)})")
     template = params.image_topic if params.compressed else params.raw_image_topic
     expected = {params.topic(template, c) for c in params.cameras}
+    missing = missing_cameras(params, images)
     if not expected & set(images):
         print(
             f"WARNING: none of the node's image topics ({sorted(expected)}) is in the bag "
             f"(played: {images}); use --remap or --conventional-names",
+            file=sys.stderr,
+        )
+    elif missing:
+        print(
+            f"WARNING: {bag}: no images for camera(s) {missing} (topics "
+            f"{sorted(params.topic(template, c) for c in missing)}): the node cannot complete a frame set",
             file=sys.stderr,
         )
     _, start, stop = played_window(reader, opt)
@@ -328,10 +379,11 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         reader, adapter, sources, copied_topics(played), params.topic(template, params.anchor_camera)
     )
 
+    from maptr_ros.ros_process import clean_stale_shm, local_dds_env
+
+    clean_stale_shm()
     env = None
     if opt.start_node or opt.domain_id is not None:
-        from maptr_ros.ros_process import local_dds_env
-
         env = local_dds_env(opt.domain_id)
         os.environ.update(env)
     out = Path(out)
@@ -339,7 +391,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     lock = threading.Lock()
     log_path = out / "node.log"
     proc = start_node_process(opt, log_path, env) if opt.start_node else None
-    ros = None
+    ros, error, code = None, None, None
     try:
         ros = _RosSide(played, writer, lock)
         print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...", file=sys.stderr)
@@ -358,102 +410,32 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
             "outputs": ros.received[T.ELEMENTS],
             "markers": ros.received[T.MARKERS],
             "diagnostics": ros.received[T.DIAGNOSTICS],
+            "input_problems": list(reader.problems),
         }
+        if summary["outputs"] == 0:
+            why = f"cameras {missing} have no images in the bag" if missing else "see the node's log"
+            error = RuntimeError(
+                f"{bag}: the node published no output for the {pb.anchors} frame sets played ({why}); "
+                f"recording kept in {out}"
+            )
+    except BaseException as exc:
+        error = exc
+        raise
     finally:
         if ros is not None:
             ros.close()
         if proc is not None:
             code = stop_node_process(proc)
             print(f"map_node exited with code {code} (log: {log_path})", file=sys.stderr)
-        writer.close()
-    if proc is not None:
-        summary["node_exit_code"] = code
-        if code != 0:
-            raise RuntimeError(
+        if proc is not None and code != 0 and error is None:
+            error = RuntimeError(
                 f"map_node exited with code {code} (recording kept in {out}); "
                 f"its log ({log_path}):\n{_log_tail(log_path)}"
             )
+        writer.set_custom_data(outcome_data(reader, error))
+        writer.close()
+    if proc is not None:
+        summary["node_exit_code"] = code
+    if error is not None:
+        raise error
     return summary
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maptr-replay", description=__doc__.split("\n\n")[0])
-    p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
-    p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
-    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
-    p.add_argument(
-        "--start",
-        dest="start_s",
-        type=float,
-        default=None,
-        help="start this many seconds after the bag's first message",
-    )
-    p.add_argument(
-        "--stop",
-        dest="stop_s",
-        type=float,
-        default=None,
-        help="stop this many seconds after the bag's first message",
-    )
-    p.add_argument(
-        "--remap", action="append", default=[], metavar="OLD:=NEW", help="rename a topic (repeatable)"
-    )
-    p.add_argument(
-        "--conventional-names",
-        action="store_true",
-        help="camera topics to /<cam>/image_raw/compressed, /<cam>/camera_info and "
-        "frame ids to lower case (bags of other nuScenes converters; where such a "
-        "bag has no lidar_top transform add --node-param "
-        "rig_file:=config/rig_nuscenes.yaml)",
-    )
-    p.add_argument(
-        "--static-from-tf", action="store_true", help="publish constant /tf transforms once on /tf_static"
-    )
-    p.add_argument(
-        "--offline",
-        action="store_true",
-        help="run the pipeline in-process over every frame set (no DDS, no drops)",
-    )
-    p.add_argument(
-        "--start-node",
-        action="store_true",
-        help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain",
-    )
-    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
-    p.add_argument("--params-file", default=None, help="node parameter YAML (default: config/map_node.yaml)")
-    p.add_argument(
-        "--node-param",
-        dest="node_params",
-        action="append",
-        default=[],
-        metavar="NAME:=VALUE",
-        help="extra node parameter (repeatable)",
-    )
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
-    p.add_argument(
-        "--wait", dest="wait_s", type=float, default=120.0, help="seconds to wait for the node to come up"
-    )
-    p.add_argument(
-        "--drain",
-        dest="drain_s",
-        type=float,
-        default=5.0,
-        help="seconds of silence after the last input before stopping",
-    )
-    p.add_argument("--no-progress", dest="progress", action="store_false")
-    a = vars(p.parse_args(argv))
-    bag, out = a.pop("bag"), a.pop("out")
-    out = out or f"{str(bag).rstrip('/')}_replay"
-    opt = ReplayOptions(**a)
-    if opt.offline:
-        from .offline import replay_offline
-
-        summary = replay_offline(bag, out, opt)
-    else:
-        summary = replay_live(bag, out, opt)
-    print(json.dumps(summary, indent=1))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

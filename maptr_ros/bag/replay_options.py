@@ -10,6 +10,11 @@ from pathlib import Path
 from . import messages as M
 from .io import BagReader
 
+STATUS_KEY = "maptr.status"
+"""``custom_data`` key of a recording's outcome: ``complete`` or ``failed: <why>``."""
+INPUT_PROBLEMS_KEY = "maptr.input_problems"
+"""``custom_data`` key listing (JSON) what was damaged in the input bag (salvaged messages)."""
+
 
 @dataclass
 class ReplayOptions:
@@ -50,7 +55,17 @@ def copied_topics(played: dict) -> set:
     return {t for t, m in played.items() if m in (M.TF_MESSAGE, M.CAMERA_INFO)}
 
 
+def outcome_data(reader: BagReader, error: BaseException | None = None) -> dict:
+    """``custom_data`` a recording gets when the replay ends: its status and the input bag's damage
+    (:attr:`BagReader.problems`, known only once its messages were read)."""
+    lines = str(error).strip().splitlines() if error is not None else []
+    why = lines[0][:300] if lines else type(error).__name__
+    status = "complete" if error is None else f"failed: {why}"
+    return {STATUS_KEY: status, INPUT_PROBLEMS_KEY: json.dumps(list(reader.problems))}
+
+
 def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
+    """``custom_data`` of a recording: the input bag and the replay's settings."""
     return {
         "maptr.input_bag": str(Path(bag).resolve()),
         "maptr.mode": mode,

@@ -1,4 +1,4 @@
-"""``maptr-score-bag OUT``: score a recorded replay.
+"""Scoring a recorded replay (the ``maptr-score-bag`` tool prints :func:`format_report`).
 
 * Accuracy: ``/map/elements`` against ``/map/gt`` (the same bag, or ``--gt BAG``) with the
   official Chamfer AP (:func:`maptr_ros.eval.chamfer_ap.evaluate`), paired by header stamp. Every
@@ -15,39 +15,32 @@ Prints a class x threshold table and a summary; ``--json`` writes everything.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from maptr_ros.pipeline import transform_points
+from maptr_ros.elements import MapElement, transform_elements
+from maptr_ros.vocabulary import CLASS_NAMES, SET_FAULT_KINDS, DiagKey
 
 from . import messages as M
 from . import topics as T
 from .io import BagReader
+from .replay_options import INPUT_PROBLEMS_KEY, STATUS_KEY
 
-# Node fault kinds that end one frame set (bad_input also covers rejected camera_info).
-SET_FAULTS = (
-    "decode",
-    "wrong_size",
-    "missing_camera_info",
-    "missing_transform",
-    "stale_transform",
-    "nonfinite_output",
-    "inference",
-)
+
+class NothingToScore(ValueError):
+    """A recording without outputs or without ground truth: no score to report."""
 
 
 @dataclass
 class Recording:
     """What scoring needs from an output bag. Stamps and times are integer nanoseconds."""
 
-    gt: dict = field(default_factory=dict)  # stamp -> [(cls, pts (n,3))]
+    gt: dict[int, list[MapElement]] = field(default_factory=dict)  # stamp -> ground truth
     gt_frame: str = ""
     gt_classes: list = field(default_factory=list)
-    preds: dict = field(default_factory=dict)  # stamp -> [(cls, score, pts (n,3))]
+    preds: dict[int, list[MapElement]] = field(default_factory=dict)  # stamp -> the node's output
     pred_frame: str = ""
     pred_classes: list = field(default_factory=list)
     received: dict = field(default_factory=dict)  # stamp -> receive (log) time of the output
@@ -91,7 +84,7 @@ def read_recording(path, gt_path=None) -> Recording:
 
 
 def _add_gt(rec: Recording, msg) -> None:
-    rec.gt[M.stamp_ns(msg.header)] = [(c, p) for c, _, p in M.elements_of(msg)]
+    rec.gt[M.stamp_ns(msg.header)] = M.elements_of(msg)
     rec.gt_frame, rec.gt_classes = msg.header.frame_id, list(msg.class_names)
 
 
@@ -112,20 +105,19 @@ def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
     from maptr_ros.eval.chamfer_ap import evaluate
     from maptr_ros.eval.cli import metrics_json
 
-    names = (
-        rec.pred_classes
-        or [n for n in rec.gt_classes if n != "centerline"]
-        or ["divider", "ped_crossing", "boundary"]
-    )
+    names = rec.pred_classes or [n for n in rec.gt_classes if n != "centerline"] or list(CLASS_NAMES[:3])
+    # the metric's own format (maptr_ros.eval): {token: [(cls, pts (n, 2))]}, [(cls, score, pts)]
     gts = {
-        str(s): [(c, p[:, :2]) for c, p in items if c < len(names) and len(p) >= 2]
+        str(s): [
+            (e.class_id, e.points[:, :2]) for e in items if e.class_id < len(names) and len(e.points) >= 2
+        ]
         for s, items in sorted(rec.gt.items())
     }
     preds = {}
     for s in sorted(rec.gt):
         items = rec.preds.get(s, [])
-        moved = mover(s) if items else None
-        preds[str(s)] = [(c, score, transform_points(moved, p)[:, :2]) for c, score, p in items]
+        moved = transform_elements(mover(s), items) if items else []
+        preds[str(s)] = [(e.class_id, e.score, e.points[:, :2]) for e in moved]
     out = {"classes": names, "frames": len(gts), "frames_with_output": sum(s in rec.preds for s in rec.gt)}
     if not gts:
         return out
@@ -197,24 +189,30 @@ def latency_and_drops(rec: Recording) -> dict:
         except ValueError:
             return 0
 
-    node = {
-        k: num(k)
-        for k in ("published", "dropped", "waiting", "no_subscribers", "sets_complete", "sets_incomplete")
-    }
-    node["faults"] = {k: num(k) for k in SET_FAULTS if num(k)}
+    counters = (
+        DiagKey.PUBLISHED,
+        DiagKey.DROPPED,
+        DiagKey.WAITING,
+        DiagKey.NO_SUBSCRIBERS,
+        DiagKey.SETS_COMPLETE,
+        DiagKey.SETS_INCOMPLETE,
+    )
+    node = {k: num(k) for k in counters}
+    node["faults"] = {k: num(k) for k in SET_FAULT_KINDS if num(k)}
     accounted = (
         matched
-        + node["dropped"]
-        + node["waiting"]
-        + node["no_subscribers"]
-        + node["sets_incomplete"]
+        + node[DiagKey.DROPPED]
+        + node[DiagKey.WAITING]
+        + node[DiagKey.NO_SUBSCRIBERS]
+        + node[DiagKey.SETS_INCOMPLETE]
         + sum(node["faults"].values())
     )
     node_latency = {}
+    prefix = DiagKey.latency("")
     for key, value in d.items():
-        if key.startswith("latency_ms/"):
+        if key.startswith(prefix):
             try:
-                node_latency[key.split("/", 1)[1]] = float(value)
+                node_latency[key[len(prefix) :]] = float(value)
             except ValueError:
                 pass
     return {
@@ -233,15 +231,41 @@ def latency_and_drops(rec: Recording) -> dict:
     }
 
 
+def input_problems(custom: dict) -> list[str]:
+    """Damage of the replay's input bag, as the replay recorded it in ``custom_data``."""
+    try:
+        value = json.loads(custom.get(INPUT_PROBLEMS_KEY, "[]"))
+    except json.JSONDecodeError:
+        return [custom[INPUT_PROBLEMS_KEY]]
+    return [str(v) for v in value] if isinstance(value, list) else [str(value)]
+
+
 def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
-    """Everything ``maptr-score-bag`` reports, as a JSON-able dict."""
+    """Everything ``maptr-score-bag`` reports, as a JSON-able dict.
+
+    Raises:
+        NothingToScore: the recording holds no output (the node published nothing) or there is no
+            ground truth; a failed replay.
+        BagError: an unreadable bag.
+    """
     rec = read_recording(path, gt_path)
-    if not rec.gt and not rec.preds:
-        raise ValueError(f"{gt_path or path}: neither {T.GT} nor {T.ELEMENTS} messages")
+    status = rec.custom.get(STATUS_KEY, "")
+    if status.startswith("failed"):
+        raise NothingToScore(f"{path}: the replay that wrote this recording {status}")
+    if not rec.preds:
+        raise NothingToScore(
+            f"{path}: no {T.ELEMENTS} messages: the node published nothing, there is nothing to score"
+            + (f" ({len(rec.gt)} ground-truth frames)" if rec.gt else "")
+        )
+    if not rec.gt:
+        raise NothingToScore(
+            f"{gt_path or path}: no {T.GT} messages: no ground truth to score against (give --gt BAG)"
+        )
     report = {
         "bag": str(path),
         "mode": rec.custom.get("maptr.mode", "unknown"),
         "input_bag": rec.custom.get("maptr.input_bag"),
+        "input_problems": input_problems(rec.custom),
         "gt_frame": rec.gt_frame,
         "output_frame": rec.pred_frame,
         "problems": rec.problems,
@@ -311,31 +335,8 @@ def format_report(report: dict) -> str:
             )
     else:
         lines.append(f"offline recording: {tim['outputs']} outputs, no latency measured")
+    for problem in report.get("input_problems", []):
+        lines.append(f"WARNING: damaged input bag: {problem}")
     for problem in report["problems"]:
         lines.append(f"WARNING: {problem}")
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="maptr-score-bag", description=__doc__.split("\n\n")[0])
-    p.add_argument("bag", help="output bag of maptr-replay")
-    p.add_argument("--gt", default=None, help="take /map/gt from this bag instead")
-    p.add_argument("--json", default=None, help="write the report as JSON here")
-    p.add_argument("--thresholds", default="0.5,1.0,1.5", help="Chamfer thresholds in metres")
-    a = p.parse_args(argv)
-    thresholds = tuple(float(t) for t in a.thresholds.split(","))
-    try:
-        report = score_bag(a.bag, a.gt, thresholds)
-    except ValueError as exc:
-        print(f"maptr-score-bag: {exc}", file=sys.stderr)
-        return 1
-    print(format_report(report))
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(report, f, indent=1)
-        print(f"wrote {a.json}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,5 @@
-"""Topic and frame names of the bag tools (docs/DESIGN.md "ROS topics"), and camera discovery.
+"""Topic names of the bag tools (docs/DESIGN.md "ROS topics"), camera discovery and the node's
+parameters as the tools read them (frame and camera names: :mod:`maptr_ros.vocabulary`).
 
 Bags written here use lower-case camera names: ``/cam_front/image_raw/compressed``,
 ``/cam_front/camera_info``, frames ``map``, ``base_link``, ``lidar_top``, ``cam_front``...
@@ -11,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from maptr_ros.vocabulary import ROS_CAMERA_NAMES
+
 TF = "/tf"
 TF_STATIC = "/tf_static"
 GT = "/map/gt"
@@ -18,19 +21,6 @@ ELEMENTS = "/map/elements"
 MARKERS = "/map/markers"
 DIAGNOSTICS = "/diagnostics"
 REPLAY_LOG = "/replay/published"  # std_msgs/Header per replayed image: stamp + topic, log time = send time
-
-MAP_FRAME = "map"
-BASE_FRAME = "base_link"
-LIDAR_FRAME = "lidar_top"
-
-CAMERA_ORDER = (
-    "cam_front",
-    "cam_front_right",
-    "cam_front_left",
-    "cam_back",
-    "cam_back_left",
-    "cam_back_right",
-)
 
 _IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 _INFO_TYPE = "sensor_msgs/msg/CameraInfo"
@@ -75,13 +65,13 @@ def find_cameras(topics: dict) -> list[CameraTopics]:
                 images[cam] = (topic, msgtype)
         elif msgtype == _INFO_TYPE:
             infos[cam] = topic
-    missing = [c for c in CAMERA_ORDER if c not in images]
+    missing = [c for c in ROS_CAMERA_NAMES if c not in images]
     if missing:
         raise ValueError(
             f"no image topic for camera(s) {missing}; image topics in the bag: "
             f"{sorted(t for t, m in topics.items() if m in _IMAGE_TYPES)}"
         )
-    return [CameraTopics(c, images[c][0], images[c][1], infos.get(c)) for c in CAMERA_ORDER]
+    return [CameraTopics(c, images[c][0], images[c][1], infos.get(c)) for c in ROS_CAMERA_NAMES]
 
 
 def node_config_path() -> Path:
@@ -117,20 +107,5 @@ def node_params(params_file: str | Path | None = None):
     defaults, overridden by ``params_file`` (default: config/map_node.yaml when present)."""
     from maptr_ros.ros.node_params import NodeParams
 
-    params = NodeParams()
     path = Path(params_file) if params_file else node_config_path()
-    if params_file is None and not path.is_file():
-        return params
-    for key, value in read_ros_parameters(path).items():
-        if key == "score_threshold" and isinstance(value, dict):
-            for cls, thr in value.items():
-                if cls == "default":
-                    params.score_threshold_default = float(thr)
-                else:
-                    params.score_thresholds[cls] = float(thr)
-        elif hasattr(params, key):
-            setattr(params, key, list(value) if key == "cameras" else value)
-        else:
-            raise ValueError(f"{path}: unknown node parameter '{key}'")
-    params.validate()
-    return params
+    return NodeParams.from_yaml(path) if params_file or path.is_file() else NodeParams()

@@ -31,7 +31,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ..model.config import CAM_NAMES, CLASS_NAMES
+from ..cli_errors import cli_main
+from ..geometry import transform_from_quat_wxyz
+from ..vocabulary import CAM_NAMES, CLASS_NAMES
 from . import map_gt
 
 LINE_LAYERS = ("road_divider", "lane_divider")
@@ -42,12 +44,38 @@ SPLITS = ("train", "val", "test", "all")
 
 def _pose_matrix(rotation, translation) -> np.ndarray:
     """4x4 from a nuScenes (w, x, y, z) quaternion and a translation."""
-    from pyquaternion import Quaternion
+    return transform_from_quat_wxyz(translation, rotation)
 
-    T = np.eye(4)
-    T[:3, :3] = Quaternion(rotation).rotation_matrix
-    T[:3, 3] = translation
-    return T
+
+def _bad_table(table_root: str) -> str | None:
+    """The first table file of ``table_root`` that is not readable JSON, with the reason."""
+    for name in sorted(os.listdir(table_root)):
+        path = os.path.join(table_root, name)
+        if not name.endswith(".json") or not os.path.isfile(path):
+            continue
+        try:
+            with open(path) as f:
+                json.load(f)
+        except (OSError, ValueError) as exc:
+            what = "empty" if os.path.getsize(path) == 0 else "truncated or not JSON"
+            return f"{path}: {what} ({exc})"
+    return None
+
+
+def load_tables(dataroot: str, version: str, verbose: bool = False):
+    """``NuScenes(version, dataroot)``; a missing folder or a broken table raises ValueError naming it."""
+    from nuscenes.nuscenes import NuScenes
+
+    table_root = os.path.join(dataroot, version)
+    if not os.path.isdir(table_root):
+        raise ValueError(f"{table_root}: no nuScenes tables for version {version!r} here")
+    try:
+        return NuScenes(version=version, dataroot=dataroot, verbose=verbose)
+    except Exception as exc:
+        bad = _bad_table(table_root)
+        if bad is not None:
+            raise ValueError(bad) from None
+        raise ValueError(f"{table_root}: unreadable nuScenes tables ({type(exc).__name__}: {exc})") from exc
 
 
 def official_patch(lidar2global: np.ndarray) -> map_gt.Patch:
@@ -91,6 +119,9 @@ class NuScenesMapGT:
                 f"{dataroot}: no map expansion for {location!r} ({e.filename}); "
                 "download the nuScenes map expansion into maps/expansion/"
             ) from None
+        except ValueError as e:  # json.JSONDecodeError: a truncated or empty map file
+            path = os.path.join(dataroot, "maps", "expansion", f"{location}.json")
+            raise ValueError(f"{path}: truncated or not JSON ({e})") from None
         self._lines = {name: self._line_index(name) for name in LINE_LAYERS}
         self._polys = {name: self._polygon_index(name) for name in ("ped_crossing", "road_segment", "lane")}
         self._center = {"lane_connector": self._polygon_index("lane_connector"), "lane": self._polys["lane"]}
@@ -203,12 +234,7 @@ class NuScenesSamples(Sequence):
         verbose: bool = False,
     ):
         if nusc is None:
-            from nuscenes.nuscenes import NuScenes
-
-            table_root = os.path.join(dataroot, version)
-            if not os.path.isdir(table_root):
-                raise ValueError(f"{table_root}: no nuScenes tables for version {version!r} here")
-            nusc = NuScenes(version=version, dataroot=dataroot, verbose=verbose)
+            nusc = load_tables(dataroot, version, verbose)
         self.nusc = nusc
         self.dataroot = dataroot
         self.version = version
@@ -347,9 +373,10 @@ def _read_image(path: str) -> np.ndarray:
     return img
 
 
+@cli_main("python -m maptr_ros.data.nuscenes")
 def main(argv=None) -> int:
     """``python -m maptr_ros.data.nuscenes``: write the official GT JSON (and calibration) of a split."""
-    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m maptr_ros.data.nuscenes", description=main.__doc__)
     ap.add_argument("--dataroot", required=True)
     ap.add_argument("--version", default="v1.0-trainval")
     ap.add_argument("--split", default="val", choices=SPLITS)
@@ -358,20 +385,16 @@ def main(argv=None) -> int:
     ap.add_argument("--calib-out", help="also write the per-sample calibration JSON here")
     args = ap.parse_args(argv)
     names = CLASS_NAMES if args.centerline else CLASS_NAMES[:3]
-    try:
-        ds = NuScenesSamples(
-            args.dataroot,
-            args.version,
-            split=args.split,
-            load_images=False,
-            class_ids=tuple(range(len(names))),
-        )
-        ds.write_gt_json(args.out, names)
-        if args.calib_out:
-            ds.write_calibration_json(args.calib_out)
-    except ValueError as e:
-        print(f"error: {e}")
-        return 2
+    ds = NuScenesSamples(
+        args.dataroot,
+        args.version,
+        split=args.split,
+        load_images=False,
+        class_ids=tuple(range(len(names))),
+    )
+    ds.write_gt_json(args.out, names)
+    if args.calib_out:
+        ds.write_calibration_json(args.calib_out)
     print(f"{len(ds)} samples -> {args.out}")
     return 0
 

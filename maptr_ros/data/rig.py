@@ -1,4 +1,5 @@
-"""The six-camera nuScenes rig (camera names, order, intrinsics, extrinsics) and the LiDAR pose.
+"""The six-camera nuScenes rig (intrinsics, extrinsics; names and order from
+:mod:`maptr_ros.vocabulary`) and the LiDAR pose, and rig YAML files.
 
 Frames (see docs/DESIGN.md): ego x forward / y left / z up (the ground is z = 0), camera optical
 frames x right / y down / z forward, LiDAR ("LiDAR-yaw") frame x right / y forward / z up.
@@ -14,14 +15,15 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
-CAM_NAMES = (
-    "CAM_FRONT",
-    "CAM_FRONT_RIGHT",
-    "CAM_FRONT_LEFT",
-    "CAM_BACK",
-    "CAM_BACK_LEFT",
-    "CAM_BACK_RIGHT",
+from ..geometry import (
+    quat_wxyz_to_matrix,
+    scale_intrinsics,
+    transform_from_quat_wxyz,
+    transform_from_rotation,
+    yaw_matrix,
 )
+from ..vocabulary import CAM_NAMES
+
 IMAGE_WIDTH = 1600
 IMAGE_HEIGHT = 900
 
@@ -74,30 +76,8 @@ _LIDAR_TRANSLATION = (0.943713, 0.0, 1.84023)
 _LIDAR_YAW_DEG = -90.0
 
 
-def quaternion_to_matrix(q) -> np.ndarray:
-    """Rotation matrix (3,3) of a quaternion (w, x, y, z); the quaternion is normalised first."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def make_transform(rotation: np.ndarray, translation) -> np.ndarray:
-    """4x4 homogeneous transform from a (3,3) rotation and a translation (3,)."""
-    T = np.eye(4)
-    T[:3, :3] = rotation
-    T[:3, 3] = translation
-    return T
-
-
-def yaw_matrix(yaw: float) -> np.ndarray:
-    """(3,3) rotation about z by ``yaw`` radians."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+# Old name kept for ros/tf_buffer.py (another owner's file) until it imports maptr_ros.geometry.
+quaternion_to_matrix = quat_wxyz_to_matrix
 
 
 @dataclass(frozen=True)
@@ -132,30 +112,14 @@ class Rig:
         }
 
 
-def scale_intrinsics(intrinsics: np.ndarray, scale: float) -> np.ndarray:
-    """Intrinsics (...,3,3) for an image resized by ``scale``: the first two rows times ``scale``."""
-    K = np.array(intrinsics, dtype=np.float64, copy=True)
-    K[..., :2, :] *= scale
-    return K
-
-
-def lidar2img(intrinsics: np.ndarray, cam2ego: np.ndarray, lidar2ego: np.ndarray) -> np.ndarray:
-    """Projection lidar -> image (N,4,4) = K4 @ inv(cam2ego) @ lidar2ego (K4: K padded to 4x4)."""
-    intrinsics = np.asarray(intrinsics, dtype=np.float64)
-    n = intrinsics.shape[0]
-    K4 = np.tile(np.eye(4), (n, 1, 1))
-    K4[:, :3, :3] = intrinsics
-    return K4 @ np.linalg.inv(np.asarray(cam2ego, dtype=np.float64)) @ np.asarray(lidar2ego, dtype=np.float64)
-
-
 def nuscenes_rig() -> Rig:
     """The nuScenes rig at 1600x900 in MapTRv2 camera order."""
     Ks, Ts = [], []
     for name in CAM_NAMES:
         t, q, f, cx, cy = _NUSCENES_CAMERAS[name]
         Ks.append(np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]]))
-        Ts.append(make_transform(quaternion_to_matrix(q), t))
-    lidar2ego = make_transform(yaw_matrix(np.deg2rad(_LIDAR_YAW_DEG)), _LIDAR_TRANSLATION)
+        Ts.append(transform_from_quat_wxyz(t, q))
+    lidar2ego = transform_from_rotation(yaw_matrix(np.deg2rad(_LIDAR_YAW_DEG)), _LIDAR_TRANSLATION)
     return Rig(CAM_NAMES, np.stack(Ks), np.stack(Ts), lidar2ego, IMAGE_WIDTH, IMAGE_HEIGHT)
 
 

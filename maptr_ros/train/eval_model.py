@@ -12,6 +12,8 @@ import sys
 import numpy as np
 import torch
 
+from ..cli_errors import ToolError, cli_main
+from ..vocabulary import DEFAULT_SCORE_THRESHOLD
 from .datasets import FrameDataset, build_cache
 from .evaluation import format_table, predict_frames, score
 from .sources import SOURCES, DataConfig, cache_dir_for, open_split
@@ -35,12 +37,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bf16", action="store_true")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--pictures", type=int, default=4, help="BEV PNGs of this many samples")
-    p.add_argument("--score-threshold", type=float, default=0.3, help="for the pictures only")
+    p.add_argument(
+        "--score-threshold", type=float, default=DEFAULT_SCORE_THRESHOLD, help="for the pictures only"
+    )
     return p
 
 
 def save_pictures(out_dir: str, preds: dict, gts: dict, cfg, count: int, thr: float) -> list:
     """BEV pictures (GT vs predictions) of ``count`` evenly spread samples, if the viz module exists."""
+    from ..elements import MapElement
+
     try:
         from ..viz import bev as viz_bev
     except ImportError:
@@ -52,10 +58,11 @@ def save_pictures(out_dir: str, preds: dict, gts: dict, cfg, count: int, thr: fl
     for k in np.linspace(0, len(tokens) - 1, min(count, len(tokens))).round().astype(int):
         tok = tokens[k]
         path = os.path.join(out_dir, f"bev_{k:04d}.png")
+        names = list(cfg.class_names)  # the pictures take MapElements (metric tuples -> elements)
         viz_bev.save_bev_png(
             path,
-            gts[tok],
-            preds[tok],
+            [MapElement.make(c, p, 1.0, names) for c, p in gts[tok]],
+            [MapElement.make(c, p, s, names) for c, s, p in preds[tok]],
             class_names=list(cfg.class_names),
             title=tok,
             score_threshold=thr,
@@ -65,6 +72,7 @@ def save_pictures(out_dir: str, preds: dict, gts: dict, cfg, count: int, thr: fl
     return paths
 
 
+@cli_main("maptr-eval-model")
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     from ..eval.formats import write_gt_json, write_results_json
@@ -74,7 +82,7 @@ def main(argv=None) -> int:
         torch.set_num_threads(a.threads)
     path = str(DEFAULT_MODEL_FILE) if a.model_file == "default" else a.model_file
     if not os.path.exists(path):
-        raise SystemExit(f"maptr-eval-model: {path}: no such model file")
+        raise ToolError(f"{path}: no such model file")
     model, cfg, meta = load_model_file(path, map_location=a.device)
     model.to(a.device).eval()
     data = DataConfig(

@@ -5,7 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .elements import CLASS_NAMES, as_elements, class_color
+from ..elements import MapElement
+from ..vocabulary import CLASS_NAMES, class_color_bgr
 from .tile import save_png
 
 DEFAULT_PC_RANGE = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
@@ -64,24 +65,24 @@ class BevCanvas:
 
     def elements(
         self,
-        elements,
+        elements: list[MapElement],
         thickness: int = 2,
         with_points: bool = False,
         with_scores: bool = False,
         arrows: bool = True,
     ) -> None:
         for e in elements:
-            color = class_color(e.cls)
-            if len(e.pts) < 2:
+            color = class_color_bgr(e.class_id, e.class_name)
+            if len(e.points) < 2:
                 continue
-            self.polyline(e.pts, color, thickness)
-            p = self.px(e.pts)
+            self.polyline(e.points, color, thickness)
+            p = self.px(e.points)
             if with_points:
                 for q in p:
                     cv2.circle(
                         self.img, tuple(int(v) for v in np.round(q)), thickness + 1, color, -1, cv2.LINE_AA
                     )
-            if arrows and e.cls == 3:  # centerlines are directed: an arrow head at the middle
+            if arrows and e.directed:  # centerlines: an arrow head at the middle
                 mid, d = _midpoint_direction(p)
                 if d is not None:
                     a, b = mid - d * 0.8 * self.s, mid + d * 0.8 * self.s
@@ -94,7 +95,7 @@ class BevCanvas:
                         cv2.LINE_AA,
                         tipLength=0.6,
                     )
-            if with_scores and e.score is not None:
+            if with_scores:
                 q = np.round(p[0]).astype(int)
                 cv2.putText(
                     self.img,
@@ -116,23 +117,24 @@ class BevCanvas:
 def _legend(img: np.ndarray, class_names) -> None:
     for k, name in enumerate(class_names):
         y = img.shape[0] - 8 - 14 * (len(class_names) - 1 - k)
-        cv2.line(img, (6, y - 4), (22, y - 4), class_color(k), 3, cv2.LINE_AA)
+        cv2.line(img, (6, y - 4), (22, y - 4), class_color_bgr(k, name), 3, cv2.LINE_AA)
         cv2.putText(img, name, (26, y), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (0, 0, 0), 1, cv2.LINE_AA)
 
 
 def draw_bev_panel(
-    elements,
+    elements: list[MapElement],
     title: str = "",
     pc_range=DEFAULT_PC_RANGE,
     px_per_m: float = 10.0,
     class_names=CLASS_NAMES,
     scores: bool = False,
 ) -> np.ndarray:
-    """One BEV panel (H,W,3) uint8 BGR: range box, ego car, the elements in class colours."""
+    """One BEV panel (H, W, 3) uint8 BGR: range box, ego car, the elements (lidar frame) in class
+    colours."""
     c = BevCanvas(pc_range, px_per_m)
     c.range_box()
     c.ego()
-    c.elements(as_elements(elements), with_points=scores, with_scores=scores)
+    c.elements(elements, with_points=scores, with_scores=scores)
     if title:
         c.label(title)
     _legend(c.img, class_names)
@@ -140,8 +142,8 @@ def draw_bev_panel(
 
 
 def draw_bev(
-    gt=None,
-    pred=None,
+    gt: list[MapElement] | None = None,
+    pred: list[MapElement] | None = None,
     score_threshold: float = 0.0,
     title: str = "",
     pc_range=DEFAULT_PC_RANGE,
@@ -150,13 +152,14 @@ def draw_bev(
 ) -> np.ndarray:
     """GT and prediction panels side by side (or one of them) as one BGR picture.
 
-    ``gt``: vectors / (cls, pts) list; ``pred``: (cls, score, pts) list or a Prediction; predictions
-    below ``score_threshold`` are not drawn."""
+    ``gt`` and ``pred`` are elements in the lidar frame (see :mod:`maptr_ros.elements` for the
+    converters from GT vectors and decoded predictions); predictions below ``score_threshold`` are
+    not drawn."""
     panels = []
     if gt is not None:
         panels.append(draw_bev_panel(gt, "ground truth", pc_range, px_per_m, class_names))
     if pred is not None:
-        kept = [e for e in as_elements(pred) if e.score is None or e.score >= score_threshold]
+        kept = [e for e in pred if e.score >= score_threshold]
         panels.append(
             draw_bev_panel(
                 kept,
@@ -180,8 +183,8 @@ def draw_bev(
 
 def save_bev_png(
     path: str,
-    gt=None,
-    pred=None,
+    gt: list[MapElement] | None = None,
+    pred: list[MapElement] | None = None,
     class_names=CLASS_NAMES,
     title: str = "",
     score_threshold: float = 0.0,

@@ -10,11 +10,14 @@ import os
 
 from tqdm import tqdm
 
+from ...cli_errors import cli_main
 
+PROG = "python -m maptr_ros.data.synthetic"
+
+
+@cli_main(PROG)
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m maptr_ros.data.synthetic", description=__doc__.splitlines()[0]
-    )
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--split", default="val", choices=("train", "val"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scene", type=int, default=0)

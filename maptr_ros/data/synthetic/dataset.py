@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..rig import Rig, make_transform, nuscenes_rig, yaw_matrix
+from ...geometry import transform_from_rotation, yaw_matrix
+from ..rig import Rig, nuscenes_rig
 from .layout import Layout, generate_layout
 from .trajectory import END_MARGIN, FRAME_RATE_HZ, place_vehicles, plan_route, sample_drive
 
@@ -35,7 +36,7 @@ class Scene:
 
 def ego_pose_matrix(pose) -> np.ndarray:
     """ego2global (4,4) of a planar pose (x, y, yaw); the ground is z = 0."""
-    return make_transform(yaw_matrix(pose[2]), (pose[0], pose[1], 0.0))
+    return transform_from_rotation(yaw_matrix(pose[2]), (pose[0], pose[1], 0.0))
 
 
 def _vectorise(layout: Layout, lidar2global: np.ndarray, with_centerline: bool) -> list:

@@ -1,0 +1,106 @@
+"""``maptr-replay BAG``: play a bag into the map node through real DDS (or, ``--offline``, through the
+node's pipeline in-process) and record what it publishes.
+
+See :mod:`maptr_ros.bag.replay` (live) and :mod:`maptr_ros.bag.offline` for what the output bag
+holds. Exit codes: :mod:`maptr_ros.cli_errors` (1: unreadable bag, node failure, no output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from maptr_ros.bag.replay_options import ReplayOptions
+from maptr_ros.cli_errors import cli_main
+
+PROG = "maptr-replay"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
+    p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
+    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    p.add_argument(
+        "--start",
+        dest="start_s",
+        type=float,
+        default=None,
+        help="start this many seconds after the bag's first message",
+    )
+    p.add_argument(
+        "--stop",
+        dest="stop_s",
+        type=float,
+        default=None,
+        help="stop this many seconds after the bag's first message",
+    )
+    p.add_argument(
+        "--remap", action="append", default=[], metavar="OLD:=NEW", help="rename a topic (repeatable)"
+    )
+    p.add_argument(
+        "--conventional-names",
+        action="store_true",
+        help="camera topics to /<cam>/image_raw/compressed, /<cam>/camera_info and "
+        "frame ids to lower case (bags of other nuScenes converters; where such a "
+        "bag has no lidar_top transform add --node-param "
+        "rig_file:=config/rig_nuscenes.yaml)",
+    )
+    p.add_argument(
+        "--static-from-tf", action="store_true", help="publish constant /tf transforms once on /tf_static"
+    )
+    p.add_argument(
+        "--offline",
+        action="store_true",
+        help="run the pipeline in-process over every frame set (no DDS, no drops)",
+    )
+    p.add_argument(
+        "--start-node",
+        action="store_true",
+        help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain",
+    )
+    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
+    p.add_argument("--params-file", default=None, help="node parameter YAML (default: config/map_node.yaml)")
+    p.add_argument(
+        "--node-param",
+        dest="node_params",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="extra node parameter (repeatable)",
+    )
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    p.add_argument(
+        "--wait", dest="wait_s", type=float, default=120.0, help="seconds to wait for the node to come up"
+    )
+    p.add_argument(
+        "--drain",
+        dest="drain_s",
+        type=float,
+        default=5.0,
+        help="seconds of silence after the last input before stopping",
+    )
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    return p
+
+
+@cli_main(PROG)
+def main(argv=None) -> int:
+    a = vars(build_parser().parse_args(argv))
+    bag, out = a.pop("bag"), a.pop("out")
+    out = out or f"{str(bag).rstrip('/')}_replay"
+    opt = ReplayOptions(**a)
+    if opt.offline:
+        from maptr_ros.bag.offline import replay_offline
+
+        summary = replay_offline(bag, out, opt)
+    else:
+        from maptr_ros.bag.replay import replay_live
+
+        summary = replay_live(bag, out, opt)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
