@@ -101,4 +101,3 @@ def clean_stale_shm(timeout_s: float = 30.0) -> bool:
     except (OSError, subprocess.SubprocessError):
         return False
     return done.returncode == 0
-
