@@ -180,7 +180,7 @@ def test_train_cli_export_then_eval_model(tmp_path):
     assert list(out.glob("bev_*.png"))
 
 
-def test_init_from_a_model_file_fine_tunes_and_refuses_a_misfit(tmp_path):
+def test_init_from_a_model_file_fine_tunes_and_refuses_a_misfit(tmp_path, capsys):
     torch.set_num_threads(1)
     data = [
         "--train-scenes",
@@ -238,19 +238,73 @@ def test_init_from_a_model_file_fine_tunes_and_refuses_a_misfit(tmp_path):
             continue
         assert torch.equal(x, y), name  # lr 0: the init weights, unchanged
     assert meta["iterations"] == 1
-    with pytest.raises(Exception, match="weights do not fit the model"):
-        cli.main(
-            [
-                "--out",
-                str(tmp_path / "c"),
-                *common,
-                "--set",
-                "num_layers=2",
-                "--max-iters",
-                "1",
-                "--init",
-                str(first),
-            ]
-        )
-    with pytest.raises(SystemExit, match="no such model file"):
-        cli.main(["--out", str(tmp_path / "d"), *common, "--init", str(tmp_path / "nope.pt")])
+    capsys.readouterr()
+    misfit = ["--out", str(tmp_path / "c"), *common, "--set", "num_layers=2", "--max-iters", "1"]
+    assert cli.main([*misfit, "--init", str(first)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"maptr-train: {first}: weights do not fit the model") and err.count("\n") == 1
+    assert cli.main(["--out", str(tmp_path / "d"), *common, "--init", str(tmp_path / "nope.pt")]) == 1
+    assert "nope.pt: no such model file" in capsys.readouterr().err
+
+
+def _one_line_error(capsys, prog: str, path) -> str:
+    err = capsys.readouterr().err
+    assert err.startswith(f"{prog}: ") and str(path) in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    return err
+
+
+def test_train_cli_refuses_missing_or_garbage_files_in_one_line(tmp_path, capsys):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(os.urandom(2048))
+    run = [
+        "--out",
+        str(tmp_path / "run"),
+        *SMALL_SET,
+        "--cache-root",
+        str(tmp_path / "cache"),
+        "--no-progress",
+    ]
+    assert cli.main([*run, "--resume", str(garbage)]) == 1
+    assert "not a readable training checkpoint" in _one_line_error(capsys, "maptr-train", garbage)
+    assert cli.main([*run, "--resume", str(tmp_path / "absent.pt")]) == 1
+    _one_line_error(capsys, "maptr-train", tmp_path / "absent.pt")
+    assert cli.main([*run, "--init", str(garbage)]) == 1
+    assert "not a readable model file" in _one_line_error(capsys, "maptr-train", garbage)
+    assert cli.main([*run, "--set", "num_heads=5"]) == 1
+    assert "bad model configuration" in capsys.readouterr().err
+    assert not (tmp_path / "cache").exists()  # refused before any data was prepared
+
+
+def test_train_cli_planted_resume_file_is_refused(tmp_path, capsys):
+    marker = tmp_path / "pwned"
+
+    class Planted:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    planted = tmp_path / "planted.pt"
+    torch.save({"state": Planted()}, planted)
+    run = [
+        "--out",
+        str(tmp_path / "run"),
+        *SMALL_SET,
+        "--cache-root",
+        str(tmp_path / "cache"),
+        "--no-progress",
+    ]
+    assert cli.main([*run, "--resume", str(planted)]) == 1
+    assert "refusing a training checkpoint" in _one_line_error(capsys, "maptr-train", planted)
+    assert not marker.exists()
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_eval_model_cli_refuses_missing_or_garbage_model_file(tmp_path, capsys):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x80\x04 not a model" * 20)
+    args = ["--out", str(tmp_path / "eval"), "--cache-root", str(tmp_path / "cache")]
+    assert eval_model.main([str(garbage), *args]) == 1
+    assert "not a readable model file" in _one_line_error(capsys, "maptr-eval-model", garbage)
+    assert eval_model.main([str(tmp_path / "absent.pt"), *args]) == 1
+    _one_line_error(capsys, "maptr-eval-model", tmp_path / "absent.pt")
+    assert not (tmp_path / "eval").exists()

@@ -3,6 +3,9 @@ checkpoint resume, 2-process DistributedDataParallel (gloo), and maptr-eval-mode
 
 import json
 import os
+import pickle
+import random
+import shutil
 import socket
 
 import numpy as np
@@ -11,11 +14,20 @@ import torch
 import torch.multiprocessing as mp
 
 from maptr_ros.model import build_model, get_config
-from maptr_ros.train.datasets import FrameDataset, TrainCollate
+from maptr_ros.model.checkpoint import ModelFileError
+from maptr_ros.train.datasets import FrameDataset, TrainCollate, build_cache
 from maptr_ros.train.evaluation import evaluate_model
 from maptr_ros.train.losses import LossConfig, total_loss
-from maptr_ros.train.sources import DataConfig
-from maptr_ros.train.trainer import OptimConfig, TrainConfig, Trainer
+from maptr_ros.train.sources import DataConfig, cache_dir_for, open_split
+from maptr_ros.train.trainer import (
+    CHECKPOINT_VERSION,
+    OptimConfig,
+    TrainConfig,
+    Trainer,
+    read_checkpoint,
+    rng_state,
+    set_rng_state,
+)
 
 SMALL = dict(
     input_size=(128, 72),
@@ -128,11 +140,104 @@ def test_resume_continues_from_checkpoint(one_frame, tmp_path):
     tc = train_config(tmp_path, max_iters=3, log_every=1)
     tc.data = tr.tc.data
     Trainer(tc).run()
+    last = os.path.join(tc.out_dir, "last.pt")
+    ckpt = torch.load(last, weights_only=True)  # no pickled Python objects in a checkpoint
+    assert ckpt["version"] == CHECKPOINT_VERSION and ckpt["state"]["iter"] == 3
     tc.max_iters = 5
     out = Trainer(tc).run(resume="auto")
     assert out["state"]["iter"] == 5
     iters = [json.loads(x)["iter"] for x in open(os.path.join(tc.out_dir, "log.jsonl"))]
     assert iters == [1, 2, 3, 4, 5]
+    # --resume PATH: a copy elsewhere resumes the same way
+    shutil.copy(last, tmp_path / "copy.pt")
+    tc.max_iters = 6
+    assert Trainer(tc).run(resume=str(tmp_path / "copy.pt"))["state"]["iter"] == 6
+
+
+def test_rng_states_round_trip_through_a_weights_only_file(tmp_path):
+    random.seed(3)
+    np.random.seed(4)
+    torch.manual_seed(5)
+    np.random.standard_normal()  # numpy keeps a cached Gaussian
+    torch.save(rng_state(), tmp_path / "rng.pt")
+    expect = (random.random(), np.random.standard_normal(3), torch.rand(3))
+    random.seed(0)
+    np.random.seed(0)
+    torch.manual_seed(0)
+    set_rng_state(torch.load(tmp_path / "rng.pt", weights_only=True))
+    got = (random.random(), np.random.standard_normal(3), torch.rand(3))
+    assert got[0] == expect[0] and np.array_equal(got[1], expect[1]) and torch.equal(got[2], expect[2])
+
+
+class _Planted:
+    """Unpickling this runs code: it creates ``marker`` (what a planted file could do)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def _planted_bytes(marker) -> bytes:
+    data = pickle.dumps({"state": _Planted(marker)})
+    pickle.loads(data)  # the plant is real: a plain unpickling runs it
+    assert os.path.exists(marker)
+    os.remove(marker)
+    return data
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_planted_checkpoint_is_refused_not_run(one_frame, tmp_path):
+    tr, _ = one_frame
+    marker = tmp_path / "pwned"
+    tc = train_config(tmp_path, max_iters=1)
+    tc.data = tr.tc.data
+    os.makedirs(tc.out_dir)
+    last = os.path.join(tc.out_dir, "last.pt")  # what the automatic resume reads
+    torch.save({"state": _Planted(marker)}, last)
+    torch.load(last, weights_only=False)  # the plant is real: a full unpickling runs it
+    assert marker.exists()
+    marker.unlink()
+    with pytest.raises(
+        ModelFileError, match=r"last\.pt: refusing a training checkpoint that holds the Python object"
+    ):
+        Trainer(tc).run(resume="auto")
+    assert not marker.exists()
+    raw = tmp_path / "raw.pkl"  # a bare pickle, not a torch.save file
+    raw.write_bytes(_planted_bytes(marker))
+    with pytest.raises(ModelFileError, match=r"raw\.pkl: not a readable training checkpoint"):
+        read_checkpoint(str(raw))
+    assert not marker.exists()
+    # a checkpoint of the previous format (numpy RNG state pickled as numpy objects) is refused too
+    old = tmp_path / "old.pt"
+    torch.save({"model": {}, "numpy_rng": np.random.get_state()}, old)
+    with pytest.raises(ModelFileError, match=r"old\.pt: .*numpy.*start over with --resume never"):
+        read_checkpoint(str(old))
+
+
+def test_planted_cache_metadata_is_refused_not_run(one_frame, tmp_path):
+    tr, ds = one_frame
+    marker = tmp_path / "pwned"
+    cache = tmp_path / "cache_copy"
+    shutil.copytree(ds.cache_dir, cache)
+    os.remove(cache / "meta.json")
+    (cache / "meta.pkl").write_bytes(_planted_bytes(marker))  # what a version-1 cache held
+    with pytest.raises(
+        ValueError, match=r"cache_copy: frame cache of an older maptr_ros \(meta\.pkl\).*rebuild"
+    ):
+        FrameDataset(str(cache))
+    assert not marker.exists()
+    # building over it (same identity, no meta.json) rebuilds the cache and drops the pickle
+    samples, source = open_split(tr.tc.data, "train", tr.cfg)
+    assert str(cache_dir_for(tr.tc.data, "train", tr.cfg)) == str(ds.cache_dir)
+    rebuilt = FrameDataset(build_cache(samples, tr.cfg, str(cache), source))
+    assert not (cache / "meta.pkl").exists() and not marker.exists()
+    a, b = rebuilt[0], ds[0]
+    assert a["token"] == b["token"] and np.array_equal(a["intrinsics"], b["intrinsics"])
+    assert (
+        np.array_equal(a["vectors"][0]["pts"], b["vectors"][0]["pts"]) and a["intrinsics"].dtype == np.float64
+    )
 
 
 def _free_port():

@@ -13,6 +13,8 @@ import ast
 import os
 import sys
 
+from ..cli_errors import ToolError, cli_main
+from ..model.checkpoint import read_model_file
 from .losses import LossConfig
 from .sources import SOURCES, DataConfig
 from .trainer import OptimConfig, TrainConfig, Trainer
@@ -107,7 +109,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
     overrides = {}
     for item in a.set:
         if "=" not in item:
-            raise SystemExit(f"maptr-train: --set expects FIELD=VALUE, got {item!r}")
+            raise ToolError(f"--set expects FIELD=VALUE, got {item!r}")
         k, v = item.split("=", 1)
         overrides[k.strip()] = _value(v.strip())
     if a.self_attn:
@@ -176,19 +178,22 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
     )
 
 
+@cli_main("maptr-train")
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     tc = config_from_args(a)
     try:
         tc.model_config()
     except (KeyError, ValueError, TypeError) as e:
-        raise SystemExit(f"maptr-train: bad model configuration: {e}") from None
+        raise ToolError(f"bad model configuration: {e.args[0] if isinstance(e, KeyError) else e}") from None
     print("maptr-train " + " ".join(sys.argv[1:] if argv is None else argv), flush=True)
-    if a.init and not os.path.isfile(a.init):
-        raise SystemExit(f"maptr-train: --init {a.init}: no such model file")
+    if a.init:
+        if not os.path.isfile(a.init):
+            raise ToolError(f"--init {a.init}: no such model file")
+        read_model_file(a.init)  # refuse a bad file now, not after the data is prepared
     resume = None if a.resume == "never" else a.resume
     if resume not in (None, "auto") and not os.path.exists(resume):
-        raise SystemExit(f"maptr-train: {resume}: no such checkpoint")
+        raise ToolError(f"{resume}: no such checkpoint")
     Trainer(tc).run(resume=resume)
     return 0
 

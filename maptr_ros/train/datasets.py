@@ -6,8 +6,12 @@ needs, so every frame is prepared once into a cache directory:
 ``images.npy``  (F, N, H, W, 3) uint8 BGR at the network input size (memory-mapped on read)
 ``min_depth.npy`` (F, N, fh, fw) float32, ``bev_mask.npy`` (F, 1, bev_h, bev_w) uint8,
 ``pv_mask.npy`` (F, N, 1, fh, fw) uint8 (the dense targets, see ``targets.py``)
-``meta.pkl``    per frame: token, scene, intrinsics (for the cached size), cam2ego, lidar2ego, vectors
+``meta.json``   per frame: token, scene, intrinsics (for the cached size), cam2ego, lidar2ego, vectors
 ``info.json``   what the cache was built from; a cache is reused only when this matches exactly.
+
+Caches of cache version 1 kept the frame metadata in ``meta.pkl``, a pickle; unpickling can run
+code, so such a file is never read: those caches are rebuilt (their ``info.json`` no longer
+matches), and ``FrameDataset`` refuses a folder that has only a ``meta.pkl``.
 
 ``FrameDataset`` serves cached frames; ``TrainCollate`` turns a list of them into the model batch
 plus targets, drawing the permutation subsets afresh every time.
@@ -17,7 +21,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 from collections.abc import Callable, Sequence
 
 import cv2
@@ -30,8 +33,58 @@ from ..model.preprocess import collate as collate_inputs
 from ..model.preprocess import preprocess_sample
 from .targets import dense_targets, set_targets
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: frame metadata in meta.json (was meta.pkl)
 _ARRAYS = ("images", "min_depth", "bev_mask", "pv_mask")
+_FRAME_ARRAYS = ("intrinsics", "cam2ego", "lidar2ego")  # float64 arrays of a frame's metadata
+
+
+def _meta_to_json(frame: dict) -> dict:
+    out = dict(frame)
+    for k in _FRAME_ARRAYS:
+        out[k] = np.asarray(frame[k], np.float64).tolist()
+    out["vectors"] = [
+        {"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64).tolist()} for v in frame["vectors"]
+    ]
+    return out
+
+
+def _meta_from_json(frame: dict) -> dict:
+    out = dict(frame)
+    for k in _FRAME_ARRAYS:
+        out[k] = np.asarray(frame[k], np.float64)
+    out["vectors"] = [
+        {"cls": int(v["cls"]), "pts": np.asarray(v["pts"], np.float64)} for v in frame["vectors"]
+    ]
+    return out
+
+
+def write_frame_meta(cache_dir: str, meta: Sequence[dict]) -> None:
+    """``meta.json`` of a cache: ``{"version": CACHE_VERSION, "frames": [...]}`` (arrays as lists)."""
+    with open(os.path.join(cache_dir, "meta.json"), "w") as f:
+        json.dump({"version": CACHE_VERSION, "frames": [_meta_to_json(m) for m in meta]}, f)
+
+
+def read_frame_meta(cache_dir: str) -> list[dict]:
+    """The per-frame metadata of a cache (arrays back as float64 numpy). Raises ValueError naming
+    the folder for a cache whose metadata is a pickle (cache version 1) or unreadable."""
+    path = os.path.join(cache_dir, "meta.json")
+    if not os.path.exists(path):
+        if os.path.exists(os.path.join(cache_dir, "meta.pkl")):
+            raise ValueError(
+                f"{cache_dir}: frame cache of an older maptr_ros (meta.pkl); a pickle is not read "
+                "(unpickling can run code): delete the folder to rebuild the cache"
+            )
+        raise FileNotFoundError(f"{cache_dir}: not a complete frame cache (no meta.json)")
+    try:
+        with open(path) as f:
+            data = json.load(f)
+        if data.get("version") != CACHE_VERSION:
+            raise ValueError(f"cache version {data.get('version')}, expected {CACHE_VERSION}")
+        return [_meta_from_json(m) for m in data["frames"]]
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise ValueError(
+            f"{path}: unreadable frame metadata ({type(e).__name__}: {e}); delete the cache folder to rebuild it"
+        ) from None
 
 
 def cache_info(source: dict, cfg: ModelConfig) -> dict:
@@ -106,13 +159,14 @@ def build_cache(
     """
     info = cache_info(source, cfg)
     info_path = os.path.join(cache_dir, "info.json")
-    if os.path.exists(info_path):
+    if os.path.exists(info_path) and os.path.exists(os.path.join(cache_dir, "meta.json")):
         with open(info_path) as f:
             if json.load(f) == info:
                 return cache_dir
     os.makedirs(cache_dir, exist_ok=True)
-    if os.path.exists(info_path):
-        os.remove(info_path)
+    for stale in ("info.json", "meta.pkl"):  # info.json first: the cache is incomplete from here on
+        if os.path.exists(os.path.join(cache_dir, stale)):
+            os.remove(os.path.join(cache_dir, stale))
     num = len(samples)
     if num == 0:
         raise ValueError(f"{cache_dir}: the data source {source} has no samples")
@@ -146,8 +200,7 @@ def build_cache(
         _WORK.clear()
     for a in arrays.values():
         a.flush()
-    with open(os.path.join(cache_dir, "meta.pkl"), "wb") as f:
-        pickle.dump(meta, f)
+    write_frame_meta(cache_dir, meta)
     with open(info_path, "w") as f:  # written last: marks the cache complete
         json.dump(info, f, indent=1)
     return cache_dir
@@ -157,13 +210,12 @@ class FrameDataset(torch.utils.data.Dataset):
     """Cached frames. Item i -> dict(token, scene, images (N,H,W,3) uint8, intrinsics, cam2ego,
     lidar2ego, vectors, min_depth, bev_mask, pv_mask)."""
 
-    def __init__(self, cache_dir: str, indices: Sequence[int] | None = None):
+    def __init__(self, cache_dir: str, indices: Sequence[int] | None = None, _meta: list | None = None):
         info_path = os.path.join(cache_dir, "info.json")
         if not os.path.exists(info_path):
             raise FileNotFoundError(f"{cache_dir}: not a complete frame cache (no info.json)")
         self.cache_dir = cache_dir
-        with open(os.path.join(cache_dir, "meta.pkl"), "rb") as f:
-            self.meta = pickle.load(f)
+        self.meta = read_frame_meta(cache_dir) if _meta is None else _meta
         self.arrays = {k: np.load(os.path.join(cache_dir, f"{k}.npy"), mmap_mode="r") for k in _ARRAYS}
         self.indices = list(range(len(self.meta))) if indices is None else list(indices)
 
@@ -181,13 +233,13 @@ class FrameDataset(torch.utils.data.Dataset):
         """Only the frames with at least one GT element of the first ``num_classes`` classes
         (the official ``filter_empty_gt`` of training)."""
         keep = [j for j in self.indices if any(int(v["cls"]) < num_classes for v in self.meta[j]["vectors"])]
-        return FrameDataset(self.cache_dir, keep)
+        return FrameDataset(self.cache_dir, keep, self.meta)
 
     def subset(self, n: int) -> FrameDataset:
         """The first n frames spread evenly over the dataset (for quick periodic evaluation)."""
         n = min(n, len(self))
         sel = np.linspace(0, len(self) - 1, n).round().astype(int)
-        return FrameDataset(self.cache_dir, [self.indices[k] for k in sel])
+        return FrameDataset(self.cache_dir, [self.indices[k] for k in sel], self.meta)
 
 
 class TrainCollate:

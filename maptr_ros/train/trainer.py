@@ -21,7 +21,8 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from ..model.config import ModelConfig
+from ..model.checkpoint import ModelFileError, disallowed_global, load_error_summary
+from ..model.config import CONFIG_VERSION, ModelConfig, upgrade_config_dict
 from .datasets import FrameDataset, TrainCollate, build_cache, photometric_jitter, targets_to
 from .evaluation import evaluate_model, format_table
 from .losses import LossConfig, total_loss
@@ -124,6 +125,79 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+CHECKPOINT_FORMAT = "maptr_ros.train_checkpoint"
+CHECKPOINT_VERSION = 2
+"""Version 2: every entry loads with ``torch.load(..., weights_only=True)`` (tensors, lists and
+dicts of plain values; the RNG states converted). Version 1 pickled numpy's RNG state as numpy
+objects, which only a full unpickling (that can run code) reads; such files are refused."""
+
+
+def rng_state() -> dict:
+    """The torch, numpy and Python global RNG states as tensors and plain values."""
+    kind, keys, pos, has_gauss, cached_gaussian = np.random.get_state()
+    py_version, py_state, py_gauss = random.getstate()
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": {
+            "kind": str(kind),
+            "keys": torch.from_numpy(np.asarray(keys, np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached_gaussian": float(cached_gaussian),
+        },
+        "python": {"version": int(py_version), "state": list(py_state), "gauss_next": py_gauss},
+    }
+
+
+def set_rng_state(state: dict) -> None:
+    """Restore what :func:`rng_state` returned."""
+    torch.set_rng_state(state["torch"].cpu())
+    n = state["numpy"]
+    np.random.set_state(
+        (n["kind"], n["keys"].cpu().numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"])
+    )
+    p = state["python"]
+    random.setstate((p["version"], tuple(p["state"]), p["gauss_next"]))
+
+
+def read_checkpoint(path: str, map_location="cpu") -> dict:
+    """A training checkpoint (``last.pt``), loaded with ``weights_only=True``: a file that needs
+    full unpickling (pickled Python objects, e.g. planted or from an old maptr_ros) is refused.
+    Raises ModelFileError naming the file."""
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:
+        obj = disallowed_global(e)
+        if obj is not None:
+            raise ModelFileError(
+                f"{path}: refusing a training checkpoint that holds the Python object {obj} (loading it "
+                "could run code; checkpoints of maptr_ros before checkpoint version 2 hold numpy "
+                "objects): start over with --resume never or another --out"
+            ) from e
+        raise ModelFileError(f"{path}: not a readable training checkpoint ({load_error_summary(e)})") from e
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ModelFileError(f"{path}: not a maptr-train checkpoint (no format '{CHECKPOINT_FORMAT}')")
+    if ckpt.get("version") != CHECKPOINT_VERSION:
+        raise ModelFileError(
+            f"{path}: training checkpoint version {ckpt.get('version')}, this maptr_ros reads "
+            f"version {CHECKPOINT_VERSION}"
+        )
+    for key, kind in (
+        ("model", dict),
+        ("optimizer", dict),
+        ("state", dict),
+        ("model_config", dict),
+        ("rng", dict),
+    ):
+        if not isinstance(ckpt.get(key), kind):
+            raise ModelFileError(f"{path}: training checkpoint has no '{key}' {kind.__name__}")
+    try:
+        ckpt["model_config"] = upgrade_config_dict(ckpt["model_config"], ckpt.get("config_version", 1), path)
+    except ValueError as e:
+        raise ModelFileError(str(e)) from None
+    return ckpt
+
+
 def epoch_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> list:
     """This process's shuffled frame order for one epoch (equal length on every rank)."""
     perm = np.random.default_rng(seed * 1000003 + epoch).permutation(n)
@@ -192,29 +266,36 @@ class Trainer:
         if not self.dist.main:
             return
         ckpt = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
             "model": model.state_dict(),
             "optimizer": opt.state_dict(),
             "state": state,
             "train_config": self.tc.to_dict(),
+            "config_version": CONFIG_VERSION,
             "model_config": self.cfg.to_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "numpy_rng": np.random.get_state(),
+            "rng": rng_state(),
         }
         tmp = self.ckpt_path + ".tmp"
         torch.save(ckpt, tmp)
         os.replace(tmp, self.ckpt_path)
 
-    def load_checkpoint(self, model, opt, path: str) -> dict:
-        ckpt = torch.load(path, map_location=self.device, weights_only=False)
-        if ckpt.get("model_config") != self.cfg.to_dict():
+    def read_checkpoint(self, path: str) -> dict:
+        """:func:`read_checkpoint`, refused unless it was trained with this run's model config."""
+        ckpt = read_checkpoint(path, self.device)
+        if ckpt["model_config"] != self.cfg.to_dict():
             raise ValueError(
                 f"{path}: checkpoint was trained with another model config; "
                 f"resume with the same --model and overrides"
             )
+        return ckpt
+
+    @staticmethod
+    def load_checkpoint(model, opt, ckpt: dict) -> dict:
+        """Weights, optimizer and RNG states of a read checkpoint -> its loop state."""
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
-        torch.set_rng_state(ckpt["torch_rng"])
-        np.random.set_state(ckpt["numpy_rng"])
+        set_rng_state(ckpt["rng"])
         return ckpt["state"]
 
     # -- logging -------------------------------------------------------------------------------
@@ -265,6 +346,13 @@ class Trainer:
         from ..model import build_model
 
         tc, cfg = self.tc, self.cfg
+        ckpt, path = None, None
+        if resume:  # read first: a bad checkpoint is refused before any data is prepared
+            path = self.ckpt_path if resume == "auto" else resume
+            if os.path.exists(path):
+                ckpt = self.read_checkpoint(path)
+            elif resume != "auto":
+                raise FileNotFoundError(f"{path}: no checkpoint to resume from")
         train = self.prepare_split("train").with_gt(cfg.num_classes)
         if len(train) == 0:
             raise ValueError(f"{train.cache_dir}: no training frame has a map element of {cfg.class_names}")
@@ -275,14 +363,11 @@ class Trainer:
             param_groups(model, tc.optim), lr=tc.optim.lr, weight_decay=tc.optim.weight_decay
         )
         state = {"iter": 0, "epoch": 0, "iter_in_epoch": 0, "wall": 0.0}
-        if resume:
-            path = self.ckpt_path if resume == "auto" else resume
-            if os.path.exists(path):
-                state = self.load_checkpoint(model, opt, path)
-                if self.dist.main:
-                    print(f"resumed from {path} at iteration {state['iter']} (epoch {state['epoch']})")
-            elif resume != "auto":
-                raise FileNotFoundError(f"{path}: no checkpoint to resume from")
+        if ckpt is not None:
+            state = self.load_checkpoint(model, opt, ckpt)
+            del ckpt
+            if self.dist.main:
+                print(f"resumed from {path} at iteration {state['iter']} (epoch {state['epoch']})")
         if tc.init and state["iter"] == 0:  # a resumed run keeps its own weights
             init_from_model_file(model, tc.init)
             if self.dist.main:
