@@ -64,8 +64,9 @@ def test_ablation_switches_reach_the_configs():
         cli.config_from_args(cli.build_parser().parse_args(["--no-one2many"])).model_config().one2many
         is False
     )
-    with pytest.raises(SystemExit):
-        cli.main(["--set", "self_attn_mode=diagonal"])
+    assert cli.main(["--set", "self_attn_mode=diagonal"]) == 1
+    assert cli.main(["--set", "no_such_field=1"]) == 1
+    assert cli.main(["--set", "num_layers"]) == 1
 
 
 def test_fixed_order_and_one2many_targets():
