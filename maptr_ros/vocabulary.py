@@ -120,7 +120,10 @@ class DiagKey:
     DROPPED = "dropped"
     NO_SUBSCRIBERS = "no_subscribers"
     WAITING = "waiting"
-    COUNTERS = (PUBLISHED, DROPPED, NO_SUBSCRIBERS, WAITING)
+    # time jumps of the inputs (image or /tf stamps far off their stream: an outlier dropped or a
+    # clock step back that reset the synchroniser / a transform history); added by ros-B, issue 12
+    TIME_JUMPS = "time_jumps"
+    COUNTERS = (PUBLISHED, DROPPED, NO_SUBSCRIBERS, WAITING, TIME_JUMPS)
 
     @staticmethod
     def rate(camera: str) -> str:

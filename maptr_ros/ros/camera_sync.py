@@ -74,8 +74,9 @@ class CameraSync:
         slop_ns: largest |stamp - anchor stamp| accepted, in nanoseconds.
         max_pending: how many anchor frames may wait for the other cameras.
         history: frames kept per camera.
-        jump_ns: a stamp this far (ns) from the camera's previous one is a time jump (see the
-            module docstring); must exceed ``slop_ns``.
+        jump_ns: a stamp this far (ns) before the camera's newest one is a time jump (see the
+            module docstring); must exceed ``slop_ns``. Default: :data:`TIME_JUMP_NS`, or four
+            slops when that is longer.
     """
 
     def __init__(
@@ -85,7 +86,7 @@ class CameraSync:
         slop_ns: int,
         max_pending: int = 3,
         history: int = 8,
-        jump_ns: int = TIME_JUMP_NS,
+        jump_ns: int | None = None,
     ):
         self.cameras = list(cameras)
         if len(set(self.cameras)) != len(self.cameras) or not self.cameras:
@@ -94,6 +95,7 @@ class CameraSync:
             raise ValueError(f"anchor camera '{anchor}' is not one of {self.cameras}")
         if slop_ns < 0 or max_pending < 1 or history < 1:
             raise ValueError("slop must be >= 0, max_pending and history >= 1")
+        jump_ns = max(TIME_JUMP_NS, 4 * int(slop_ns)) if jump_ns is None else int(jump_ns)
         if jump_ns <= slop_ns:
             raise ValueError(f"jump_ns ({jump_ns}) must exceed slop_ns ({slop_ns})")
         self.anchor = anchor

@@ -78,6 +78,7 @@ class MapNode(LifecycleNode):
         self._frames: dict = {}  # camera -> last image header frame id
         self._ready = False
         self._last_log: dict = {}  # fault kind -> monotonic time of its last log line
+        self._guard_change_state()
 
     @property
     def autostart(self) -> bool:
@@ -238,13 +239,14 @@ class MapNode(LifecycleNode):
 
     # ------------------------------------------------------------------ callbacks (tiny)
     def _on_tf(self, msg, static: bool) -> None:
-        bad = len(msg.transforms) - self.tf.add_tf_message(msg, static)
-        if bad:
-            self._fault(
-                "bad_input",
-                f"{bad} invalid transform(s) on {'/tf_static' if static else '/tf'}"
-                " (empty frame, zero quaternion or NaN)",
-            )
+        problems: list = []
+        jumps = self.tf.stats.time_jumps + self.tf.stats.outliers
+        self.tf.add_tf_message(msg, static, problems)
+        if problems:
+            more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+            self._fault("bad_input", f"{'/tf_static' if static else '/tf'}: {problems[0]}{more}; refused")
+        if self.tf.stats.time_jumps + self.tf.stats.outliers != jumps:
+            self._time_jump("/tf", self.tf.stats.last_jump)
 
     def _on_camera_info(self, camera: str, msg) -> None:
         try:
@@ -255,8 +257,54 @@ class MapNode(LifecycleNode):
     def _on_image(self, camera: str, msg) -> None:
         self.stats.frame(camera)
         self._frames[camera] = msg.header.frame_id
-        for fs in self.sync.add(camera, time_to_ns(msg.header.stamp), msg):
+        jumps = self.sync.stats.time_jumps
+        sets = self.sync.add(camera, time_to_ns(msg.header.stamp), msg)
+        if self.sync.stats.time_jumps != jumps:
+            self._time_jump("images", self.sync.stats.last_jump)
+        for fs in sets:
             self._offer(fs)
+
+    def _time_jump(self, source: str, what: str) -> None:
+        """Count a time jump of the inputs and log it (throttled like the faults)."""
+        self.stats.count(DiagKey.TIME_JUMPS)
+        now = time.monotonic()
+        if now - self._last_log.get(DiagKey.TIME_JUMPS, -1e9) >= self.params.log_throttle_s:
+            self._last_log[DiagKey.TIME_JUMPS] = now
+            self.get_logger().warning(f"time jump in the {source}: {what}")
+
+    # ------------------------------------------------------------------ lifecycle service guard
+    def _guard_change_state(self) -> None:
+        """Workaround for rclpy 7.1.6: ``<node>/change_state`` with a transition id that is not
+        valid in the current state (activate before configure, deactivate twice, cleanup while
+        active; what launch's and nav2's lifecycle managers send) lets ``RCLError`` escape from
+        ``trigger_transition_by_id`` in the service callback, out of ``executor.spin()``: the
+        node died with code 1. Requests by label were answered ``success=false``. Here an invalid
+        id is refused the same way before rclpy sees it; the node keeps its state and runs on."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+
+        service = self._service_change_state
+        handle = service.callback
+
+        def change_state(request, response):
+            t = request.transition
+            current = self._state_machine.current_state[1]
+            valid = {tid: label for tid, label, *_ in self._state_machine.available_transitions}
+            if not t.label and t.id not in valid:
+                self.get_logger().warning(
+                    f"refused lifecycle transition id {t.id} in state '{current}' (valid: "
+                    + ", ".join(f"{i} {label}" for i, label in sorted(valid.items()))
+                    + ")"
+                )
+                response.success = False
+                return response
+            try:
+                return handle(request, response)
+            except rclpy_implementation.RCLError as exc:
+                self.get_logger().warning(f"refused lifecycle transition in state '{current}': {exc}")
+                response.success = False
+                return response
+
+        service.callback = change_state
 
     def _offer(self, fs: FrameSet) -> None:
         if not self._ready:
@@ -338,14 +386,38 @@ class MapNode(LifecycleNode):
         self.stats.stage("node_overhead", (t2 - t0) - self.stats.last("pipeline_model"))
 
 
+def _check_params_files(argv) -> None:
+    """Raise ValueError naming a ``--params-file`` that is missing or not YAML (rcl would print
+    an error line and rclpy a traceback)."""
+    import yaml
+
+    argv = list(argv)
+    for flag, path in zip(argv, argv[1:]):
+        if flag != "--params-file":
+            continue
+        try:
+            with open(path) as f:
+                yaml.safe_load(f)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: params file not found") from None
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot read the params file ({exc.strerror})") from None
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not a YAML params file ({' '.join(str(exc).split())})") from None
+
+
 def main(args=None) -> int:
-    """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM, 1 when the
-    automatic configure / activate fails."""
-    rclpy.init(args=args)
+    """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM (also during
+    start-up), 1 when the automatic configure / activate fails or the command line is unusable
+    (a missing or malformed params file: one line on stderr, no traceback)."""
     node = None
-    executor = SingleThreadedExecutor()
+    executor = None
     code = 0
+    spinning = False
     try:
+        _check_params_files(sys.argv if args is None else args)
+        rclpy.init(args=args)
+        executor = SingleThreadedExecutor()
         node = MapNode()
         executor.add_node(node)
         if node.autostart:
@@ -353,22 +425,31 @@ def main(args=None) -> int:
                 if trigger() != SUCCESS:
                     node.get_logger().fatal(f"map_node: autostart: {name} failed (see above); exiting")
                     raise SystemExit(1)
+        spinning = True
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if not spinning:
+            print("map_node: interrupted during start-up", file=sys.stderr)
     except SystemExit as exc:
         code = int(exc.code or 0)
     except Exception as exc:
-        msg = f"map_node: {type(exc).__name__}: {exc}"
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        kind = "" if isinstance(exc, ValueError) else f"{type(exc).__name__}: "
+        msg = f"map_node: {kind}{text}"
         (node.get_logger().fatal(msg) if node else print(msg, file=sys.stderr))
         code = 1
     finally:
-        if node is not None:
-            node.release()
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.release()
+                if executor is not None:
+                    executor.remove_node(node)
+                node.destroy_node()
+            if executor is not None:
+                executor.shutdown()
+            rclpy.try_shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C while shutting down
+            pass
     return code
 
 
