@@ -106,3 +106,87 @@ def test_intrinsics_of_reduced_images():
     with pytest.raises(WrongImageSizeError, match="at 1/2"):
         src.intrinsics("cam_front", (45, 80), reduction=2)
     assert src.full_size("cam_front") == (320, 180)
+
+
+def _info_msg(k, width, height, frame="cam_front"):
+    from sensor_msgs.msg import CameraInfo as CameraInfoMsg
+
+    msg = CameraInfoMsg(width=width, height=height)
+    msg.k = [float(v) for v in np.asarray(k).ravel()]
+    msg.header.frame_id = frame
+    return msg
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ((0, 2, 10 * RIG.width), "principal point cx"),  # far outside the image
+        ((1, 2, -RIG.height), "principal point cy"),
+        ((0, 0, -5.0), "focal length <= 0"),
+        ((1, 1, 0.0), "focal length <= 0"),
+        ((2, 0, 0.1), "last row must be 0 0 1"),
+        ((2, 2, 2.0), "last row must be 0 0 1"),
+        ((0, 0, np.nan), "NaN or inf"),
+    ],
+)
+def test_implausible_intrinsics_are_rejected_from_camera_info_and_rig(change, message, tmp_path):
+    from maptr_ros.data.rig import Rig, save_rig_yaml
+    from maptr_ros.ros.calibration import camera_info_from_msg
+
+    k = RIG.intrinsics[0].copy()
+    k[change[0], change[1]] = change[2]
+    with pytest.raises(ValueError, match=message):
+        camera_info_from_msg(_info_msg(k, RIG.width, RIG.height))
+    ks = RIG.intrinsics.copy()
+    ks[2] = k
+    path = tmp_path / "rig.yaml"
+    save_rig_yaml(Rig(RIG.cam_names, ks, RIG.cam2ego, RIG.lidar2ego, RIG.width, RIG.height), path)
+    with pytest.raises(ValueError, match=f"rig camera CAM_FRONT_LEFT.*{message}"):
+        CalibrationSource(CAMS, TransformBuffer(), rig=load_rig_yaml(path))
+    # a plausible K passes (size 0 = unknown: no principal point check)
+    assert camera_info_from_msg(_info_msg(RIG.intrinsics[0], RIG.width, RIG.height)).width == RIG.width
+    k_far = RIG.intrinsics[0].copy()
+    k_far[0, 2] = 10 * RIG.width
+    assert camera_info_from_msg(_info_msg(k_far, 0, 0)).k[0, 2] == 10 * RIG.width
+
+
+def test_rig_lidar_pose_makes_an_output_frame_ready_without_lidar_on_tf():
+    """Issue 12: rig file, no lidar frame on tf, output_frame map: ready once map -> base_link is
+    known (it used to wait for map -> lidar_top forever)."""
+    rig = load_rig_yaml("config/rig_nuscenes.yaml")
+    tf = TransformBuffer()
+    for i in range(3):
+        e = np.eye(4)
+        e[0, 3] = i
+        tf.set_transform("map", "base_link", e, i * S)
+    src = CalibrationSource(CAMS, tf, output_frame="map", rig=rig)
+    assert src.missing(FRAMES) == []
+    calib, lidar2map = src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)
+    p = lidar2map @ np.array([0.0, 10.0, 0.0, 1.0])  # 10 m ahead of the lidar, on the ground
+    np.testing.assert_allclose(p[:3], [1 + rig.lidar2ego[0, 3] + 10, 0, 0], atol=1e-6)
+    assert "transform base_link -> lidar_top" in src.stand_ins(FRAMES)
+    bare = CalibrationSource(CAMS, TransformBuffer(), output_frame="map", rig=rig)
+    assert bare.missing(FRAMES) == ["transform map -> base_link"]
+
+
+def test_camera_info_is_waited_for_before_the_rig_stands_in():
+    rig = load_rig_yaml("config/rig_nuscenes.yaml")
+    now = [0]
+    src = CalibrationSource(CAMS, rig_tf(), rig=rig, camera_info_wait_s=2.0, clock_ns=lambda: now[0])
+    everything = [f"camera_info of {c}" for c in CAMS]
+    assert src.missing(FRAMES) == everything  # the wait has not started (no frame set yet)
+    now[0] = 10 * S
+    src.start_camera_info_wait()
+    src.set_camera_info("cam_front", CameraInfo(RIG.intrinsics[0], RIG.width, RIG.height, "cam_front"))
+    now[0] = 11 * S
+    assert src.missing(FRAMES) == everything[1:]
+    src.start_camera_info_wait()  # later calls do not restart it
+    now[0] = 12 * S
+    assert src.missing(FRAMES) == []
+    assert src.stand_ins(FRAMES) == everything[1:]  # rig extrinsics unused: all on tf
+    # explicit times (the offline replay's set stamps) and no wait at all
+    src2 = CalibrationSource(CAMS, rig_tf(), rig=rig, camera_info_wait_s=0.5)
+    src2.start_camera_info_wait(100 * S)
+    assert src2.missing(FRAMES, now_ns=100 * S + S // 4) == everything
+    assert src2.missing(FRAMES, now_ns=100 * S + S // 2) == []
+    assert CalibrationSource(CAMS, rig_tf(), rig=rig).missing(FRAMES) == []

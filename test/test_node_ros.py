@@ -13,8 +13,8 @@ import torch
 from ros_procs.frames import frame_image, make_rig, stamp_ns
 from ros_procs.launch import RosProcesses, lifecycle
 
-from maptr_ros.model import get_config
 from maptr_ros.geometry import transform_points
+from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline
 
 RATE = 12.0

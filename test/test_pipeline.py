@@ -6,9 +6,9 @@ import torch
 from ros_procs.model_file import write_random_model
 
 from maptr_ros.data.rig import nuscenes_rig
-from maptr_ros.model import build_model, decode, preprocess
 from maptr_ros.elements import MapElement, transform_elements
 from maptr_ros.geometry import transform_points
+from maptr_ros.model import build_model, decode, preprocess
 from maptr_ros.pipeline import MapPipeline, NonFiniteOutputError, resolve_thresholds
 
 
@@ -114,3 +114,38 @@ def test_bf16_precisions_find_the_fp32_elements_with_the_shipped_weights(precisi
     for e in ref:  # every confident fp32 element has a bf16 twin within 0.3 m
         dists = [np.abs(f.points - e.points).max() for f in low.elements if f.class_id == e.class_id]
         assert dists and min(dists) < 0.3, (e.class_name, e.score, min(dists, default=None))
+
+
+def test_calibration_is_checked_once_at_the_boundary(setup):
+    from maptr_ros.calibration import Calibration
+
+    path, model, cfg, images, calib = setup
+    c = Calibration.of(calib, 6)
+    assert c.num_cams == 6 and set(c) == {"intrinsics", "cam2ego", "lidar2ego"}
+    assert isinstance(c.as_dict(), dict) and c.as_dict()["intrinsics"].flags.writeable
+    with pytest.raises(ValueError):
+        c.intrinsics[0, 0, 0] = 1.0  # read-only once checked
+    pipe = MapPipeline.from_model(model, cfg, score_threshold=0.0)
+    a = pipe.run(images, c).elements
+    b = pipe.run(images, calib).elements
+    assert [(e.class_id, e.score) for e in a] == [(e.class_id, e.score) for e in b]
+    with pytest.raises(ValueError, match=r"calibration 'cam2ego' must be \(6, 4, 4\)"):
+        Calibration(calib["intrinsics"], calib["cam2ego"][:5], calib["lidar2ego"])
+    with pytest.raises(ValueError, match=r"calibration 'intrinsics' must be \(5, 3, 3\)"):
+        Calibration.of(calib, 5)
+    bad = np.array(calib["intrinsics"])
+    bad[1, 0, 0] = -100.0
+    with pytest.raises(ValueError, match="camera 1: K has a focal length <= 0"):
+        Calibration(bad, calib["cam2ego"], calib["lidar2ego"])
+    bad = np.array(calib["intrinsics"])
+    bad[3, 2] = [0.0, 0.5, 1.0]
+    with pytest.raises(ValueError, match="camera 3: K is not a camera matrix"):
+        pipe.run(images, dict(calib, intrinsics=bad))
+    bad = np.array(calib["intrinsics"])
+    bad[4, 0, 2] = 5 * images[4].shape[1]  # finite, but the principal point is far outside
+    with pytest.raises(ValueError, match="camera 4: principal point cx"):
+        pipe.run(images, dict(calib, intrinsics=bad))
+    bad = np.array(calib["lidar2ego"])
+    bad[3, 0] = 1.0
+    with pytest.raises(ValueError, match="'lidar2ego' is not a rigid transform"):
+        Calibration(calib["intrinsics"], calib["cam2ego"], bad)

@@ -35,22 +35,29 @@ def offline_params(opt: ReplayOptions):
     return params
 
 
+def build_offline(bag, opt: ReplayOptions) -> tuple:
+    """(params, reader, adapter, pipeline, BagInputs) of an offline replay of ``bag``: the node's
+    pieces from the node's ``build_*`` functions (:mod:`maptr_ros.ros.assembly`)."""
+    from maptr_ros.ros.assembly import build_pipeline
+
+    params = offline_params(opt)
+    reader = BagReader(bag)
+    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
+    pipeline = build_pipeline(params)
+    return params, reader, adapter, pipeline, BagInputs(reader, params, adapter, pipeline.cfg)
+
+
 def replay_offline(bag, out, opt: ReplayOptions) -> dict:
     """Run the node's processing over every frame set of ``bag``; write the output bag ``out``."""
     from rclpy.serialization import serialize_message
     from tqdm import tqdm
 
-    from maptr_ros.ros.assembly import build_pipeline
     from maptr_ros.ros.convert import ns_to_time
     from maptr_ros.ros.diagnostics import NodeStats, stats_to_msg
     from maptr_ros.ros.frame_processor import FrameSetProcessor
 
-    params = offline_params(opt)
-    reader = BagReader(bag)
+    params, reader, adapter, pipeline, inputs = build_offline(bag, opt)
     _, start, stop = played_window(reader, opt)
-    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
-    pipeline = build_pipeline(params)
-    inputs = BagInputs(reader, params, adapter, pipeline.cfg)
     copies = copied_topics(inputs.played)
     stats = NodeStats(params.cameras)
     process = FrameSetProcessor(params, inputs.calib, pipeline, stats)
