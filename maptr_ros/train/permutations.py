@@ -20,7 +20,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..data.dense_gt import resample_by_arc_length as resample_polyline  # (n,2) -> (num,2), arc length
+from ..vocabulary import CLASS_IDS
 
+CENTERLINE_ID = CLASS_IDS["centerline"]
 PAD_VALUE = -10000.0
 MODES = ("v2", "fixed")
 
@@ -31,7 +33,7 @@ def element_orders(
     num_pts: int = 20,
     max_orders: int = 19,
     mode: str = "v2",
-    centerline_cls: int = 3,
+    centerline_cls: int = CENTERLINE_ID,
     rng: np.random.Generator | None = None,
 ) -> np.ndarray:
     """All equivalent point orders of one GT element, resampled, not yet clamped.
@@ -67,7 +69,7 @@ def build_gt_orders(
     num_pts: int = 20,
     max_orders: int = 19,
     mode: str = "v2",
-    centerline_cls: int = 3,
+    centerline_cls: int = CENTERLINE_ID,
     class_ids: Sequence[int] | None = None,
     rng: np.random.Generator | None = None,
 ):
