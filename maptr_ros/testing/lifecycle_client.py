@@ -1,9 +1,10 @@
 """Test helper process: drive a lifecycle node through its services, one JSON line per step.
 
-    lifecycle_client.py --node map_node get configure activate deactivate cleanup shutdown
+    python -m maptr_ros.testing.lifecycle_client --node map_node get configure activate deactivate cleanup shutdown
 
-``get`` prints the current state; a transition label calls ``<node>/change_state`` and then prints
-``{"step", "success", "state"}``. What ``ros2 lifecycle set`` does, without ros2cli (not on PyPI).
+``get`` prints the current state; a transition label (or ``id:N``, a transition id without a
+label) calls ``<node>/change_state`` and then prints ``{"step", "success", "state"}``. What
+``ros2 lifecycle set`` does, without ros2cli (not on PyPI).
 """
 
 from __future__ import annotations
@@ -41,9 +42,9 @@ def main(argv=None):
         for step in args.steps:
             rec = {"step": step}
             if step != "get":
-                resp = call(
-                    node, change_state, ChangeState.Request(transition=Transition(label=step)), args.timeout
-                )
+                # "id:N": by transition id only (as launch's / nav2's lifecycle managers call it)
+                t = Transition(id=int(step[3:])) if step.startswith("id:") else Transition(label=step)
+                resp = call(node, change_state, ChangeState.Request(transition=t), args.timeout)
                 rec["success"] = bool(resp.success)
             rec["state"] = call(node, get_state, GetState.Request(), args.timeout).current_state.label
             print(json.dumps(rec), flush=True)
