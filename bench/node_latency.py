@@ -30,20 +30,18 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "test"))
+import cv2
+import numpy as np
+import torch
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from ros_procs.frames import frame_image, make_rig  # noqa: E402
-from ros_procs.launch import RosProcesses  # noqa: E402
-from ros_procs.model_file import write_random_model  # noqa: E402
-
-from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE  # noqa: E402
-from maptr_ros.pipeline import MapPipeline  # noqa: E402
-from maptr_ros.ros.image_codec import decode_compressed, reduction_for  # noqa: E402
-from maptr_ros.ros_process import local_dds_env  # noqa: E402
+from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE
+from maptr_ros.pipeline import MapPipeline
+from maptr_ros.ros.image_codec import decode_compressed, reduction_for
+from maptr_ros.ros_process import clean_stale_shm, local_dds_env
+from maptr_ros.testing.frames import frame_image, make_rig
+from maptr_ros.testing.launch import RosProcesses
+from maptr_ros.testing.model_file import write_random_model
+from maptr_ros.vocabulary import DEFAULT_SCORE_THRESHOLD
 
 
 def _pct(values, q):
@@ -101,9 +99,10 @@ def main(argv=None):
 
     print(f"bare model: {args.iters} runs, {args.torch_threads} torch thread(s) ...", flush=True)
     bare, model_name = bare_model(
-        model_file, rig, args.torch_threads, args.iters, 0.3 if thr is None else thr
+        model_file, rig, args.torch_threads, args.iters, DEFAULT_SCORE_THRESHOLD if thr is None else thr
     )
 
+    clean_stale_shm()  # segments of hard-killed DDS processes of earlier runs
     procs = RosProcesses(local_dds_env(random.randrange(10, 200)), tmp)
     node_args = ["-p", f"model_file:={model_file}", "-p", f"torch_threads:={args.torch_threads}"]
     if thr is not None:

@@ -32,7 +32,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from maptr_ros.data.rig import CAM_NAMES, nuscenes_rig
+from maptr_ros.data.rig import nuscenes_rig
+from maptr_ros.vocabulary import CAM_NAMES
 
 VERSION = "v1.0-mini"
 LOCATION = "singapore-onenorth"

@@ -12,7 +12,8 @@ from maptr_ros.bag.demo_bag import write_demo_bag
 from maptr_ros.bag.io import BagError, BagReader, BagWriter
 from maptr_ros.bag.score import format_report, score_bag
 from maptr_ros.bag.typestore import ELEMENT_ARRAY, typestore
-from maptr_ros.pipeline import transform_points
+from maptr_ros.geometry import transform_points
+from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, ROS_CAMERA_NAMES
 
 FRAMES = 12
 
@@ -29,7 +30,7 @@ def test_demo_bag_contents(demo):
     reader = BagReader(path, strict=True)
     assert (path / "metadata.yaml").is_file()
     cams = T.find_cameras(reader.topics)
-    assert [c.name for c in cams] == list(T.CAMERA_ORDER)
+    assert [c.name for c in cams] == list(ROS_CAMERA_NAMES)
     msgs = reader.read()
     by_topic = {}
     for m in msgs:
@@ -50,8 +51,8 @@ def test_demo_bag_contents(demo):
     static = [m.decode() for m in by_topic[T.TF_STATIC]]
     assert len(static) == 1
     children = {ts.child_frame_id for ts in static[0].transforms}
-    assert children == set(T.CAMERA_ORDER) | {T.LIDAR_FRAME}
-    assert {ts.header.frame_id for ts in static[0].transforms} == {T.BASE_FRAME}
+    assert children == set(ROS_CAMERA_NAMES) | {LIDAR_FRAME}
+    assert {ts.header.frame_id for ts in static[0].transforms} == {BASE_FRAME}
     meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     qos = {
         t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
@@ -64,7 +65,7 @@ def test_demo_bag_contents(demo):
     assert tf_stamps == stamps
     gts = [m.decode() for m in by_topic[T.GT]]
     assert [M.stamp_ns(g.header) for g in gts] == stamps
-    assert {g.header.frame_id for g in gts} == {T.BASE_FRAME}
+    assert {g.header.frame_id for g in gts} == {BASE_FRAME}
     assert all(len(g.elements) > 0 for g in gts)
     assert {e.class_name for g in gts for e in g.elements} <= {
         "divider",
@@ -220,14 +221,14 @@ def test_bag_written_with_mcap_ros2_support(demo, tmp_path):
         w.finish()
     reader = BagReader(out, strict=True)
     probe_msg = next(reader.messages(["/probe"])).decode()
-    assert list(probe_msg.values) == [1.5, -2.0] and probe_msg.header.frame_id == T.BASE_FRAME
+    assert list(probe_msg.values) == [1.5, -2.0] and probe_msg.header.frame_id == BASE_FRAME
     assert reader.topics[T.GT] == ELEMENT_ARRAY
     assert reader.topics["/CAM_FRONT/image_rect_compressed"] == M.COMPRESSED_IMAGE
     back = [m.decode() for m in reader.messages([T.GT])]
     assert len(back) == len(gts)
     for a, b in zip(back, gts):
         assert [len(e.points) for e in a.elements] == [len(e.points) for e in b.elements]
-        np.testing.assert_allclose(M.elements_of(a)[-1][2], M.elements_of(b)[-1][2])
+        np.testing.assert_allclose(M.elements_of(a)[-1].points, M.elements_of(b)[-1].points)
     assert score_bag(out)["accuracy"]["all_frames"]["mAP"] == pytest.approx(1.0)
 
 
@@ -271,6 +272,27 @@ def test_truncated_and_corrupt_bags(demo, tmp_path):
         BagReader(junk)
     with pytest.raises(BagError, match="no such bag"):
         BagReader(tmp_path / "missing")
+
+
+def test_elements_round_trip_through_messages():
+    """MapElement -> MapElementArray -> MapElement keeps class, score, points and shape flags."""
+    from maptr_ros.elements import MapElement
+
+    els = [
+        MapElement.make(1, [[0, 0], [1, 0], [1, 1]], 0.75, instance_id=7),
+        MapElement.make(3, [[0, 0, 0.5], [0, 2, 0.5]], 0.5),
+    ]
+    msg = M.element_array(123, BASE_FRAME, els, ("divider", "ped_crossing", "boundary", "centerline"))
+    back = M.elements_of(
+        typestore().deserialize_cdr(typestore().serialize_cdr(msg, ELEMENT_ARRAY), ELEMENT_ARRAY)
+    )
+    assert [(e.class_id, e.class_name, e.closed, e.directed, e.instance_id) for e in back] == [
+        (1, "ped_crossing", True, False, 7),
+        (3, "centerline", False, True, 0),
+    ]
+    assert [e.score for e in back] == [0.75, 0.5]
+    np.testing.assert_array_equal(back[1].points, els[1].points)
+    assert back[0].points.shape == (3, 3) and np.all(back[0].points[:, 2] == 0)
 
 
 def test_sqlite3_rosbag2_and_topic_adaptation(demo, tmp_path):

@@ -1,20 +1,28 @@
 """maptr-convert-nuscenes on the generated nuScenes-format fixture."""
 
+import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from nuscenes_fixture import make_nuscenes_fixture
 
 from maptr_ros.bag import messages as M
 from maptr_ros.bag import topics as T
 from maptr_ros.bag.inputs import load_transforms
 from maptr_ros.bag.io import BagReader
-from maptr_ros.pipeline import transform_points
+from maptr_ros.geometry import transform_points
+from maptr_ros.ros_process import resolve_executable
+from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, MAP_FRAME, ROS_CAMERA_NAMES
 
-sys.path.insert(0, str(Path(__file__).parent))
-from nuscenes_fixture import make_nuscenes_fixture
+pytestmark = pytest.mark.slow
+
+
+def _convert(*args, timeout=300):
+    """The installed ``maptr-convert-nuscenes`` (ament index, like ``ros2 run``)."""
+    argv = [str(resolve_executable("maptr_ros", "maptr-convert-nuscenes")), *map(str, args)]
+    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -22,11 +30,8 @@ def converted(tmp_path_factory):
     root = tmp_path_factory.mktemp("nuscenes")
     info = make_nuscenes_fixture(root / "data")
     out = root / "bags"
-    exe = Path(sys.prefix) / "lib" / "maptr_ros" / "maptr-convert-nuscenes"
-    argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "maptr_ros.bag.nuscenes_to_bag"]
-    run = subprocess.run(
-        argv
-        + [
+    run = _convert(
+        *[
             "--dataroot",
             info["dataroot"],
             "--version",
@@ -35,10 +40,7 @@ def converted(tmp_path_factory):
             "scene-0061",
             "scene-0103",
             str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+        ]
     )
     assert run.returncode == 0, run.stderr
     return info, out
@@ -56,7 +58,7 @@ def test_one_bag_per_scene_with_every_stream(converted):
         n = len(info["sample_tokens"][scene])
         msgs = reader.read()
         assert sum(m.topic == T.GT for m in msgs) == n
-        for cam in T.CAMERA_ORDER:
+        for cam in ROS_CAMERA_NAMES:
             images = [m for m in msgs if m.topic == T.image_topic(cam)]
             infos = [m.decode() for m in msgs if m.topic == T.info_topic(cam)]
             assert len(images) == len(infos) == n
@@ -77,11 +79,11 @@ def test_one_bag_per_scene_with_every_stream(converted):
             for ch in list(info["cam_names"]) + ["LIDAR_TOP"]:
                 sd = nusc.get("sample_data", nusc.get("sample", tok)["data"][ch])
                 pose = nusc.get("ego_pose", sd["ego_pose_token"])
-                got = tf.lookup(T.MAP_FRAME, T.BASE_FRAME, sd["timestamp"] * 1000)
+                got = tf.lookup(MAP_FRAME, BASE_FRAME, sd["timestamp"] * 1000)
                 np.testing.assert_allclose(got[:3, 3], pose["translation"], atol=1e-9)
         static = [m.decode() for m in msgs if m.topic == T.TF_STATIC]
         assert len(static) == 1
-        assert {t.child_frame_id for t in static[0].transforms} == set(T.CAMERA_ORDER) | {T.LIDAR_FRAME}
+        assert {t.child_frame_id for t in static[0].transforms} == set(ROS_CAMERA_NAMES) | {LIDAR_FRAME}
 
 
 def test_ground_truth_at_key_frames(converted):
@@ -99,38 +101,50 @@ def test_ground_truth_at_key_frames(converted):
         calib = samples.calibration(tok)
         expected = samples.vectors(tok)
         assert M.stamp_ns(gt.header) == calib["cam_timestamps"][0] * 1000  # CAM_FRONT
-        assert gt.header.frame_id == T.BASE_FRAME
+        assert gt.header.frame_id == BASE_FRAME
         lidar_sd = samples.nusc.get("sample_data", samples.nusc.get("sample", tok)["data"]["LIDAR_TOP"])
         t_lidar = lidar_sd["timestamp"] * 1000
-        lidar_from_base = np.linalg.inv(tf.lookup(T.MAP_FRAME, T.LIDAR_FRAME, t_lidar)) @ tf.lookup(
-            T.MAP_FRAME, T.BASE_FRAME, M.stamp_ns(gt.header)
+        lidar_from_base = np.linalg.inv(tf.lookup(MAP_FRAME, LIDAR_FRAME, t_lidar)) @ tf.lookup(
+            MAP_FRAME, BASE_FRAME, M.stamp_ns(gt.header)
         )
         got = M.elements_of(gt)
-        assert [c for c, _, _ in got] == [v["cls"] for v in expected]
-        for (_, score, pts), v in zip(got, expected):
-            assert score == 1.0
-            np.testing.assert_allclose(transform_points(lidar_from_base, pts)[:, :2], v["pts"], atol=1e-6)
+        assert [e.class_id for e in got] == [v["cls"] for v in expected]
+        for e, v in zip(got, expected):
+            assert e.score == 1.0
+            np.testing.assert_allclose(
+                transform_points(lidar_from_base, e.points)[:, :2], v["pts"], atol=1e-6
+            )
     # sample 0 is the hand-computed one of the fixture
     assert len(gts[0].elements) == len(info["expected_sample0"])
 
 
 def test_unknown_scene_is_a_clear_error(converted, tmp_path):
-    from maptr_ros.bag.nuscenes_to_bag import main
-
     info, _ = converted
-    code = main(
-        [
-            "--dataroot",
-            info["dataroot"],
-            "--version",
-            info["version"],
-            "--scenes",
-            "scene-9999",
-            str(tmp_path / "x"),
-        ]
+    run = _convert(
+        "--dataroot", info["dataroot"], "--version", info["version"], "--scenes", "scene-9999", tmp_path / "x"
     )
-    assert code == 1
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert run.stderr.startswith("maptr-convert-nuscenes: ") and "scene-9999" in run.stderr
     with pytest.raises(ValueError, match="scene-9999"):
         from maptr_ros.bag.nuscenes_to_bag import convert
 
         convert(info["dataroot"], info["version"], ["scene-9999"], tmp_path / "y", progress=False)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty"])
+def test_broken_table_names_the_file(converted, tmp_path, damage):
+    """A truncated or empty table (JSON) is one line naming that file, exit 1, no traceback."""
+    info, _ = converted
+    root = tmp_path / "data"
+    shutil.copytree(Path(info["dataroot"]) / info["version"], root / info["version"])
+    table = root / info["version"] / "sample_data.json"
+    text = table.read_text()
+    table.write_text(text[: len(text) // 2] if damage == "truncated" else "")
+    run = _convert(
+        "--dataroot", root, "--version", info["version"], "--scenes", "scene-0061", tmp_path / "out"
+    )
+    assert run.returncode == 1, run.stderr
+    assert "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert str(table) in run.stderr
+    assert ("empty" if damage == "empty" else "truncated") in run.stderr
+    assert not (tmp_path / "out").exists()

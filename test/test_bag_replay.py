@@ -13,9 +13,13 @@ from maptr_ros.bag import topics as T
 from maptr_ros.bag.demo_bag import write_demo_bag
 from maptr_ros.bag.io import BagReader, BagWriter
 from maptr_ros.bag.offline import replay_offline
-from maptr_ros.bag.replay import ReplayOptions
+from maptr_ros.bag.replay_options import ReplayOptions
 from maptr_ros.bag.score import score_bag
+from maptr_ros.geometry import transform_from_quat_xyzw
 from maptr_ros.ros_process import resolve_executable
+from maptr_ros.vocabulary import BASE_FRAME, ROS_CAMERA_NAMES
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 12
 SCALE = 0.1
@@ -50,7 +54,7 @@ def offline(demo_bag, model_file, tmp_path_factory):
 
 
 def _outputs(bag) -> dict:
-    """stamp -> (frame, [(cls, score, pts)]) of /map/elements."""
+    """stamp -> (frame, [MapElement]) of /map/elements."""
     out = {}
     for m in BagReader(bag).messages([T.ELEMENTS]):
         msg = m.decode()
@@ -60,9 +64,9 @@ def _outputs(bag) -> dict:
 
 def _same_elements(a, b):
     assert a[0] == b[0]
-    assert [(c, round(s, 5)) for c, s, _ in a[1]] == [(c, round(s, 5)) for c, s, _ in b[1]]
-    for (_, _, pa), (_, _, pb) in zip(a[1], b[1]):
-        np.testing.assert_allclose(pa, pb, atol=1e-4)
+    assert [(e.class_id, round(e.score, 5)) for e in a[1]] == [(e.class_id, round(e.score, 5)) for e in b[1]]
+    for ea, eb in zip(a[1], b[1]):
+        np.testing.assert_allclose(ea.points, eb.points, atol=1e-4)
 
 
 def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_file, offline, tmp_path):
@@ -72,7 +76,7 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
     outputs = _outputs(out)
     gt_stamps = [M.stamp_ns(m.decode().header) for m in BagReader(demo_bag).messages([T.GT])]
     assert sorted(outputs) == gt_stamps
-    assert all(frame == T.BASE_FRAME and len(els) > 0 for frame, els in outputs.values())
+    assert all(frame == BASE_FRAME and len(els) > 0 for frame, els in outputs.values())
     reader = BagReader(out)
     markers = [m.decode() for m in reader.messages([T.MARKERS])]
     assert len(markers) == FRAMES and all(mk.markers[0].action == 3 for mk in markers)  # DELETEALL
@@ -91,9 +95,9 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
     assert sorted(first) == sorted(second)
     for stamp, (frame, elements) in first.items():
         assert frame == second[stamp][0]
-        assert [(c, s) for c, s, _ in elements] == [(c, s) for c, s, _ in second[stamp][1]]
-        for (_, _, a), (_, _, b) in zip(elements, second[stamp][1]):
-            assert np.array_equal(a, b)
+        assert [(e.class_id, e.score) for e in elements] == [(e.class_id, e.score) for e in second[stamp][1]]
+        for a, b in zip(elements, second[stamp][1]):
+            assert np.array_equal(a.points, b.points)
 
 
 def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline, tmp_path, ros_env):
@@ -179,10 +183,8 @@ def _upper_case_copy(src, dst):
 
 
 def _matrix(ts):
-    from maptr_ros.ros.tf_buffer import make_transform
-
     t, r = ts.transform.translation, ts.transform.rotation
-    return make_transform((t.x, t.y, t.z), (r.x, r.y, r.z, r.w))
+    return transform_from_quat_xyzw((t.x, t.y, t.z), (r.x, r.y, r.z, r.w))
 
 
 def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp_path, ros_env):
@@ -222,7 +224,7 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     assert tim["unaccounted_sets"] == 0 and tim["outputs_not_matching"] == 0
     # the recording holds the adapted transforms: static mounts on /tf_static, lower case
     static = [m.decode() for m in BagReader(out).messages([T.TF_STATIC])]
-    assert static and {ts.child_frame_id for ts in static[0].transforms} >= set(T.CAMERA_ORDER)
+    assert static and {ts.child_frame_id for ts in static[0].transforms} >= set(ROS_CAMERA_NAMES)
 
 
 def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from maptr_ros.data.dense_gt import bev_mask, pv_mask, resample_by_arc_length
-from maptr_ros.data.rig import lidar2img, nuscenes_rig, scale_intrinsics
+from maptr_ros.data.rig import nuscenes_rig
+from maptr_ros.geometry import lidar2img, scale_intrinsics
 
 
 def test_bev_mask_official_pixel_mapping():

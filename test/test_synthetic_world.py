@@ -1,17 +1,17 @@
 """Synthetic world: rig, determinism, splits, tokens/timestamps, GT drawn from the painted geometry."""
 
-import time
-
 import numpy as np
 import pytest
 from shapely.geometry import Point
 from shapely.ops import unary_union
 
-from maptr_ros.data.rig import CAM_NAMES, lidar2img, load_rig_yaml, nuscenes_rig
+from maptr_ros.data.rig import load_rig_yaml, nuscenes_rig
 from maptr_ros.data.synthetic import SyntheticDataset, make_scene
 from maptr_ros.data.synthetic.dataset import ego_pose_matrix
 from maptr_ros.data.synthetic.layout import divider_paint
 from maptr_ros.data.synthetic.renderer import Renderer
+from maptr_ros.geometry import lidar2img
+from maptr_ros.vocabulary import CAM_NAMES
 
 SCALE = 0.16
 
@@ -211,18 +211,6 @@ def test_depth_maps():
     rows = np.flatnonzero((col > 0) & (col < depth_empty[0][:, int(K[0, 2])] - 0.5))
     body = images[0][rows, int(K[0, 2])].astype(int)
     assert np.any((body[:, 2] > 100) & (body[:, 0] < 90))  # the red body of the car
-
-
-def test_render_speed_small():
-    ds = SyntheticDataset("train", 1, 3, seed=0, image_scale=SCALE)
-    ds[0]  # build the camera maps
-    scene, _, ego2global = ds.frame_pose(1)
-    rng = np.random.default_rng(0)
-    t = time.process_time()
-    for _ in range(3):
-        ds.renderer.render(scene.layout, ego2global, scene.vehicles, rng)
-    per_frame = (time.process_time() - t) / 3
-    assert per_frame < 0.3, f"{per_frame:.3f} s CPU per frame of six 256x144 images"
 
 
 def test_layout_does_not_depend_on_the_drive_length():

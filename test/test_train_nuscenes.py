@@ -1,13 +1,8 @@
 """Training on nuScenes through the devkit path (generated nuScenes-format fixture) and the LiDAR
 depth targets."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import torch
-
-sys.path.insert(0, str(Path(__file__).parent))
 from nuscenes_fixture import make_nuscenes_fixture
 from test_train_cli import SMALL_SET
 

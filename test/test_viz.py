@@ -4,10 +4,18 @@ import cv2
 import numpy as np
 
 from maptr_ros.data.synthetic import SyntheticDataset
+from maptr_ros.elements import MapElement, elements_from_vectors
 from maptr_ros.viz.bev import draw_bev, save_bev_png
 from maptr_ros.viz.cameras import draw_on_cameras
-from maptr_ros.viz.elements import CLASS_COLORS_BGR
 from maptr_ros.viz.tile import save_png, side_by_side, tile_cameras
+from maptr_ros.vocabulary import CLASS_COLORS_RGB, CLASS_NAMES, class_color_bgr
+
+
+def test_one_palette_in_opencv_order():
+    """The pictures draw in the vocabulary's colours (RGB palette, BGR for OpenCV)."""
+    for i, name in enumerate(CLASS_NAMES):
+        r, g, b = CLASS_COLORS_RGB[name]
+        assert class_color_bgr(i) == (b, g, r)
 
 
 def _has_colour(img, bgr, tol=30):
@@ -16,14 +24,14 @@ def _has_colour(img, bgr, tol=30):
 
 def test_bev_png_gt_vs_prediction(tmp_path):
     gt = [
-        (0, np.array([[-5.0, -20.0], [-5.0, 20.0]])),
-        (1, np.array([[-3, 5], [3, 5], [3, 8], [-3, 8], [-3, 5.0]])),
-        (2, np.array([[8.0, -30.0], [8.0, 30.0]])),
-        (3, np.array([[2.0, -25.0], [2.0, 25.0]])),
+        MapElement.make(0, [[-5.0, -20.0], [-5.0, 20.0]]),
+        MapElement.make(1, [[-3, 5], [3, 5], [3, 8], [-3, 8], [-3, 5.0]]),
+        MapElement.make(2, [[8.0, -30.0], [8.0, 30.0]]),
+        MapElement.make(3, [[2.0, -25.0], [2.0, 25.0]]),
     ]
     pred = [
-        (0, 0.9, np.array([[-5.2, -20.0], [-5.2, 20.0]])),
-        (2, 0.2, np.array([[-9.0, -30.0], [-9.0, 30.0]])),
+        MapElement.make(0, [[-5.2, -20.0], [-5.2, 20.0]], 0.9),
+        MapElement.make(2, [[-9.0, -30.0], [-9.0, 30.0]], 0.2),
     ]
     path = save_bev_png(str(tmp_path / "bev.png"), gt, pred, title="sample", score_threshold=0.3)
     img = cv2.imread(path)
@@ -31,9 +39,9 @@ def test_bev_png_gt_vs_prediction(tmp_path):
     half = img.shape[1] // 2
     left, right = img[:, :half], img[:, half:]
     for cls in range(4):
-        assert _has_colour(left, CLASS_COLORS_BGR[cls]), cls
-    assert _has_colour(right, CLASS_COLORS_BGR[0])
-    assert not _has_colour(right[40:-70], CLASS_COLORS_BGR[2], tol=15)  # below the threshold: not drawn
+        assert _has_colour(left, class_color_bgr(cls)), cls
+    assert _has_colour(right, class_color_bgr(0))
+    assert not _has_colour(right[40:-70], class_color_bgr(2), tol=15)  # below the threshold: not drawn
     # the ego car (dark grey) sits in the middle of the panel
     h, w = left.shape[:2]
     assert _has_colour(left[h // 2 - 40 : h // 2 + 40, w // 2 - 20 : w // 2 + 20], (90, 90, 90), tol=5)
@@ -42,13 +50,14 @@ def test_bev_png_gt_vs_prediction(tmp_path):
 def test_camera_overlay_and_tiling(tmp_path):
     ds = SyntheticDataset("train", 1, 1, seed=1, image_scale=0.16)
     s = ds[0]
-    drawn = draw_on_cameras(s["images"], s["intrinsics"], s["cam2ego"], s["lidar2ego"], s["vectors"])
+    gt = elements_from_vectors(s["vectors"])
+    drawn = draw_on_cameras(s["images"], s["intrinsics"], s["cam2ego"], s["lidar2ego"], gt)
     changed = [np.any(a != b) for a, b in zip(drawn, s["images"])]
     assert changed[0] and changed[3]  # front and back cameras see the road
     assert all(np.array_equal(a, b) for a, b in zip(ds[0]["images"], s["images"]))  # inputs untouched
     tiled = tile_cameras(drawn, s["cam_names"])
     assert tiled.shape == (2 * 144, 3 * 256, 3)
-    pic = side_by_side(tiled, draw_bev(s["vectors"]))
+    pic = side_by_side(tiled, draw_bev(gt))
     path = save_png(str(tmp_path / "sub" / "cams.png"), pic)
     img = cv2.imread(path)
     assert img.shape == pic.shape and img.std() > 20
@@ -64,6 +73,6 @@ def test_sample_picture_and_preview_command(tmp_path):
     assert img is not None and img.shape[0] >= 480
     assert (tmp_path / "preview_1.png").exists()
     s = SyntheticDataset("val", 2, 2, seed=0, image_scale=0.16)[2]
-    pred = [(v["cls"], 0.8, v["pts"] + 0.5) for v in s["vectors"]]
+    pred = [MapElement.make(v["cls"], v["pts"] + 0.5, 0.8) for v in s["vectors"]]
     pic = draw_sample(s, pred)
-    assert pic.shape[1] > 3 * 256 and _has_colour(pic, CLASS_COLORS_BGR[2])
+    assert pic.shape[1] > 3 * 256 and _has_colour(pic, class_color_bgr(2))

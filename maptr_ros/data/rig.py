@@ -16,7 +16,6 @@ import numpy as np
 import yaml
 
 from ..geometry import (
-    quat_wxyz_to_matrix,
     scale_intrinsics,
     transform_from_quat_wxyz,
     transform_from_rotation,
@@ -74,10 +73,6 @@ _NUSCENES_CAMERAS = {
 }
 _LIDAR_TRANSLATION = (0.943713, 0.0, 1.84023)
 _LIDAR_YAW_DEG = -90.0
-
-
-# Old name kept for ros/tf_buffer.py (another owner's file) until it imports maptr_ros.geometry.
-quaternion_to_matrix = quat_wxyz_to_matrix
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Test/benchmark helper process: plays synthetic camera frames, camera_info and transforms.
+"""Test/benchmark helper process (``python -m maptr_ros.testing.camera_publisher``): plays synthetic camera frames, camera_info and transforms.
 
 Publishes, per frame i at ``--rate`` Hz (camera k stamped ``k * --cam-offset-ms`` after the frame
 stamp, like a rig whose cameras fire one after another): an image per camera
@@ -17,24 +17,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
 import numpy as np
 import rclpy
-from frames import frame_image, make_rig, stamp_ns
 from geometry_msgs.msg import TransformStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 
+from maptr_ros.geometry import matrix_to_quat_xyzw
 from maptr_ros.ros.convert import ns_to_time
 from maptr_ros.ros.image_codec import encode_compressed, encode_raw_fields
-from maptr_ros.ros.tf_buffer import matrix_to_quat
+from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
 
 
 def _ranges(items):
@@ -53,7 +50,7 @@ def _tf(parent, child, matrix, stamp):
     ts = TransformStamped()
     ts.header.frame_id, ts.child_frame_id = parent, child
     ts.header.stamp = stamp
-    t, q = matrix[:3, 3], matrix_to_quat(matrix[:3, :3])
+    t, q = matrix[:3, 3], matrix_to_quat_xyzw(matrix[:3, :3])
     ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = map(float, t)
     r = ts.transform.rotation
     r.x, r.y, r.z, r.w = map(float, q)

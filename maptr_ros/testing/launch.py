@@ -12,7 +12,7 @@ from pathlib import Path
 
 from maptr_ros.ros_process import ros2_run_argv
 
-HERE = Path(__file__).resolve().parent
+HELPERS = "maptr_ros.testing"
 
 
 class RosProcesses:
@@ -39,7 +39,8 @@ class RosProcesses:
             "listener",
             [
                 sys.executable,
-                str(HERE / "map_listener.py"),
+                "-m",
+                f"{HELPERS}.map_listener",
                 "--out",
                 str(self.workdir / "listener.jsonl"),
                 *args,
@@ -51,7 +52,8 @@ class RosProcesses:
             "publisher",
             [
                 sys.executable,
-                str(HERE / "camera_publisher.py"),
+                "-m",
+                f"{HELPERS}.camera_publisher",
                 "--log",
                 str(self.workdir / "publisher.jsonl"),
                 *args,
@@ -109,11 +111,12 @@ class RosProcesses:
 
 
 def lifecycle(env: dict, *steps: str, node: str = "map_node", timeout: float = 60.0) -> list:
-    """Run ``lifecycle_client.py`` (``get`` / transition labels) and return its JSON records."""
+    """Run the lifecycle client (:mod:`maptr_ros.testing.lifecycle_client`) (``get`` / transition labels) and return its JSON records."""
     out = subprocess.run(
         [
             sys.executable,
-            str(HERE / "lifecycle_client.py"),
+            "-m",
+            f"{HELPERS}.lifecycle_client",
             "--node",
             node,
             "--timeout",

@@ -1,4 +1,4 @@
-"""Test/benchmark helper process: records /map/elements, /map/markers and /diagnostics as JSON lines.
+"""Test/benchmark helper process (``python -m maptr_ros.testing.map_listener``): records /map/elements, /map/markers and /diagnostics as JSON lines.
 
 One line per message: ``{"topic", "t" (receive wall time), "stamp_ns", "frame_id", ...}``; elements
 carry class ids/names, scores and points, markers their actions/types/namespaces/point counts,

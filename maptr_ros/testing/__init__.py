@@ -1,0 +1,4 @@
+"""Helpers the tests and the benchmarks share (no pytest in here): deterministic camera frames and
+rig (``frames``), a random-weight model file (``model_file``), helper ROS processes run with
+``python -m`` (``camera_publisher``, ``map_listener``, ``lifecycle_client``) and the launcher that
+starts them next to ``map_node`` (``launch``)."""
