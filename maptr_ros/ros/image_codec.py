@@ -4,12 +4,21 @@ Raw ``sensor_msgs/Image`` with encodings bgr8, rgb8, mono8 (and bgra8/rgba8) and
 ``sensor_msgs/CompressedImage`` holding JPEG or PNG. The messages are read by attribute only, so
 this module imports no ROS package. Every failure raises :class:`ImageDecodeError` naming the
 problem, which the node counts and skips.
+
+JPEGs are decoded by libjpeg-turbo through ``simplejpeg`` in strict mode: what libjpeg only warns
+about (``Corrupt JPEG data: premature end of data segment``, ``N extraneous bytes before marker``,
+bad Huffman codes) is an error here. OpenCV's ``imdecode`` prints those warnings and returns the
+damaged image, which the model then used (outputs up to 13 m off). The pixels are the same as
+OpenCV's (same library, same DCT and upsampling; checked by a test at every reduction) and the
+decode is no slower. A flipped bit that keeps the entropy-coded data decodable cannot be detected
+by any decoder: JPEG has no checksum.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+import simplejpeg
 
 # encoding -> (channels, conversion to BGR or None when already BGR)
 RAW_ENCODINGS = {
@@ -92,10 +101,32 @@ def decode_compressed(fmt: str, data, reduction: int = 1) -> np.ndarray:
     buf = np.frombuffer(data, np.uint8)
     if buf.size == 0:
         raise ImageDecodeError("compressed image has no data")
+    if "png" not in f and buf.size >= 3 and buf[0] == 0xFF and buf[1] == 0xD8 and buf[2] == 0xFF:
+        return _decode_jpeg(buf, reduction, fmt or "jpeg")
     img = cv2.imdecode(buf, _REDUCED_FLAGS[reduction])
     if img is None:
         raise ImageDecodeError(f"undecodable {fmt or 'compressed'} image ({buf.size} bytes)")
     return img
+
+
+def _decode_jpeg(buf: np.ndarray, reduction: int, fmt: str) -> np.ndarray:
+    """JPEG bytes (uint8 array starting with SOI) -> BGR uint8 (ceil(H / r), ceil(W / r), 3), strict."""
+    try:
+        height, width, colorspace, _ = simplejpeg.decode_jpeg_header(buf)
+        if colorspace not in ("YCbCr", "Gray", "RGB"):
+            raise ImageDecodeError(f"unsupported JPEG colour space {colorspace} ({buf.size} bytes)")
+        return simplejpeg.decode_jpeg(
+            buf,
+            colorspace="BGR",
+            min_height=-(-height // reduction),
+            min_width=-(-width // reduction),
+            strict=True,
+        )
+    except ValueError as exc:
+        if isinstance(exc, ImageDecodeError):
+            raise
+        reason = " ".join(str(exc).split())
+        raise ImageDecodeError(f"undecodable {fmt} image ({buf.size} bytes): {reason}") from None
 
 
 def decode_image_msg(msg, reduction: int = 1) -> np.ndarray:
