@@ -38,3 +38,18 @@ def test_snapshot_to_message_and_back():
     assert d["map_node: faults"]["decode"] == "1" and d["map_node: faults"]["level"] == 1
     assert d["map_node: faults"]["last/decode"].startswith("b: undecodable")
     assert d["map_node: inference"]["published"] == "2"
+
+
+def test_key_names_are_the_vocabulary_s():
+    from maptr_ros.vocabulary import FAULT_KINDS, DiagKey
+
+    stats = NodeStats(["a"])
+    stats.stage("decode_images", 0.01)
+    stats.fault("wrong_size", "a: 10x10")
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
+    inputs = d[DiagKey.status_name("n", DiagKey.INPUTS)]
+    inf = d[DiagKey.status_name("n", DiagKey.INFERENCE)]
+    faults = d[DiagKey.status_name("n", DiagKey.FAULTS)]
+    assert {DiagKey.rate("a"), DiagKey.SETS_COMPLETE, DiagKey.WAITING_FOR} <= set(inputs)
+    assert {DiagKey.OUTPUT_HZ, *DiagKey.COUNTERS, DiagKey.latency("decode_images")} <= set(inf)
+    assert set(FAULT_KINDS) <= set(faults) and faults[DiagKey.last_fault("wrong_size")] == "a: 10x10"

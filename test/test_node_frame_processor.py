@@ -93,3 +93,12 @@ def test_faults_are_classified_and_skipped(processor):
     assert [k for k, _ in faults] == ["decode", "missing_transform"]
     assert faults[0][1].startswith("cam_back: undecodable")
     assert "cam_front_optical" in faults[1][1]
+
+
+def test_fault_kinds_are_the_vocabulary_s():
+    from maptr_ros.ros.frame_processor import FAULT_OF_EXCEPTION, UNEXPECTED_FAULT
+    from maptr_ros.vocabulary import FAULT_KINDS, SET_FAULT_KINDS
+
+    kinds = [k for _, k in FAULT_OF_EXCEPTION] + [UNEXPECTED_FAULT]
+    assert set(kinds) <= set(FAULT_KINDS)
+    assert set(SET_FAULT_KINDS) <= set(kinds)  # every set fault has an exception that raises it

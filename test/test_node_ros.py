@@ -5,6 +5,7 @@ shared-memory transport on a domain of its own. A tiny model with random weights
 
 import signal
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -218,12 +219,58 @@ def test_no_inference_without_subscribers(procs, model_file):
             "names 2 cameras but model 'tiny_random' expects 6",
         ),
         (["sync_slop_s:=fast"], "parameter 'sync_slop_s' must be a float, got 'fast'"),
+        # issue 12: values that used to break the node (refused by the descriptor's range at
+        # declaration, or by NodeParams.validate) fail configure with the reason
+        (
+            ["tf_cache_s:=-1.0"],
+            "configure failed: ValueError: parameter 'tf_cache_s' must be >= 0.0, got -1.0",
+        ),
+        (["max_elements:=-1"], "parameter 'max_elements' must be >= 0, got -1"),
+        (["diagnostics_period_s:=0.0"], "parameter 'diagnostics_period_s' must be > 0.0, got 0.0"),
+        # a failed activate names its cause (it used to say only "error in state 'inactive'")
+        (
+            ["compressed:=false", "raw_image_topic:=/{camera}/image raw"],
+            "activate failed: InvalidTopicNameException",
+        ),
     ],
 )
 def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args, message):
     procs.start_node(*node_args(model_file, *args))
     rc = procs.procs["node"].wait(timeout=60)
     assert rc == 1 and message in procs.log("node"), procs.log("node")
+
+
+@pytest.mark.timeout(120)
+def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_tf(procs, model_file):
+    """Issue 12: with a rig file, CameraInfo is waited for (camera_info_wait_s), then the rig stands
+    in, said once in the log; the lidar pose comes from the rig (no such frame on tf) and an output
+    frame other than base_link (map) is ready with map -> base_link alone."""
+    rig_file = Path(__file__).resolve().parents[1] / "config" / "rig_nuscenes.yaml"
+    procs.start_node(
+        *node_args(
+            model_file,
+            f"rig_file:={rig_file}",
+            "camera_info_topic:=/{camera}/no_camera_info",  # nobody publishes these
+            "camera_info_wait_s:=1.5",
+            "lidar_frame:=lidar_not_on_tf",
+            "output_frame:=map",
+        )
+    )
+    procs.start_listener()
+    procs.start_publisher("--frames", "1000")
+    procs.wait_for(lambda: len(published_after(procs, 0)) >= 3, 60, "outputs in map")
+    assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
+    log = procs.log("node")
+    elements = [r for r in procs.records("listener") if r["topic"] == "elements"]
+    assert {r["frame_id"] for r in elements} == {"map"}
+    first_out = min(frame_of(r["stamp_ns"]) for r in elements)
+    first_sent = min(frame_of(r["stamp_ns"]) for r in procs.records("publisher"))
+    assert first_out - first_sent >= 1.5 * RATE - 2, (first_sent, first_out)  # waited for camera_info
+    assert "waiting for camera_info of cam_front" in log
+    stand_in = [line for line in log.splitlines() if "the rig file stands in for" in line]
+    assert len(stand_in) == 1, log
+    cams = ", ".join(f"camera_info of {c}" for c in make_rig()[1])
+    assert f"stands in for {cams}, transform base_link -> lidar_not_on_tf" in stand_in[0]
 
 
 @pytest.mark.timeout(180)
