@@ -243,3 +243,90 @@ def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):
         _same_elements(value, ref[stamp])
     with pytest.raises(ValueError, match="--stop"):
         replay_offline(demo_bag, tmp_path / "bad", ReplayOptions(start_s=1.0, stop_s=0.5))
+
+
+def _live_replay(bag, out, model_file, ros_env, *extra, timeout=180):
+    argv = [
+        _tool("maptr-replay"),
+        str(bag),
+        "--out",
+        str(out),
+        "--start-node",
+        "--model-file",
+        str(model_file),
+        "--rate",
+        "0.5",
+        "--drain",
+        "1",
+        "--domain-id",
+        ros_env["ROS_DOMAIN_ID"],
+        "--no-progress",
+        *extra,
+    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
+    return subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=timeout)
+
+
+def _damaged_copy_with_unknown_type(src, tmp_path):
+    """The demo bag with a topic of a type no installed package has (``this/msg/Foo``: the old
+    replay ran ``import this``), as one .mcap file cut off at 3/4 of its length."""
+    from maptr_ros.bag.typestore import register_msgdef, typestore
+
+    register_msgdef(typestore(), "this/msg/Foo", "int32 x\n")
+    whole = tmp_path / "whole"
+    with BagWriter(whole) as w:
+        first = True
+        for m in BagReader(src).messages():
+            if first:
+                w.write("/foo", "this/msg/Foo", m.log_time, typestore().types["this/msg/Foo"](x=1))
+                first = False
+            w.write_raw(m.topic, m.msgtype, m.log_time, m.data)
+    data = next(whole.glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "cut.mcap").write_bytes(data[: len(data) * 3 // 4])
+    return cut
+
+
+def test_live_replay_of_a_damaged_bag_with_an_unknown_type(demo_bag, model_file, tmp_path, ros_env):
+    """An unknown message type is skipped with a warning (never imported); the salvaged input is
+    marked in the recording's metadata and listed by the score report."""
+    bag = _damaged_copy_with_unknown_type(demo_bag, tmp_path)
+    reader = BagReader(bag)
+    assert reader.topics["/foo"] == "this/msg/Foo" and reader.problems
+    out = tmp_path / "rec"
+    run = _live_replay(bag, out, model_file, ros_env)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert "/foo (this/msg/Foo)" in run.stderr and "not played" in run.stderr
+    assert "Beautiful is better than ugly" not in run.stdout + run.stderr  # no `import this`
+    summary = json.loads(run.stdout[run.stdout.index("{") :])
+    assert summary["outputs"] >= 1 and summary["input_problems"]
+    custom = BagReader(out).custom_data
+    assert custom["maptr.status"] == "complete"
+    problems = json.loads(custom["maptr.input_problems"])
+    assert len(problems) == 1 and "cut.mcap" in problems[0] and "truncated" in problems[0]
+    scored = subprocess.run(
+        [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
+    )
+    assert scored.returncode == 0, scored.stderr
+    assert "WARNING: damaged input bag:" in scored.stdout and "cut.mcap" in scored.stdout
+
+
+def test_live_replay_with_a_camera_missing_fails_and_says_which(demo_bag, model_file, tmp_path, ros_env):
+    five = tmp_path / "five_cameras"
+    with BagWriter(five) as w:
+        for m in BagReader(demo_bag).messages():
+            if not m.topic.startswith("/cam_back_right/"):
+                w.write_raw(m.topic, m.msgtype, m.log_time, m.data)
+    out = tmp_path / "rec"
+    run = _live_replay(five, out, model_file, ros_env)
+    assert run.returncode == 1, run.stdout[-3000:] + run.stderr[-3000:]
+    assert "Traceback" not in run.stderr
+    warning = [line for line in run.stderr.splitlines() if line.startswith("WARNING")]
+    assert any("cam_back_right" in line for line in warning), run.stderr
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("maptr-replay: ") and "no output" in last and "cam_back_right" in last
+    assert BagReader(out).custom_data["maptr.status"].startswith("failed")
+    scored = subprocess.run(
+        [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
+    )
+    assert scored.returncode == 1 and "failed" in scored.stderr and "Traceback" not in scored.stderr
