@@ -22,13 +22,7 @@ import torch
 
 from .calibration import Calibration
 from .elements import MapElement, elements_from_prediction
-from .elements import transform_elements as transform_elements
-from .geometry import transform_points as transform_points
 from .vocabulary import DEFAULT_SCORE_THRESHOLD
-
-# Re-exports (``import x as x``): transform_points / transform_elements live in maptr_ros.geometry /
-# maptr_ros.elements; the names stay importable from here while the bag tools (bag/score.py,
-# demo_bag.py, draw.py) and their tests still import them from here.
 
 PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16, "bf16all": torch.bfloat16}
 """precision -> autocast dtype. ``fp16`` / ``bf16``: backbone and neck in low precision, LSS,
