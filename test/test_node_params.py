@@ -188,6 +188,9 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
         assert node.get_parameter("tf_cache_s").value == 10.0
         with pytest.raises(ValueError, match=re.escape("parameter 'tf_cache_s' must be >= 0.0, got -1.0")):
             read_params(node, node._refused_params)
+        assert not node.set_parameters([Parameter("tf_cache_s", value=-2.0)])[0].successful  # the range
+        assert node.set_parameters([Parameter("tf_cache_s", value=5.0)])[0].successful
+        assert read_params(node, node._refused_params).tf_cache_s == 5.0  # a valid value replaces it
     finally:
         node_exec.shutdown()
         client_exec.shutdown()

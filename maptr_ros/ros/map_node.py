@@ -65,6 +65,7 @@ class MapNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("map_node", **kwargs)
         self._refused_params = declare_params(self)  # out-of-range overrides: configure fails
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.params = None
         self.pipeline = None
         self.processor = None
@@ -79,6 +80,11 @@ class MapNode(LifecycleNode):
         self._ready = False
         self._last_log: dict = {}  # fault kind -> monotonic time of its last log line
         self._guard_change_state()
+
+    def _on_parameters_set(self, parameters) -> None:
+        """A parameter set after start-up replaces an override refused at declaration."""
+        for param in parameters:
+            self._refused_params.pop(param.name, None)
 
     @property
     def autostart(self) -> bool:
