@@ -18,6 +18,8 @@ from maptr_ros.geometry import transform_points
 from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 RATE = 12.0
 CLASSES = ["divider", "ped_crossing", "boundary"]
 
