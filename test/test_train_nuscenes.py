@@ -2,6 +2,7 @@
 depth targets."""
 
 import numpy as np
+import pytest
 import torch
 from nuscenes_fixture import make_nuscenes_fixture
 from test_train_cli import SMALL_SET
@@ -10,6 +11,8 @@ from maptr_ros.model import get_config, load_model_file
 from maptr_ros.train import cli
 from maptr_ros.train.sources import DataConfig, open_split
 from maptr_ros.train.targets import lidar_depth_maps
+
+pytestmark = pytest.mark.slow  # a training run on the fixture
 
 
 def test_lidar_depth_maps_projection():

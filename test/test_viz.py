@@ -76,3 +76,21 @@ def test_sample_picture_and_preview_command(tmp_path):
     pred = [MapElement.make(v["cls"], v["pts"] + 0.5, 0.8) for v in s["vectors"]]
     pic = draw_sample(s, pred)
     assert pic.shape[1] > 3 * 256 and _has_colour(pic, class_color_bgr(2))
+
+
+def test_planar_elements_are_drawn_on_the_ground():
+    """2-D elements (z = 0 in the lidar plane) are drawn at the ground height; the same points given
+    in 3-D at that height with planar=False draw the same picture."""
+    from maptr_ros.elements import transform_elements
+    from maptr_ros.geometry import ground_drop
+
+    s = SyntheticDataset("val", 1, 1, seed=0, image_scale=0.16)[0]
+    flat = elements_from_vectors(s["vectors"])
+    on_ground = transform_elements(ground_drop(s["lidar2ego"]), flat)
+    assert all(np.allclose(e.points[:, 2], -s["lidar2ego"][2, 3]) for e in on_ground)
+    args = (s["images"], s["intrinsics"], s["cam2ego"], s["lidar2ego"])
+    a = draw_on_cameras(*args, flat)
+    b = draw_on_cameras(*args, on_ground, planar=False)
+    lifted = draw_on_cameras(*args, flat, planar=False)  # at the lidar's height: elsewhere
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, lifted))

@@ -32,6 +32,7 @@ from maptr_ros.geometry import matrix_to_quat_xyzw
 from maptr_ros.ros.convert import ns_to_time
 from maptr_ros.ros.image_codec import encode_compressed, encode_raw_fields
 from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
+from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, MAP_FRAME
 
 
 def _ranges(items):
@@ -105,19 +106,17 @@ def main(argv=None):
         t_start = time.monotonic()
         for i in range(args.frames):
             stamp = ns_to_time(stamp_ns(i, args.rate))
-            statics = {"lidar_top"} | {c for c in cams if tf_from.get(c, 0) <= i}
+            statics = {LIDAR_FRAME} | {c for c in cams if tf_from.get(c, 0) <= i}
             if statics != statics_sent:
-                tfs = [_tf("base_link", "lidar_top", rig.lidar2ego, stamp)]
-                tfs += [
-                    _tf("base_link", c, rig.cam2ego[k], stamp) for k, c in enumerate(cams) if c in statics
-                ]
+                tfs = [_tf(BASE_FRAME, LIDAR_FRAME, rig.lidar2ego, stamp)]
+                tfs += [_tf(BASE_FRAME, c, rig.cam2ego[k], stamp) for k, c in enumerate(cams) if c in statics]
                 pub_static.publish(TFMessage(transforms=tfs))
                 statics_sent = statics
             gap = [int(v) for v in args.map_tf_gap.split(":")] if args.map_tf_gap else [-1, -1]
             if i <= args.map_tf_until and not gap[0] <= i <= gap[1]:
                 ego = np.eye(4)
                 ego[0, 3] = args.speed * i / args.rate
-                pub_tf.publish(TFMessage(transforms=[_tf("map", "base_link", ego, stamp)]))
+                pub_tf.publish(TFMessage(transforms=[_tf(MAP_FRAME, BASE_FRAME, ego, stamp)]))
             sent = []
             for k, c in enumerate(cams):
                 if c in stop and i >= stop[c]:
