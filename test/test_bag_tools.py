@@ -120,7 +120,7 @@ def test_score_refuses_a_failed_replay(demo, tmp_path):
 
 
 def test_score_lists_a_damaged_input_bag(demo, tmp_path):
-    problem = "/data/input/bag_0.mcap: truncated or corrupt (...); kept the 40 messages before the damage"
+    problem = "input/bag_0.mcap: truncated or corrupt (...); kept the 40 messages before the damage"
     bag = _recording(
         demo, tmp_path / "rec", {STATUS_KEY: "complete", INPUT_PROBLEMS_KEY: json.dumps([problem])}
     )
