@@ -118,6 +118,7 @@ def element_array(
         class_names=list(class_names),
         score_threshold=float(score_threshold),
         elements=out,
+        observed_area=_t("geometry_msgs/msg/Polygon")(points=[]),  # unknown (ground truth)
     )
 
 
