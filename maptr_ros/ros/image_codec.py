@@ -20,6 +20,8 @@ import cv2
 import numpy as np
 import simplejpeg
 
+from .encodings import DRIVER_ENCODINGS, EncodingError, decode_driver_encoding
+
 # encoding -> (channels, conversion to BGR or None when already BGR)
 RAW_ENCODINGS = {
     "bgr8": (3, None),
@@ -134,6 +136,13 @@ def decode_image_msg(msg, reduction: int = 1) -> np.ndarray:
 
     ``reduction`` applies to compressed images only (raw images come back at full size)."""
     if hasattr(msg, "encoding"):
+        if msg.encoding.lower() in DRIVER_ENCODINGS:  # bayer, 4:2:2 YUV, mono16
+            try:
+                return decode_driver_encoding(
+                    msg.encoding, msg.height, msg.width, msg.step, msg.data, bool(msg.is_bigendian)
+                )
+            except EncodingError as exc:
+                raise ImageDecodeError(str(exc)) from None
         return decode_raw(msg.encoding, msg.height, msg.width, msg.step, msg.data)
     if hasattr(msg, "format"):
         return decode_compressed(msg.format, msg.data, reduction)
