@@ -29,6 +29,7 @@ skipped. SIGINT / SIGTERM end the process with code 0.
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -420,6 +421,7 @@ def main(args=None) -> int:
     executor = None
     code = 0
     spinning = False
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # see maptr_ros/ros/__init__.py
     try:
         _check_params_files(sys.argv if args is None else args)
         rclpy.init(args=args)
