@@ -35,7 +35,7 @@ SMALL_SET = [
 ]
 
 
-def test_ablation_switches_reach_the_configs():
+def test_ablation_switches_reach_the_configs(capsys):
     a = cli.build_parser().parse_args(
         [
             "--perm",
@@ -65,7 +65,12 @@ def test_ablation_switches_reach_the_configs():
         is False
     )
     assert cli.main(["--set", "self_attn_mode=diagonal"]) == 1
+    capsys.readouterr()
     assert cli.main(["--set", "no_such_field=1"]) == 1
+    assert (
+        "--set no_such_field: no such model config field (fields: name, class_names,"
+        in capsys.readouterr().err
+    )
     assert cli.main(["--set", "num_layers"]) == 1
 
 

@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import os
 import sys
 
 from ..cli_errors import ToolError, cli_main
 from ..model.checkpoint import read_model_file
+from ..model.config import ModelConfig
 from .losses import LossConfig
 from .sources import SOURCES, DataConfig
 from .trainer import OptimConfig, TrainConfig, Trainer
+
+MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(ModelConfig))
 
 
 def _value(text: str):
@@ -111,6 +115,10 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         if "=" not in item:
             raise ToolError(f"--set expects FIELD=VALUE, got {item!r}")
         k, v = item.split("=", 1)
+        if k.strip() not in MODEL_FIELDS:
+            raise ToolError(
+                f"--set {k.strip()}: no such model config field (fields: {', '.join(MODEL_FIELDS)})"
+            )
         overrides[k.strip()] = _value(v.strip())
     if a.self_attn:
         overrides["self_attn_mode"] = a.self_attn
