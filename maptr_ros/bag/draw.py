@@ -58,18 +58,18 @@ def _lidar_mover(out_bag: Path, lidar_frame: str):
 
 def _replay_params(custom: dict):
     """Node parameters the replay ran with (defaults + what the recording's metadata says)."""
-    params = T.node_params()
+    values = {}
     if custom.get("maptr.cameras"):
-        params.cameras = json.loads(custom["maptr.cameras"])
+        values["cameras"] = json.loads(custom["maptr.cameras"])
     if custom.get("maptr.anchor_camera"):
-        params.anchor_camera = custom["maptr.anchor_camera"]
+        values["anchor_camera"] = custom["maptr.anchor_camera"]
     if custom.get("maptr.sync_slop_s"):
-        params.sync_slop_s = float(custom["maptr.sync_slop_s"])
+        values["sync_slop_s"] = float(custom["maptr.sync_slop_s"])
     template = custom.get("maptr.image_topic", "")
     if "{camera}" in template:
-        params.compressed = template.endswith("/compressed")
-        setattr(params, "image_topic" if params.compressed else "raw_image_topic", template)
-    return params
+        values["compressed"] = template.endswith("/compressed")
+        values["image_topic" if values["compressed"] else "raw_image_topic"] = template
+    return T.node_params().with_values(values)
 
 
 def _replay_adapter(custom: dict) -> dict:

@@ -87,25 +87,13 @@ def node_config_path() -> Path:
     return _REPO_CONFIG / "map_node.yaml"
 
 
-def read_ros_parameters(path: str | Path) -> dict:
-    """The ``ros__parameters`` mapping of a ROS parameter YAML (first node entry, e.g. ``/**``)."""
-    import yaml
-
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"{path}: unreadable parameter file ({exc})") from exc
-    for value in data.values() if isinstance(data, dict) else ():
-        if isinstance(value, dict) and "ros__parameters" in value:
-            return dict(value["ros__parameters"] or {})
-    raise ValueError(f"{path}: no '<node>: ros__parameters:' section")
-
-
 def node_params(params_file: str | Path | None = None):
-    """The node's parameters as :class:`maptr_ros.ros.node_params.NodeParams`: the dataclass
-    defaults, overridden by ``params_file`` (default: config/map_node.yaml when present)."""
+    """The node's parameters as :class:`maptr_ros.ros.node_params.NodeParams`: the defaults,
+    overridden by ``params_file`` (default: config/map_node.yaml when present), read the way the
+    node reads them (:meth:`NodeParams.from_yaml`; ValueError naming the file)."""
     from maptr_ros.ros.node_params import NodeParams
 
     path = Path(params_file) if params_file else node_config_path()
-    return NodeParams.from_yaml(path) if params_file or path.is_file() else NodeParams()
+    if params_file is None and not path.is_file():
+        return NodeParams()
+    return NodeParams.from_yaml(path)
