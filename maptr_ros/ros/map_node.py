@@ -5,7 +5,7 @@ A thin managed (lifecycle) rclpy node around :class:`maptr_ros.pipeline.MapPipel
 * ``configure`` (unconfigured -> inactive): read the parameters, load the model, subscribe to
   CameraInfo, ``/tf`` and ``/tf_static``, create the publishers and the diagnostics timer;
 * ``activate`` (inactive -> active): subscribe to the images, start the inference worker and
-  enable the ``/map/elements`` and ``/map/markers`` lifecycle publishers;
+  enable the ``map/elements`` and ``map/markers`` lifecycle publishers;
 * ``deactivate`` undoes ``activate``; ``cleanup`` undoes ``configure`` (parameters are read again
   on the next ``configure``); ``shutdown`` from any state releases everything.
 
@@ -13,7 +13,14 @@ With ``autostart`` (the default) the node configures and activates itself, so ``
 runs it; a failed automatic configure ends the process with code 1 and the reason. With
 ``autostart:=false`` it waits in ``unconfigured`` for ``ros2 lifecycle set /map_node configure``
 (or a launch file's lifecycle manager); a failed configure is logged and the node stays
-unconfigured, ready for another try.
+unconfigured, ready for another try. Under a nav2-style lifecycle manager (``autostart:=false``,
+transitions by ``change_state``) the node has no bond: set the manager's ``bond_timeout`` to 0.
+
+Topic names are relative (``{camera}/image_raw/compressed``, ``map/elements``...): ``-r
+__ns:=/perception`` moves every input and output; ``/tf``, ``/tf_static`` and ``/diagnostics``
+stay global. Parameters marked live (:func:`~.node_params.is_live`: score thresholds,
+``max_elements``, marker lifetime and width, ...) apply at once when set; a change of any other
+parameter while the node is configured is refused with the reason (it is read at ``configure``).
 
 Callbacks only store messages: images go into :class:`CameraSync`; a completed set starts decoding
 in the processor's thread pool (so decoding overlaps the inference of the set before) and replaces
@@ -39,6 +46,7 @@ from concurrent.futures import ThreadPoolExecutor
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from maptr_msgs.msg import MapElementArray
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
@@ -53,9 +61,12 @@ from .assembly import build_calibration, build_camera_sync, build_pipeline, buil
 from .calibration import camera_info_from_msg
 from .camera_sync import FrameSet
 from .convert import time_to_ns
-from .diagnostics import NodeStats, stats_to_msg
+from .diagnostics import NodeStats, hardware_id, stats_to_msg
 from .frame_processor import FrameSetProcessor
-from .node_params import coerce_param, declare_params, read_params
+from .node_params import coerce_param, declare_params, is_live, read_params, ros_defaults, spec
+
+ELEMENTS_TOPIC = "map/elements"
+MARKERS_TOPIC = "map/markers"
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
@@ -66,6 +77,7 @@ class MapNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("map_node", **kwargs)
         self._refused_params = declare_params(self)  # out-of-range overrides: configure fails
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.params = None
         self.pipeline = None
@@ -82,10 +94,48 @@ class MapNode(LifecycleNode):
         self._last_log: dict = {}  # fault kind -> monotonic time of its last log line
         self._guard_change_state()
 
+    def _configured(self) -> bool:
+        return self.params is not None and self._state_machine.current_state[1] in ("inactive", "active")
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        """Refuse a change that would be silently ignored (a parameter read at configure, while
+        the node is configured) or is invalid (wrong type, out of range), with the reason."""
+        configured = self._configured()
+        defaults = ros_defaults()
+        changes = {}
+        try:
+            for param in parameters:
+                name = param.name
+                if configured and not is_live(name):
+                    state = self._state_machine.current_state[1]
+                    raise ValueError(
+                        f"parameter '{name}' is read at configure and the node is {state}: deactivate "
+                        f"and cleanup it, set the parameter, then configure"
+                    )
+                value = coerce_param(name, param.value, defaults.get(name, 0.0))
+                spec(name).check(name, value)
+                changes[name] = value
+            if configured:
+                self.params.with_values(changes)  # the combination stays valid
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
     def _on_parameters_set(self, parameters) -> None:
-        """A parameter set after start-up replaces an override refused at declaration."""
+        """A parameter set after start-up replaces an override refused at declaration; a live
+        parameter applies at once while configured."""
         for param in parameters:
             self._refused_params.pop(param.name, None)
+        changes = {p.name: p.value for p in parameters if is_live(p.name)}
+        if not changes or not self._configured() or self.pipeline is None:
+            return
+        self.params = p = self.params.with_values(changes)
+        self.pipeline.set_thresholds(p.thresholds(self.pipeline.cfg.class_names))
+        self.pipeline.max_elements = p.max_elements or None
+        if self.processor is not None:
+            self.processor.p = p
+        self.stats.fault_window_s = p.fault_window_s
+        self.get_logger().info("applied " + ", ".join(f"{k} = {v}" for k, v in changes.items()))
 
     @property
     def autostart(self) -> bool:
@@ -149,8 +199,8 @@ class MapNode(LifecycleNode):
 
     def _configure(self) -> None:
         self.params = p = read_params(self, self._refused_params)
-        self.stats = NodeStats(p.cameras)
-        self._ready, self._frames, self._last_log = False, {}, {}
+        self.stats = NodeStats(p.cameras, fault_window_s=p.fault_window_s)
+        self._ready, self._frames, self._last_log, self._said = False, {}, {}, set()
         log = self.get_logger()
         self.pipeline = self._torch.submit(build_pipeline, p).result()  # on the torch thread
         cfg = self.pipeline.cfg
@@ -162,7 +212,8 @@ class MapNode(LifecycleNode):
         if rig is not None:
             log.info(f"rig file {p.rig_file} fills in missing camera_info and extrinsics")
         self.tf = build_transform_buffer(p)
-        self.calib = build_calibration(p, self.tf, rig, cfg)
+        self.calib = build_calibration(p, self.tf, rig, cfg, model_meta=self.pipeline.meta)
+        self._hardware_id = hardware_id(self.pipeline.model_name, p.cameras)
         self.sync = build_camera_sync(p)  # bounded image memory
         static_qos = QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -177,7 +228,7 @@ class MapNode(LifecycleNode):
                 sub,
                 self.create_subscription(
                     CameraInfo,
-                    p.topic(p.camera_info_topic, cam),
+                    p.node_topic(p.camera_info_topic, cam),
                     lambda m, c=cam: self._on_camera_info(c, m),
                     qos_profile_sensor_data,
                 ),
@@ -187,10 +238,10 @@ class MapNode(LifecycleNode):
         )
         lifecycle_pub = self.destroy_lifecycle_publisher
         self.pub_elements = self._keep(
-            lifecycle_pub, self.create_lifecycle_publisher(MapElementArray, "/map/elements", out_qos)
+            lifecycle_pub, self.create_lifecycle_publisher(MapElementArray, ELEMENTS_TOPIC, out_qos)
         )
         self.pub_markers = self._keep(
-            lifecycle_pub, self.create_lifecycle_publisher(MarkerArray, "/map/markers", out_qos)
+            lifecycle_pub, self.create_lifecycle_publisher(MarkerArray, MARKERS_TOPIC, out_qos)
         )
         self.pub_diag = self._keep(
             self.destroy_publisher, self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -207,7 +258,7 @@ class MapNode(LifecycleNode):
         )
         qos = QoSProfile(depth=p.image_qos_depth, reliability=reliability)
         for cam in p.cameras:
-            topic = p.topic(template, cam)
+            topic = p.node_topic(template, cam)
             self._image_subs.append(
                 self.create_subscription(msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos)
             )
@@ -215,8 +266,9 @@ class MapNode(LifecycleNode):
         self._worker = self._torch.submit(self._work)
         self.get_logger().info(
             f"listening to {len(p.cameras)} cameras ({msg_type.__name__} on "
-            f"{p.topic(template, '<camera>')}), anchor {p.anchor_camera}, slop {p.sync_slop_s} s; "
-            f"publishing /map/elements and /map/markers in '{p.output_frame}'"
+            f"{self._image_subs[0].topic_name} ...), anchor {p.anchor_camera}, slop {p.sync_slop_s} s, "
+            f"camera_model {p.camera_model}; publishing {self.pub_elements.topic_name} and "
+            f"{self.pub_markers.topic_name} in '{p.output_frame}'"
         )
 
     def _deactivate(self) -> None:
@@ -257,9 +309,36 @@ class MapNode(LifecycleNode):
 
     def _on_camera_info(self, camera: str, msg) -> None:
         try:
-            self.calib.set_camera_info(camera, camera_info_from_msg(msg))
+            info = camera_info_from_msg(msg)
         except ValueError as exc:
             self._fault("bad_input", str(exc))
+            return
+        self.calib.set_camera_info(camera, info)
+        if self.params.camera_model == "rectified" and info.distorted:
+            self._note_once(
+                f"distortion/{camera}",
+                f"{camera}: camera_info has distortion D = {[round(v, 4) for v in info.d]} "
+                f"({info.distortion_model}) but camera_model is rectified: images used as they come "
+                "(camera_model:=raw undistorts them)",
+            )
+
+    def _note_once(self, key: str, message: str | None) -> None:
+        """A persistent condition: on /diagnostics while it lasts, logged once (None clears it)."""
+        self.stats.set_note(key, message)
+        if message and key not in self._said:
+            self._said.add(key)
+            self.get_logger().warning(message)
+
+    def _check_frames(self) -> None:
+        """Motion compensation state and the model's frame against a lidar frame on tf."""
+        on, why = self.calib.compensation()
+        self.stats.set_value(DiagKey.MOTION_COMPENSATION, why)
+        missing = self.params.motion_compensation and not on
+        self._note_once(
+            DiagKey.MOTION_COMPENSATION,
+            f"motion compensation {why}: cameras taken at the anchor's pose" if missing else None,
+        )
+        self._note_once("lidar_pose", self.calib.lidar_disagreement())
 
     def _on_image(self, camera: str, msg) -> None:
         self.stats.frame(camera)
@@ -274,9 +353,9 @@ class MapNode(LifecycleNode):
     def _time_jump(self, source: str, what: str) -> None:
         """Count a time jump of the inputs and log it (throttled like the faults)."""
         self.stats.count(DiagKey.TIME_JUMPS)
-        now = time.monotonic()
-        if now - self._last_log.get(DiagKey.TIME_JUMPS, -1e9) >= self.params.log_throttle_s:
-            self._last_log[DiagKey.TIME_JUMPS] = now
+        key, now = f"{DiagKey.TIME_JUMPS} {source}", time.monotonic()
+        if now - self._last_log.get(key, -1e9) >= self.params.log_throttle_s:
+            self._last_log[key] = now
             self.get_logger().warning(f"time jump in the {source}: {what}")
 
     # ------------------------------------------------------------------ lifecycle service guard
@@ -325,6 +404,7 @@ class MapNode(LifecycleNode):
                 )
                 return
             self._ready = True
+            self._check_frames()
             stand_ins = self.calib.stand_ins(self._frames)
             self.get_logger().info(
                 "camera_info and extrinsics known: running inference"
@@ -336,7 +416,9 @@ class MapNode(LifecycleNode):
             and self.pub_markers.get_subscription_count() == 0
         ):
             self.stats.count(DiagKey.NO_SUBSCRIBERS)
+            self.stats.set_idle(True)
             return
+        self.stats.set_idle(False)
         received = time.monotonic()
         decoding = self.processor.start_decode(fs.items)
         with self._cond:
@@ -350,7 +432,11 @@ class MapNode(LifecycleNode):
         self.stats.set_sync(self.sync.stats)
         if not self._ready:
             self.stats.set_waiting(self.calib.missing(self._frames))
-        msg = stats_to_msg(self.stats.snapshot(), self.get_name(), self.get_clock().now().to_msg())
+        else:
+            self._check_frames()
+        msg = stats_to_msg(
+            self.stats.snapshot(), self.get_name(), self.get_clock().now().to_msg(), self._hardware_id
+        )
         self.pub_diag.publish(msg)
 
     def _fault(self, kind: str, message: str) -> None:

@@ -1,0 +1,175 @@
+"""Test/benchmark helper process (``python -m maptr_ros.testing.fault_publisher``): synthetic camera
+frames at a fixed rate with input faults injected at chosen frames (the node-reliability tests and
+``bench/soak.py``).
+
+Per frame i at ``--rate`` Hz: a JPEG ``CompressedImage`` and a ``CameraInfo`` per camera, ``map ->
+base_link`` on /tf (driving forward at ``--speed``), and once ``base_link -> lidar_top / <camera>``
+on /tf_static (transient local). Frame 0 starts once every image topic has a subscriber. Faults
+(``--fault KIND@FRAME``, repeatable; see :data:`FAULTS`) change what is sent at that frame; every
+frame is logged to ``--log`` as ``{"i", "stamp_ns", "t", "fault"}`` (``stamp_ns``: the stamp the
+frame's images carry, so a clock step back shows; ``t``: wall time after the frame was sent).
+Runs until ``--frames`` frames are out or SIGTERM / SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import TransformStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, CompressedImage
+from tf2_msgs.msg import TFMessage
+
+from maptr_ros.geometry import transform_to_translation_quat_xyzw
+from maptr_ros.ros.convert import ns_to_time
+from maptr_ros.ros.image_codec import ImageDecodeError, decode_compressed, encode_compressed
+from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
+
+HOUR_NS = 3_600 * 1_000_000_000
+
+FAULTS = {
+    "corrupt_jpeg": "cam_front_left's JPEG with 3 bytes inverted (damage libjpeg notices)",
+    "future_image": "cam_back's image stamped one hour ahead",
+    "clock_back": "every stamp from this frame on is --step-back-s earlier (a bag played again)",
+    "future_tf": "one extra map -> base_link on /tf stamped one hour ahead",
+    "bad_quat": "this frame's map -> base_link has a quaternion of norm 0.58",
+    "nan_info": "cam_front's camera_info has NaN in K",
+}
+
+
+def corrupt_jpeg(data: bytes) -> bytes:
+    """``data`` with 3 bytes of its entropy-coded part inverted, chosen so that libjpeg notices
+    (deterministic: the first seed whose damage the strict decoder refuses)."""
+    for seed in range(1000):
+        rng = np.random.default_rng(seed)
+        bad = bytearray(data)
+        for pos in rng.integers(len(data) // 3, len(data) - 10, 3):
+            bad[pos] ^= 0xFF
+        try:
+            decode_compressed("jpeg", bytes(bad))
+        except ImageDecodeError:
+            return bytes(bad)
+    raise RuntimeError("no detectable 3-byte damage found")
+
+
+def _tf(parent, child, matrix, stamp, quat_scale=1.0):
+    ts = TransformStamped()
+    ts.header.frame_id, ts.child_frame_id = parent, child
+    ts.header.stamp = stamp
+    t, q = transform_to_translation_quat_xyzw(matrix)
+    ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = map(float, t)
+    r = ts.transform.rotation
+    r.x, r.y, r.z, r.w = (float(v) * quat_scale for v in q)
+    return ts
+
+
+def parse_faults(items) -> dict:
+    """``["future_image@30", ...]`` -> {frame: kind}; ValueError naming a bad item."""
+    out = {}
+    for item in items or []:
+        kind, _, frame = item.partition("@")
+        if kind not in FAULTS or not frame.isdigit():
+            raise ValueError(f"bad --fault '{item}': KIND@FRAME with KIND one of {', '.join(FAULTS)}")
+        out[int(frame)] = kind
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=float, default=12.0)
+    ap.add_argument("--frames", type=int, default=1 << 30)
+    ap.add_argument("--scale", type=float, default=0.2, help="image size / 1600x900")
+    ap.add_argument("--speed", type=float, default=5.0, help="ego speed on /tf, m/s")
+    ap.add_argument("--cycle", type=int, default=24, help="reuse the JPEGs of frame i %% N (cheap publisher)")
+    ap.add_argument("--fault", action="append", help="KIND@FRAME; kinds: " + ", ".join(FAULTS))
+    ap.add_argument("--step-back-s", type=float, default=30.0, help="clock_back: how far back")
+    ap.add_argument("--log", default="")
+    args = ap.parse_args(argv)
+    faults = parse_faults(args.fault)
+    rclpy.init()
+    node = rclpy.create_node("test_fault_publisher")
+    rig, cams = make_rig(args.scale)
+    pub_img = {c: node.create_publisher(CompressedImage, f"/{c}/image_raw/compressed", 5) for c in cams}
+    pub_info = {c: node.create_publisher(CameraInfo, f"/{c}/camera_info", 5) for c in cams}
+    pub_tf = node.create_publisher(TFMessage, "/tf", 100)
+    static_qos = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    pub_static = node.create_publisher(TFMessage, "/tf_static", static_qos)
+    log = open(args.log, "w") if args.log else None
+    jpegs: dict = {}
+    offset_ns = 0  # grows negative at each clock_back
+    try:
+        while not all(p.get_subscription_count() for p in pub_img.values()):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        t0 = ns_to_time(stamp_ns(0, args.rate))
+        tfs = [_tf("base_link", "lidar_top", rig.lidar2ego, t0)]
+        tfs += [_tf("base_link", c, rig.cam2ego[k], t0) for k, c in enumerate(cams)]
+        pub_static.publish(TFMessage(transforms=tfs))
+        t_start = time.monotonic()
+        for i in range(args.frames):
+            fault = faults.get(i)
+            if fault == "clock_back":
+                offset_ns -= int(args.step_back_s * 1e9)
+            s_ns = stamp_ns(i, args.rate) + offset_ns
+            stamp = ns_to_time(s_ns)
+            ego = np.eye(4)
+            ego[0, 3] = args.speed * i / args.rate
+            scale = 0.58 if fault == "bad_quat" else 1.0
+            pub_tf.publish(TFMessage(transforms=[_tf("map", "base_link", ego, stamp, scale)]))
+            if fault == "future_tf":
+                far = ns_to_time(s_ns + HOUR_NS)
+                pub_tf.publish(TFMessage(transforms=[_tf("map", "base_link", ego, far)]))
+            for k, c in enumerate(cams):
+                k_mat = np.array(rig.intrinsics[k], dtype=np.float64)
+                if fault == "nan_info" and c == "cam_front":
+                    k_mat[0, 0] = float("nan")
+                info = CameraInfo(
+                    width=rig.width,
+                    height=rig.height,
+                    distortion_model="plumb_bob",
+                    k=k_mat.ravel().tolist(),
+                    d=[0.0] * 5,
+                    r=np.eye(3).ravel().tolist(),
+                    p=np.hstack([k_mat, np.zeros((3, 1))]).ravel().tolist(),
+                )
+                info.header.stamp, info.header.frame_id = stamp, c
+                pub_info[c].publish(info)
+                key = (k, i % args.cycle if args.cycle else i)
+                if key not in jpegs:
+                    jpegs[key] = encode_compressed(frame_image(k, key[1], rig.width, rig.height), "jpeg", 90)
+                data = jpegs[key]
+                img_stamp = stamp
+                if fault == "corrupt_jpeg" and c == "cam_front_left":
+                    data = corrupt_jpeg(data)
+                if fault == "future_image" and c == "cam_back":
+                    img_stamp = ns_to_time(s_ns + HOUR_NS)
+                msg = CompressedImage(format="jpeg", data=data)
+                msg.header.stamp, msg.header.frame_id = img_stamp, c
+                pub_img[c].publish(msg)
+            if log:
+                rec = {"i": i, "stamp_ns": s_ns, "t": time.time(), "fault": fault}
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+            rclpy.spin_once(node, timeout_sec=0.0)
+            delay = t_start + (i + 1) / args.rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if log:
+            log.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
