@@ -330,3 +330,21 @@ def test_live_replay_with_a_camera_missing_fails_and_says_which(demo_bag, model_
         [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
     )
     assert scored.returncode == 1 and "failed" in scored.stderr and "Traceback" not in scored.stderr
+
+
+def test_live_replay_when_the_node_cannot_start(demo_bag, tmp_path, ros_env):
+    """The node exits at start-up (a missing model file): the end of its log, then one line naming
+    the log, exit 1; the recording is marked failed and not scored."""
+    out = tmp_path / "rec"
+    run = _live_replay(demo_bag, out, tmp_path / "no_such_model.pt", ros_env, "--wait", "60")
+    assert run.returncode == 1, run.stdout[-3000:] + run.stderr[-3000:]
+    assert "Traceback" not in run.stderr and "end of the node's log" in run.stderr
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("maptr-replay: map_node exited with code") and str(out / "node.log") in last
+    log = (out / "node.log").read_text().splitlines()
+    assert any("no_such_model.pt" in line for line in log if not line.startswith("$ "))  # the reason
+    assert BagReader(out).custom_data["maptr.status"].startswith("failed: map_node exited")
+    scored = subprocess.run(
+        [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
+    )
+    assert scored.returncode == 1 and "failed" in scored.stderr

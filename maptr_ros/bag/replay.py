@@ -195,6 +195,13 @@ def _log_tail(path: Path, n: int = 30) -> str:
         return ""
 
 
+def _show_log_tail(path: Path) -> None:
+    """The end of the node's log on stderr (before the one-line error that names the log)."""
+    tail = _log_tail(path)
+    if tail:
+        print(f"--- end of the node's log ({path}) ---\n{tail}\n---", file=sys.stderr, flush=True)
+
+
 def _wait_ready(ros: _RosSide, image_topics: list, proc, log_path, timeout_s: float) -> None:
     """Until every image topic has a subscriber and ``/map/elements`` a publisher."""
     deadline = time.monotonic() + timeout_s
@@ -205,17 +212,19 @@ def _wait_ready(ros: _RosSide, image_topics: list, proc, log_path, timeout_s: fl
             time.sleep(0.5)  # let the node see our subscriptions too
             return
         if proc is not None and proc.poll() is not None:
+            _show_log_tail(log_path)
             raise RuntimeError(
-                f"map_node exited with code {proc.returncode} before it was ready; "
-                f"its log ({log_path}):\n{_log_tail(log_path)}"
+                f"map_node exited with code {proc.returncode} before it was ready (log: {log_path})"
             )
         if time.monotonic() > deadline:
             what = (f"no subscriber on {unmatched}" if unmatched else "") + (
                 "" if has_output else " no publisher of /map/elements"
             )
-            tail = f"; node log ({log_path}):\n{_log_tail(log_path)}" if proc is not None else ""
+            if proc is not None:
+                _show_log_tail(log_path)
+            where = f" (log: {log_path})" if proc is not None else ""
             raise TimeoutError(
-                f"the map node did not come up within {timeout_s:.0f} s ({what.strip()}){tail}"
+                f"the map node did not come up within {timeout_s:.0f} s ({what.strip()}){where}"
             )
         time.sleep(0.1)
 
@@ -414,6 +423,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         }
         if summary["outputs"] == 0:
             why = f"cameras {missing} have no images in the bag" if missing else "see the node's log"
+            why += f"; node log: {log_path}" if proc is not None else ""
             error = RuntimeError(
                 f"{bag}: the node published no output for the {pb.anchors} frame sets played ({why}); "
                 f"recording kept in {out}"
@@ -428,9 +438,9 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
             code = stop_node_process(proc)
             print(f"map_node exited with code {code} (log: {log_path})", file=sys.stderr)
         if proc is not None and code != 0 and error is None:
+            _show_log_tail(log_path)
             error = RuntimeError(
-                f"map_node exited with code {code} (recording kept in {out}); "
-                f"its log ({log_path}):\n{_log_tail(log_path)}"
+                f"map_node exited with code {code} (recording kept in {out}; log: {log_path})"
             )
         writer.set_custom_data(outcome_data(reader, error))
         writer.close()
