@@ -1,0 +1,114 @@
+"""Issue 12 regressions of the node's process: refused lifecycle transitions keep it running
+(rclpy 7.1.6 let an exception escape from the change_state service: the node exited 1), and
+start-up problems end with one line instead of a traceback."""
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from maptr_ros.ros_process import ros2_run_argv
+from maptr_ros.testing.launch import RosProcesses, lifecycle
+
+pytestmark = pytest.mark.ros
+
+# lifecycle_msgs/Transition ids
+CONFIGURE, CLEANUP, ACTIVATE, DEACTIVATE = 1, 2, 3, 4
+
+
+@pytest.fixture
+def procs(ros_env, tmp_path):
+    p = RosProcesses(ros_env, tmp_path)
+    yield p
+    p.close()
+
+
+def steps(ros_env, *names):
+    return [(s["step"], s.get("success"), s["state"]) for s in lifecycle(ros_env, *names)]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_invalid_transitions_are_refused_and_the_node_keeps_running(procs, model_file, ros_env):
+    procs.start_node("-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "autostart:=false")
+    assert steps(ros_env, f"id:{ACTIVATE}", f"id:{DEACTIVATE}", f"id:{CLEANUP}", "activate") == [
+        (f"id:{ACTIVATE}", False, "unconfigured"),  # activate before configure
+        (f"id:{DEACTIVATE}", False, "unconfigured"),
+        (f"id:{CLEANUP}", False, "unconfigured"),
+        ("activate", False, "unconfigured"),  # by label too
+    ]
+    assert procs.procs["node"].poll() is None, procs.log("node")
+    assert steps(ros_env, f"id:{CONFIGURE}", f"id:{DEACTIVATE}", f"id:{ACTIVATE}") == [
+        (f"id:{CONFIGURE}", True, "inactive"),
+        (f"id:{DEACTIVATE}", False, "inactive"),  # not active yet
+        (f"id:{ACTIVATE}", True, "active"),
+    ]
+    assert steps(
+        ros_env, f"id:{CLEANUP}", "cleanup", f"id:{CONFIGURE}", f"id:{DEACTIVATE}", "deactivate"
+    ) == [
+        (f"id:{CLEANUP}", False, "active"),  # cleanup while active
+        ("cleanup", False, "active"),
+        (f"id:{CONFIGURE}", False, "active"),
+        (f"id:{DEACTIVATE}", True, "inactive"),
+        ("deactivate", False, "inactive"),  # deactivate twice
+    ]
+    assert steps(ros_env, f"id:{CLEANUP}", "get") == [
+        (f"id:{CLEANUP}", True, "unconfigured"),
+        ("get", None, "unconfigured"),
+    ]
+    assert procs.procs["node"].poll() is None, procs.log("node")
+    log = procs.log("node")
+    assert "refused lifecycle transition id 3 in state 'unconfigured' (valid: 1 configure, 5 shutdown)" in log
+    assert "Traceback" not in log
+    assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
+
+
+def run_node(ros_env, *args, timeout=60):
+    out = subprocess.run(
+        ros2_run_argv("maptr_ros", "map_node", *args),
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return out.returncode, (out.stdout + out.stderr).strip().splitlines()
+
+
+@pytest.mark.timeout(120)
+def test_missing_or_malformed_params_file_is_one_line(ros_env, tmp_path):
+    missing = tmp_path / "nope.yaml"
+    assert run_node(ros_env, "--ros-args", "--params-file", str(missing)) == (
+        1,
+        [f"map_node: {missing}: params file not found"],
+    )
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("map_node: [\n")
+    rc, lines = run_node(ros_env, "--ros-args", "--params-file", str(bad))
+    assert (
+        rc == 1 and len(lines) == 1 and lines[0].startswith(f"map_node: {bad}: not a YAML params file (")
+    ), lines
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5])
+def test_ctrl_c_during_start_up_is_one_line(ros_env, model_file, delay_s):
+    """Ctrl-C while the node's modules load or its model is read: exit 0, one line, no traceback."""
+    p = subprocess.Popen(
+        ros2_run_argv("maptr_ros", "map_node", "--ros-args", "-p", f"model_file:={model_file}"),
+        env=ros_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    time.sleep(delay_s)
+    os.kill(p.pid, signal.SIGINT)
+    out, _ = p.communicate(timeout=60)
+    lines = out.strip().splitlines()
+    assert p.returncode == 0 and "Traceback" not in out, out
+    if "listening to" not in out:  # (a fast machine may have started the node already)
+        assert lines[-1] == "map_node: interrupted during start-up", out
+        assert not any("Error" in line or "error" in line for line in lines), out
