@@ -4,6 +4,7 @@ make it publish elements."""
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -348,3 +349,46 @@ def test_live_replay_when_the_node_cannot_start(demo_bag, tmp_path, ros_env):
         [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
     )
     assert scored.returncode == 1 and "failed" in scored.stderr
+
+
+def _zombie_segments(env) -> set:
+    """Start a DDS participant, SIGKILL it: the shared-memory segments it leaves in /dev/shm."""
+    import os
+    import signal
+    import sys
+    import time
+
+    shm = Path("/dev/shm")
+    before = set(os.listdir(shm))
+    code = (
+        "import rclpy, time; from std_msgs.msg import String; rclpy.init(); "
+        "n = rclpy.create_node('hard_killed'); n.create_publisher(String, '/x', 10); time.sleep(60)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not any(
+        f.startswith("fastrtps_") and not f.startswith("fastrtps_port") for f in set(os.listdir(shm)) - before
+    ):
+        time.sleep(0.2)
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    return {f for f in set(os.listdir(shm)) - before if f.startswith("fastrtps_") and "port" not in f}
+
+
+def test_replay_start_cleans_segments_of_hard_killed_processes(demo_bag, tmp_path, ros_env):
+    zombies = _zombie_segments(ros_env)
+    assert zombies and all((Path("/dev/shm") / f).exists() for f in zombies)
+    # no node runs: the replay cleans, waits 1 s for a node, gives up with one line
+    argv = [
+        _tool("maptr-replay"),
+        str(demo_bag),
+        "--out",
+        str(tmp_path / "rec"),
+        "--wait",
+        "1",
+        "--no-progress",
+    ]
+    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "did not come up" in run.stderr.strip().splitlines()[-1], run.stderr
+    assert not any((Path("/dev/shm") / f).exists() for f in zombies)
