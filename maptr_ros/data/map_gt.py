@@ -36,7 +36,11 @@ from shapely import affinity, ops
 from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
-DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE = 0, 1, 2, 3
+from ..vocabulary import CLASS_IDS
+
+DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE = (
+    CLASS_IDS[n] for n in ("divider", "ped_crossing", "boundary", "centerline")
+)
 ALL_CLASS_IDS = (DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE)
 
 PATCH_HEIGHT = 60.0  # along the local y axis (forward)
