@@ -7,14 +7,21 @@
     # --- inputs -------------------------------------------------------------------------------
     # Camera names in the model's camera order (nuScenes / MapTRv2: front, front right,
     # front left, back, back left, back right). "{camera}" in the topic templates is replaced
-    # by each name.
+    # by each name. Topic names are relative: `-r __ns:=/perception` moves every input and output
+    # (/tf, /tf_static and /diagnostics stay global); with no namespace they are /cam_front/...
+    # (image_pipeline naming: a driver's image_raw, image_proc's image_rect).
     cameras: [cam_front, cam_front_right, cam_front_left, cam_back, cam_back_left, cam_back_right]
     compressed: true                                  # true: sensor_msgs/CompressedImage (JPEG/PNG)
-    image_topic: "/{camera}/image_raw/compressed"     # used when compressed is true
-    raw_image_topic: "/{camera}/image_raw"            # used when compressed is false (bgr8/rgb8/mono8)
+    image_topic: "{camera}/image_raw/compressed"      # used when compressed is true
+    raw_image_topic: "{camera}/image_raw"             # used when compressed is false (bgr8, rgb8, mono8,
+                                                      # mono16, bayer_*8, uyvy/yuv422, yuyv/yuv422_yuy2)
+    camera_model: rectified                           # rectified: no distortion, K' = P (K where P = 0),
+                                                      # e.g. image_proc's {camera}/image_rect or nuScenes;
+                                                      # raw: undistorted here with K, D (plumb_bob,
+                                                      # rational_polynomial, equidistant) into P
     jpeg_reduced_decode: true                         # decode JPEGs at 1/2, 1/4 or 1/8 size when the
                                                       # model input is still covered (DCT scaling)
-    camera_info_topic: "/{camera}/camera_info"          # "" = no camera_info (rig_file intrinsics)
+    camera_info_topic: "{camera}/camera_info"         # "" = no camera_info (rig_file intrinsics)
     camera_info_wait_s: 2.0                           # wait this long for camera_info (from the first
                                                       # frame set) before rig_file intrinsics stand in
     image_qos: sensor_data                            # sensor_data (best effort) | reliable
@@ -37,9 +44,15 @@
     max_pending_sets: 3                               # anchor frames waiting for the other cameras
     # --- frames and transforms ----------------------------------------------------------------
     base_frame: base_link
-    lidar_frame: lidar_top                            # the model's output frame (x right, y forward)
-    output_frame: base_link                           # frame of /map/elements and /map/markers
-    fixed_frame: map                                  # ego-motion compensation between cameras
+    lidar_frame: lidar_top                            # name of the model's frame (x right, y forward)
+    # lidar_pose: [0.943713, 0.0, 1.84023, 0.0, 0.0, -0.7071068, 0.7071068]
+                                                      # its pose in base_frame, x y z qx qy qz qw; not
+                                                      # set = the model file's (else nuScenes lidar_top,
+                                                      # above); a lidar frame on tf is only compared
+    output_frame: base_link                           # frame of map/elements and map/markers: any frame
+                                                      # on tf at the image stamp (odom, map, ...)
+    fixed_frame: odom                                 # ego-motion compensation between cameras (REP 105;
+                                                      # map also works; diagnostics say when it is off)
     motion_compensation: true                         # only when fixed_frame is on /tf
     tf_tolerance_s: 0.1                               # larger gap to a timed transform = stale
     tf_cache_s: 10.0
@@ -51,4 +64,5 @@
     output_qos_depth: 10                              # reliable, volatile
     skip_without_subscribers: true                    # no inference while nobody listens
     diagnostics_period_s: 1.0
+    fault_window_s: 10.0                              # faults warn while one happened this recently
     log_throttle_s: 5.0

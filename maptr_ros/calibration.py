@@ -45,7 +45,7 @@ def check_intrinsics(k, width: int = 0, height: int = 0, what: str = "intrinsics
     return k
 
 
-def _matrices(name: str, value, shape) -> np.ndarray:
+def checked_matrices(name: str, value, shape) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -81,7 +81,7 @@ class Calibration(Mapping):
         if n < 1:
             raise ValueError(f"calibration 'intrinsics' must be (N, 3, 3), got {np.shape(self.intrinsics)}")
         for name, shape in (("intrinsics", (n, 3, 3)), ("cam2ego", (n, 4, 4)), ("lidar2ego", (4, 4))):
-            arr = _matrices(name, getattr(self, name), shape)
+            arr = checked_matrices(name, getattr(self, name), shape)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         for i, k in enumerate(self.intrinsics):

@@ -124,6 +124,18 @@ class DiagKey:
     # clock step back that reset the synchroniser / a transform history); added by ros-B, issue 12
     TIME_JUMPS = "time_jumps"
     COUNTERS = (PUBLISHED, DROPPED, NO_SUBSCRIBERS, WAITING, TIME_JUMPS)
+    # issue 11 (ros-C): whether ego motion between exposures is compensated, persistent warnings
+    # (a lidar frame on tf away from the model's, distortion ignored) and faults in the window
+    MOTION_COMPENSATION = "motion_compensation"
+    FAULT_WINDOW_S = "fault_window_s"
+
+    @staticmethod
+    def note(key: str) -> str:
+        return f"note/{key}"
+
+    @staticmethod
+    def recent(kind: str) -> str:
+        return f"recent/{kind}"
 
     @staticmethod
     def rate(camera: str) -> str:

@@ -4,6 +4,7 @@ The node is a real in-process MapNode taken through its configure transition."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
@@ -32,6 +33,8 @@ def overrides(model_file):
         "output_frame:=map",
         "motion_compensation:=false",
         "camera_info_wait_s:=1.5",
+        "camera_model:=raw",
+        "lidar_pose:=[0.9, 0.0, 1.8, 0.0, 0.0, -0.7071068, 0.7071068]",
         f"rig_file:={ROOT / 'config' / 'rig_nuscenes.yaml'}",
         f"model_file:={model_file}",
     ]
@@ -63,12 +66,14 @@ def test_node_and_offline_replay_build_equal_configurations(model_file, tmp_path
 
     assert live == offline
     # what the settings are (so that "equal" is not "equally empty")
-    assert offline["frames"] == ("base_link", "lidar_top", "map", "map")
+    assert offline["frames"] == ("base_link", "lidar_top", "odom", "map")
+    assert offline["camera_model"] == "raw"
+    np.testing.assert_allclose(np.array(offline["lidar2ego"])[:3, 3], [0.9, 0.0, 1.8])
     assert offline["sync"]["max_pending"] == 4 and offline["sync"]["slop_ns"] == 50_000_000
     assert set(offline["sync"]["history"].values()) == {4 + SYNC_HISTORY_EXTRA}
     assert offline["camera_info_wait_ns"] == 1_500_000_000 and offline["tf_tolerance_ns"] == 200_000_000
     assert offline["motion_compensation"] is False and offline["ground_plane"] is True
-    assert len(offline["rig_intrinsics"]) == 6 and offline["rig_lidar2ego"] is not None
+    assert len(offline["rig_intrinsics"]) == 6
     assert offline["pipeline"]["thresholds"] == pytest.approx(
         [0.2, 0.3, 0.4]
     )  # ped_crossing keeps its own 0.3

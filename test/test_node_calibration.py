@@ -79,7 +79,8 @@ def test_motion_compensation_through_map_and_stale_transforms():
         e = np.eye(4)
         e[0, 3] = i
         tf.set_transform("map", "base_link", e, i * S // 10)
-    src = with_infos(CalibrationSource(CAMS, tf))
+    src = with_infos(CalibrationSource(CAMS, tf, fixed_frame="map"))
+    assert src.compensation() == (True, "on (through map)")
     stamps = dict.fromkeys(CAMS, S // 2)
     stamps["cam_back"] = S // 2 - S // 20  # exposed 50 ms earlier
     calib, _ = src.calib(S // 2, stamps, HW, FRAMES)
@@ -92,6 +93,11 @@ def test_motion_compensation_through_map_and_stale_transforms():
     stamps["cam_back"] = 2 * S - S // 20
     with pytest.raises(StaleTransformError, match="map -> base_link"):
         src.calib(2 * S, stamps, HW, FRAMES)  # /tf ended at 1 s
+    # REP 105 default odom: not on this tf, so no compensation (and it says why)
+    src_odom = with_infos(CalibrationSource(CAMS, tf))
+    assert src_odom.compensation() == (False, "off: no transform odom -> base_link on /tf")
+    calib, _ = src_odom.calib(2 * S, stamps, HW, FRAMES)
+    np.testing.assert_allclose(calib["cam2ego"], RIG.cam2ego, atol=1e-9)
     # output in map: the anchor's ego pose is applied
     src_map = with_infos(CalibrationSource(CAMS, tf, output_frame="map"))
     _, lidar2map = src_map.calib(S // 2, dict.fromkeys(CAMS, S // 2), HW, FRAMES)
@@ -150,9 +156,9 @@ def test_implausible_intrinsics_are_rejected_from_camera_info_and_rig(change, me
     assert camera_info_from_msg(_info_msg(k_far, 0, 0)).k[0, 2] == 10 * RIG.width
 
 
-def test_rig_lidar_pose_makes_an_output_frame_ready_without_lidar_on_tf():
-    """Issue 12: rig file, no lidar frame on tf, output_frame map: ready once map -> base_link is
-    known (it used to wait for map -> lidar_top forever)."""
+def test_model_lidar_pose_makes_an_output_frame_ready_without_lidar_on_tf():
+    """Issues 11/12: rig file, no lidar frame on tf, output_frame map: ready once map -> base_link
+    is known; the model's frame sits at the model's pose (nuScenes lidar_top by default)."""
     rig = load_rig_yaml("config/rig_nuscenes.yaml")
     tf = TransformBuffer()
     for i in range(3):
@@ -164,9 +170,70 @@ def test_rig_lidar_pose_makes_an_output_frame_ready_without_lidar_on_tf():
     calib, lidar2map = src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)
     p = lidar2map @ np.array([0.0, 10.0, 0.0, 1.0])  # 10 m ahead of the lidar, on the ground
     np.testing.assert_allclose(p[:3], [1 + rig.lidar2ego[0, 3] + 10, 0, 0], atol=1e-6)
-    assert "transform base_link -> lidar_top" in src.stand_ins(FRAMES)
+    assert not any("lidar" in item for item in src.stand_ins(FRAMES))
     bare = CalibrationSource(CAMS, TransformBuffer(), output_frame="map", rig=rig)
     assert bare.missing(FRAMES) == ["transform map -> base_link"]
+
+
+def test_cars_without_a_lidar_frame_and_a_disagreeing_one():
+    tf = rig_tf()
+    tf.set_transform("base_link", "lidar_top", RIG.lidar2ego, static=True)
+    src = with_infos(CalibrationSource(CAMS, tf))
+    assert src.lidar_disagreement() is None  # tf agrees with the model's pose
+    moved = RIG.lidar2ego.copy()
+    moved[2, 3] += 0.3
+    src = with_infos(CalibrationSource(CAMS, tf, lidar2ego=moved))
+    note = src.lidar_disagreement()
+    assert "base_link -> lidar_top" in note and "0.300 m and 0.00 deg" in note and "using the model's" in note
+    calib, _ = src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)
+    np.testing.assert_allclose(calib.lidar2ego, moved)  # the model's pose, not tf's
+    no_lidar = TransformBuffer()
+    for k, c in enumerate(CAMS):
+        no_lidar.set_transform("base_link", c, RIG.cam2ego[k], static=True)
+    src = with_infos(CalibrationSource(CAMS, no_lidar))
+    assert src.missing(FRAMES) == [] and src.lidar_disagreement() is None
+    np.testing.assert_allclose(src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)[0].lidar2ego, RIG.lidar2ego)
+
+
+def _full_info_msg(k, p=None, d=(), r=None, model="plumb_bob"):
+    msg = _info_msg(k, RIG.width, RIG.height)
+    msg.p = [float(v) for v in (np.zeros((3, 4)) if p is None else np.asarray(p)).ravel()]
+    msg.d = [float(v) for v in d]
+    msg.r = [float(v) for v in (np.zeros((3, 3)) if r is None else np.asarray(r)).ravel()]
+    msg.distortion_model = model
+    return msg
+
+
+def test_camera_info_k_for_raw_p_for_rectified_and_r():
+    from maptr_ros.ros.calibration import camera_info_from_msg
+
+    k = RIG.intrinsics[0]
+    p = np.hstack([k * [[0.9], [0.9], [1]], np.zeros((3, 1))])  # rectified: another focal length
+    info = camera_info_from_msg(_full_info_msg(k, p, d=(0.1, 0, 0, 0, 0)))
+    np.testing.assert_allclose(info.rectified_k, p[:, :3])
+    np.testing.assert_allclose(info.k, k)
+    assert info.distorted and info.r is None
+    zero_p = camera_info_from_msg(_full_info_msg(k))  # nuScenes-converted bags: P all zero
+    np.testing.assert_allclose(zero_p.rectified_k, k)
+    assert not zero_p.distorted
+    src = CalibrationSource(CAMS, rig_tf())
+    src.set_camera_info("cam_front", info)
+    np.testing.assert_allclose(src.intrinsics("cam_front", (RIG.height, RIG.width)), p[:, :3])
+    assert src.ignored_distortion() == ["cam_front"]
+    assert CalibrationSource(CAMS, rig_tf(), camera_model="raw").ignored_distortion() == []
+    # a rectification rotation turns the camera's mount: rectified -> camera = R^T
+    from maptr_ros.geometry import yaw_matrix
+
+    r = yaw_matrix(np.deg2rad(5.0))
+    with_r = camera_info_from_msg(_full_info_msg(k, r=r))
+    src = with_infos(CalibrationSource(CAMS, rig_tf()))
+    src.set_camera_info("cam_front", with_r)
+    calib, _ = src.calib(S, dict.fromkeys(CAMS, S), HW, FRAMES)
+    np.testing.assert_allclose(calib.cam2ego[0][:3, :3], RIG.cam2ego[0][:3, :3] @ r.T, atol=1e-9)
+    with pytest.raises(ValueError, match="R is not a rotation"):
+        camera_info_from_msg(_full_info_msg(k, r=np.diag([1.0, 2.0, 1.0])))
+    with pytest.raises(ValueError, match="P.*focal length"):
+        camera_info_from_msg(_full_info_msg(k, p=np.hstack([-k, np.zeros((3, 1))])))
 
 
 def test_camera_info_is_waited_for_before_the_rig_stands_in():

@@ -14,7 +14,14 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from maptr_ros.pipeline import PRECISIONS
-from maptr_ros.ros.node_params import NodeParams, declare_params, read_params, ros_defaults, spec
+from maptr_ros.ros.node_params import (
+    NodeParams,
+    declare_params,
+    read_params,
+    ros_defaults,
+    spec,
+    unset_by_default,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -44,7 +51,9 @@ def test_defaults_config_file_and_readme_agree():
             flat.update({f"{key}.{k}": v for k, v in value.items()})
         else:
             flat[key] = value
-    assert set(flat) == set(defaults)  # the file lists every parameter
+    unset = {n for n, d in defaults.items() if unset_by_default(n, d)}
+    assert unset == {"lidar_pose"}
+    assert set(flat) == set(defaults) - unset  # the file lists every parameter (lidar_pose commented)
     table = readme_table()
     assert set(table) == set(defaults)
     for name, default in defaults.items():
@@ -174,6 +183,8 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
                 str: ParameterType.PARAMETER_STRING,
                 list: ParameterType.PARAMETER_STRING_ARRAY,
             }[type(default)]
+            if unset_by_default(name, default):
+                expected_type = ParameterType.PARAMETER_DOUBLE_ARRAY
             assert d.type == expected_type, name
         (r,) = got["tf_cache_s"].floating_point_range
         assert r.from_value == 0.0 and math.isinf(r.to_value)
@@ -181,7 +192,9 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
         assert (r.from_value, r.to_value) == (0.0, 1.0)
         (r,) = got["max_pending_sets"].integer_range
         assert r.from_value == 1
-        assert got["diagnostics_period_s"].additional_constraints == "> 0.0"
+        assert got["diagnostics_period_s"].additional_constraints.startswith("> 0.0; read at configure")
+        assert got["score_threshold.divider"].additional_constraints == ""  # live
+        assert "refused while configured" in got["cameras"].additional_constraints
         assert not got["model_file"].floating_point_range and not got["model_file"].integer_range
 
         # the refused override: the parameter shows its default, configure fails with the reason

@@ -57,12 +57,16 @@ class BagInputs:
         adapter: topic / frame adaptation (none by default).
         pipeline_cfg: the model's config (2-D models put their outputs on the ground plane, as
             the node does; None: the ground plane).
+        model_meta: the model file's meta (the pose of the model's frame,
+            :func:`~maptr_ros.ros.assembly.model_lidar_pose`; None: the parameter or nuScenes').
 
     The camera_info wait (``camera_info_wait_s``) runs on the frame sets' stamps
     (:meth:`missing`), where the node uses its clock.
     """
 
-    def __init__(self, reader: BagReader, params, adapter: Adapter | None = None, pipeline_cfg=None):
+    def __init__(
+        self, reader: BagReader, params, adapter: Adapter | None = None, pipeline_cfg=None, model_meta=None
+    ):
         from maptr_ros.ros.assembly import (
             build_calibration,
             build_camera_sync,
@@ -91,9 +95,14 @@ class BagInputs:
         self.tf = load_transforms(
             reader, self.adapter, tf=build_transform_buffer(params, cache_s=WHOLE_BAG_CACHE_S)
         )
-        self.calib = build_calibration(params, self.tf, build_rig(params), pipeline_cfg)
+        self.calib = build_calibration(
+            params, self.tf, build_rig(params), pipeline_cfg, model_meta=model_meta
+        )
         self.sync = build_camera_sync(params)
         self.bad_camera_info: list[str] = []
+        from maptr_ros.ros.undistort import Undistorter
+
+        self.undistort = Undistorter()
 
     def stream(self, start: int | None = None, stop: int | None = None, topics=None):
         """Yield ``("message", BagMessage)`` for every adapted input message and every ``/map/gt``
@@ -129,7 +138,7 @@ class BagInputs:
         """(images (N) uint8 BGR in camera order, camera -> (H, W), camera -> frame id).
 
         Raises:
-            ImageDecodeError: an undecodable image.
+            ImageDecodeError: an undecodable image; ValueError: an unsupported distortion model.
         """
         from maptr_ros.ros.image_codec import decode_image_msg
 
@@ -137,6 +146,8 @@ class BagInputs:
         for cam in self.params.cameras:
             msg = fs.items[cam].decode()
             img = decode_image_msg(msg)
+            if self.params.camera_model == "raw" and cam in self.calib.info:
+                img = self.undistort(cam, self.calib.info[cam], img)
             images.append(img)
             sizes[cam], frames[cam] = img.shape[:2], msg.header.frame_id
         return images, sizes, frames

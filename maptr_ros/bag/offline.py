@@ -44,7 +44,7 @@ def build_offline(bag, opt: ReplayOptions) -> tuple:
     reader = BagReader(bag)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
     pipeline = build_pipeline(params)
-    return params, reader, adapter, pipeline, BagInputs(reader, params, adapter, pipeline.cfg)
+    return params, reader, adapter, pipeline, BagInputs(reader, params, adapter, pipeline.cfg, pipeline.meta)
 
 
 def replay_offline(bag, out, opt: ReplayOptions) -> dict:
@@ -53,13 +53,14 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
     from tqdm import tqdm
 
     from maptr_ros.ros.convert import ns_to_time
-    from maptr_ros.ros.diagnostics import NodeStats, stats_to_msg
+    from maptr_ros.ros.diagnostics import NodeStats, hardware_id, stats_to_msg
     from maptr_ros.ros.frame_processor import FrameSetProcessor
 
     params, reader, adapter, pipeline, inputs = build_offline(bag, opt)
     _, start, stop = played_window(reader, opt)
     copies = copied_topics(inputs.played)
-    stats = NodeStats(params.cameras)
+    stats = NodeStats(params.cameras, fault_window_s=params.fault_window_s)
+    ids = hardware_id(pipeline.model_name, params.cameras)
     process = FrameSetProcessor(params, inputs.calib, pipeline, stats)
 
     writer = BagWriter(out, custom_data(bag, opt, "offline", params))
@@ -102,7 +103,7 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
             T.DIAGNOSTICS,
             M.DIAGNOSTIC_ARRAY,
             last,
-            serialize_message(stats_to_msg(snap, "map_node", ns_to_time(last))),
+            serialize_message(stats_to_msg(snap, "map_node", ns_to_time(last), ids)),
         )
     finally:
         process.close()

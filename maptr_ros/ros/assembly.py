@@ -79,11 +79,42 @@ def camera_info_wait_s(params) -> float:
     return params.camera_info_wait_s if params.camera_info_topic else 0.0
 
 
+MODEL_LIDAR_POSE_KEY = "lidar2ego"
+"""Key of the model file's meta holding the pose of the model's frame in ``base_link`` (4x4 nested
+lists; the frame the model was trained in, nuScenes ``lidar_top``)."""
+
+
+def model_lidar_pose(params, model_meta: dict | None = None):
+    """(4, 4) pose of the model's frame in ``base_frame``: the ``lidar_pose`` parameter, else the
+    model file's meta (:data:`MODEL_LIDAR_POSE_KEY`), else the nuScenes ``lidar_top``.
+
+    Raises:
+        ValueError: a malformed pose in the parameter or in the model file.
+    """
+    import numpy as np
+
+    from maptr_ros.calibration import checked_matrices
+
+    pose = params.lidar_pose_matrix()
+    if pose is not None:
+        return pose
+    value = (model_meta or {}).get(MODEL_LIDAR_POSE_KEY)
+    if value is not None:
+        try:
+            return checked_matrices(f"model file meta '{MODEL_LIDAR_POSE_KEY}'", value, (4, 4))
+        except ValueError as exc:
+            raise ValueError(f"{exc} (set lidar_pose to override)") from None
+    from maptr_ros.data.rig import nuscenes_rig
+
+    return np.array(nuscenes_rig().lidar2ego)
+
+
 def build_calibration(
-    params, tf: TransformBuffer, rig=None, pipeline_cfg=None, clock_ns=None
+    params, tf: TransformBuffer, rig=None, pipeline_cfg=None, clock_ns=None, model_meta=None
 ) -> CalibrationSource:
     """The :class:`CalibrationSource` of the node's cameras and frames; 2-D models
-    (``pipeline_cfg.code_size == 2``, or no config) put their outputs on the ground plane.
+    (``pipeline_cfg.code_size == 2``, or no config) put their outputs on the ground plane; the
+    model's frame at :func:`model_lidar_pose` (``model_meta``: the loaded model file's meta).
     ``clock_ns``: the clock of the camera_info wait (default: monotonic)."""
     kwargs = {} if clock_ns is None else {"clock_ns": clock_ns}
     return CalibrationSource(
@@ -97,6 +128,8 @@ def build_calibration(
         rig,
         ground_plane=pipeline_cfg is None or pipeline_cfg.code_size == 2,
         camera_info_wait_s=camera_info_wait_s(params),
+        lidar2ego=model_lidar_pose(params, model_meta),
+        camera_model=params.camera_model,
         **kwargs,
     )
 
@@ -124,7 +157,8 @@ def describe(calib: CalibrationSource, sync: CameraSync, pipeline=None) -> dict:
         "camera_info_wait_ns": calib.camera_info_wait_ns,
         "rig_intrinsics": {c: k.tolist() for c, k in sorted(calib.rig_k.items())},
         "rig_cam2ego": {c: t.tolist() for c, t in sorted(calib.rig_c2e.items())},
-        "rig_lidar2ego": None if calib.rig_l2e is None else calib.rig_l2e.tolist(),
+        "lidar2ego": calib.lidar2ego.tolist(),
+        "camera_model": calib.camera_model,
         "rig_size": calib.rig_size,
         "tf_tolerance_ns": calib.tf.tolerance_ns,
         "sync": {

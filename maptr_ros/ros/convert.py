@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, Point32, Polygon
 from maptr_msgs.msg import MapElement as MapElementMsg
 from maptr_msgs.msg import MapElementArray
 from std_msgs.msg import ColorRGBA, Header
@@ -57,10 +57,12 @@ def elements_to_msg(
     model_name: str = "",
     score_threshold: float = 0.0,
     points=None,
+    observed_area=None,
 ) -> MapElementArray:
     """Elements -> ``maptr_msgs/MapElementArray`` (header stamp = the input stamp).
 
-    ``points``: :func:`element_points` of ``elements`` when already built."""
+    ``points``: :func:`element_points` of ``elements`` when already built; ``observed_area``:
+    (K, 3) polygon of the model's perception range in ``frame_id`` (None: unknown, empty)."""
     points = element_points(elements) if points is None else points
     out = MapElementArray()
     out.header = Header(stamp=stamp, frame_id=frame_id)
@@ -79,7 +81,16 @@ def elements_to_msg(
         )
         for e, pts in zip(elements, points)
     ]
+    if observed_area is not None:
+        out.observed_area = Polygon(
+            points=[Point32(x=x, y=y, z=z) for x, y, z in np.asarray(observed_area, np.float64).tolist()]
+        )
     return out
+
+
+def msg_observed_area(msg: MapElementArray) -> np.ndarray:
+    """(K, 3) corners of ``observed_area`` (empty (0, 3) when unknown)."""
+    return np.array([[p.x, p.y, p.z] for p in msg.observed_area.points], dtype=np.float64).reshape(-1, 3)
 
 
 def elements_to_markers(

@@ -3,9 +3,12 @@
 :class:`NodeStats` is plain Python (thread-safe: the executor thread counts inputs, the worker
 thread counts inference); :func:`stats_to_msg` turns a snapshot into a
 ``diagnostic_msgs/DiagnosticArray`` with three statuses: ``<name>: inputs`` (rates per camera,
-sets complete / incomplete / missing per camera), ``<name>: inference`` (latency per stage,
-outputs, dropped and skipped sets) and ``<name>: faults`` (count per fault kind and the last
-message of each).
+sets complete / incomplete / missing per camera, whether ego motion is compensated, persistent
+notes such as a lidar frame on tf away from the model's), ``<name>: inference`` (latency per
+stage, outputs, dropped and skipped sets; OK "idle" while nobody subscribes, by design) and
+``<name>: faults`` (count per fault kind, the count within the fault window and the last message
+of each; WARN only while a fault happened within the window, so one bad JPEG does not leave the
+node in WARN for ever).
 """
 
 from __future__ import annotations
@@ -45,8 +48,13 @@ class _Rate:
 class NodeStats:
     """Everything the map node reports. All methods are thread-safe."""
 
-    def __init__(self, cameras, window: int = 100):
+    def __init__(self, cameras, window: int = 100, fault_window_s: float = 10.0):
         self.cameras = list(cameras)
+        self.fault_window_s = float(fault_window_s)
+        self._fault_times: collections.deque = collections.deque()  # (monotonic time, kind)
+        self.notes: dict = {}  # key -> persistent warning
+        self.values: dict = {}  # key -> state shown on the inputs status (motion compensation)
+        self.idle = False  # the latest set was skipped: nobody subscribes
         self._lock = threading.Lock()
         self._rates = {c: _Rate() for c in self.cameras}
         self._out_rate = _Rate()
@@ -69,6 +77,23 @@ class NodeStats:
         with self._lock:
             self.faults[kind] += 1
             self.last_fault[kind] = message
+            self._fault_times.append((time.monotonic(), kind))
+
+    def set_note(self, key: str, message: str | None) -> None:
+        """A persistent warning (None clears it)."""
+        with self._lock:
+            if message:
+                self.notes[key] = message
+            else:
+                self.notes.pop(key, None)
+
+    def set_value(self, key: str, value: str) -> None:
+        with self._lock:
+            self.values[key] = value
+
+    def set_idle(self, idle: bool) -> None:
+        with self._lock:
+            self.idle = bool(idle)
 
     def stage(self, name: str, seconds: float) -> None:
         with self._lock:
@@ -103,6 +128,9 @@ class NodeStats:
         """A consistent copy: rates (Hz), stage latencies (mean / max ms), counters, faults."""
         now = time.monotonic()
         with self._lock:
+            while self._fault_times and self._fault_times[0][0] < now - self.fault_window_s:
+                self._fault_times.popleft()
+            recent = collections.Counter(kind for _, kind in self._fault_times)
             stages = {
                 k: (1000 * float(np.mean(v)), 1000 * float(np.max(v))) for k, v in self._stages.items() if v
             }
@@ -115,11 +143,22 @@ class NodeStats:
                 last_fault=dict(self.last_fault),
                 waiting_for=list(self.waiting_for),
                 sync=dict(self.sync),
+                recent_faults=dict(recent),
+                fault_window_s=self.fault_window_s,
+                notes=dict(self.notes),
+                values=dict(self.values),
+                idle=self.idle,
             )
 
 
-def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
-    """Snapshot from :meth:`NodeStats.snapshot` -> ``diagnostic_msgs/DiagnosticArray``."""
+def hardware_id(model_name: str, cameras) -> str:
+    """The ``hardware_id`` of the node's statuses: the model and the camera rig it runs on."""
+    return f"model {model_name} on cameras {', '.join(cameras)}"
+
+
+def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = ""):
+    """Snapshot from :meth:`NodeStats.snapshot` -> ``diagnostic_msgs/DiagnosticArray``
+    (``hardware_id``: see :func:`hardware_id`)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from std_msgs.msg import Header
 
@@ -136,11 +175,16 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
     ]
     inputs += [kv(DiagKey.missing(c), n) for c, n in sorted(sync.get("missing", {}).items())]
     inputs += [kv(DiagKey.WAITING_FOR, ", ".join(snap["waiting_for"]))]
+    inputs += [kv(k, v) for k, v in sorted(snap.get("values", {}).items())]
+    notes = snap.get("notes", {})
+    inputs += [kv(DiagKey.note(k), v) for k, v in sorted(notes.items())]
     dead = [c for c, r in snap["rates"].items() if r == 0.0]
     if snap["waiting_for"]:
         in_level, in_msg = warn, "waiting for " + ", ".join(snap["waiting_for"])
     elif dead:
         in_level, in_msg = warn, "no frames from " + ", ".join(dead)
+    elif notes:
+        in_level, in_msg = warn, "; ".join(v for _, v in sorted(notes.items()))
     else:
         in_level, in_msg = ok, "all cameras streaming"
 
@@ -149,14 +193,28 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
     inf += [kv(k, counts.get(k, 0)) for k in DiagKey.COUNTERS]
     for stage, (mean, peak) in sorted(snap["stages"].items()):
         inf += [kv(DiagKey.latency(stage), mean), kv(DiagKey.latency_max(stage), peak)]
-    inf_level = ok if snap["output_hz"] > 0 else warn
-    inf_msg = f"publishing at {snap['output_hz']:.1f} Hz" if inf_level == ok else "no output"
+    if snap["output_hz"] > 0:
+        inf_level, inf_msg = ok, f"publishing at {snap['output_hz']:.1f} Hz"
+    elif snap.get("idle"):
+        inf_level, inf_msg = ok, "idle: nobody subscribes to the map outputs"
+    else:
+        inf_level, inf_msg = warn, "no output"
 
-    faults = snap["faults"]
+    faults, recent = snap["faults"], snap.get("recent_faults", snap["faults"])
+    window = snap.get("fault_window_s", 0.0)
     fault_kv = [kv(k, faults.get(k, 0)) for k in FAULT_KINDS]
+    fault_kv += [kv(DiagKey.recent(k), recent.get(k, 0)) for k in FAULT_KINDS]
+    fault_kv += [kv(DiagKey.FAULT_WINDOW_S, float(window))]
     fault_kv += [kv(DiagKey.last_fault(k), m) for k, m in sorted(snap["last_fault"].items())]
-    total = sum(faults.values())
-    fault_msg = "no faults" if not total else "; ".join(f"{k}: {n}" for k, n in sorted(faults.items()) if n)
+    total, n_recent = sum(faults.values()), sum(recent.values())
+    if not total:
+        fault_msg = "no faults"
+    elif n_recent:
+        fault_msg = (
+            "; ".join(f"{k}: {n}" for k, n in sorted(recent.items()) if n) + f" in the last {window:g} s"
+        )
+    else:
+        fault_msg = f"no faults in the last {window:g} s ({total} before)"
 
     arr = DiagnosticArray(header=Header(stamp=stamp))
     arr.status = [
@@ -175,7 +233,7 @@ def stats_to_msg(snap: dict, name: str, stamp, hardware_id: str = "maptr_ros"):
             values=inf,
         ),
         DiagnosticStatus(
-            level=warn if total else ok,
+            level=warn if n_recent else ok,
             name=DiagKey.status_name(name, DiagKey.FAULTS),
             message=fault_msg,
             hardware_id=hardware_id,

@@ -1,10 +1,11 @@
 """One synchronised frame set -> ``MapElementArray`` + ``MarkerArray``: what the node's worker does.
 
-Decode the N images (a thread pool; JPEGs at a reduced size when the model input allows; the node
-starts a set's decoding with :meth:`FrameSetProcessor.start_decode` as soon as the set is complete,
-so it overlaps the previous set's inference), build
-the calibration (:class:`CalibrationSource`), run :class:`MapPipeline`, move the elements into the
-output frame and convert them. Any fault of the set is classified (:data:`FAULT_OF_EXCEPTION`),
+Decode the N images (a thread pool; JPEGs at a reduced size when the model input allows; with
+``camera_model: raw`` each image is undistorted in the same pool thread, :mod:`.undistort`; the
+node starts a set's decoding with :meth:`FrameSetProcessor.start_decode` as soon as the set is
+complete, so it overlaps the previous set's inference), build the calibration
+(:class:`CalibrationSource`), run :class:`MapPipeline`, move the elements and the model's
+perception range (:func:`observed_area`) into the output frame and convert them. Any fault of the set is classified (:data:`FAULT_OF_EXCEPTION`),
 reported through ``on_fault(kind, message)`` and the set is skipped (``None``). Stage latencies go
 to :class:`NodeStats`. Used by ``map_node`` and usable by offline tools with the node's
 parameters, so both produce the same output for the same inputs.
@@ -16,13 +17,17 @@ import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+import numpy as np
+
 from maptr_ros.elements import transform_elements
+from maptr_ros.geometry import transform_points
 from maptr_ros.pipeline import NonFiniteOutputError
 
 from .calibration import MissingCameraInfoError, WrongImageSizeError
 from .convert import element_points, elements_to_markers, elements_to_msg, ns_to_time
 from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
 from .tf_buffer import MissingTransformError, StaleTransformError
+from .undistort import Undistorter
 
 # Exception of one frame set -> fault kind of maptr_ros.vocabulary.FAULT_KINDS (first match;
 # subclasses before their bases).
@@ -44,12 +49,11 @@ def fault_kind(exc: BaseException) -> str | None:
     return next((k for t, k in FAULT_OF_EXCEPTION if isinstance(exc, t)), None)
 
 
-def _decode_or_error(msg, reduction: int):
-    """Decode in a pool thread (OpenCV releases the GIL); a decode error is returned, not raised."""
-    try:
-        return decode_image_msg(msg, reduction)
-    except ImageDecodeError as exc:
-        return exc
+def observed_area(pc_range) -> np.ndarray:
+    """(4, 3) corners of the model's x/y perception range on its frame's plane (z = 0),
+    counter-clockwise seen from above; ``pc_range`` = (x_min, y_min, z_min, x_max, y_max, z_max)."""
+    x0, y0, _, x1, y1, _ = (float(v) for v in pc_range)
+    return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
 
 
 class FrameSetProcessor:
@@ -69,6 +73,8 @@ class FrameSetProcessor:
         self.on_fault = on_fault or stats.fault
         n = workers or min(len(params.cameras), os.cpu_count() or 1)
         self._pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="map_decode")
+        self.undistort = Undistorter()
+        self.area = observed_area(pipeline.cfg.pc_range)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False)
@@ -83,7 +89,19 @@ class FrameSetProcessor:
     def start_decode(self, image_msgs: dict) -> list:
         """Submit the set's images to the decoding pool now; returns the futures (camera order)
         for ``__call__(..., decoding=)``. Cancel them with :meth:`cancel` if the set is dropped."""
-        return [self._pool.submit(_decode_or_error, image_msgs[c], self.reduction(c)) for c in self.p.cameras]
+        return [self._pool.submit(self._decode, c, image_msgs[c], self.reduction(c)) for c in self.p.cameras]
+
+    def _decode(self, camera: str, msg, reduction: int):
+        """Decode (and undistort with ``camera_model: raw``) in a pool thread (OpenCV releases the
+        GIL); a fault is returned, not raised."""
+        try:
+            img = decode_image_msg(msg, reduction)
+            info = self.calib.info.get(camera)
+            if self.p.camera_model == "raw" and info is not None:
+                img = self.undistort(camera, info, img, reduction)
+            return img
+        except ValueError as exc:  # ImageDecodeError included
+            return exc
 
     @staticmethod
     def cancel(decoding: list) -> None:
@@ -116,6 +134,8 @@ class FrameSetProcessor:
         for cam, img in zip(p.cameras, decoded):
             if isinstance(img, ImageDecodeError):
                 raise ImageDecodeError(f"{cam}: {img}")
+            if isinstance(img, ValueError):
+                raise ValueError(str(img))  # names the camera
             images.append(img)
             sizes[cam] = img.shape[:2]
             frames[cam] = image_msgs[cam].header.frame_id
@@ -135,6 +155,7 @@ class FrameSetProcessor:
             pipe.model_name,
             float(pipe.thresholds.min()),
             points,
+            observed_area=transform_points(lidar2out, self.area),
         )
         markers = elements_to_markers(
             elements, stamp, p.output_frame, p.marker_lifetime_s, p.marker_line_width, points

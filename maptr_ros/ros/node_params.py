@@ -15,6 +15,7 @@ file (:meth:`NodeParams.from_yaml`) and from ``name:=value`` overrides
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -24,7 +25,7 @@ from maptr_ros.vocabulary import (
     CLASS_NAMES,
     DEFAULT_SCORE_THRESHOLD,
     LIDAR_FRAME,
-    MAP_FRAME,
+    ODOM_FRAME,
     ROS_CAMERA_NAMES,
 )
 
@@ -42,6 +43,10 @@ class Spec:
         lo, hi: inclusive bounds (None = unbounded).
         lo_open: the lower bound itself is excluded (``> lo``).
         choices: the allowed values of a string parameter.
+        live: a change applies at once while the node is configured (thresholds, top-k, markers,
+            logging); any other parameter is read at ``configure`` only, and a change while the
+            node is configured (inactive or active) is refused with the reason.
+        item_type: element type of a list parameter (str or float).
     """
 
     doc: str
@@ -49,6 +54,8 @@ class Spec:
     hi: float | None = None
     lo_open: bool = False
     choices: tuple = ()
+    live: bool = False
+    item_type: type = str
 
     def check(self, name: str, value) -> None:
         """Raise ValueError when ``value`` lies outside the range or the choices (or is NaN)."""
@@ -74,10 +81,14 @@ def _param(default, doc: str, **spec):
     return field(default=default, metadata=meta)
 
 
-THRESHOLD_SPEC = Spec("score threshold of the class (elements below it are not published)", 0.0, 1.0)
-DEFAULT_THRESHOLD_SPEC = Spec(
-    "score threshold of classes without their own score_threshold.<class>", 0.0, 1.0
+THRESHOLD_SPEC = Spec(
+    "score threshold of the class (elements below it are not published)", 0.0, 1.0, live=True
 )
+DEFAULT_THRESHOLD_SPEC = Spec(
+    "score threshold of classes without their own score_threshold.<class>", 0.0, 1.0, live=True
+)
+CAMERA_MODELS = ("rectified", "raw")
+LIDAR_POSE_SIZE = 7  # x y z qx qy qz qw
 
 
 @dataclass
@@ -87,12 +98,21 @@ class NodeParams:
     autostart: bool = _param(True, "configure + activate at start (false: wait for lifecycle transitions)")
     cameras: list = _param(list(ROS_CAMERA_NAMES), "camera names in the model's camera order")
     compressed: bool = _param(True, "subscribe to CompressedImage (true) or raw Image (false)")
-    image_topic: str = _param("/{camera}/image_raw/compressed", "compressed image topic ({camera} = name)")
-    raw_image_topic: str = _param("/{camera}/image_raw", "raw image topic, used when compressed is false")
+    image_topic: str = _param(
+        "{camera}/image_raw/compressed",
+        "compressed image topic ({camera} = name; relative: in the node's namespace)",
+    )
+    raw_image_topic: str = _param("{camera}/image_raw", "raw image topic, used when compressed is false")
+    camera_model: str = _param(
+        "rectified",
+        "rectified: images without distortion, K' = P (K where P is zero); raw: images undistorted "
+        "here with K and D (plumb_bob, rational_polynomial, equidistant) into P",
+        choices=CAMERA_MODELS,
+    )
     jpeg_reduced_decode: bool = _param(
         True, "decode JPEGs at 1/2, 1/4 or 1/8 size when the model input stays covered"
     )
-    camera_info_topic: str = _param("/{camera}/camera_info", "CameraInfo topic ('' = none: rig_file only)")
+    camera_info_topic: str = _param("{camera}/camera_info", "CameraInfo topic ('' = none: rig_file only)")
     camera_info_wait_s: float = _param(
         2.0, "how long camera_info is waited for before rig_file intrinsics stand in", lo=0.0
     )
@@ -101,29 +121,46 @@ class NodeParams:
     precision: str = _param("fp32", "fp32 | fp16 (cuda) | bf16 | bf16all", choices=PRECISION_NAMES)
     torch_threads: int = _param(0, "CPU threads for torch (0 = torch's default)", lo=0)
     score_threshold_default: float = _param(
-        DEFAULT_SCORE_THRESHOLD, DEFAULT_THRESHOLD_SPEC.doc, lo=0.0, hi=1.0
+        DEFAULT_SCORE_THRESHOLD, DEFAULT_THRESHOLD_SPEC.doc, lo=0.0, hi=1.0, live=True
     )
     score_thresholds: dict = _param(dict.fromkeys(CLASS_NAMES, DEFAULT_SCORE_THRESHOLD), THRESHOLD_SPEC.doc)
-    max_elements: int = _param(0, "top-k before the thresholds (0 = the model's max_num)", lo=0)
+    max_elements: int = _param(0, "top-k before the thresholds (0 = the model's max_num)", lo=0, live=True)
     anchor_camera: str = _param(ROS_CAMERA_NAMES[0], "its frames trigger sets; outputs carry its stamp")
     sync_slop_s: float = _param(0.1, "largest |camera stamp - anchor stamp| accepted (s)", lo=0.0)
     max_pending_sets: int = _param(3, "anchor frames that may wait for the other cameras", lo=1)
     base_frame: str = _param(BASE_FRAME, "ego frame (x forward, y left, z up, ground at z = 0)")
-    lidar_frame: str = _param(LIDAR_FRAME, "the model's output frame (x right, y forward)")
-    fixed_frame: str = _param(MAP_FRAME, "fixed frame for ego-motion compensation between cameras")
+    lidar_frame: str = _param(
+        LIDAR_FRAME, "name of the model's own frame (x right, y forward): output_frame may name it"
+    )
+    lidar_pose: list = _param(
+        [],
+        "pose of the model's frame in base_frame, x y z qx qy qz qw ([] = the model file's, else "
+        "the nuScenes lidar_top); a lidar frame on tf is only compared with it",
+        item_type=float,
+    )
+    fixed_frame: str = _param(ODOM_FRAME, "fixed frame for ego-motion compensation between cameras (REP 105)")
     motion_compensation: bool = _param(True, "compensate ego motion through fixed_frame when it is on /tf")
     output_frame: str = _param(BASE_FRAME, "frame of /map/elements and /map/markers")
     tf_tolerance_s: float = _param(0.1, "largest gap to a timed transform before it is stale (s)", lo=0.0)
     tf_cache_s: float = _param(10.0, "history of timed transforms kept (s)", lo=0.0)
     rig_file: str = _param("", "rig YAML standing in for missing camera_info and extrinsics")
-    marker_lifetime_s: float = _param(0.25, "marker lifetime (s, 0 = forever)", lo=0.0)
-    marker_line_width: float = _param(0.15, "marker line width (m)", lo=0.0, lo_open=True)
+    marker_lifetime_s: float = _param(0.25, "marker lifetime (s, 0 = forever)", lo=0.0, live=True)
+    marker_line_width: float = _param(0.15, "marker line width (m)", lo=0.0, lo_open=True, live=True)
     image_qos: str = _param("sensor_data", "sensor_data (best effort) | reliable", choices=IMAGE_QOS)
     image_qos_depth: int = _param(5, "image subscription depth", lo=1)
     output_qos_depth: int = _param(10, "depth of the map outputs (reliable, volatile)", lo=1)
-    skip_without_subscribers: bool = _param(True, "no inference while nobody subscribes to the map outputs")
+    skip_without_subscribers: bool = _param(
+        True, "no inference while nobody subscribes to the map outputs", live=True
+    )
     diagnostics_period_s: float = _param(1.0, "period of /diagnostics (s)", lo=0.0, lo_open=True)
-    log_throttle_s: float = _param(5.0, "throttle of repeated warnings (s)", lo=0.0)
+    fault_window_s: float = _param(
+        10.0,
+        "faults warn on /diagnostics while one happened in this window (s)",
+        lo=0.0,
+        lo_open=True,
+        live=True,
+    )
+    log_throttle_s: float = _param(5.0, "throttle of repeated warnings (s)", lo=0.0, live=True)
 
     # ------------------------------------------------------------------ validation
     def validate(self) -> None:
@@ -143,9 +180,10 @@ class NodeParams:
             value = getattr(self, key)
             if "{camera}" not in value and not (key == "camera_info_topic" and value == ""):
                 raise ValueError(f"parameter '{key}' must contain '{{camera}}'")
-        for key in ("base_frame", "lidar_frame", "output_frame"):
+        for key in ("base_frame", "lidar_frame", "output_frame", "fixed_frame"):
             if not getattr(self, key):
                 raise ValueError(f"parameter '{key}' must name a frame")
+        self.lidar_pose_matrix()  # raises for a malformed pose
 
     # ------------------------------------------------------------------ values
     def ros_values(self) -> dict:
@@ -216,14 +254,47 @@ class NodeParams:
             values[name] = parameter_value_to_python(get_parameter_value(value))
         return NodeParams.from_ros_values(values)
 
+    def with_values(self, values: dict) -> NodeParams:
+        """A validated copy with {ROS parameter name: value} applied (ValueError as from_ros_values)."""
+        return NodeParams.from_ros_values({**self.ros_values(), **values})
+
     def thresholds(self, class_names) -> dict:
         """Thresholds for a model's classes ({class: thr, "default": thr}); parameters of classes
         the model does not have (centerline for a 3-class model) are left out."""
         own = {c: v for c, v in self.score_thresholds.items() if c in class_names}
         return {"default": self.score_threshold_default, **own}
 
-    def topic(self, template: str, camera: str) -> str:
+    def lidar_pose_matrix(self):
+        """``lidar_pose`` as a (4, 4) model frame -> base_frame transform, None when empty.
+
+        Raises:
+            ValueError: not 7 finite numbers, or a quaternion far from unit length.
+        """
+        if not self.lidar_pose:
+            return None
+        import numpy as np
+
+        from maptr_ros.geometry import quat_norm_error, transform_from_quat_xyzw
+
+        v = np.asarray(self.lidar_pose, dtype=np.float64)
+        if v.shape != (LIDAR_POSE_SIZE,) or not np.all(np.isfinite(v)):
+            raise ValueError(
+                f"parameter 'lidar_pose' must be [] or 7 finite numbers x y z qx qy qz qw, got {self.lidar_pose}"
+            )
+        if quat_norm_error(v[3:]) > 1e-3:
+            raise ValueError(f"parameter 'lidar_pose': quaternion {v[3:].tolist()} is not of unit length")
+        return transform_from_quat_xyzw(v[:3], v[3:] / np.linalg.norm(v[3:]))
+
+    def node_topic(self, template: str, camera: str) -> str:
+        """The topic of ``camera`` as the node names it: relative names are resolved by ROS in the
+        node's namespace (``-r __ns:=/perception``)."""
         return template.replace("{camera}", camera)
+
+    def topic(self, template: str, camera: str) -> str:
+        """The topic of ``camera`` for a node in the root namespace (the bag tools: a relative
+        template ``{camera}/image_raw`` is ``/cam_front/image_raw``)."""
+        name = self.node_topic(template, camera)
+        return name if name.startswith("/") else "/" + name
 
 
 def _field_name(ros_name: str) -> str:
@@ -244,6 +315,11 @@ def spec(ros_name: str) -> Spec:
     return {f.name: f.metadata["spec"] for f in dataclasses.fields(NodeParams)}[ros_name]
 
 
+def is_live(ros_name: str) -> bool:
+    """A change of the parameter applies at once while the node runs (see :class:`Spec`)."""
+    return spec(ros_name).live
+
+
 def coerce_param(name: str, value, default):
     """A parameter value as the type of its default (ints accepted for floats: ``-p x:=0``)."""
     if isinstance(default, bool):
@@ -252,7 +328,13 @@ def coerce_param(name: str, value, default):
         return value
     if isinstance(default, float) and isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
+    if isinstance(default, list) and isinstance(value, array.array):  # rclpy's arrays of numbers
+        value = value.tolist()
     if isinstance(default, list) and isinstance(value, (list, tuple)):
+        if spec(name).item_type is float:
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                raise ValueError(f"parameter '{name}' must be a list of numbers, got {list(value)!r}")
+            return [float(v) for v in value]
         if not all(isinstance(v, str) for v in value):
             raise ValueError(f"parameter '{name}' must be a list of strings, got {list(value)!r}")
         return list(value)
@@ -272,12 +354,9 @@ def descriptor(name: str, default):
 
     s = spec(name)
     text = s.doc + (f" ({' | '.join(s.choices)})" if s.choices and " | " not in s.doc else "")
-    d = ParameterDescriptor(
-        name=name,
-        type=Parameter.Type.from_parameter_value(default).value,
-        description=text,
-        dynamic_typing=True,
-    )
+    unset = unset_by_default(name, default)
+    kind = Parameter.Type.DOUBLE_ARRAY if unset else Parameter.Type.from_parameter_value(default)
+    d = ParameterDescriptor(name=name, type=kind.value, description=text, dynamic_typing=not unset)
     if isinstance(default, float) and (s.lo is not None or s.hi is not None):
         d.floating_point_range = [
             FloatingPointRange(
@@ -296,9 +375,18 @@ def descriptor(name: str, default):
                 step=1,
             )
         ]
-    if s.lo_open:
-        d.additional_constraints = f"> {s.lo}"
+    constraints = [f"> {s.lo}"] if s.lo_open else []
+    if not s.live:
+        constraints.append("read at configure: refused while configured (cleanup, set, configure)")
+    d.additional_constraints = "; ".join(constraints)
     return d
+
+
+def unset_by_default(name: str, default) -> bool:
+    """A list of numbers whose default is empty (``lidar_pose``): declared as a statically typed
+    double array without a value (``ros2 param get`` says "not set"; an empty list would be
+    declared as a byte array), and left out of the parameter file (rcl refuses empty lists)."""
+    return isinstance(default, list) and not default and spec(name).item_type is float
 
 
 def declare_params(node) -> dict:
@@ -308,17 +396,19 @@ def declare_params(node) -> dict:
     parameter keeps its default and the refused value is returned ({name: value}), so that
     :func:`read_params` fails the configure transition with the reason instead of the node
     dying in its constructor."""
-    from rclpy.exceptions import InvalidParameterValueException
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.parameter import Parameter
 
     refused = {}
     for name, default in ros_defaults().items():
+        value = Parameter.Type.DOUBLE_ARRAY if unset_by_default(name, default) else default
         try:
-            node.declare_parameter(name, default, descriptor(name, default))
-        except InvalidParameterValueException:
+            node.declare_parameter(name, value, descriptor(name, default))
+        except (InvalidParameterValueException, InvalidParameterTypeException):
             # rclpy keeps the command-line / file overrides here (no public accessor)
             override = node._parameter_overrides.get(name)
             refused[name] = override.value if override is not None else None
-            node.declare_parameter(name, default, descriptor(name, default), ignore_override=True)
+            node.declare_parameter(name, value, descriptor(name, default), ignore_override=True)
     return refused
 
 
@@ -329,6 +419,9 @@ def read_params(node, refused: dict | None = None) -> NodeParams:
     Raises:
         ValueError: a parameter of the wrong type, out of range or an inconsistent combination.
     """
-    values = {name: node.get_parameter(name).value for name in ros_defaults()}
+    values = {}
+    for name, default in ros_defaults().items():
+        value = node.get_parameter_or(name, None)
+        values[name] = default if value is None or value.value is None else value.value
     values.update(refused or {})
     return NodeParams.from_ros_values(values)
