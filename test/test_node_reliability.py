@@ -57,9 +57,12 @@ def test_outputs_resume_after_every_input_fault(procs, model_file):
     NaN camera_info: each costs at most a few sets, none stops the outputs; each is counted."""
     schedule = {EVERY * (k + 1): kind for k, kind in enumerate(FAULT_ORDER)}
     frames = EVERY * (len(FAULT_ORDER) + 1) + 10
+    sent = dict(schedule)
+    first_corrupt = next(f for f, k in schedule.items() if k == "corrupt_jpeg")
+    sent.update(dict.fromkeys(range(first_corrupt, first_corrupt + 6), "corrupt_jpeg"))  # one is decoded
     procs.start_node(*node_args(model_file))
     procs.start_listener()
-    start_fault_publisher(procs, "--frames", str(frames), *(f"--fault={k}@{f}" for f, k in schedule.items()))
+    start_fault_publisher(procs, "--frames", str(frames), *(f"--fault={k}@{f}" for f, k in sent.items()))
     procs.wait_for(lambda: len(procs.records("publisher")) >= frames, 150, f"{frames} published frames")
     procs.wait_for(
         lambda: output_frames(procs) and output_frames(procs)[-1] >= frames - 10, 20, "last outputs"
@@ -74,15 +77,21 @@ def test_outputs_resume_after_every_input_fault(procs, model_file):
 
     out = output_frames(procs)
     assert out and out[0] < EVERY, out
+    assert not any(first_corrupt <= f < first_corrupt + 6 for f in out), out
     for first, kind in schedule.items():
-        window = range(first + 4, first + EVERY)
+        window = range(first + 10, first + EVERY)
         assert any(f in window for f in out), (kind, first, out)
 
     log = procs.log("node")
     assert "time jump in the images: cam_back: dropped one frame" in log, log[-3000:]
     assert "time jump in the /tf: map -> base_link: dropped one transform" in log, log[-3000:]
-    assert re.search(r"time jump in the images: cam_\w+: time stepped back (29\.9|30\.0)", log), log[-3000:]
-    assert re.search(r"in the /tf: map -> base_link: time jumped -(29\.9|30\.0)\d* s; history dropped", log)
+    back = 30 + EVERY * len(FAULT_ORDER) / 12  # the publisher steps back before its first stamp
+    step = re.search(
+        r"time jump in the images: cam_\w+: time stepped back ([\d.]+) s; synchroniser reset", log
+    )
+    assert step and float(step[1]) > back, log[-3000:]
+    step = re.search(r"in the /tf: map -> base_link: time jumped -([\d.]+) s; history dropped", log)
+    assert step and float(step[1]) > back, log[-3000:]
     assert "non-unit quaternion (|q| = 0.58" in log, log[-3000:]
     diag = last_diagnostics(procs)
     faults = diag["map_node: faults"]

@@ -36,7 +36,7 @@ HOUR_NS = 3_600 * 1_000_000_000
 FAULTS = {
     "corrupt_jpeg": "cam_front_left's JPEG with 3 bytes inverted (damage libjpeg notices)",
     "future_image": "cam_back's image stamped one hour ahead",
-    "clock_back": "every stamp from this frame on is --step-back-s earlier (a bag played again)",
+    "clock_back": "the stamps step back (a bag played again) to --step-back-s before the earliest one sent",
     "future_tf": "one extra map -> base_link on /tf stamped one hour ahead",
     "bad_quat": "this frame's map -> base_link has a quaternion of norm 0.58",
     "nan_info": "cam_front's camera_info has NaN in K",
@@ -105,6 +105,7 @@ def main(argv=None):
     log = open(args.log, "w") if args.log else None
     jpegs: dict = {}
     offset_ns = 0  # grows negative at each clock_back
+    earliest_ns = stamp_ns(0, args.rate)
     try:
         while not all(p.get_subscription_count() for p in pub_img.values()):
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -115,9 +116,12 @@ def main(argv=None):
         t_start = time.monotonic()
         for i in range(args.frames):
             fault = faults.get(i)
-            if fault == "clock_back":
-                offset_ns -= int(args.step_back_s * 1e9)
+            if fault == "clock_back":  # to a timeline no stamp of which was sent before
+                run_ns = int(args.frames * 1e9 / args.rate) if args.frames < 1 << 30 else 0
+                back_to = earliest_ns - int(args.step_back_s * 1e9) - run_ns
+                offset_ns = back_to - stamp_ns(i, args.rate)
             s_ns = stamp_ns(i, args.rate) + offset_ns
+            earliest_ns = min(earliest_ns, s_ns)
             stamp = ns_to_time(s_ns)
             ego = np.eye(4)
             ego[0, 3] = args.speed * i / args.rate
