@@ -5,7 +5,6 @@ the map of its bgr8 equivalent; the remap tables are cached per camera_info; the
 
 import dataclasses
 
-import cv2
 import numpy as np
 import pytest
 import torch
@@ -21,37 +20,10 @@ from maptr_ros.ros.image_codec import encode_raw_fields
 from maptr_ros.ros.node_params import NodeParams
 from maptr_ros.ros.tf_buffer import TransformBuffer
 from maptr_ros.ros.undistort import Undistorter
+from maptr_ros.testing.distortion import DISTORTIONS, distort, mosaic, raw_k
 from maptr_ros.testing.frames import frame_image, make_rig
 
 STAMP = 1_700_000_000_500_000_000
-DISTORTIONS = {
-    "plumb_bob": (-0.28, 0.09, 0.001, -0.0008, 0.0),
-    "rational_polynomial": (-0.2, 0.05, 0.0005, 0.0005, 0.0, 0.05, 0.0, 0.01),
-    "equidistant": (-0.05, 0.01, 0.0, 0.0),
-}
-
-
-def distort(clean: np.ndarray, k: np.ndarray, d, model: str, p: np.ndarray) -> np.ndarray:
-    """Render what a raw camera with (K, D) sees of a scene whose pinhole image (matrix P) is
-    ``clean``: each raw pixel samples ``clean`` where its undistorted ray lands."""
-    h, w = clean.shape[:2]
-    uv = np.stack(np.meshgrid(np.arange(w), np.arange(h)), axis=-1).reshape(-1, 1, 2).astype(np.float64)
-    if model == "equidistant":
-        rect = cv2.fisheye.undistortPoints(uv, k, np.asarray(d[:4]), P=p)
-    else:
-        rect = cv2.undistortPoints(uv, k, np.asarray(d), P=p)
-    maps = rect.reshape(h, w, 2).astype(np.float32)
-    return cv2.remap(clean, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-
-
-def raw_k(p: np.ndarray) -> np.ndarray:
-    """The raw camera: a slightly different focal length and principal point than P."""
-    k = p.copy()
-    k[0, 0] *= 1.04
-    k[1, 1] *= 1.04
-    k[0, 2] += 3.0
-    k[1, 2] -= 2.0
-    return k
 
 
 @pytest.fixture(scope="module")
@@ -154,20 +126,11 @@ def test_undistortion_recovers_the_pinhole_image(setup):
         und("cam_front", dataclasses.replace(info, distortion_model="kannala"), raw)
 
 
-def mosaic_rggb(bgr: np.ndarray) -> np.ndarray:
-    out = np.empty(bgr.shape[:2], np.uint8)
-    out[0::2, 0::2] = bgr[0::2, 0::2, 2]
-    out[0::2, 1::2] = bgr[0::2, 1::2, 1]
-    out[1::2, 0::2] = bgr[1::2, 0::2, 1]
-    out[1::2, 1::2] = bgr[1::2, 1::2, 0]
-    return out
-
-
 def test_a_bayer_stream_gives_the_map_of_its_bgr8_equivalent(setup):
     _, rig, cams, _, clean = setup
     infos = pinhole_infos(rig, cams)
     expected = run(setup, clean, infos)
-    got = run(setup, [mosaic_rggb(img) for img in clean], infos, encoding="bayer_rggb8")
+    got = run(setup, [mosaic(img, "bayer_rggb8") for img in clean], infos, encoding="bayer_rggb8")
     assert_same_map(got, expected, atol_m=0.1)  # measured: 0.010 m
 
 

@@ -27,6 +27,7 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--points", action="store_true", help="also record element points")
+    ap.add_argument("--ns", default="", help="namespace of the map outputs (e.g. /perception)")
     ap.add_argument(
         "--diagnostics-only",
         action="store_true",
@@ -57,6 +58,7 @@ def main(argv=None):
         }
         if args.points:
             rec["points"] = [[[p.x, p.y, p.z] for p in e.points] for e in m.elements]
+            rec["observed_area"] = [[p.x, p.y, p.z] for p in m.observed_area.points]
         write(rec)
 
     def on_markers(m):
@@ -76,8 +78,8 @@ def main(argv=None):
         write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})
 
     if not args.diagnostics_only:
-        node.create_subscription(MapElementArray, "/map/elements", on_elements, 10)
-        node.create_subscription(MarkerArray, "/map/markers", on_markers, 10)
+        node.create_subscription(MapElementArray, f"{args.ns}/map/elements", on_elements, 10)
+        node.create_subscription(MarkerArray, f"{args.ns}/map/markers", on_markers, 10)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     end = time.monotonic() + args.duration
     try:
