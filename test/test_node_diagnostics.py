@@ -53,3 +53,50 @@ def test_key_names_are_the_vocabulary_s():
     assert {DiagKey.rate("a"), DiagKey.SETS_COMPLETE, DiagKey.WAITING_FOR} <= set(inputs)
     assert {DiagKey.OUTPUT_HZ, *DiagKey.COUNTERS, DiagKey.latency("decode_images")} <= set(inf)
     assert set(FAULT_KINDS) <= set(faults) and faults[DiagKey.last_fault("wrong_size")] == "a: 10x10"
+
+
+def test_idle_is_ok_faults_warn_only_within_their_window_and_notes_warn():
+    stats = NodeStats(["a"], fault_window_s=0.3)
+    stats.frame("a")
+    stats.set_idle(True)
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
+    assert d["n: inference"]["level"] == 0 and d["n: inference"]["message"].startswith("idle")
+    stats.set_idle(False)
+    assert (
+        diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))["n: inference"]["level"] == 1
+    )
+
+    stats.fault("decode", "a: bad jpeg")
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
+    assert d["n: faults"]["level"] == 1 and d["n: faults"]["message"] == "decode: 1 in the last 0.3 s"
+    assert d["n: faults"]["recent/decode"] == "1" and d["n: faults"]["fault_window_s"] == "0.30"
+    time.sleep(0.35)
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
+    assert (
+        d["n: faults"]["level"] == 0 and d["n: faults"]["message"] == "no faults in the last 0.3 s (1 before)"
+    )
+    assert d["n: faults"]["decode"] == "1" and d["n: faults"]["recent/decode"] == "0"  # the count stays
+
+    for _ in range(3):
+        stats.frame("a")
+        time.sleep(0.01)
+    stats.set_value("motion_compensation", "off: no transform odom -> base_link on /tf")
+    stats.set_note("lidar_pose", "tf has base_link -> lidar_top elsewhere")
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
+    assert (
+        d["n: inputs"]["level"] == 1
+        and d["n: inputs"]["message"] == "tf has base_link -> lidar_top elsewhere"
+    )
+    assert d["n: inputs"]["motion_compensation"].startswith("off") and "note/lidar_pose" in d["n: inputs"]
+    stats.set_note("lidar_pose", None)
+    d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
+    assert d["n: inputs"]["level"] == 0 and "note/lidar_pose" not in d["n: inputs"]
+
+
+def test_hardware_id_names_the_model_and_the_rig():
+    from maptr_ros.ros.diagnostics import hardware_id
+
+    hid = hardware_id("tiny_synthetic", ["cam_front", "cam_back"])
+    assert hid == "model tiny_synthetic on cameras cam_front, cam_back"
+    msg = stats_to_msg(NodeStats(["cam_front"]).snapshot(), "n", ns_to_time(0), hid)
+    assert {s.hardware_id for s in msg.status} == {hid}

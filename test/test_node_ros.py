@@ -134,8 +134,10 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
     that appears late, a wrong encoding, a wrong size, a /tf gap (stale transforms) and a camera
     that stops. SIGTERM ends the node with code 0."""
     procs.start_node(
-        *node_args(model_file, "compressed:=false", "tf_tolerance_s:=0.15", "tf_cache_s:=10")
-    )  # an int for a float is fine
+        *node_args(
+            model_file, "compressed:=false", "tf_tolerance_s:=0.15", "tf_cache_s:=10", "fixed_frame:=map"
+        )
+    )  # an int for a float is fine; the publisher's /tf has map -> base_link (no odom)
     procs.start_listener()
     procs.start_publisher(
         "--raw",
@@ -207,7 +209,8 @@ def test_no_inference_without_subscribers(procs, model_file):
         "skipped sets counted",
     )
     inference = last_diagnostics(procs)["map_node: inference"]
-    assert inference["published"] == "0" and inference["level"] == 1
+    assert inference["published"] == "0"
+    assert inference["level"] == 0 and inference["message"].startswith("idle")  # by design, not a fault
     assert procs.stop("node", signal.SIGINT) == 0
 
 
@@ -245,8 +248,8 @@ def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args,
 @pytest.mark.timeout(120)
 def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_tf(procs, model_file):
     """Issue 12: with a rig file, CameraInfo is waited for (camera_info_wait_s), then the rig stands
-    in, said once in the log; the lidar pose comes from the rig (no such frame on tf) and an output
-    frame other than base_link (map) is ready with map -> base_link alone."""
+    in, said once in the log; the model's frame (no such frame on tf) is at the model's pose and an
+    output frame other than base_link (map) is ready with map -> base_link alone."""
     rig_file = Path(__file__).resolve().parents[1] / "config" / "rig_nuscenes.yaml"
     procs.start_node(
         *node_args(
@@ -272,7 +275,7 @@ def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_t
     stand_in = [line for line in log.splitlines() if "the rig file stands in for" in line]
     assert len(stand_in) == 1, log
     cams = ", ".join(f"camera_info of {c}" for c in make_rig()[1])
-    assert f"stands in for {cams}, transform base_link -> lidar_not_on_tf" in stand_in[0]
+    assert stand_in[0].endswith(f"stands in for {cams}")  # the model's frame needs no tf (issue 11)
 
 
 @pytest.mark.timeout(180)
