@@ -129,6 +129,15 @@ def test_file_and_overrides_are_parsed_like_the_ros_path(tmp_path):
         ("cameras:=[]", "parameter 'cameras' must list unique"),
         ("image_topic:=/images", "parameter 'image_topic' must contain '{camera}'"),
         ("output_frame:=''", "parameter 'output_frame' must name a frame"),
+        ("fixed_frame:=''", "parameter 'fixed_frame' must name a frame"),
+        ("camera_model:=fisheye", "parameter 'camera_model' must be one of rectified|raw"),
+        ("fault_window_s:=0", "parameter 'fault_window_s' must be > 0.0"),
+        ("lidar_pose:=[1.0, 2.0]", "parameter 'lidar_pose' must be [] or 7 finite numbers"),
+        ("lidar_pose:=[a, b]", "parameter 'lidar_pose' must be a list of numbers"),
+        (
+            "lidar_pose:=[0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 2.0]",
+            "quaternion [0.0, 0.0, 0.0, 2.0] is not of unit length",
+        ),
     ],
 )
 def test_every_range_is_validated(item, message):
@@ -211,3 +220,37 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
         client_node.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_lidar_pose_and_live_parameters():
+    from maptr_ros.ros.assembly import model_lidar_pose
+    from maptr_ros.ros.node_params import is_live
+
+    pose = NodeParams().with_overrides(["lidar_pose:=[1.0, 0.0, 2.0, 0.0, 0.0, 0.0, 1.0]"])
+    assert pose.lidar_pose_matrix()[:3, 3].tolist() == [1.0, 0.0, 2.0]
+    assert (
+        model_lidar_pose(pose, {"lidar2ego": [[1, 0, 0, 5], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]})[0, 3]
+        == 1.0
+    )
+    meta = model_lidar_pose(
+        NodeParams(), {"lidar2ego": [[1, 0, 0, 5], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}
+    )
+    assert meta[0, 3] == 5.0  # the model file's, without the parameter
+    assert model_lidar_pose(NodeParams())[:3, 3].tolist() == pytest.approx(
+        [0.943713, 0.0, 1.84023]
+    )  # nuScenes
+    with pytest.raises(ValueError, match="lidar2ego.*set lidar_pose to override"):
+        model_lidar_pose(NodeParams(), {"lidar2ego": [[1, 0], [0, 1]]})
+    live = {n for n in ros_defaults() if is_live(n)}
+    assert live == {
+        "score_threshold.default",
+        *(f"score_threshold.{c}" for c in NodeParams().score_thresholds),
+        "max_elements",
+        "marker_lifetime_s",
+        "marker_line_width",
+        "skip_without_subscribers",
+        "fault_window_s",
+        "log_throttle_s",
+    }
+    assert NodeParams().topic("{camera}/image_raw", "cam_front") == "/cam_front/image_raw"  # bag tools
+    assert NodeParams().node_topic("{camera}/image_raw", "cam_front") == "cam_front/image_raw"  # relative
