@@ -153,10 +153,11 @@ def _image_topics(rec: Recording) -> tuple[list, str | None]:
     template = rec.custom.get("maptr.image_topic", "")
     anchor = rec.custom.get("maptr.anchor_camera")
     if cams and "{camera}" in template:
-        topics = [template.replace("{camera}", c) for c in cams]
-        return [t for t in topics if t in rec.published], template.replace(
-            "{camera}", anchor
-        ) if anchor else None
+        from maptr_ros.ros.node_params import NodeParams
+
+        topic = NodeParams().topic  # the replay's rule: relative templates in the root namespace
+        topics = [topic(template, c) for c in cams]
+        return [t for t in topics if t in rec.published], topic(template, anchor) if anchor else None
     return sorted(rec.published), None
 
 
