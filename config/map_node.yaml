@@ -1,5 +1,8 @@
 # Parameters of `ros2 run maptr_ros map_node --ros-args --params-file config/map_node.yaml`.
 # Deployment only: classes, dimensions and image normalisation travel with the model file.
+# Live (ros2 param set applies them at once): score_threshold.*, max_elements, marker_lifetime_s,
+# marker_line_width, skip_without_subscribers, fault_window_s, log_throttle_s. Every other one is
+# read at configure; setting it while the node is configured is refused with the reason.
 /**:
   ros__parameters:
     autostart: true                                   # configure + activate at start; false: wait for
