@@ -213,3 +213,28 @@ def test_raw_distorted_bayer_cameras_give_the_undistorted_map(procs, model_file)
     assert inputs["motion_compensation"] == "off: no transform odom -> base_link on /tf"
     assert "note/motion_compensation" in inputs and inputs["level"] == 1
     assert "distortion" not in " ".join(inputs)  # raw: D is used, not ignored
+
+
+@pytest.mark.timeout(240)
+def test_nav2_style_lifecycle_by_ids_in_a_namespace_with_a_reconfigure(procs, model_file, ros_env):
+    """What nav2's lifecycle_manager does (autostart:=false, transitions by id through the node's
+    change_state service; the node has no bond, so bond_timeout: 0), plus a parameter read at
+    configure: refused while inactive, accepted once unconfigured, used by the next configure."""
+    procs.start_node(*node_args(model_file, "autostart:=false"), "-r", f"__ns:={NS}")
+    node = f"{NS[1:]}/map_node"
+    configure, cleanup, activate = "id:1", "id:2", "id:3"  # lifecycle_msgs/Transition ids
+    assert lifecycle(ros_env, configure, node=node) == [
+        {"step": configure, "success": True, "state": "inactive"}
+    ]
+    (refused,) = params(ros_env, f"{NS}/map_node", "set", "output_frame:=odom")
+    assert not refused["successful"] and "the node is inactive" in refused["reason"]
+    assert [s["state"] for s in lifecycle(ros_env, cleanup, node=node)] == ["unconfigured"]
+    (accepted,) = params(ros_env, f"{NS}/map_node", "set", "output_frame:=odom")
+    assert accepted["successful"], accepted
+    steps = lifecycle(ros_env, configure, activate, node=node)
+    assert [(s["success"], s["state"]) for s in steps] == [(True, "inactive"), (True, "active")]
+    procs.start_listener("--ns", NS)
+    start_driver(procs, "--ns", NS, "--compressed")
+    procs.wait_for(lambda: len(elements(procs)) >= 2, 90, "outputs once active")
+    assert {r["frame_id"] for r in elements(procs)} == {"odom"}  # the value set while unconfigured
+    assert procs.stop("node", signal.SIGTERM) == 0, procs.log("node")
