@@ -5,7 +5,8 @@
 The node (``ros2 run maptr_ros map_node``), a fault publisher (6 JPEG cameras at ``--rate`` Hz,
 ``--scale`` x 1600x900, :mod:`maptr_ros.testing.fault_publisher`) and a listener run over the
 shared-memory DDS profile on a domain of their own. Every ``--fault-every-s`` seconds the next
-fault of the cycle is sent: corrupt JPEG, an image stamped an hour ahead, a clock step back,
+fault of the cycle is sent: corrupt JPEGs (6 frames in a row: a set the latest-frame policy
+drops is never decoded), an image stamped an hour ahead, a clock step back,
 a /tf stamped an hour ahead, a non-unit quaternion, a NaN camera_info. The node's resident memory
 is sampled every 2 s.
 
@@ -124,7 +125,10 @@ def main(argv=None) -> int:
             str(work / "publisher.jsonl"),
         ]
         pub_argv += ["--frames", str(frames), "--rate", str(args.rate), "--scale", str(args.scale)]
-        pub_argv += [f"--fault={kind}@{f}" for f, kind in schedule.items()]
+        injected = dict(schedule)
+        for f in [f for f, kind in schedule.items() if kind == "corrupt_jpeg"]:
+            injected.update(dict.fromkeys(range(f, f + 6), "corrupt_jpeg"))  # a dropped set is not decoded
+        pub_argv += [f"--fault={kind}@{f}" for f, kind in sorted(injected.items())]
         procs._start("publisher", pub_argv)
         procs.wait_for(lambda: procs.records("publisher"), 180, "the first frame (node active)")
         t0 = time.monotonic()
@@ -166,7 +170,7 @@ def main(argv=None) -> int:
             continue
         sent = pub_recs[f]["t"]
         later = [t for i, t in out_frames if i > f]
-        recovery[(f, kind)] = (later[0] - sent) if later else float("inf")
+        recovery[(f, kind)] = (later[0] - sent) if later else float("inf")  # after the frame itself
         if recovery[(f, kind)] > args.recover_s:
             failures.append(f"no output within {args.recover_s:g} s after {kind} at frame {f}")
 
