@@ -219,7 +219,9 @@ def test_raw_distorted_bayer_cameras_give_the_undistorted_map(procs, model_file)
 def test_nav2_style_lifecycle_by_ids_in_a_namespace_with_a_reconfigure(procs, model_file, ros_env):
     """What nav2's lifecycle_manager does (autostart:=false, transitions by id through the node's
     change_state service; the node has no bond, so bond_timeout: 0), plus a parameter read at
-    configure: refused while inactive, accepted once unconfigured, used by the next configure."""
+    configure: refused while inactive, accepted once unconfigured, used by the next configure.
+    The cameras send a distortion the (default) rectified camera model ignores: said once per
+    camera in the log and on /diagnostics."""
     procs.start_node(*node_args(model_file, "autostart:=false"), "-r", f"__ns:={NS}")
     node = f"{NS[1:]}/map_node"
     configure, cleanup, activate = "id:1", "id:2", "id:3"  # lifecycle_msgs/Transition ids
@@ -234,7 +236,17 @@ def test_nav2_style_lifecycle_by_ids_in_a_namespace_with_a_reconfigure(procs, mo
     steps = lifecycle(ros_env, configure, activate, node=node)
     assert [(s["success"], s["state"]) for s in steps] == [(True, "inactive"), (True, "active")]
     procs.start_listener("--ns", NS)
-    start_driver(procs, "--ns", NS, "--compressed")
+    start_driver(procs, "--ns", NS, "--compressed", "--distortion", "plumb_bob")
     procs.wait_for(lambda: len(elements(procs)) >= 2, 90, "outputs once active")
     assert {r["frame_id"] for r in elements(procs)} == {"odom"}  # the value set while unconfigured
+    procs.wait_for(
+        lambda: any(
+            r["topic"] == "diagnostics" and "note/distortion/cam_front" in r["status"]["map_node: inputs"]
+            for r in procs.records("listener")
+        ),
+        20,
+        "the ignored distortion on /diagnostics",
+    )
     assert procs.stop("node", signal.SIGTERM) == 0, procs.log("node")
+    said = [line for line in procs.log("node").splitlines() if "camera_model is rectified" in line]
+    assert len(said) == 6 and sum("cam_front:" in line for line in said) == 1, said
