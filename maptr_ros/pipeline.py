@@ -11,7 +11,6 @@ a finiteness check on the network outputs and per-stage timings.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import time
 from dataclasses import dataclass, field
@@ -22,13 +21,11 @@ import torch
 
 from .calibration import Calibration
 from .elements import MapElement, elements_from_prediction
+from .engines.build import BACKENDS, build_engine
+from .engines.torch_engine import PRECISIONS
 from .vocabulary import DEFAULT_SCORE_THRESHOLD
 
-PRECISIONS = {"fp32": None, "fp16": torch.float16, "bf16": torch.bfloat16, "bf16all": torch.bfloat16}
-"""precision -> autocast dtype. ``fp16`` / ``bf16``: backbone and neck in low precision, LSS,
-decoder and heads in float32 (the official mixed-precision policy); ``bf16all``: the whole network
-under bf16 autocast (the fastest on CPUs with AMX; sampling locations, BEV pooling, geometry and
-point refinement still run in float32)."""
+__all__ = ["BACKENDS", "PRECISIONS", "MapPipeline", "MapResult", "NonFiniteOutputError", "resolve_thresholds"]
 
 
 class NonFiniteOutputError(RuntimeError):
@@ -82,7 +79,11 @@ class MapPipeline:
             ``maptr_ros.model.checkpoint.DEFAULT_MODEL_FILE``).
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
         precision: ``"fp32"``, ``"fp16"`` (CUDA only), ``"bf16"`` or ``"bf16all"`` (autocast,
-            see :data:`PRECISIONS`).
+            see :data:`PRECISIONS`); with backend ``openvino`` bf16 / bf16all = its bf16 hint.
+        backend: ``torch`` (default), ``onnxruntime``, ``openvino`` or ``tensorrt`` (see
+            :mod:`maptr_ros.engines`): what runs the network; the others run the model file's
+            exported graph (cached per model file, exported on first use, or ``engine_file``).
+        engine_file: an exported ``.onnx`` / OpenVINO ``.xml`` of this model file (None = cache).
 
     The model is prepared for inference once (BatchNorm folded, channels-last convolutions, matrix
     weights stored in the autocast dtype).
@@ -97,6 +98,8 @@ class MapPipeline:
         precision: str = "fp32",
         score_threshold=DEFAULT_SCORE_THRESHOLD,
         max_elements: int | None = None,
+        backend: str = "torch",
+        engine_file=None,
     ):
         from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE, load_model_file
 
@@ -105,7 +108,8 @@ class MapPipeline:
             hint = " (the shipped default weights are missing; pass a model file)" if not model_file else ""
             raise FileNotFoundError(f"model file not found: {path}{hint}")
         model, cfg, meta = load_model_file(str(path), map_location="cpu")
-        self._setup(model, cfg, meta or {}, path.stem, device, precision, score_threshold, max_elements)
+        self._setup(cfg, meta or {}, path.stem, device, precision, score_threshold, max_elements)
+        self._build_engine(model, backend, path, engine_file)
 
     @classmethod
     def from_model(
@@ -118,12 +122,13 @@ class MapPipeline:
         max_elements: int | None = None,
         name: str = "",
         meta: dict | None = None,
+        backend: str = "torch",
+        engine_file=None,
     ) -> MapPipeline:
         """A pipeline around a copy of an in-memory model (benchmarks, training-time evaluation);
         ``model`` itself is left as it is."""
         self = cls.__new__(cls)
         self._setup(
-            copy.deepcopy(model),
             cfg,
             meta or {},
             name or cfg.name,
@@ -132,9 +137,10 @@ class MapPipeline:
             score_threshold,
             max_elements,
         )
+        self._build_engine(copy.deepcopy(model), backend, None, engine_file)
         return self
 
-    def _setup(self, model, cfg, meta, name, device, precision, score_threshold, max_elements):
+    def _setup(self, cfg, meta, name, device, precision, score_threshold, max_elements):
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {precision!r}")
         self.device = torch.device(device)
@@ -149,11 +155,21 @@ class MapPipeline:
         self.class_names = tuple(cfg.class_names)
         self.thresholds = resolve_thresholds(score_threshold, self.class_names)
         self.max_elements = max_elements
-        from maptr_ros.model import prepare_for_inference
 
-        self.model = prepare_for_inference(
-            model.to(self.device), autocast_dtype=PRECISIONS[precision], head_autocast=precision == "bf16all"
+    def _build_engine(self, model, backend, model_file, engine_file) -> None:
+        """The engine that runs the network (:func:`maptr_ros.engines.build_engine`); ``model``
+        the torch backend's model (prepared in place) or the one to export."""
+        self.backend = backend
+        self.engine = build_engine(
+            backend,
+            model,
+            self.cfg,
+            self.device,
+            self.precision,
+            model_file=model_file,
+            engine_file=engine_file,
         )
+        self.model = getattr(self.engine, "model", None)  # the prepared torch model (backend torch)
 
     def set_thresholds(self, score_threshold) -> None:
         """Replace the score thresholds (one float or {class name: threshold, "default": thr})."""
@@ -162,12 +178,6 @@ class MapPipeline:
     @property
     def num_cams(self) -> int:
         return self.cfg.num_cams
-
-    def _autocast(self):
-        dtype = PRECISIONS[self.precision]
-        if dtype is None:
-            return contextlib.nullcontext()
-        return torch.autocast(device_type=self.device.type, dtype=dtype)
 
     def _sync(self):
         if self.device.type == "cuda":
@@ -197,10 +207,7 @@ class MapPipeline:
         self._sync()
         t1 = time.perf_counter()
         timings["preprocess"] = t1 - t0
-        with torch.inference_mode(), self._autocast():
-            out = self.model(**batch)
-        cls_scores = out["cls"][-1].float()
-        pts = out["pts"][-1].float()
+        cls_scores, pts = self.engine(batch)
         self._sync()
         t2 = time.perf_counter()
         timings["model"] = t2 - t1

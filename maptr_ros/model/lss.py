@@ -139,6 +139,27 @@ def make_frustum(img_hw: tuple[int, int], feat_hw: tuple[int, int], depth_bins: 
     return torch.stack((xs, ys, d), -1)
 
 
+def inverse_3x3(m: torch.Tensor) -> torch.Tensor:
+    """Inverse of (..., 3, 3) matrices by the adjugate (cofactors / determinant): elementwise ops
+    only, which ONNX has (it has no matrix inverse)."""
+    a, b, c = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    d, e, f = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    g, h, i = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    rows = (
+        (e * i - f * h, c * h - b * i, b * f - c * e),
+        (f * g - d * i, a * i - c * g, c * d - a * f),
+        (d * h - e * g, b * g - a * h, a * e - b * d),
+    )
+    adj = torch.stack([torch.stack(r, -1) for r in rows], -2)
+    det = a * rows[0][0] + b * rows[1][0] + c * rows[2][0]
+    return adj / det[..., None, None]
+
+
+def inverse(m: torch.Tensor) -> torch.Tensor:
+    """``torch.inverse`` in eager mode; :func:`inverse_3x3` while exporting to ONNX."""
+    return inverse_3x3(m) if torch.onnx.is_in_onnx_export() else torch.inverse(m)
+
+
 def frustum_to_lidar(frustum, intrinsics, cam2ego, lidar2ego, img_aug):
     """Frustum (D,fH,fW,3) -> points (B,N,D,fH,fW,3) in the LiDAR frame.
 
@@ -148,12 +169,12 @@ def frustum_to_lidar(frustum, intrinsics, cam2ego, lidar2ego, img_aug):
     b, n = intrinsics.shape[:2]
     post_rot, post_trans = img_aug[..., :3, :3], img_aug[..., :3, 3]
     pts = frustum.to(intrinsics.dtype)[None, None] - post_trans.view(b, n, 1, 1, 1, 3)
-    pts = torch.einsum("bnij,bndhwj->bndhwi", torch.inverse(post_rot), pts)
+    pts = torch.einsum("bnij,bndhwj->bndhwi", inverse(post_rot), pts)
     pts = torch.cat((pts[..., :2] * pts[..., 2:3], pts[..., 2:3]), -1)
-    combine = cam2ego[..., :3, :3] @ torch.inverse(intrinsics)
+    combine = cam2ego[..., :3, :3] @ inverse(intrinsics)
     pts = torch.einsum("bnij,bndhwj->bndhwi", combine, pts) + cam2ego[..., :3, 3].view(b, n, 1, 1, 1, 3)
     pts = pts - lidar2ego[:, :3, 3].view(b, 1, 1, 1, 1, 3)
-    return torch.einsum("bij,bndhwj->bndhwi", torch.inverse(lidar2ego[:, :3, :3]), pts)
+    return torch.einsum("bij,bndhwj->bndhwi", inverse(lidar2ego[:, :3, :3]), pts)
 
 
 def voxel_indices(points, lower, dx, nx):
@@ -168,6 +189,22 @@ def voxel_indices(points, lower, dx, nx):
     return iy * nx[0] + ix, valid
 
 
+class ScatterAddRows(torch.autograd.Function):
+    """``out.index_add(0, index, src)``: out (R, C), index (M,) int64, src (M, C) -> (R, C), rows
+    of ``src`` summed into the rows ``index`` names (repeated rows add up). Exported to ONNX as
+    ``ScatterND(out, index[:, None], src, reduction="add")``, a standard op (opset >= 16), where
+    the exporter's own index_put lowering would drop repeated rows."""
+
+    @staticmethod
+    def forward(ctx, out, index, src):
+        return out.index_add(0, index, src)
+
+    @staticmethod
+    def symbolic(g, out, index, src):
+        rows = g.op("Unsqueeze", index, g.op("Constant", value_t=torch.tensor([1], dtype=torch.int64)))
+        return g.op("ScatterND", out, rows, src, reduction_s="add")
+
+
 def bev_pool(feats, cell, valid, num_cells: int):
     """Sum pooling: feats (B, M, C), cell (B, M) int64, valid (B, M) -> (B, num_cells, C) float32.
 
@@ -179,7 +216,10 @@ def bev_pool(feats, cell, valid, num_cells: int):
     offset = torch.arange(b, device=feats.device).view(b, 1) * num_cells
     flat = torch.where(valid, cell + offset, torch.full_like(cell, b * num_cells))
     out = feats.new_zeros(b * num_cells + 1, c, dtype=torch.float32)
-    out.index_add_(0, flat.reshape(-1), feats.reshape(b * m, c).float())
+    if torch.onnx.is_in_onnx_export():  # ONNX has no index_add: ScatterND with reduction "add"
+        out = ScatterAddRows.apply(out, flat.reshape(-1), feats.reshape(b * m, c).float())
+    else:
+        out.index_add_(0, flat.reshape(-1), feats.reshape(b * m, c).float())
     return out[:-1].view(b, num_cells, c)
 
 

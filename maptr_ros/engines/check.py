@@ -1,0 +1,94 @@
+"""Equivalence of an engine's outputs with the PyTorch model's: raw outputs and the decoded top-k.
+
+``compare_outputs(ref, test, cfg)`` takes two (cls (1,V,C) logits, pts (1,V,P,code) normalised)
+pairs and reports, over the reference's top-k (k = ``cfg.max_num``, the decode's) detections:
+the largest score difference, the largest point difference in metres (the same query compared,
+whatever its rank), and whether the ranking agrees: test's top-k must hold the same
+(query, label) pairs in the same order, except where neighbouring reference scores lie within
+``tie`` of each other (swaps of near-ties are not errors). ``Tolerance`` holds the limits; the
+values the exports are held to (README "Inference engines") are :data:`TOLERANCES`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from maptr_ros.model.decode import denormalize_points
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    score: float  # sigmoid score, absolute
+    points_m: float  # metres, absolute, every point of each top-k detection
+    tie: float  # reference scores closer than this may swap rank
+
+
+TOLERANCES = {
+    "fp32": Tolerance(score=1e-4, points_m=2e-3, tie=1e-4),
+    "bf16": Tolerance(score=0.03, points_m=3.0, tie=0.03),
+}
+"""fp32 engines vs fp32 torch: the official parity checker's final top-50 limits (scores 1e-4,
+points 2e-3 m). bf16 engines vs fp32 torch: what torch ``bf16all`` itself meets on the demo frame
+with margin (its own differences there: scores 0.019, points 2.7 m on low-score detections)."""
+
+
+@dataclass
+class Comparison:
+    k: int
+    max_score_diff: float
+    max_point_diff_m: float
+    rank_ok: bool
+    first_rank_error: int  # -1 = none
+    max_logit_diff: float
+    max_norm_point_diff: float
+
+    def within(self, tol: Tolerance) -> bool:
+        return self.rank_ok and self.max_score_diff <= tol.score and self.max_point_diff_m <= tol.points_m
+
+    def summary(self) -> str:
+        rank = "same" if self.rank_ok else f"differs from rank {self.first_rank_error}"
+        return (
+            f"top-{self.k}: ranking {rank}, max score diff {self.max_score_diff:.2e}, "
+            f"max point diff {self.max_point_diff_m:.2e} m (raw: logits {self.max_logit_diff:.2e}, "
+            f"normalised points {self.max_norm_point_diff:.2e})"
+        )
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _topk(cls, k):
+    scores = cls[0].float().sigmoid().flatten()
+    s, idx = scores.topk(k)
+    return scores, s, idx
+
+
+def compare_outputs(ref, test, cfg, tie: float = 1e-4, k: int | None = None) -> Comparison:
+    """ref, test: (cls (1,V,C), pts (1,V,P,code)) -> :class:`Comparison` (see the module doc)."""
+    (rc, rp), (tc, tp) = ((torch.as_tensor(a).float(), torch.as_tensor(b).float()) for a, b in (ref, test))
+    c = rc.shape[-1]
+    k = min(k or cfg.max_num, rc[0].numel())
+    r_all, r_s, r_idx = _topk(rc, k)
+    t_all, _, t_idx = _topk(tc, k)
+    score_diff = (t_all[r_idx] - r_s).abs().max().item()
+    q = r_idx // c
+    metres = (denormalize_points(tp[0, q], cfg.pc_range) - denormalize_points(rp[0, q], cfg.pc_range)).abs()
+    first = -1
+    for i in range(k):
+        if t_idx[i] == r_idx[i]:
+            continue
+        # a swap is allowed when the test's pair at rank i has a reference score tied with rank i's
+        if abs(r_all[t_idx[i]].item() - r_s[i].item()) > tie:
+            first = i
+            break
+    return Comparison(
+        k=k,
+        max_score_diff=score_diff,
+        max_point_diff_m=metres.max().item(),
+        rank_ok=first < 0,
+        first_rank_error=first,
+        max_logit_diff=(tc - rc).abs().max().item(),
+        max_norm_point_diff=(tp - rp).abs().max().item(),
+    )
