@@ -51,6 +51,7 @@ setup(
             "maptr-score-bag = maptr_ros.tools.score_bag:main",
             "maptr-draw-bag = maptr_ros.tools.draw_bag:main",
             "maptr-demo = maptr_ros.tools.demo:main",
+            "maptr-export = maptr_ros.tools.export:main",
         ],
     },
 )

@@ -92,3 +92,30 @@ def compare_outputs(ref, test, cfg, tie: float = 1e-4, k: int | None = None) -> 
         max_logit_diff=(tc - rc).abs().max().item(),
         max_norm_point_diff=(tp - rp).abs().max().item(),
     )
+
+
+def demo_batch(cfg, seed: int = 0, image_scale: float = 0.5) -> dict:
+    """A real input: the first frame of the synthetic world's validation split (the demo's world),
+    preprocessed for ``cfg`` -> the model batch (torch tensors)."""
+    from maptr_ros.data.synthetic import SyntheticDataset
+    from maptr_ros.model import preprocess
+
+    sample = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, seed=seed, image_scale=image_scale)[0]
+    calib = {k: sample[k] for k in ("intrinsics", "cam2ego", "lidar2ego")}
+    images = sample["images"][: cfg.num_cams]
+    if len(images) != cfg.num_cams:
+        raise ValueError(f"the demo rig has {len(images)} cameras, the model {cfg.num_cams}")
+    return preprocess([images], [calib], cfg)
+
+
+def check_engine(engine, model, cfg, batch, precision: str = "fp32") -> tuple[Comparison, bool]:
+    """Run ``engine`` and the fp32 PyTorch ``model`` on ``batch`` -> (comparison, within the
+    tolerance of ``precision``: :data:`TOLERANCES` ``fp32`` or ``bf16``)."""
+    import copy
+
+    from .torch_engine import TorchEngine
+
+    ref = TorchEngine(copy.deepcopy(model), torch.device("cpu"), "fp32")(batch)
+    tol = TOLERANCES["fp32" if precision == "fp32" else "bf16"]
+    comp = compare_outputs(ref, engine(batch), cfg, tie=tol.tie)
+    return comp, comp.within(tol)

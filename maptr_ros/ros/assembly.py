@@ -36,6 +36,7 @@ def build_pipeline(params):
         device=params.device,
         precision=params.precision,
         max_elements=params.max_elements or None,
+        backend=params.backend,
     )
     pipe.set_thresholds(params.thresholds(pipe.cfg.class_names))
     check_cameras(params, pipe)
@@ -174,6 +175,7 @@ def describe(calib: CalibrationSource, sync: CameraSync, pipeline=None) -> dict:
             "model": pipeline.model_name,
             "device": str(pipeline.device),
             "precision": pipeline.precision,
+            "backend": pipeline.backend,
             "thresholds": pipeline.thresholds.tolist(),
             "max_elements": pipeline.max_elements,
         }

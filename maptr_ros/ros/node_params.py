@@ -32,6 +32,7 @@ from maptr_ros.vocabulary import (
 THRESHOLD_PREFIX = "score_threshold."
 IMAGE_QOS = ("sensor_data", "reliable")
 PRECISION_NAMES = ("fp32", "fp16", "bf16", "bf16all")  # maptr_ros.pipeline.PRECISIONS (no torch here)
+BACKEND_NAMES = ("torch", "onnxruntime", "openvino", "tensorrt")  # maptr_ros.engines.BACKENDS
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,11 @@ class NodeParams:
     model_file: str = _param("", "model file ('' = the shipped default weights)")
     device: str = _param("cpu", "torch device: cpu | cuda | cuda:N")
     precision: str = _param("fp32", "fp32 | fp16 (cuda) | bf16 | bf16all", choices=PRECISION_NAMES)
+    backend: str = _param(
+        "torch",
+        "what runs the network: torch | onnxruntime | openvino | tensorrt (cuda)",
+        choices=BACKEND_NAMES,
+    )
     torch_threads: int = _param(0, "CPU threads for torch (0 = torch's default)", lo=0)
     score_threshold_default: float = _param(
         DEFAULT_SCORE_THRESHOLD, DEFAULT_THRESHOLD_SPEC.doc, lo=0.0, hi=1.0, live=True
