@@ -51,6 +51,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
@@ -499,6 +500,10 @@ def _check_params_files(argv) -> None:
             raise ValueError(f"{path}: not a YAML params file ({' '.join(str(exc).split())})") from None
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(args=None) -> int:
     """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM (also during
     start-up), 1 when the automatic configure / activate fails or the command line is unusable
@@ -507,10 +512,13 @@ def main(args=None) -> int:
     executor = None
     code = 0
     spinning = False
+    # SIGINT / SIGTERM end the spin loop here, so the worker stops while the context is still valid
+    # (rclpy's own handlers shut the context down first: the worker's last publish then failed).
     signal.signal(signal.SIGINT, signal.default_int_handler)  # see maptr_ros/ros/__init__.py
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         _check_params_files(sys.argv if args is None else args)
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         executor = SingleThreadedExecutor()
         node = MapNode()
         executor.add_node(node)
@@ -520,7 +528,8 @@ def main(args=None) -> int:
                     node.get_logger().fatal(f"map_node: autostart: {name} failed (see above); exiting")
                     raise SystemExit(1)
         spinning = True
-        executor.spin()
+        while rclpy.ok():  # a timeout, so that the signal handlers run (the wait is in C)
+            executor.spin_once(timeout_sec=0.25)
     except (KeyboardInterrupt, ExternalShutdownException):
         if not spinning:
             print("map_node: interrupted during start-up", file=sys.stderr)
