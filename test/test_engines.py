@@ -1,0 +1,196 @@
+"""Inference engines: the exported ONNX graph (standard ops only) run by ONNX Runtime and OpenVINO
+(ONNX and IR, fp32 and the bf16 split) matches the PyTorch model on a real frame of the synthetic
+world within the stated tolerances; exported files from another model are refused; MapPipeline
+and the node's parameters take ``backend``; unusable backends fail with one clear line."""
+
+import copy
+import os
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from maptr_ros.engines import EngineFileError, EngineUnavailableError, build_engine
+from maptr_ros.engines.build import onnx_file_for
+from maptr_ros.engines.check import TOLERANCES, check_engine, compare_outputs, demo_batch
+from maptr_ros.engines.layout import INPUT_NAMES, file_sha256, input_shapes, read_onnx_metadata
+from maptr_ros.model import build_model, load_model_file
+from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE, save_model_file
+from maptr_ros.model.export import export_onnx, export_openvino
+from maptr_ros.pipeline import MapPipeline
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """The shipped tiny weights exported once through the engine cache (as the node does)."""
+    cache = tmp_path_factory.mktemp("engine_cache")
+    old = os.environ.get("MAPTR_ENGINE_CACHE")
+    os.environ["MAPTR_ENGINE_CACHE"] = str(cache)
+    try:
+        model, cfg, _ = load_model_file(DEFAULT_MODEL_FILE)
+        path, sha = onnx_file_for(model, cfg, DEFAULT_MODEL_FILE, None)
+    finally:
+        if old is None:
+            os.environ.pop("MAPTR_ENGINE_CACHE")
+        else:
+            os.environ["MAPTR_ENGINE_CACHE"] = old
+    return {"model": model, "cfg": cfg, "onnx": path, "sha": sha, "cache": cache, "batch": demo_batch(cfg)}
+
+
+def test_graph_uses_standard_ops_and_carries_the_model_config(exported):
+    proto = onnx.load(str(exported["onnx"]))
+    onnx.checker.check_model(proto)
+    ops = {(n.domain, n.op_type) for n in proto.graph.node}
+    assert {d for d, _ in ops} == {""}, "custom-domain ops in the graph"
+    types = {t for _, t in ops}
+    assert {"GridSample", "ScatterND", "Einsum"} <= types
+    assert not types & {"Inverse", "ATen"}
+    scatter = [n for n in proto.graph.node if n.op_type == "ScatterND"]
+    assert all(any(a.name == "reduction" and a.s == b"add" for a in n.attribute) for n in scatter)
+    shapes = {i.name: tuple(d.dim_value for d in i.type.tensor_type.shape.dim) for i in proto.graph.input}
+    assert shapes == input_shapes(exported["cfg"])
+    meta = read_onnx_metadata(exported["onnx"])
+    assert meta["maptr.model_sha256"] == file_sha256(DEFAULT_MODEL_FILE) == exported["sha"]
+    assert exported["onnx"].parent == exported["cache"]
+
+
+@pytest.mark.parametrize("backend,precision", [("onnxruntime", "fp32"), ("openvino", "fp32")])
+def test_fp32_engines_match_torch_on_a_real_frame(exported, backend, precision):
+    e = exported
+    engine = build_engine(backend, e["model"], e["cfg"], model_file=DEFAULT_MODEL_FILE, engine_file=e["onnx"])
+    comp, ok = check_engine(engine, e["model"], e["cfg"], e["batch"], precision)
+    assert ok, comp.summary()
+    assert comp.max_logit_diff < 1e-3 and comp.max_norm_point_diff < 1e-4, comp.summary()
+
+
+@pytest.mark.parametrize("precision", ["bf16", "bf16all"])
+def test_openvino_bf16_within_the_bf16_tolerance(exported, precision):
+    import openvino as ov
+
+    e = exported
+    if "BF16" not in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
+        with pytest.raises(EngineUnavailableError, match="no bf16 support"):
+            build_engine("openvino", e["model"], e["cfg"], precision=precision, engine_file=e["onnx"])
+        return
+    engine = build_engine(
+        "openvino",
+        e["model"],
+        e["cfg"],
+        precision=precision,
+        model_file=DEFAULT_MODEL_FILE,
+        engine_file=e["onnx"],
+    )
+    assert len(engine.parts) == 2  # the image part in bf16, the rest in f32
+    comp, ok = check_engine(engine, e["model"], e["cfg"], e["batch"], precision)
+    assert ok, comp.summary()
+    # and it is bf16 indeed: not bit-equal to fp32
+    assert comp.max_logit_diff > 1e-5
+
+
+def test_openvino_ir_keeps_the_metadata_and_the_outputs(exported, tmp_path):
+    e = exported
+    xml = export_openvino(e["onnx"], tmp_path / "tiny.xml")
+    engine = build_engine("openvino", e["model"], e["cfg"], model_file=DEFAULT_MODEL_FILE, engine_file=xml)
+    comp, ok = check_engine(engine, e["model"], e["cfg"], e["batch"])
+    assert ok, comp.summary()
+    other = tmp_path / "other.pt"
+    save_model_file(other, build_model(e["cfg"]))
+    with pytest.raises(EngineFileError, match="other weights"):
+        build_engine("openvino", e["model"], e["cfg"], model_file=other, engine_file=xml)
+
+
+def test_exported_file_of_another_model_is_refused(exported, tmp_path):
+    e = exported
+    cfg2 = e["cfg"].replace(num_vec_one2one=e["cfg"].num_vec_one2one // 2)
+    with pytest.raises(EngineFileError, match=r"another model config \(1 fields differ: num_vec_one2one"):
+        build_engine("onnxruntime", build_model(cfg2), cfg2, engine_file=e["onnx"])
+    other = tmp_path / "other.pt"
+    save_model_file(other, build_model(e["cfg"]))
+    with pytest.raises(EngineFileError, match="exported from other weights"):
+        build_engine("onnxruntime", e["model"], e["cfg"], model_file=other, engine_file=e["onnx"])
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"\x00not an onnx file" * 10)
+    with pytest.raises(EngineFileError, match="junk.onnx: not a readable ONNX file"):
+        build_engine("onnxruntime", e["model"], e["cfg"], engine_file=junk)
+    with pytest.raises(FileNotFoundError, match="engine file not found"):
+        build_engine("onnxruntime", e["model"], e["cfg"], engine_file=tmp_path / "missing.onnx")
+
+
+def test_pipeline_backend_gives_the_torch_elements(exported):
+    from maptr_ros.data.synthetic import SyntheticDataset
+
+    sample = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, seed=0, image_scale=0.5)[0]
+    calib = {k: sample[k] for k in ("intrinsics", "cam2ego", "lidar2ego")}
+    ref = MapPipeline(None, score_threshold=0.2).run(sample["images"], calib).elements
+    assert ref, "the shipped weights find nothing on the demo frame"
+    pipe = MapPipeline(None, score_threshold=0.2, backend="onnxruntime", engine_file=exported["onnx"])
+    assert pipe.backend == "onnxruntime" and pipe.model is None
+    got = pipe.run(sample["images"], calib).elements
+    tol = TOLERANCES["fp32"]
+    assert [e.class_id for e in got] == [e.class_id for e in ref]
+    for a, b in zip(got, ref):
+        assert abs(a.score - b.score) <= tol.score
+        assert np.abs(a.points - b.points).max() <= tol.points_m
+
+
+def test_unusable_backends_fail_with_one_line(exported):
+    e = exported
+    cases = [
+        (dict(backend="tensorrt"), EngineUnavailableError, "needs a CUDA device"),
+        (dict(backend="onnxruntime", precision="bf16all"), EngineUnavailableError, "runs fp32 only"),
+        (dict(backend="nope"), ValueError, "backend must be one of"),
+        (dict(backend="torch", engine_file=e["onnx"]), ValueError, "engine_file is for the others"),
+    ]
+    for kwargs, exc, text in cases:
+        with pytest.raises(exc, match=text) as info:
+            build_engine(
+                model=copy.deepcopy(e["model"]),
+                cfg=e["cfg"],
+                engine_file=kwargs.pop("engine_file", None),
+                **kwargs,
+            )
+        assert "\n" not in str(info.value)
+
+
+def test_node_params_backend_reaches_the_pipeline(exported, monkeypatch):
+    from maptr_ros.ros.assembly import build_pipeline
+    from maptr_ros.ros.node_params import NodeParams
+
+    monkeypatch.setenv("MAPTR_ENGINE_CACHE", str(exported["cache"]))
+    mtime = exported["onnx"].stat().st_mtime_ns
+    params = NodeParams().with_overrides(["backend:=onnxruntime"])
+    pipe = build_pipeline(params)
+    assert pipe.backend == "onnxruntime" and pipe.engine.path == exported["onnx"]
+    assert exported["onnx"].stat().st_mtime_ns == mtime, "the cached export was rebuilt"
+    with pytest.raises(EngineUnavailableError, match="backend 'tensorrt' needs a CUDA device"):
+        build_pipeline(NodeParams().with_overrides(["backend:=tensorrt"]))
+    with pytest.raises(ValueError, match="backend"):
+        NodeParams().with_overrides(["backend:=tflite"])
+
+
+def test_comparison_catches_a_wrong_engine(exported):
+    e = exported
+    ref = build_engine("torch", copy.deepcopy(e["model"]), e["cfg"])(e["batch"])
+    cls, pts = ref[0].clone(), ref[1].clone()
+    top = cls[0].sigmoid().flatten().topk(2).indices
+    q0, q1 = (top // cls.shape[-1]).tolist()
+    cls[0, [q0, q1]] = cls[0, [q1, q0]]  # swap the two best queries' logits
+    comp = compare_outputs(ref, (cls, pts), e["cfg"])
+    assert not comp.rank_ok or comp.max_score_diff > 1e-4
+    pts2 = ref[1].clone()
+    pts2[0, q0, 0, 0] += 0.01  # 0.3 m in x
+    comp = compare_outputs(ref, (ref[0], pts2), e["cfg"])
+    assert comp.rank_ok and 0.29 < comp.max_point_diff_m < 0.31
+    assert not comp.within(TOLERANCES["fp32"]) and comp.within(TOLERANCES["bf16"])
+    assert compare_outputs(ref, ref, e["cfg"]).within(TOLERANCES["fp32"])
+
+
+def test_export_needs_no_batch_other_than_the_layout(exported, tmp_path):
+    """An in-memory model (no file) exports too; its inputs are the layout's names, in order."""
+    cfg = exported["cfg"]
+    torch.manual_seed(0)
+    path = export_onnx(build_model(cfg), cfg, tmp_path / "random.onnx", model_sha256="")
+    proto = onnx.load(str(path), load_external_data=False)
+    assert [i.name for i in proto.graph.input] == list(INPUT_NAMES)
+    assert [o.name for o in proto.graph.output] == ["cls", "pts"]
