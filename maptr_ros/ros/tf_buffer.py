@@ -48,10 +48,6 @@ QUAT_NORM_TOLERANCE = 0.01
 TIME_JUMP_S = 1.0
 """Default bound of a backward time jump of a timed edge (late transforms are rarely later)."""
 
-# Old names, kept for callers outside ros/ (bag/messages.py, test helpers): use maptr_ros.geometry.
-matrix_to_quat = matrix_to_quat_xyzw
-make_transform = transform_from_quat_xyzw
-
 
 class TransformError(LookupError):
     """A lookup that cannot be answered."""
