@@ -1,15 +1,19 @@
 """Per-stage inference latency of MapTRv2 configs on this machine (6 cameras, batch 1).
 
     .venv/bin/python bench/model_latency.py [--configs tiny r18_realtime r50_nusc] [--runs 5]
-        [--threads 2] [--precisions fp32 bf16 bf16all]
+        [--threads 2] [--precisions fp32 bf16 bf16all] [--backends torch onnxruntime openvino]
 
 Stages: backbone+neck, PV-to-BEV (LSS), map decoder, decode (top-k + metres). Each number is the
 median over ``--runs`` after one warm-up. The machine's measured matmul throughput (fp32 and bf16)
 is printed in the same run so timings can be compared across machines. Models are prepared as
 ``MapPipeline`` prepares them (``prepare_for_inference``: BatchNorm folded, channels-last
 convolutions, matrix weights stored in bf16 where autocast reaches) unless ``--no-prepare``.
-Numbers are printed, not asserted.
-Target: r18_realtime <= 120 ms per 6-camera frame in bf16 on 2 CPU cores.
+Then every backend of ``--backends`` side by side on the same batch (``maptr_ros.engines``: the
+exported ONNX graph in ONNX Runtime fp32 and OpenVINO fp32 / bf16 / bf16all): the whole network
+per frame, its ratio to torch fp32 and to the matmul peak, and its outputs against torch fp32
+(``maptr_ros.engines.check``: top-k ranking, score and point differences, within the fp32 or bf16
+tolerance). Numbers are printed, not asserted.
+Targets on 2 CPU cores: r18_realtime <= 50 ms, tiny <= 15 ms, r50_nusc <= 0.5 s per 6-camera frame.
 """
 
 from __future__ import annotations
@@ -18,7 +22,9 @@ import argparse
 import contextlib
 import copy
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 
@@ -103,6 +109,70 @@ def time_stages(model, batch, precision: str):
     return times
 
 
+def time_engine(engine, batch, runs: int) -> list[float]:
+    """Seconds per call of ``engine(batch)`` after one warm-up."""
+    engine(batch)
+    out = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        engine(batch)
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def engine_rows(name, base, cfg, batch, args, peak, gflop, tmp: Path) -> list[tuple]:
+    """(backend, precision, median s, min s, comparison, within tolerance) per engine."""
+    from maptr_ros.engines import EngineUnavailableError, build_engine
+    from maptr_ros.engines.check import TOLERANCES, compare_outputs
+    from maptr_ros.model.export import export_onnx
+
+    ref = build_engine("torch", copy.deepcopy(base), cfg, precision="fp32")(batch)
+    onnx_path = None
+    rows = []
+    plan = [("torch", p) for p in args.precisions]
+    plan += [("onnxruntime", "fp32")] if "onnxruntime" in args.backends else []
+    plan += [("openvino", p) for p in args.openvino_precisions] if "openvino" in args.backends else []
+    for backend, precision in plan:
+        if backend == "torch" and "torch" not in args.backends:
+            continue
+        engine_file = None
+        if backend != "torch":
+            if onnx_path is None:
+                t = time.perf_counter()
+                onnx_path = export_onnx(base, cfg, tmp / f"{name}.onnx")
+                print(f"{name}: exported to ONNX in {time.perf_counter() - t:.1f} s", flush=True)
+            engine_file = onnx_path
+        try:
+            engine = build_engine(
+                backend, copy.deepcopy(base), cfg, precision=precision, engine_file=engine_file
+            )
+        except EngineUnavailableError as e:
+            print(f"{name} {backend} {precision}: unavailable: {e}")
+            continue
+        times = time_engine(engine, batch, args.runs)
+        tol = TOLERANCES["fp32" if precision == "fp32" else "bf16"]
+        comp = compare_outputs(ref, engine(batch), cfg, tie=tol.tie)
+        rows.append((backend, precision, statistics.median(times), min(times), comp, comp.within(tol)))
+        del engine
+    return rows
+
+
+def print_engine_rows(name, rows, peak, gflop) -> None:
+    base = next((r[2] for r in rows if r[:2] == ("torch", "fp32")), None)
+    print(
+        f"\n{name}: all backends, whole network per frame (ms median [min]); x = speed-up over torch "
+        "fp32; peak = counted GFLOP / time vs the matmul peak of its precision; accuracy vs torch fp32"
+    )
+    for backend, precision, med, low, comp, ok in rows:
+        ref = peak["fp32" if precision == "fp32" else "bf16"]
+        speed = f"{base / med:5.2f}x" if base else "   - "
+        print(
+            f"  {backend:12s} {precision:8s} {med * 1e3:8.1f} [{low * 1e3:7.1f}]  {speed}  "
+            f"{gflop / med / ref:4.0%} of peak   {'ok ' if ok else 'OUT'} {comp.summary()}",
+            flush=True,
+        )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "r18_realtime", "r50_nusc"])
@@ -113,6 +183,16 @@ def main(argv=None):
         help="fp32; bf16 = autocast on backbone+neck, head in float32 (the official "
         "mixed-precision policy); bf16all = autocast everywhere",
     )
+    ap.add_argument(
+        "--backends",
+        nargs="+",
+        default=["torch", "onnxruntime", "openvino"],
+        choices=["torch", "onnxruntime", "openvino"],
+        help="engines compared side by side (torch at --precisions, onnxruntime fp32, openvino at "
+        "--openvino-precisions)",
+    )
+    ap.add_argument("--openvino-precisions", nargs="+", default=["fp32", "bf16", "bf16all"])
+    ap.add_argument("--no-stages", action="store_true", help="skip the per-stage torch table")
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument(
@@ -146,7 +226,7 @@ def main(argv=None):
         batch = example_batch(cfg)
         gflop = count_gflop(base, batch)
         print(f"{name}: {gflop:.1f} GFLOP per 6-camera frame (convolutions, matmuls, attention)")
-        for precision in args.precisions:
+        for precision in [] if args.no_stages else args.precisions:
             model = copy.deepcopy(base)
             model.head_autocast = precision == "bf16all"
             if not args.no_prepare:
@@ -164,6 +244,9 @@ def main(argv=None):
                 + f"   {rate:6.0f} GFLOP/s = {rate / ref:4.0%}"
             )
             print(f"{'':14s} {'[min]':8s} " + " ".join(f"{low[s]:14.1f}" for s in stages), flush=True)
+        with tempfile.TemporaryDirectory(prefix="maptr_bench_") as tmp:
+            rows = engine_rows(name, base, cfg, batch, args, peak, gflop, Path(tmp))
+        print_engine_rows(name, rows, peak, gflop)
 
 
 if __name__ == "__main__":

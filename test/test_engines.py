@@ -190,7 +190,10 @@ def test_export_needs_no_batch_other_than_the_layout(exported, tmp_path):
     """An in-memory model (no file) exports too; its inputs are the layout's names, in order."""
     cfg = exported["cfg"]
     torch.manual_seed(0)
-    path = export_onnx(build_model(cfg), cfg, tmp_path / "random.onnx", model_sha256="")
+    model = build_model(cfg)
+    path = export_onnx(model, cfg, tmp_path / "random.onnx")
     proto = onnx.load(str(path), load_external_data=False)
     assert [i.name for i in proto.graph.input] == list(INPUT_NAMES)
     assert [o.name for o in proto.graph.output] == ["cls", "pts"]
+    engine = build_engine("onnxruntime", model, cfg, engine_file=path)  # checked by the weights' hash
+    assert engine.path == path

@@ -65,10 +65,16 @@ def export_graph(model: nn.Module) -> ExportGraph:
     return ExportGraph(m).eval()
 
 
-def export_onnx(model: nn.Module, cfg: ModelConfig, path, model_sha256: str = "") -> Path:
-    """Write the ONNX graph of ``model`` (see :class:`ExportGraph`) with the export metadata."""
+def export_onnx(model: nn.Module, cfg: ModelConfig, path, model_sha256: str | None = None) -> Path:
+    """Write the ONNX graph of ``model`` (see :class:`ExportGraph`) with the export metadata;
+    ``model_sha256``: the model file's (None: a hash of the in-memory weights, what
+    ``build_engine`` checks for a model without a file)."""
     import onnx
 
+    from maptr_ros.engines.build import state_sha256
+
+    if model_sha256 is None:
+        model_sha256 = state_sha256(model)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     graph = export_graph(model)
