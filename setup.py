@@ -16,7 +16,11 @@ def _data_files():
     files = [
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", sorted(glob.glob("config/*.yaml") + glob.glob("config/*.xml"))),
+        (
+            f"share/{PACKAGE}/config",
+            sorted(sum((glob.glob(f"config/*.{ext}") for ext in ("yaml", "xml", "rviz", "json")), [])),
+        ),
+        (f"share/{PACKAGE}/launch", sorted(glob.glob("launch/*.launch.py"))),
     ]
     weights = sorted(glob.glob("maptr_ros/weights/*.pt"))
     if weights:
@@ -37,7 +41,8 @@ setup(
     maintainer_email="maintainers@maptr-ros.invalid",
     description="MapTRv2 online vectorized HD map construction as a ROS 2 node",
     license="Apache-2.0",
-    tests_require=["pytest"],
+    # colcon test runs pytest when the package declares it as its test extra.
+    extras_require={"test": ["pytest", "pytest-timeout"]},
     entry_points={
         "console_scripts": [
             "map_node = maptr_ros.ros.map_node:main",

@@ -3,10 +3,12 @@ and autostart.
 
     ros2 launch maptr_ros map_node.launch.py namespace:=/perception \\
         params_file:=/path/to/map_node.yaml model_file:=/path/to/model.pt autostart:=true \\
-        remaps:="/cam_front/image_raw/compressed:=/sensing/front/image_raw/compressed"
+        remaps:="cam_front/image_raw/compressed:=/sensing/front/image_raw/compressed"
 
-``remaps`` is a ``;``-separated list of ``FROM:=TO`` topic remappings. With ``autostart:=false`` the
-node waits in ``unconfigured`` for a lifecycle manager (``ros2 lifecycle set <node> configure``).
+``remaps`` is a ``;``-separated list of ``FROM:=TO`` topic remappings, FROM as the node names it
+(its topics are relative, e.g. ``cam_front/image_raw/compressed``, so they follow the namespace).
+With ``autostart:=false`` the node waits in ``unconfigured`` for a lifecycle manager
+(``ros2 lifecycle set <node> configure``; nav2's lifecycle manager needs ``bond_timeout: 0.0``).
 ``launch`` and ``launch_ros`` come with a ROS 2 install (they are not on PyPI), so they are imported
 inside :func:`generate_launch_description` only.
 """

@@ -17,12 +17,12 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 VPY="$VENV/bin/python"
 
-REQ_HASH="$(sha256sum requirements.txt | cut -d' ' -f1)"
+REQ_HASH="$(cat requirements.txt requirements-ros-pypi.txt | sha256sum | cut -d' ' -f1)"
 STAMP="$VENV/.maptr_requirements.sha256"
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$REQ_HASH" ]; then
-  log "installing pinned dependencies (requirements.txt)"
+  log "installing pinned dependencies (requirements.txt, requirements-ros-pypi.txt)"
   "$VPY" -m pip install -q --upgrade "pip<26"
-  "$VPY" -m pip install -q -r requirements.txt
+  "$VPY" -m pip install -q -r requirements.txt -r requirements-ros-pypi.txt
   echo "$REQ_HASH" > "$STAMP"
 else
   log "dependencies already installed"
