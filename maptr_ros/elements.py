@@ -38,6 +38,8 @@ class MapElement:
         closed: the points form a polygon (ped crossings).
         directed: the point order is the driving direction (centerlines).
         instance_id: track / ground-truth instance id, 0 = none.
+        hits: frames the track was detected in (0 = untracked).
+        age: frames since the track's birth (0 = untracked).
     """
 
     class_id: int
@@ -47,6 +49,8 @@ class MapElement:
     closed: bool
     directed: bool
     instance_id: int = 0
+    hits: int = 0
+    age: int = 0
 
     @classmethod
     def make(cls, class_id: int, points, score: float = 1.0, class_names=CLASS_NAMES, instance_id: int = 0):

@@ -8,7 +8,8 @@ Contents (docs/DESIGN.md "ROS topics"):
   ``base_link -> lidar_top``;
 * ``/tf``: ``map -> base_link`` at every image stamp;
 * ``/map/gt`` (maptr_msgs/MapElementArray): the frame's ground truth in the output frame
-  (``base_link`` unless told otherwise), stamped like the images.
+  (``base_link`` unless told otherwise), stamped like the images; ``instance_id`` is the element's
+  GT identity, the same in every frame (:class:`maptr_ros.data.gt_identity.GtIdentities`).
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ def write_demo_bag(
     """
     from tqdm import tqdm
 
+    from maptr_ros.data.gt_identity import GtIdentities
     from maptr_ros.data.synthetic import SyntheticDataset
 
     frame = output_frame or T.node_params().output_frame
@@ -96,6 +98,7 @@ def write_demo_bag(
         "maptr.output_frame": frame,
     }
     stamps, t_first, size = [], None, None
+    identities = GtIdentities()  # one GT instance id per element across the drive
     with BagWriter(out, custom) as bag:
         for i in tqdm(range(frames), desc="demo bag", unit="frame", disable=not progress):
             s = data[i]
@@ -119,6 +122,7 @@ def write_demo_bag(
                     M.compressed_image(ns, cam, encode_compressed(img, "jpeg", jpeg_quality)),
                 )
             out_T = output_transform(frame, s["lidar2ego"], s["ego2global"])
+            identities.assign(s["vectors"], s["ego2global"] @ s["lidar2ego"])
             bag.write(
                 T.GT,
                 ELEMENT_ARRAY,

@@ -110,6 +110,8 @@ def element_array(
                 closed=bool(e.closed),
                 directed=bool(e.directed),
                 instance_id=int(e.instance_id),
+                track_hits=int(e.hits),
+                track_age=int(e.age),
             )
         )
     return _t(ELEMENT_ARRAY)(
@@ -136,6 +138,8 @@ def elements_of(msg) -> list[MapElement]:
                 bool(e.closed),
                 bool(e.directed),
                 int(e.instance_id),
+                int(getattr(e, "track_hits", 0)),
+                int(getattr(e, "track_age", 0)),
             )
         )
     return out

@@ -122,6 +122,9 @@ def scene_events(
                 {"pose": _pose_matrix(pose["rotation"], pose["translation"])},
             )
         )
+    from maptr_ros.data.gt_identity import GtIdentities
+
+    identities = GtIdentities()  # one GT instance id per element across the scene
     token = scene["first_sample_token"]
     while token:
         c = samples.calibration(token)
@@ -138,7 +141,9 @@ def scene_events(
                 out_from_ego = invert_rigid(c["lidar2ego"]) @ out_from_ego
         else:
             raise ValueError(f"output frame must be {BASE_FRAME}, {LIDAR_FRAME} or {MAP_FRAME}")
-        vectors = samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids)
+        vectors = identities.assign(
+            samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids), lidar2global
+        )
         out_from_lidar = output_from_lidar(c["lidar2ego"], out_from_ego)
         events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar, "token": token}))
         token = nusc.get("sample", token)["next"]

@@ -180,3 +180,37 @@ def describe(calib: CalibrationSource, sync: CameraSync, pipeline=None) -> dict:
             "max_elements": pipeline.max_elements,
         }
     return out
+
+
+def build_tracker(params, pipeline_cfg=None):
+    """The :class:`~maptr_ros.tracking.tracker.Tracker` of the node's ``track_*`` parameters (in
+    the model's frame, field of view = the model's x/y range ``pipeline_cfg.pc_range``), None
+    with ``tracking`` off."""
+    if not params.tracking:
+        return None
+    from maptr_ros.tracking.tracker import Tracker, TrackerConfig
+
+    fov = None
+    if pipeline_cfg is not None:
+        x0, y0, _, x1, y1, _ = (float(v) for v in pipeline_cfg.pc_range)
+        fov = (x0, y0, x1, y1)
+    return Tracker(
+        TrackerConfig(
+            gate_m=params.track_gate_m,
+            min_hits=params.track_min_hits,
+            max_misses=params.track_max_misses,
+            smoothing=params.track_smoothing,
+            coast=params.track_coast,
+            fov=fov,
+        )
+    )
+
+
+def build_local_map(params):
+    """The :class:`~maptr_ros.tracking.local_map.LocalMap` of the node (None with ``local_map`` or
+    ``tracking`` off)."""
+    if not (params.tracking and params.local_map):
+        return None
+    from maptr_ros.tracking.local_map import LocalMap
+
+    return LocalMap(params.local_map_radius_m, params.local_map_max_elements, params.track_gate_m)

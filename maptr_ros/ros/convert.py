@@ -78,6 +78,8 @@ def elements_to_msg(
             closed=bool(e.closed),
             directed=bool(e.directed),
             instance_id=int(e.instance_id),
+            track_hits=int(e.hits),
+            track_age=int(e.age),
         )
         for e, pts in zip(elements, points)
     ]
@@ -141,6 +143,8 @@ def msg_to_elements(msg: MapElementArray) -> list[MapElement]:
             closed=bool(e.closed),
             directed=bool(e.directed),
             instance_id=int(e.instance_id),
+            hits=int(e.track_hits),
+            age=int(e.track_age),
         )
         for e in msg.elements
     ]

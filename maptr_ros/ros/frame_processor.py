@@ -20,11 +20,12 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from maptr_ros.elements import transform_elements
-from maptr_ros.geometry import transform_points
+from maptr_ros.geometry import invert_rigid, output_from_lidar, transform_points
 from maptr_ros.pipeline import NonFiniteOutputError
 
 from .calibration import MissingCameraInfoError, WrongImageSizeError
 from .convert import element_points, elements_to_markers, elements_to_msg, ns_to_time
+from .assembly import build_local_map, build_tracker
 from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
 from .tf_buffer import MissingTransformError, StaleTransformError
 from .undistort import Undistorter
@@ -75,6 +76,10 @@ class FrameSetProcessor:
         self._pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="map_decode")
         self.undistort = Undistorter()
         self.area = observed_area(pipeline.cfg.pc_range)
+        self.tracker = build_tracker(params, pipeline.cfg)
+        self.local_map = build_local_map(params)
+        self._last_pose = None  # (stamp_ns, T_fixed_base) of the last tracked set
+        self.tracking_state = "off (tracking is false)" if self.tracker is None else "waiting"
 
     def close(self) -> None:
         self._pool.shutdown(wait=False)
@@ -125,6 +130,57 @@ class FrameSetProcessor:
             self.on_fault(kind or UNEXPECTED_FAULT, str(exc) if kind else f"{type(exc).__name__}: {exc}")
             return None
 
+    def _ego_pose(self, stamp_ns: int):
+        """T_fixed_base (4x4) at the stamp, None when tf does not have it."""
+        c = self.calib
+        try:
+            if not c.tf.can_transform(c.fixed, c.base, None):
+                return None
+            return c.tf.lookup(c.fixed, c.base, stamp_ns)
+        except (MissingTransformError, StaleTransformError, ValueError):
+            return None
+
+    def _track(self, stamp_ns: int, elements: list) -> list:
+        """Tracked elements of one set (model frame): the tracks moved by the ego motion between
+        the last set's stamp and this one (``fixed_frame`` -> ``base_frame`` on tf at both); without
+        it, tracked in the ego frame. A stamp before the last one restarts the tracks. The local
+        map is fed with the shown tracks in ``fixed_frame``."""
+        pose = self._ego_pose(stamp_ns)
+        last, l2e = self._last_pose, self.calib.lidar2ego
+        if last is not None and stamp_ns <= last[0]:
+            self.tracker.reset()
+            last = None
+        motion = None
+        if pose is not None and last is not None and last[1] is not None:
+            motion = invert_rigid(l2e) @ invert_rigid(pose) @ last[1] @ l2e
+        self._last_pose = (stamp_ns, pose)
+        if pose is None:
+            self.tracking_state = (
+                f"in the ego frame: no transform {self.calib.fixed} -> {self.calib.base} on /tf "
+                "(tracks are not moved with the ego)"
+            )
+        else:
+            self.tracking_state = f"on (ego motion through {self.calib.fixed})"
+        out = self.tracker.step(elements, motion if last is not None else np.eye(4))
+        if self.local_map is not None and pose is not None:
+            to_fixed = output_from_lidar(l2e, pose, False, self.calib.ground_plane)
+            self.local_map.update(transform_elements(to_fixed, out), pose[:2, 3])
+        return out
+
+    def local_map_msg(self, stamp_ns: int):
+        """``MapElementArray`` of the local map in ``fixed_frame`` (None without a local map)."""
+        if self.local_map is None:
+            return None
+        pipe = self.pipeline
+        return elements_to_msg(
+            self.local_map.elements(),
+            ns_to_time(stamp_ns),
+            self.calib.fixed,
+            pipe.class_names,
+            pipe.model_name,
+            float(pipe.thresholds.min()),
+        )
+
     def _process(self, stamp_ns, stamps_ns, image_msgs, decoding):
         p, pipe = self.p, self.pipeline
         t0 = time.perf_counter()
@@ -144,7 +200,10 @@ class FrameSetProcessor:
         t2 = time.perf_counter()
         result = pipe.run(images, calib)
         t3 = time.perf_counter()
-        elements = transform_elements(lidar2out, result.elements)
+        elements = result.elements
+        if self.tracker is not None:
+            elements = self._track(stamp_ns, elements)
+        elements = transform_elements(lidar2out, elements)
         stamp = ns_to_time(stamp_ns)
         points = element_points(elements)
         msg = elements_to_msg(

@@ -150,6 +150,28 @@ class NodeParams:
     tf_tolerance_s: float = _param(0.1, "largest gap to a timed transform before it is stale (s)", lo=0.0)
     tf_cache_s: float = _param(10.0, "history of timed transforms kept (s)", lo=0.0)
     rig_file: str = _param("", "rig YAML standing in for missing camera_info and extrinsics")
+    tracking: bool = _param(
+        True,
+        "track elements over frame sets: instance_id = track id, smoothed points, births and deaths "
+        "with hysteresis (false: every output as the model gives it)",
+    )
+    track_gate_m: float = _param(
+        1.5, "largest Chamfer distance of a track-detection match (m)", lo=0.0, lo_open=True
+    )
+    track_min_hits: int = _param(2, "detections before a track is published", lo=1)
+    track_max_misses: int = _param(2, "frame sets a track survives without a detection", lo=0)
+    track_smoothing: float = _param(
+        0.5, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
+    )
+    track_coast: bool = _param(True, "publish confirmed tracks while they coast (missed, within max_misses)")
+    local_map: bool = _param(
+        True, "publish the accumulated local map (map/local) in fixed_frame; needs tracking"
+    )
+    local_map_period_s: float = _param(1.0, "period of map/local (s)", lo=0.0, lo_open=True)
+    local_map_radius_m: float = _param(
+        60.0, "local map elements farther than this from the ego are dropped (m)", lo=0.0, lo_open=True
+    )
+    local_map_max_elements: int = _param(200, "most elements of the local map (the farthest go)", lo=1)
     marker_lifetime_s: float = _param(0.25, "marker lifetime (s, 0 = forever)", lo=0.0, live=True)
     marker_line_width: float = _param(0.15, "marker line width (m)", lo=0.0, lo_open=True, live=True)
     image_qos: str = _param("sensor_data", "sensor_data (best effort) | reliable", choices=IMAGE_QOS)
