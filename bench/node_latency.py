@@ -48,10 +48,10 @@ def _pct(values, q):
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
-def bare_model(model_file, rig, threads, iters, score_threshold):
+def bare_model(model_file, rig, threads, iters, score_threshold, backend="torch", precision="fp32"):
     """Median seconds per stage of MapPipeline.run on node-like decoded images."""
     torch.set_num_threads(threads)
-    pipe = MapPipeline(model_file, score_threshold=score_threshold)
+    pipe = MapPipeline(model_file, score_threshold=score_threshold, backend=backend, precision=precision)
     r = reduction_for(rig.width, rig.height, *pipe.cfg.input_size)
     images = [
         decode_compressed(
@@ -79,6 +79,10 @@ def main(argv=None):
     ap.add_argument("--torch-threads", type=int, default=1)
     ap.add_argument("--iters", type=int, default=15)
     ap.add_argument(
+        "--backend", default="torch", help="node parameter backend: torch | onnxruntime | openvino | tensorrt"
+    )
+    ap.add_argument("--precision", default="fp32", help="node parameter precision")
+    ap.add_argument(
         "--score-threshold",
         type=float,
         default=None,
@@ -99,12 +103,19 @@ def main(argv=None):
 
     print(f"bare model: {args.iters} runs, {args.torch_threads} torch thread(s) ...", flush=True)
     bare, model_name = bare_model(
-        model_file, rig, args.torch_threads, args.iters, DEFAULT_SCORE_THRESHOLD if thr is None else thr
+        model_file,
+        rig,
+        args.torch_threads,
+        args.iters,
+        DEFAULT_SCORE_THRESHOLD if thr is None else thr,
+        args.backend,
+        args.precision,
     )
 
     clean_stale_shm()  # segments of hard-killed DDS processes of earlier runs
     procs = RosProcesses(local_dds_env(random.randrange(10, 200)), tmp)
     node_args = ["-p", f"model_file:={model_file}", "-p", f"torch_threads:={args.torch_threads}"]
+    node_args += ["-p", f"backend:={args.backend}", "-p", f"precision:={args.precision}"]
     if thr is not None:
         node_args += ["-p", f"score_threshold.default:={float(thr)}"]
         node_args += sum(
