@@ -23,9 +23,9 @@ from maptr_ros.elements import transform_elements
 from maptr_ros.geometry import invert_rigid, output_from_lidar, transform_points
 from maptr_ros.pipeline import NonFiniteOutputError
 
+from .assembly import build_local_map, build_tracker
 from .calibration import MissingCameraInfoError, WrongImageSizeError
 from .convert import element_points, elements_to_markers, elements_to_msg, ns_to_time
-from .assembly import build_local_map, build_tracker
 from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
 from .tf_buffer import MissingTransformError, StaleTransformError
 from .undistort import Undistorter
