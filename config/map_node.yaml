@@ -62,6 +62,19 @@
     tf_cache_s: 10.0
     rig_file: ""                                      # e.g. config/rig_nuscenes.yaml: fills in missing
                                                       # camera_info (scaled to the image) and extrinsics
+    # --- tracking and the local map (README "Tracking") ---------------------------------------
+    tracking: true                                    # stable instance_id (track id), smoothed points,
+                                                      # hysteresis; false: the model's per-frame outputs
+    track_gate_m: 1.5                                 # largest Chamfer distance of a match (m)
+    track_min_hits: 2                                 # detections before a track is published
+    track_max_misses: 2                               # frame sets a track survives undetected
+    track_smoothing: 0.3                              # weight of the new detection per point (1 = none)
+    track_coast: true                                 # publish confirmed tracks while they coast
+    local_map: true                                   # map/local in fixed_frame (reliable, transient
+                                                      # local), confirmed tracks merged over time
+    local_map_period_s: 1.0
+    local_map_radius_m: 60.0                          # elements farther from the ego are dropped
+    local_map_max_elements: 200                       # the farthest go beyond this
     # --- outputs ------------------------------------------------------------------------------
     marker_lifetime_s: 0.25                           # about two frame periods at 12 Hz (0 = forever)
     marker_line_width: 0.15

@@ -26,6 +26,7 @@ FRAMES = 12
 SCALE = 0.1
 NODE_PARAMS = [
     "torch_threads:=1",
+    "tracking:=false",  # per-frame outputs: the live node (latest-frame policy) and offline agree
     "score_threshold.default:=0.0",
     "score_threshold.divider:=0.0",
     "score_threshold.ped_crossing:=0.0",

@@ -35,6 +35,7 @@ NS = "/perception"
 
 def node_args(model_file, *extra):
     args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "log_throttle_s:=0.5"]
+    args += ["-p", "tracking:=false"]  # per-frame outputs, compared with the pipeline's
     for c in ["default", *CLASSES]:
         args += ["-p", f"score_threshold.{c}:=0.0"]
     for e in extra:

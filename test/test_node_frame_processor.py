@@ -34,7 +34,7 @@ def processor():
     faults = []
     stats = NodeStats(cams)
     proc = FrameSetProcessor(
-        NodeParams(), calib, pipe, stats, on_fault=lambda kind, msg: faults.append((kind, msg))
+        NodeParams(tracking=False), calib, pipe, stats, on_fault=lambda kind, msg: faults.append((kind, msg))
     )
     msgs = {}
     for k, c in enumerate(cams):

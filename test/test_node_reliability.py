@@ -20,6 +20,7 @@ FAULT_ORDER = ["future_image", "future_tf", "bad_quat", "corrupt_jpeg", "nan_inf
 
 def node_args(model_file, *extra):
     args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "log_throttle_s:=0.2"]
+    args += ["-p", "tracking:=false"]  # per-frame outputs
     for c in ["default", *CLASSES]:
         args += ["-p", f"score_threshold.{c}:=0.0"]
     for e in extra:

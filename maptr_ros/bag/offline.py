@@ -26,6 +26,10 @@ from .remap import Adapter
 from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
 
 
+LOCAL_MAP = "/map/local"
+"""The node's local map topic in the root namespace (``map_node.LOCAL_MAP_TOPIC``)."""
+
+
 def offline_params(opt: ReplayOptions):
     """The node's parameters of a replay: the parameter file (default config/map_node.yaml),
     then ``opt.node_params`` (``name:=value``, parsed like ``-p``), then ``opt.model_file``."""
@@ -65,6 +69,8 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
 
     writer = BagWriter(out, custom_data(bag, opt, "offline", params))
     last = start
+    local_every_ns = int(params.local_map_period_s * 1e9)
+    local_last = None  # stamp of the last local map written
     stand_ins = None  # what the rig file filled in when inference started
     bar = tqdm(desc="offline", unit="set", disable=not opt.progress)
     try:
@@ -94,6 +100,10 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
                 stats.published()
                 writer.write_raw(T.ELEMENTS, M.ELEMENT_ARRAY, item.stamp_ns, serialize_message(result[0]))
                 writer.write_raw(T.MARKERS, M.MARKER_ARRAY, item.stamp_ns, serialize_message(result[1]))
+                local = process.local_map_msg(item.stamp_ns)
+                if local is not None and (local_last is None or item.stamp_ns - local_last >= local_every_ns):
+                    local_last = item.stamp_ns  # at the node's lower rate, on the sets' clock
+                    writer.write_raw(LOCAL_MAP, M.ELEMENT_ARRAY, item.stamp_ns, serialize_message(local))
         bar.close()
         for text in inputs.bad_camera_info:
             stats.fault("bad_input", text)
@@ -118,5 +128,6 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
         "waiting": counts.get(DiagKey.WAITING, 0),
         "rig_stands_in": stand_ins or [],
         "faults": snap["faults"],
+        "tracking": process.tracking_state,
         "mean_ms": {k: v[0] for k, v in snap["stages"].items()},
     }

@@ -9,6 +9,9 @@
   on the wire (the last of its camera images sent by the replay, ``/replay/published``).
 * Drops: anchor frame sets sent vs outputs received, and how the node accounts for the rest
   (its last ``/diagnostics``: dropped, waiting, incomplete, faults).
+* Temporal figures (:mod:`maptr_ros.eval.temporal`): id switches and fragmentations per 100 frames
+  against the GT instance ids, mean point jitter between consecutive frames (ego motion from the
+  bag's ``odom`` / ``map`` -> GT frame transforms) and the consistency-aware mAP.
 
 Prints a class x threshold table and a summary; ``--json`` writes everything.
 """
@@ -21,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maptr_ros.elements import MapElement, transform_elements
-from maptr_ros.vocabulary import CLASS_NAMES, SET_FAULT_KINDS, DiagKey
+from maptr_ros.vocabulary import CLASS_NAMES, MAP_FRAME, ODOM_FRAME, SET_FAULT_KINDS, DiagKey
 
 from . import messages as M
 from . import topics as T
@@ -88,16 +91,55 @@ def _add_gt(rec: Recording, msg) -> None:
     rec.gt_frame, rec.gt_classes = msg.header.frame_id, list(msg.class_names)
 
 
-def _frame_mover(path, rec: Recording):
-    """stamp -> T_gt_pred (4x4), from the bag's transforms (identity when the frames agree)."""
-    if rec.pred_frame == rec.gt_frame or not rec.preds:
-        return lambda stamp: np.eye(4)
+def _transforms(path):
+    """Every transform of the bag in a :class:`~maptr_ros.ros.tf_buffer.TransformBuffer`."""
     from maptr_ros.ros.tf_buffer import TransformBuffer
 
     tf = TransformBuffer(cache_s=1e7)
     for m in BagReader(path).messages([T.TF, T.TF_STATIC]):
         tf.add_tf_message(m.decode(), static=m.topic == T.TF_STATIC)
+    return tf
+
+
+def _frame_mover(path, rec: Recording, tf=None):
+    """stamp -> T_gt_pred (4x4), from the bag's transforms (identity when the frames agree)."""
+    if rec.pred_frame == rec.gt_frame or not rec.preds:
+        return lambda stamp: np.eye(4)
+    tf = tf or _transforms(path)
     return lambda stamp: tf.lookup(rec.gt_frame, rec.pred_frame, stamp)
+
+
+def _ego_poses(rec: Recording, tf) -> dict:
+    """stamp -> pose (4x4) of the GT frame in a fixed frame (odom, else map; identity when the GT
+    is in one), None where the bag does not say."""
+    from maptr_ros.ros.tf_buffer import TransformError
+
+    if rec.gt_frame in (ODOM_FRAME, MAP_FRAME):
+        return dict.fromkeys(rec.gt, np.eye(4))
+    out = {}
+    for stamp in rec.gt:
+        out[stamp] = None
+        for fixed in (ODOM_FRAME, MAP_FRAME):
+            try:
+                out[stamp] = tf.lookup(fixed, rec.gt_frame, stamp)
+                break
+            except (TransformError, ValueError):
+                continue
+    return out
+
+
+def temporal(rec: Recording, mover, tf, class_names, thresholds=(0.5, 1.0, 1.5)) -> dict:
+    """Temporal figures over all GT frames in stamp order (:func:`maptr_ros.eval.temporal.temporal_report`)."""
+    from maptr_ros.eval.temporal import Frame, temporal_report
+
+    poses = _ego_poses(rec, tf)
+    frames = []
+    for s in sorted(rec.gt):
+        gt = [e for e in rec.gt[s] if e.class_id < len(class_names) and len(e.points) >= 2]
+        items = rec.preds.get(s, [])
+        preds = transform_elements(mover(s), items) if items else []
+        frames.append(Frame(gt, preds, poses[s], s))
+    return temporal_report(frames, class_names, thresholds)
 
 
 def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
@@ -271,7 +313,10 @@ def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
         "output_frame": rec.pred_frame,
         "problems": rec.problems,
     }
-    report["accuracy"] = accuracy(rec, _frame_mover(path, rec), thresholds)
+    tf = _transforms(path)
+    mover = _frame_mover(path, rec, tf)
+    report["accuracy"] = accuracy(rec, mover, thresholds)
+    report["temporal"] = temporal(rec, mover, tf, report["accuracy"]["classes"], thresholds)
     report["timing"] = latency_and_drops(rec)
     return report
 
@@ -306,6 +351,18 @@ def format_report(report: dict) -> str:
                 f"mAP over the {acc['frames_with_output']} processed frames: "
                 f"{acc['processed_frames']['mAP']:.4f}"
             )
+    tem = report.get("temporal")
+    if tem:
+        ident, jit = tem["identity"], tem["jitter"]
+        j = "n/a" if jit["mean_jitter_m"] is None else f"{jit['mean_jitter_m']:.3f} m"
+        lines += [
+            f"consistency-aware mAP {tem['consistency_mAP']['mAP']:.4f} (a TP's track follows one GT instance)",
+            f"id switches {ident['id_switches']} ({ident['id_switches_per_100']:.1f} per 100 frames), "
+            f"fragmentations {ident['fragmentations']} ({ident['fragmentations_per_100']:.1f} per 100 frames) "
+            f"over {ident['gt_instances']} GT instances; tracked outputs {tem['tracked_outputs']}",
+            f"mean point jitter between consecutive frames {j} over {jit['pairs']} pairs"
+            + ("" if jit["ego_motion"] else " (no ego motion in the bag: the ego taken as standing still)"),
+        ]
     if tim.get("live"):
         lat = tim["latency_ms"]
         if lat["count"]:

@@ -22,6 +22,7 @@ import numpy as np
 from maptr_ros.elements import transform_elements
 from maptr_ros.geometry import invert_rigid, output_from_lidar, transform_points
 from maptr_ros.pipeline import NonFiniteOutputError
+from maptr_ros.vocabulary import MAP_FRAME, ODOM_FRAME
 
 from .assembly import build_local_map, build_tracker
 from .calibration import MissingCameraInfoError, WrongImageSizeError
@@ -78,7 +79,8 @@ class FrameSetProcessor:
         self.area = observed_area(pipeline.cfg.pc_range)
         self.tracker = build_tracker(params, pipeline.cfg)
         self.local_map = build_local_map(params)
-        self._last_pose = None  # (stamp_ns, T_fixed_base) of the last tracked set
+        self._last_pose = None  # (stamp_ns, fixed frame, T_fixed_base) of the last tracked set
+        self.local_frame = None  # the fixed frame of the tracks' ego motion and the local map
         self.tracking_state = "off (tracking is false)" if self.tracker is None else "waiting"
 
     def close(self) -> None:
@@ -131,36 +133,39 @@ class FrameSetProcessor:
             return None
 
     def _ego_pose(self, stamp_ns: int):
-        """T_fixed_base (4x4) at the stamp, None when tf does not have it."""
+        """(fixed frame, T_fixed_base (4x4)) at the stamp: ``fixed_frame``, else the other of
+        odom / map (REP 105); (None, None) when tf has neither."""
         c = self.calib
-        try:
-            if not c.tf.can_transform(c.fixed, c.base, None):
-                return None
-            return c.tf.lookup(c.fixed, c.base, stamp_ns)
-        except (MissingTransformError, StaleTransformError, ValueError):
-            return None
+        for frame in (c.fixed, *(f for f in (ODOM_FRAME, MAP_FRAME) if f != c.fixed)):
+            try:
+                if c.tf.has_frame(frame) and c.tf.can_transform(frame, c.base, None):
+                    return frame, c.tf.lookup(frame, c.base, stamp_ns)
+            except (MissingTransformError, StaleTransformError, ValueError):
+                continue
+        return None, None
 
     def _track(self, stamp_ns: int, elements: list) -> list:
         """Tracked elements of one set (model frame): the tracks moved by the ego motion between
         the last set's stamp and this one (``fixed_frame`` -> ``base_frame`` on tf at both); without
         it, tracked in the ego frame. A stamp before the last one restarts the tracks. The local
         map is fed with the shown tracks in ``fixed_frame``."""
-        pose = self._ego_pose(stamp_ns)
+        frame, pose = self._ego_pose(stamp_ns)
         last, l2e = self._last_pose, self.calib.lidar2ego
-        if last is not None and stamp_ns <= last[0]:
-            self.tracker.reset()
+        if last is not None and (stamp_ns <= last[0] or frame != last[1]):
+            self.tracker.reset()  # a time jump, or the fixed frame changed
             last = None
         motion = None
-        if pose is not None and last is not None and last[1] is not None:
-            motion = invert_rigid(l2e) @ invert_rigid(pose) @ last[1] @ l2e
-        self._last_pose = (stamp_ns, pose)
+        if pose is not None and last is not None:
+            motion = invert_rigid(l2e) @ invert_rigid(pose) @ last[2] @ l2e
+        self._last_pose = (stamp_ns, frame, pose)
+        self.local_frame = frame
         if pose is None:
             self.tracking_state = (
-                f"in the ego frame: no transform {self.calib.fixed} -> {self.calib.base} on /tf "
-                "(tracks are not moved with the ego)"
+                f"in the ego frame: no transform {self.calib.fixed} (or {ODOM_FRAME} / {MAP_FRAME}) -> "
+                f"{self.calib.base} on /tf, tracks are not moved with the ego"
             )
         else:
-            self.tracking_state = f"on (ego motion through {self.calib.fixed})"
+            self.tracking_state = f"on (ego motion through {frame})"
         out = self.tracker.step(elements, motion if last is not None else np.eye(4))
         if self.local_map is not None and pose is not None:
             to_fixed = output_from_lidar(l2e, pose, False, self.calib.ground_plane)
@@ -168,14 +173,15 @@ class FrameSetProcessor:
         return out
 
     def local_map_msg(self, stamp_ns: int):
-        """``MapElementArray`` of the local map in ``fixed_frame`` (None without a local map)."""
-        if self.local_map is None:
+        """``MapElementArray`` of the local map in the fixed frame of the ego motion (None without a
+        local map or before the ego motion was known)."""
+        if self.local_map is None or self.local_frame is None:
             return None
         pipe = self.pipeline
         return elements_to_msg(
             self.local_map.elements(),
             ns_to_time(stamp_ns),
-            self.calib.fixed,
+            self.local_frame,
             pipe.class_names,
             pipe.model_name,
             float(pipe.thresholds.min()),

@@ -68,6 +68,7 @@ from .node_params import coerce_param, declare_params, is_live, read_params, ros
 
 ELEMENTS_TOPIC = "map/elements"
 MARKERS_TOPIC = "map/markers"
+LOCAL_MAP_TOPIC = "map/local"
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
@@ -249,6 +250,16 @@ class MapNode(LifecycleNode):
         )
         self._keep(self.destroy_timer, self.create_timer(p.diagnostics_period_s, self._on_diagnostics_timer))
         self.processor = FrameSetProcessor(p, self.calib, self.pipeline, self.stats, self._fault)
+        self.pub_local = None
+        self._local_stamp_ns = None  # stamp of the last frame set fed to the local map
+        if self.processor.local_map is not None:
+            local_qos = QoSProfile(
+                depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+            )
+            self.pub_local = self._keep(
+                lifecycle_pub, self.create_lifecycle_publisher(MapElementArray, LOCAL_MAP_TOPIC, local_qos)
+            )
+            self._keep(self.destroy_timer, self.create_timer(p.local_map_period_s, self._on_local_map_timer))
 
     def _activate(self) -> None:
         p = self.params
@@ -429,8 +440,19 @@ class MapNode(LifecycleNode):
             self._mailbox = (fs, decoding, received)
             self._cond.notify()
 
+    def _on_local_map_timer(self) -> None:
+        """Publish the local map (in fixed_frame, stamped like the last frame set it took in)."""
+        stamp = self._local_stamp_ns
+        if stamp is None or self.pub_local is None or not self.pub_local.is_activated:
+            return
+        msg = self.processor.local_map_msg(stamp)
+        if msg is not None:
+            self.pub_local.publish(msg)
+
     def _on_diagnostics_timer(self) -> None:
         self.stats.set_sync(self.sync.stats)
+        if self.processor is not None:
+            self.stats.set_value("tracking", self.processor.tracking_state)
         if not self._ready:
             self.stats.set_waiting(self.calib.missing(self._frames))
         else:
@@ -475,6 +497,7 @@ class MapNode(LifecycleNode):
         self.pub_markers.publish(out[1])
         t2 = time.perf_counter()
         self.stats.published()
+        self._local_stamp_ns = fs.stamp_ns
         self.stats.stage("publish", t2 - t1)
         self.stats.stage("end_to_end", time.monotonic() - received)
         self.stats.stage("node_overhead", (t2 - t0) - self.stats.last("pipeline_model"))

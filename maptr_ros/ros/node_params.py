@@ -161,7 +161,7 @@ class NodeParams:
     track_min_hits: int = _param(2, "detections before a track is published", lo=1)
     track_max_misses: int = _param(2, "frame sets a track survives without a detection", lo=0)
     track_smoothing: float = _param(
-        0.5, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
+        0.3, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
     )
     track_coast: bool = _param(True, "publish confirmed tracks while they coast (missed, within max_misses)")
     local_map: bool = _param(

@@ -43,7 +43,7 @@ class TrackerConfig:
     gate_m: float = 1.5
     min_hits: int = 2
     max_misses: int = 2
-    smoothing: float = 0.5
+    smoothing: float = 0.3
     coast: bool = True
     coast_score_scale: float = 0.5
     fov: tuple | None = None
