@@ -75,6 +75,18 @@ CAM_NAMES = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_
 ROS_CAMERA_NAMES = tuple(name.lower() for name in CAM_NAMES)
 """The same cameras as ROS names (topics ``/cam_front/...``, frames ``cam_front``)."""
 
+AV2_CAM_NAMES = (
+    "ring_front_center",
+    "ring_front_right",
+    "ring_front_left",
+    "ring_rear_right",
+    "ring_rear_left",
+    "ring_side_right",
+    "ring_side_left",
+)
+"""The 7 Argoverse 2 ring cameras in the official MapTRv2 AV2 order (model input order; also
+their ROS names and frames). Added for issue 16 (AV2 configs, loader and converter)."""
+
 # --------------------------------------------------------------------------------- frames
 BASE_FRAME = "base_link"
 LIDAR_FRAME = "lidar_top"

@@ -37,11 +37,15 @@ def _check_shapes(cfg, out, b, n, hw, train):
     assert out["cls"].shape == (L, b, V, C)
     assert out["pts"].shape == (L, b, V, P, code)
     if train:
-        assert out["bev_seg"].shape == (b, 1, cfg.bev_h, cfg.bev_w)
+        if cfg.bev_seg:
+            assert out["bev_seg"].shape == (b, 1, cfg.bev_h, cfg.bev_w)
         assert out["pv_seg"].shape == (b, n, 1, fh, fw)
     else:
         assert "bev_seg" not in out and "pv_seg" not in out  # inference skips the seg heads
-    assert out["depth_logits"].shape == (b, n, cfg.num_depth_bins, fh, fw)
+    if cfg.bev_encoder:
+        assert out["depth_logits"].shape == (b, n, cfg.num_depth_bins, fh, fw)
+    else:  # BEV-free: no LSS, so neither depth nor BEV
+        assert "depth_logits" not in out and "bev" not in out
     assert ((out["pts"] >= 0) & (out["pts"] <= 1)).all()
     if train and cfg.one2many:
         T = cfg.num_vec_one2many

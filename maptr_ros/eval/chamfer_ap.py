@@ -17,6 +17,11 @@ prediction is a TP, and never the nearest eligible GT of one that is). So pairs 
 exact lower bounds (the gap of the line boxes, then of boxes of 25- and of 5-point runs), exact
 distances are computed in batches, and shapely buffers are built only for the lines of the few
 pairs left. The result is identical to the per-pair official computation.
+
+3-D maps (``code_size=3``, the official AV2 3-D evaluation): lines carry (x, y, z); the resampling
+measures arc length in x, y (GEOS lengths are planar) and interpolates z along, the Chamfer
+distance is Euclidean in 3-D, the buffers (and so eligibility) are planar. The planar box bounds
+stay exact lower bounds (a 3-D distance is never below its planar part).
 """
 
 from __future__ import annotations
@@ -40,15 +45,16 @@ _BOUND_SLACK = 1e-6  # metres of slack on the lower bounds against rounding
 # resampling
 
 
-def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS) -> np.ndarray:
+def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS, code: int = 2) -> np.ndarray:
     """Arc-length resampling of polylines, as ``LineString.interpolate`` at ``linspace(0, L, num)``.
 
-    lines: sequence of (n_i, 2) arrays, n_i >= 2 -> (len(lines), num, 2) float64.
+    lines: sequence of (n_i, >= code) arrays, n_i >= 2 -> (len(lines), num, code) float64 (the
+    arc length in x, y; z, for code 3, interpolated along).
     Lines of equal vertex count are processed together (the arithmetic follows GEOS: cumulative
     segment lengths summed in order, the first segment whose end lies beyond the distance,
     ``p0 + frac * (p1 - p0)``).
     """
-    out = np.empty((len(lines), num, 2), dtype=np.float64)
+    out = np.empty((len(lines), num, code), dtype=np.float64)
     if not len(lines):
         return out
     counts = np.array([len(l) for l in lines])
@@ -56,17 +62,17 @@ def resample_lines(lines: Sequence[np.ndarray], num: int = NUM_SAMPLE_PTS) -> np
         raise ValueError("a line needs at least 2 points to be resampled")
     for n in np.unique(counts):
         idx = np.flatnonzero(counts == n)
-        pts = np.stack([np.asarray(lines[i], dtype=np.float64)[:, :2] for i in idx])  # (M, n, 2)
+        pts = np.stack([np.asarray(lines[i], dtype=np.float64)[:, :code] for i in idx])  # (M, n, code)
         out[idx] = _resample_equal(pts, num)
     return out
 
 
 def _resample_equal(pts: np.ndarray, num: int, chunk: int = 8192) -> np.ndarray:
-    """pts (M, n, 2) -> (M, num, 2), in chunks of rows."""
+    """pts (M, n, code) -> (M, num, code), in chunks of rows (arc length over x, y)."""
     if len(pts) > chunk:
         return np.concatenate([_resample_equal(pts[s : s + chunk], num) for s in range(0, len(pts), chunk)])
-    M, n, _ = pts.shape
-    d = np.diff(pts, axis=1)  # (M, n-1, 2)
+    M, n, code = pts.shape
+    d = np.diff(pts[..., :2], axis=1)  # (M, n-1, 2)
     seg = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (M, n-1)
     cum_end = np.cumsum(seg, axis=1)
     length = cum_end[:, -1]
@@ -80,14 +86,14 @@ def _resample_equal(pts: np.ndarray, num: int, chunk: int = 8192) -> np.ndarray:
     cum_start = np.concatenate([np.zeros((M, 1)), cum_end[:, :-1]], axis=1).ravel()
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = (targets.ravel() - cum_start[flat]) / seg.ravel()[flat]
-    p0 = pts[:, :-1].reshape(-1, 2)[flat]
-    p1 = pts[:, 1:].reshape(-1, 2)[flat]
+    p0 = pts[:, :-1].reshape(-1, code)[flat]
+    p1 = pts[:, 1:].reshape(-1, code)[flat]
     res = (p1 - p0) * frac[:, None] + p0
     low = ~(frac > 0)  # frac <= 0 or not finite
     res[low] = p0[low]
     high = frac >= 1
     res[high] = p1[high]
-    res = res.reshape(M, num, 2)
+    res = res.reshape(M, num, code)
     past_r, past_c = np.nonzero(past)
     res[past_r, past_c] = pts[past_r, -1]
     zr, zc = np.nonzero(targets <= 0)
@@ -126,7 +132,7 @@ def _linspace_rows(length: np.ndarray, num: int) -> np.ndarray:
 
 
 def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Chamfer distance of paired point sets: a (B, n, 2), b (B, m, 2) -> (B,).
+    """Chamfer distance of paired point sets: a (B, n, code), b (B, m, code) -> (B,), code 2 or 3.
 
     ``(mean_k min_l |a_k - b_l| + mean_l min_k |a_k - b_l|) / 2`` in metres (Euclidean, the
     arithmetic of ``scipy.spatial.distance.cdist``).
@@ -136,6 +142,10 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     dy = a[:, :, None, 1] - b[:, None, :, 1]
     dy *= dy
     d2 += dy  # (B, n, m) squared distances
+    if a.shape[-1] > 2:
+        dz = a[:, :, None, 2] - b[:, None, :, 2]
+        dz *= dz
+        d2 += dz
     row = d2.min(axis=2)  # (B, n)
     ab = np.sqrt(row).mean(axis=1)
     ba = np.sqrt(d2.min(axis=1)).mean(axis=1)
@@ -165,7 +175,8 @@ def _box_pyramid(lines: np.ndarray) -> dict:
     for the levels of ``_CHUNK_LEVELS`` that divide the point count, and 1 (whole line)."""
     n, p, _ = lines.shape
     levels = sorted({c for c in _CHUNK_LEVELS if p % c == 0} | {1}, reverse=True)
-    points = np.concatenate([lines, lines], axis=2).reshape(n, p, 4)  # a point is its own box
+    xy = lines[..., :2]
+    points = np.concatenate([xy, xy], axis=2).reshape(n, p, 4)  # a point is its own box
     out, cur = {}, points
     for c in levels:
         cur = _merge_boxes(cur, c)
@@ -247,7 +258,7 @@ def _buffers_intersect(pred: np.ndarray, gt: np.ndarray, pi: np.ndarray, gi: np.
         return np.zeros(0, dtype=bool)
     up, inv_p = np.unique(pi, return_inverse=True)
     ug, inv_g = np.unique(gi, return_inverse=True)
-    bp, bg = _buffer_all(pred[up]), _buffer_all(gt[ug])
+    bp, bg = _buffer_all(pred[up, :, :2]), _buffer_all(gt[ug, :, :2])  # planar buffers
     return np.asarray(shapely.intersects(bp[inv_p], bg[inv_g]), dtype=bool)
 
 
@@ -270,16 +281,16 @@ def average_precision_area(recalls: np.ndarray, precisions: np.ndarray) -> np.fl
 class _ClassData:
     """Everything about one class across the dataset (lines resampled)."""
 
-    pred: np.ndarray  # (P, 100, 2)
+    pred: np.ndarray  # (P, 100, code)
     score: np.ndarray  # (P,) float64, dataset order
     pred_sample: np.ndarray  # (P,) sample index
     rank: np.ndarray  # (P,) position in its sample's np.argsort(-scores)
-    gt: np.ndarray  # (G, 100, 2)
+    gt: np.ndarray  # (G, 100, code)
     gt_sample: np.ndarray  # (G,)
     gt_local: np.ndarray  # (G,) index of the GT within its sample's GTs of this class
 
 
-def _class_data(gts: list, preds: list, cls: int, num: int) -> _ClassData:
+def _class_data(gts: list, preds: list, cls: int, num: int, code: int = 2) -> _ClassData:
     """Gather, in dataset order, the predictions (>= 2 points) and GTs of class ``cls``."""
     pred_lines, scores, pred_sample, ranks = [], [], [], []
     gt_lines, gt_sample, gt_local = [], [], []
@@ -305,27 +316,27 @@ def _class_data(gts: list, preds: list, cls: int, num: int) -> _ClassData:
             gt_sample.append(si)
             gt_local.append(k)
             k += 1
-    pred = _resample_preds(pred_lines, num)
+    pred = _resample_preds(pred_lines, num, code)
     return _ClassData(
         pred=pred,
         score=np.asarray(scores, dtype=np.float64),
         pred_sample=np.asarray(pred_sample, dtype=np.int64),
         rank=np.concatenate(ranks) if ranks else np.zeros(0, np.int64),
-        gt=resample_lines(gt_lines, num),
+        gt=resample_lines(gt_lines, num, code),
         gt_sample=np.asarray(gt_sample, dtype=np.int64),
         gt_local=np.asarray(gt_local, dtype=np.int64),
     )
 
 
-def _resample_preds(lines: list, num: int) -> np.ndarray:
+def _resample_preds(lines: list, num: int, code: int = 2) -> np.ndarray:
     """Predictions that already have ``num`` points are kept as they are, others resampled."""
-    out = np.empty((len(lines), num, 2), dtype=np.float64)
+    out = np.empty((len(lines), num, code), dtype=np.float64)
     exact = [i for i, l in enumerate(lines) if len(l) == num]
     other = [i for i, l in enumerate(lines) if len(l) != num]
     if exact:
-        out[exact] = np.stack([np.asarray(lines[i], dtype=np.float64)[:, :2] for i in exact])
+        out[exact] = np.stack([np.asarray(lines[i], dtype=np.float64)[:, :code] for i in exact])
     if other:
-        out[other] = resample_lines([lines[i] for i in other], num)
+        out[other] = resample_lines([lines[i] for i in other], num, code)
     return out
 
 
@@ -406,17 +417,20 @@ def evaluate(
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
     num_sample_pts: int = NUM_SAMPLE_PTS,
     progress: bool = False,
+    code_size: int = 2,
 ) -> dict:
-    """Official Chamfer AP.
+    """Official Chamfer AP (``code_size`` 3: the AV2 3-D evaluation, see the module docstring).
 
-    gts: ``{token: [(cls, pts (n, 2)), ...]}`` (its order is the dataset order);
-    preds: ``{token: [(cls, score, pts (n, 2)), ...]}`` with the same tokens;
+    gts: ``{token: [(cls, pts (n, >= code_size)), ...]}`` (its order is the dataset order);
+    preds: ``{token: [(cls, score, pts (n, >= code_size)), ...]}`` with the same tokens;
     ``cls`` indexes ``class_names``.
     Returns ``{"AP": {class: {thr: ap}}, "AP_class": {class: ap}, "mAP": float,
     "num_gts": {class: int}, "num_dets": {class: int}}``.
     """
     if num_sample_pts < 2:
         raise ValueError("num_sample_pts must be at least 2")
+    if code_size not in (2, 3):
+        raise ValueError(f"code_size must be 2 or 3, got {code_size}")
     _check_tokens(gts, preds)
     tokens = list(gts)
     gt_list = [[(int(c), np.asarray(p, dtype=np.float64)) for c, p in gts[t]] for t in tokens]
@@ -425,9 +439,17 @@ def evaluate(
     ]
     for t, items in zip(tokens, gt_list):
         for c, p in items:
-            if p.ndim != 2 or p.shape[0] < 2 or p.shape[1] < 2:
+            if p.ndim != 2 or p.shape[0] < 2 or p.shape[1] < code_size:
+                what = "(x, y)" if code_size == 2 else "(x, y, z)"
                 raise ValueError(
-                    f"GT of sample {t!r} (class {c}) needs >= 2 points of (x, y), got shape {p.shape}"
+                    f"GT of sample {t!r} (class {c}) needs >= 2 points of {what}, got shape {p.shape}"
+                )
+    for t, items in zip(tokens, pred_list):
+        for c, _, p in items:
+            if p.ndim == 2 and len(p) >= 2 and p.shape[1] < code_size:
+                raise ValueError(
+                    f"prediction of sample {t!r} (class {c}) needs points of {code_size} coordinates, "
+                    f"got shape {p.shape}"
                 )
     thresholds = [float(t) for t in thresholds]
     max_thr = max(thresholds)
@@ -439,7 +461,7 @@ def evaluate(
 
         iterator = tqdm(iterator, desc="chamfer AP", unit="class")
     for ci, name in iterator:
-        data = _class_data(gt_list, pred_list, ci, num_sample_pts)
+        data = _class_data(gt_list, pred_list, ci, num_sample_pts, code_size)
         best, best_g = _nearest_eligible(data, max_thr)
         for ti, thr in enumerate(thresholds):
             cls_aps[ti, ci] = _class_ap(data, _tp_fp(data, best, best_g, thr))

@@ -1,4 +1,5 @@
-"""Attention blocks of the map decoder: deformable BEV cross-attention and masked self-attention."""
+"""Attention blocks of the map decoder: deformable BEV and PV (camera) cross-attention, masked
+self-attention."""
 
 from __future__ import annotations
 
@@ -105,6 +106,63 @@ class BEVDeformableAttention(nn.Module):
         normalizer = torch.tensor([w, h], dtype=torch.float32, device=q.device)
         loc = reference[:, None, None, :, :2].float() + off / normalizer  # (B, heads, P, Q, 2)
         out = deformable_sample(v, (h, w), loc.permute(0, 3, 1, 2, 4), wts.permute(0, 3, 1, 2))
+        out = self.output_proj(out)
+        return identity + self.dropout(out.transpose(0, 1))
+
+
+def project_to_cameras(points: torch.Tensor, lidar2img: torch.Tensor, img_hw, eps: float = 1e-5):
+    """Lidar-frame points into every camera of the padded network input.
+
+    points (B, Q, 3) metres; lidar2img (B, N, 4, 4) lidar -> input pixels; img_hw (Hp, Wp) ->
+    (uv (B, N, Q, 2) normalised (u / Wp, v / Hp), visible (B, N, Q) bool: in front of the camera
+    (depth > eps) and inside [0, 1] x [0, 1]). Float32 (or float64) even under autocast.
+    """
+    dt = torch.promote_types(points.dtype, torch.float32)
+    with torch.autocast(points.device.type, enabled=False):
+        p = points.to(dt)
+        m = lidar2img.to(dt)
+        cam = torch.einsum("bnij,bqj->bnqi", m[..., :3, :3], p) + m[:, :, None, :3, 3]  # (B,N,Q,3)
+        depth = cam[..., 2:3]
+        uv = cam[..., :2] / depth.clamp(min=eps)
+        h, w = img_hw
+        uv = uv / torch.tensor([w, h], dtype=dt, device=p.device)
+        visible = (depth[..., 0] > eps) & (uv > 0).all(-1) & (uv < 1).all(-1)
+    return uv, visible
+
+
+class PVDeformableAttention(BEVDeformableAttention):
+    """PV-based cross-attention: each query's reference point, lifted to 3-D, is projected into
+    every camera (``lidar2img``) and deformable-sampled on that camera's feature map; the samples
+    of the cameras that see the point are averaged (BEVFormer's spatial cross-attention read on
+    map queries, as the MapTRv2 paper describes PV-based cross-attention).
+
+    Same parameters and init as :class:`BEVDeformableAttention`; the sampling offsets and weights
+    are shared by the cameras, the offsets are in feature cells.
+
+    forward(query (Q,B,C), query_pos (Q,B,C), points (B,Q,3) metres in the lidar frame,
+    feats (B,N,C,fH,fW), lidar2img (B,N,4,4) to padded input pixels, img_hw (Hp,Wp))
+    -> (Q,B,C) = query + dropout(output_proj(mean over seeing cameras of the samples)).
+    A point no camera sees gets no update (the identity).
+    """
+
+    def forward(self, query, query_pos, points, feats, lidar2img, img_hw):
+        identity = query
+        q = (query + query_pos).transpose(0, 1).contiguous()  # (B, Q, C)
+        b, nq, c = q.shape
+        n, fh, fw = feats.shape[1], feats.shape[-2], feats.shape[-1]
+        heads, pts = self.num_heads, self.num_points
+        flat = feats.to(q.dtype).flatten(3).transpose(2, 3).reshape(b * n, fh * fw, c)
+        v = project_channel_first([self.value_proj], flat)[0]  # (B*N, C, fH*fW)
+        f32 = dict(dtype=torch.float32, memory_format=torch.contiguous_format)
+        off = self.sampling_offsets(q).view(b, nq, heads, pts, 2).to(**f32)
+        wts = self.attention_weights(q).view(b, nq, heads, pts).to(**f32).softmax(-1)
+        uv, visible = project_to_cameras(points.detach(), lidar2img, img_hw)
+        normalizer = torch.tensor([fw, fh], dtype=torch.float32, device=q.device)
+        loc = uv.float()[:, :, :, None, None, :] + (off / normalizer)[:, None]  # (B,N,Q,h,P,2)
+        wts = wts[:, None].expand(b, n, nq, heads, pts)
+        out = deformable_sample(v, (fh, fw), loc.flatten(0, 1), wts.flatten(0, 1))  # (B*N, Q, C)
+        vis = visible.to(out.dtype)[..., None]  # (B, N, Q, 1)
+        out = (out.view(b, n, nq, c) * vis).sum(1) / vis.sum(1).clamp(min=1.0)
         out = self.output_proj(out)
         return identity + self.dropout(out.transpose(0, 1))
 

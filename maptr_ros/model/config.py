@@ -11,6 +11,20 @@ Named configurations (``get_config(name)``):
     BEV 200x100, 6 decoupled decoder layers, 50 + 300 queries, K = 6), value for value.
 ``r50_nusc_centerline``
     The official ``..._w_centerline.py``: 4 classes and 70 one-to-one queries.
+``r50_nusc_pv`` / ``r50_nusc_hybrid`` / ``r50_nusc_bevfree``
+    The paper's cross-attention ablation on ``r50_nusc`` (the released code has BEV
+    cross-attention only, so these are our reading of the paper): PV-based cross-attention (map
+    queries' reference points on the ground plane ``pv_ground_z`` = -1.6 m in the lidar frame,
+    projected into every camera, deformable sampling with the BEV attention's 8 heads x 4 points
+    on the FPN feature, averaged over the cameras that see the point), hybrid (BEV then PV in
+    every layer) and BEV-free (PV only, no LSS module, so no depth and no BEV-seg loss).
+``r50_av2_3d`` / ``r50_av2_3d_hybrid``
+    The official ``maptrv2_av2_3d_r50_6ep.py`` (7 ring cameras, each padded to 2048x2048
+    (``pad_square``: the portrait front camera gets black columns on the right) and scaled by 0.3: 614x614 padded to 640x640, stride-32 feature 20x20; pc_range
+    [-30, -15, -5, 30, 15, 3] with x forward, voxel z 8 m, BEV 100 x 200, ``code_size`` 3 with the
+    height predicted and supervised; every other value as ``r50_nusc``), and its hybrid
+    cross-attention variant (our choice, as above; PV references use the predicted height).
+    ``r50_av2_3d_centerline`` is the official ``..._w_centerline.py`` (4 classes, 70 queries).
 ``r18_realtime``
     Our choice (no official MapTRv2-R18 config exists): the MapTRv2 head on ResNet-18 C5 at image
     scale 0.2 (1600x900 -> 320x180, padded 320x192), FPN/embedding 256, 8 heads, BEV 100x50
@@ -27,6 +41,8 @@ Named configurations (``get_config(name)``):
     one-to-many group of 120 (T = 3x, K = 3); ASPP mid 32, two depth BasicBlocks; no GridMask and
     no dropout (small data, short schedule); BN trainable, nothing frozen (no pretrained weights).
     Forward + backward of one 6-camera sample is about 0.3 s on 2 idle CPU cores.
+``tiny_pv`` / ``tiny_hybrid`` / ``tiny_bevfree``
+    ``tiny`` with the other cross-attention kinds (the synthetic-world ablation).
 """
 
 from __future__ import annotations
@@ -35,9 +51,11 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from ..vocabulary import CAM_NAMES, CLASS_NAMES
+from ..vocabulary import AV2_CAM_NAMES, CAM_NAMES, CLASS_NAMES
 
 SELF_ATTN_MODES = ("decoupled", "inter", "vanilla")
+CROSS_ATTN_KINDS = ("bev", "pv", "hybrid")
+PV_GROUND_Z = -1.6  # ground height in the lidar frame for 2-D maps (the official PV-mask value)
 
 
 @dataclass(frozen=True)
@@ -51,6 +69,7 @@ class ModelConfig:
     img_scale: float = 0.5  # network size = img_scale * nominal camera size
     input_size: tuple[int, int] = (800, 450)  # (W, H) after resize, before padding
     pad_divisor: int = 32  # pad bottom/right to a multiple of this
+    pad_square: bool = False  # first pad each raw image bottom/right with 0 to a square (AV2)
     img_mean: tuple[float, float, float] = (123.675, 116.28, 103.53)  # RGB order
     img_std: tuple[float, float, float] = (58.395, 57.12, 57.375)
     to_rgb: bool = True  # incoming images are BGR
@@ -80,6 +99,9 @@ class ModelConfig:
     dropout: float = 0.1
     num_points_deform: int = 4  # sampling points per head of the BEV cross-attn
     self_attn_mode: str = "decoupled"  # "decoupled" | "inter" | "vanilla"
+    cross_attn: str = "bev"  # "bev" | "pv" (camera features) | "hybrid" (BEV then PV per layer)
+    bev_encoder: bool = True  # False: BEV-free (no LSS, no depth / BEV-seg heads; cross_attn "pv")
+    pv_ground_z: float = PV_GROUND_Z  # 2-D maps: height (lidar frame) PV references are lifted to
     # --- queries / head -----------------------------------------------------------------------
     num_vec_one2one: int = 50
     num_vec_one2many: int = 300
@@ -115,6 +137,12 @@ class ModelConfig:
 
         if self.self_attn_mode not in SELF_ATTN_MODES:
             bad(f"self_attn_mode={self.self_attn_mode!r}, expected one of {SELF_ATTN_MODES}")
+        if self.cross_attn not in CROSS_ATTN_KINDS:
+            bad(f"cross_attn={self.cross_attn!r}, expected one of {CROSS_ATTN_KINDS}")
+        if not self.bev_encoder and self.cross_attn != "pv":
+            bad(f"a BEV-free model (bev_encoder=False) needs cross_attn 'pv', got {self.cross_attn!r}")
+        if not self.bev_encoder and self.bev_seg:
+            bad("a BEV-free model (bev_encoder=False) has no BEV to segment: set bev_seg=False")
         if self.backbone_depth not in (18, 34, 50):
             bad(f"backbone_depth={self.backbone_depth}, expected 18, 34 or 50")
         if self.feat_down_sample not in (16, 32):
@@ -219,18 +247,27 @@ class ModelConfig:
 
 
 # ------------------------------------------------------------------------------ config versions
-CONFIG_VERSION = 1
+CONFIG_VERSION = 2
 """Version of the :class:`ModelConfig` key set. Model files and training checkpoints store it
 next to the config; bump it whenever a field is added, renamed or removed, and append the step
 that upgrades the previous version to :data:`CONFIG_UPGRADES`."""
 
 ConfigUpgrade = Callable[[dict], dict]
 
-CONFIG_UPGRADES: tuple[ConfigUpgrade, ...] = ()
+
+def _v1_to_v2(d: dict) -> dict:
+    """Version 2 added the cross-attention kind, the BEV-free switch, the PV ground height and
+    square padding: a version 1 file is a BEV cross-attention model with an LSS encoder whose
+    images are resized as they come."""
+    return {"cross_attn": "bev", "bev_encoder": True, "pv_ground_z": PV_GROUND_Z, "pad_square": False, **d}
+
+
+CONFIG_UPGRADES: tuple[ConfigUpgrade, ...] = (_v1_to_v2,)
 """``CONFIG_UPGRADES[i]`` turns a version ``i + 1`` config dict into version ``i + 2`` (so
 ``len(CONFIG_UPGRADES) == CONFIG_VERSION - 1``). A step gives every new field the value that
 reproduces the old behaviour, so a file written before the field existed keeps its meaning.
-Version 1 is the first versioned key set (the fields as of the first model files)."""
+Version 1 is the first versioned key set (the fields as of the first model files); version 2
+added ``cross_attn``, ``bev_encoder``, ``pv_ground_z`` and ``pad_square``."""
 
 
 def upgrade_config_dict(
@@ -317,11 +354,62 @@ def _tiny() -> ModelConfig:
     )
 
 
+def _r50_nusc_pv() -> ModelConfig:
+    return ModelConfig(name="r50_nusc_pv", cross_attn="pv")
+
+
+def _r50_nusc_hybrid() -> ModelConfig:
+    return ModelConfig(name="r50_nusc_hybrid", cross_attn="hybrid")
+
+
+def _r50_nusc_bevfree() -> ModelConfig:
+    return ModelConfig(name="r50_nusc_bevfree", cross_attn="pv", bev_encoder=False, bev_seg=False)
+
+
+def _r50_av2_3d() -> ModelConfig:
+    """``maptrv2_av2_3d_r50_6ep.py``: 7 ring cameras padded to 2048x2048 and scaled by 0.3
+    (614x614, padded 640x640), x forward 60 m x y 30 m x z [-5, 3], BEV 100 x 200, 3-D points."""
+    return ModelConfig(
+        name="r50_av2_3d",
+        cam_names=AV2_CAM_NAMES,
+        pad_square=True,
+        img_scale=0.3,
+        input_size=(614, 614),
+        pc_range=(-30.0, -15.0, -5.0, 30.0, 15.0, 3.0),
+        voxel_size=(0.15, 0.15, 8.0),
+        bev_h=100,
+        bev_w=200,
+        code_size=3,
+    )
+
+
+def _r50_av2_3d_centerline() -> ModelConfig:
+    """``maptrv2_av2_3d_r50_6ep_w_centerline.py``: 4 classes and 70 one-to-one queries."""
+    return _r50_av2_3d().replace(name="r50_av2_3d_centerline", class_names=CLASS_NAMES, num_vec_one2one=70)
+
+
+def _r50_av2_3d_hybrid() -> ModelConfig:
+    return _r50_av2_3d().replace(name="r50_av2_3d_hybrid", cross_attn="hybrid")
+
+
+def _tiny_variant(name: str, **changes) -> Callable[[], ModelConfig]:
+    return lambda: _tiny().replace(name=name, **changes)
+
+
 _CONFIGS = {
     "r50_nusc": _r50_nusc,
     "r50_nusc_centerline": _r50_nusc_centerline,
+    "r50_nusc_pv": _r50_nusc_pv,
+    "r50_nusc_hybrid": _r50_nusc_hybrid,
+    "r50_nusc_bevfree": _r50_nusc_bevfree,
+    "r50_av2_3d": _r50_av2_3d,
+    "r50_av2_3d_centerline": _r50_av2_3d_centerline,
+    "r50_av2_3d_hybrid": _r50_av2_3d_hybrid,
     "r18_realtime": _r18_realtime,
     "tiny": _tiny,
+    "tiny_pv": _tiny_variant("tiny_pv", cross_attn="pv"),
+    "tiny_hybrid": _tiny_variant("tiny_hybrid", cross_attn="hybrid"),
+    "tiny_bevfree": _tiny_variant("tiny_bevfree", cross_attn="pv", bev_encoder=False, bev_seg=False),
 }
 CONFIG_NAMES = tuple(_CONFIGS)
 

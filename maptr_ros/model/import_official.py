@@ -2,6 +2,11 @@
 
     maptr-import-checkpoint maptrv2_nusc_r50_24e.pth out.pt [--config r50_nusc]
 
+Official nuScenes (``r50_nusc``, ``r50_nusc_centerline``) and Argoverse 2 3-D checkpoints
+(``r50_av2_3d``, ``r50_av2_3d_centerline``; detected from the class count and the point size)
+convert. The PV / hybrid / BEV-free configs have no official checkpoint (the released code has
+BEV cross-attention only): importing into them is refused by the key check (PV keys missing).
+
 Every official key is either renamed onto our model or on :data:`DROPPED` (parameters that
 exist in the official module tree but are dead in the MapTRv2 LSS configs, plus loss buffers).
 A key that is neither, a key our model needs that the checkpoint lacks, or a shape that differs
@@ -123,11 +128,14 @@ def official_to_ours(key: str) -> str | None:
 
 
 def detect_config(state: dict[str, torch.Tensor]) -> ModelConfig:
-    """The official config a state dict was trained with (3 classes -> r50_nusc, 4 -> centerline)."""
+    """The official config a state dict was trained with: 3-D points (a 3-row reference-point
+    layer) -> the AV2 3-D configs, else nuScenes; 3 classes -> the plain config, 4 -> centerline."""
     w = state.get(HEAD + "cls_branches.0.6.weight")
     if w is None:
         raise KeyError("no 'pts_bbox_head.cls_branches.0.6.weight': not a MapTRv2 checkpoint")
-    return get_config({3: "r50_nusc", 4: "r50_nusc_centerline"}.get(w.shape[0], "r50_nusc"))
+    ref = state.get(HEAD + "transformer.reference_points.weight")
+    base = "r50_av2_3d" if ref is not None and ref.shape[0] == 3 else "r50_nusc"
+    return get_config(base + ("_centerline" if w.shape[0] == 4 else ""))
 
 
 def convert_state_dict(

@@ -1,4 +1,9 @@
-"""MapTRv2: surround images -> BEV (LSS) -> hierarchical queries -> map decoder -> vectors."""
+"""MapTRv2: surround images -> BEV (LSS) -> hierarchical queries -> map decoder -> vectors.
+
+The decoder's cross-attention reads the BEV (``cross_attn="bev"``), the camera features at the
+projected reference points (``"pv"``) or both (``"hybrid"``); a BEV-free model
+(``bev_encoder=False``) has no LSS module at all and decodes from the camera features only.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from torch import nn
 from .attention import BEVDeformableAttention
 from .backbone import build_backbone
 from .config import ModelConfig
-from .decoder import MapDecoder
+from .decoder import CameraContext, MapDecoder
 from .grid_mask import grid_mask
 from .head import class_scores, cls_branch, reg_branch, seg_head
 from .lss import LSSTransform
@@ -45,6 +50,26 @@ def check_inputs(img, intrinsics, cam2ego, lidar2ego, img_aug, stride: int) -> N
             raise ValueError(f"MapTRv2: {name} has shape {tuple(t.shape)}, expected {shape}")
 
 
+def rigid_inverse(m: torch.Tensor) -> torch.Tensor:
+    """(..., 4, 4) rigid transforms -> their inverses ``[R^T, -R^T t]`` (no general 4x4 inverse,
+    so the exported graph keeps standard ops)."""
+    r_t = m[..., :3, :3].transpose(-1, -2)
+    out = torch.zeros_like(m)
+    out[..., :3, :3] = r_t
+    out[..., :3, 3] = -(r_t @ m[..., :3, 3:4])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def model_lidar2img(intrinsics, cam2ego, lidar2ego, img_aug) -> torch.Tensor:
+    """(B,N,4,4) lidar -> padded input pixels: ``img_aug @ K4 @ inv(cam2ego) @ lidar2ego``
+    (the same product as :func:`maptr_ros.geometry.lidar2img`), float32."""
+    k4 = torch.zeros_like(img_aug, dtype=torch.float32)
+    k4[..., :3, :3] = intrinsics.float()
+    k4[..., 3, 3] = 1.0
+    return img_aug.float() @ k4 @ rigid_inverse(cam2ego.float()) @ lidar2ego.float()[:, None]
+
+
 class MapTRv2(nn.Module):
     """The whole network.
 
@@ -58,7 +83,7 @@ class MapTRv2(nn.Module):
         c = cfg.embed_dims
         self.img_backbone = build_backbone(cfg)
         self.img_neck = FPN1(self.img_backbone.out_channels, c)
-        self.lss = LSSTransform(cfg)
+        self.lss = LSSTransform(cfg) if cfg.bev_encoder else None
         self.decoder = MapDecoder(cfg)
         self.reference_points = nn.Linear(c, cfg.code_size)
         self.instance_embedding = nn.Embedding(cfg.num_vec_total, 2 * c)
@@ -69,7 +94,7 @@ class MapTRv2(nn.Module):
         self.reg_branches = nn.ModuleList(
             [reg_branch(c, cfg.code_size, cfg.num_reg_fcs) for _ in range(cfg.num_layers)]
         )
-        self.seg_head = seg_head(c) if cfg.bev_seg else None
+        self.seg_head = seg_head(c) if cfg.bev_seg and cfg.bev_encoder else None
         self.pv_seg_head = seg_head(c) if cfg.pv_seg else None
         self._rng = np.random.default_rng()
         self.head_autocast = False  # False: LSS + decoder + heads in float32 under autocast
@@ -80,19 +105,21 @@ class MapTRv2(nn.Module):
         """Conv weights and activations in NHWC (default) or NCHW. Same values; NHWC trains about
         15% faster on CPU in float32 and runs bf16 convolutions about twice as fast."""
         self.to(memory_format=torch.channels_last if enabled else torch.contiguous_format)
-        self.channels_last = self.lss.channels_last = enabled
+        self.channels_last = enabled
+        if self.lss is not None:
+            self.lss.channels_last = enabled
         return self
 
     def init_weights(self):
         """Official init: xavier-uniform on every LSS / decoder / reference matrix, then the
         deformable-attention init (the backbone and the heads keep their own)."""
         for module in (self.lss, self.decoder, self.reference_points):
-            for p in module.parameters():
+            for p in module.parameters() if module is not None else ():
                 if p.dim() > 1:
                     nn.init.xavier_uniform_(p)
         nn.init.zeros_(self.reference_points.bias)
         for m in self.decoder.modules():
-            if isinstance(m, BEVDeformableAttention):
+            if isinstance(m, BEVDeformableAttention):  # PVDeformableAttention included
                 m.init_weights()
 
     # ------------------------------------------------------------------------------------------
@@ -123,18 +150,30 @@ class MapTRv2(nn.Module):
             return contextlib.nullcontext()
         return torch.autocast(device_type, enabled=False)
 
-    def decode_queries(self, bev: torch.Tensor, num_vec: int, group_mask: torch.Tensor | None):
-        """bev (B,C,H,W) -> (cls (L,B,V,C_cls), pts (L,B,V,P,code))."""
-        b, c, h, w = bev.shape
+    def decode_queries(
+        self,
+        bev: torch.Tensor | None,
+        num_vec: int,
+        group_mask: torch.Tensor | None,
+        cams: CameraContext | None = None,
+    ):
+        """bev (B,C,H,W) (None for a BEV-free model), cams (PV / hybrid cross-attention) ->
+        (cls (L,B,V,C_cls), pts (L,B,V,P,code))."""
+        if bev is not None:
+            b, c, h, w = bev.shape
+        else:
+            b, (h, w) = cams.feats.shape[0], (self.cfg.bev_h, self.cfg.bev_w)
         query, pos = self.queries(num_vec)
         ref0 = torch.sigmoid(self.reference_points(pos))[None].expand(b, -1, -1)  # (B, V*P, code)
         query = query[:, None].expand(-1, b, -1)
         pos = pos[:, None].expand(-1, b, -1)
-        value = bev.flatten(2).transpose(1, 2)  # (B, H*W, C)
-        if torch.is_autocast_enabled(bev.device.type):  # cast once, not in every layer
-            value = value.to(torch.get_autocast_dtype(bev.device.type))
+        value = None
+        if bev is not None:
+            value = bev.flatten(2).transpose(1, 2)  # (B, H*W, C)
+            if torch.is_autocast_enabled(bev.device.type):  # cast once, not in every layer
+                value = value.to(torch.get_autocast_dtype(bev.device.type))
         hidden, points = self.decoder(
-            query, pos, ref0, value, (h, w), num_vec, list(self.reg_branches), group_mask
+            query, pos, ref0, value, (h, w), num_vec, list(self.reg_branches), group_mask, cams
         )
         cls = torch.stack(
             [class_scores(h_l, branch, num_vec) for h_l, branch in zip(hidden, self.cls_branches)]
@@ -150,24 +189,39 @@ class MapTRv2(nn.Module):
         ``cls_one2many`` / ``pts_one2many`` (L,B,T,·) only in training with one-to-many on;
         ``bev_seg`` (B,1,bev_h,bev_w), ``pv_seg`` (B,N,1,fH,fW) logits when configured and
         ``dense`` (default: in training only; inference skips the seg heads);
-        ``depth_logits`` (B,N,D,fH,fW); ``bev`` (B,C,bev_h,bev_w) the BEV feature.
+        ``depth_logits`` (B,N,D,fH,fW); ``bev`` (B,C,bev_h,bev_w) the BEV feature (these two
+        only with a BEV encoder).
         """
         cfg = self.cfg
         check_inputs(img, intrinsics, cam2ego, lidar2ego, img_aug, cfg.feat_down_sample)
         feats = self.extract_img_feat(img)
         with self.head_precision(img.device.type):
-            bev, depth = self.lss(feats, img.shape[-2:], intrinsics, cam2ego, lidar2ego, img_aug)
-            return self._decode_all(feats, bev, depth, dense)
+            bev = depth = cams = None
+            if self.lss is not None:
+                bev, depth = self.lss(feats, img.shape[-2:], intrinsics, cam2ego, lidar2ego, img_aug)
+            if cfg.cross_attn != "bev":
+                cams = self.camera_context(feats, img.shape[-2:], intrinsics, cam2ego, lidar2ego, img_aug)
+            return self._decode_all(feats, bev, depth, dense, cams)
 
-    def _decode_all(self, feats, bev, depth, dense):
+    def camera_context(self, feats, img_hw, intrinsics, cam2ego, lidar2ego, img_aug) -> CameraContext:
+        """What the PV cross-attention reads (see :class:`CameraContext`)."""
+        if not torch.is_autocast_enabled(feats.device.type):  # e.g. bf16 neck, fp32 head
+            feats = feats.float()
+        l2i = model_lidar2img(intrinsics, cam2ego, lidar2ego, img_aug)
+        cfg = self.cfg
+        return CameraContext(feats, l2i, (int(img_hw[0]), int(img_hw[1])), cfg.pc_range, cfg.pv_ground_z)
+
+    def _decode_all(self, feats, bev, depth, dense, cams=None):
         """Queries, seg heads and the output dict (see ``forward``)."""
         cfg = self.cfg
         v1 = cfg.num_vec_one2one
         use_many = self.training and cfg.one2many and cfg.num_vec_one2many > 0
         num_vec = cfg.num_vec_total if use_many else v1
-        mask = group_attention_mask(v1, num_vec, bev.device) if use_many else None
-        cls, pts = self.decode_queries(bev, num_vec, mask)
-        out = {"cls": cls[:, :, :v1], "pts": pts[:, :, :v1], "depth_logits": depth, "bev": bev}
+        mask = group_attention_mask(v1, num_vec, feats.device) if use_many else None
+        cls, pts = self.decode_queries(bev, num_vec, mask, cams)
+        out = {"cls": cls[:, :, :v1], "pts": pts[:, :, :v1]}
+        if bev is not None:
+            out.update(depth_logits=depth, bev=bev)
         if use_many:
             out["cls_one2many"] = cls[:, :, v1:]
             out["pts_one2many"] = pts[:, :, v1:]
@@ -176,7 +230,8 @@ class MapTRv2(nn.Module):
             out["bev_seg"] = self.seg_head(bev)
         if dense and self.pv_seg_head is not None:
             b, n = feats.shape[:2]
-            pv = self.pv_seg_head(feats.flatten(0, 1).to(bev.dtype))
+            dtype = self.pv_seg_head[0].weight.dtype if bev is None else bev.dtype
+            pv = self.pv_seg_head(feats.flatten(0, 1).to(dtype))
             out["pv_seg"] = pv.view(b, n, *pv.shape[1:])
         return out
 

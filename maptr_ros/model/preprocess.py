@@ -4,6 +4,10 @@ Contract: images are uint8 BGR at any size whose intrinsics match them. Every im
 (cv2 bilinear, on float32 as the official loader does) to ``cfg.input_size``, normalised with the config's mean/std (BGR -> RGB), padded
 bottom/right with 0 (after normalisation) to a multiple of ``cfg.pad_divisor``.
 
+With ``cfg.pad_square`` (the official AV2 loader) each raw image is first padded bottom/right with
+black (0 before normalisation) to a square of its longer side; K does not change, and the image
+then counts as that square everywhere below.
+
 Geometry: the official model was trained with K of the *nominal* camera (1600x900 for nuScenes)
 and ``img_aug = diag(s, s, 1, 1)`` with ``s = cfg.img_scale``. Whatever size the images arrive
 at, the nominal size is defined as ``input_size / img_scale`` and K is rescaled to it, so the
@@ -62,9 +66,26 @@ def normalize_image(img: np.ndarray, cfg: ModelConfig) -> np.ndarray:
     return cv2.transform(img.astype(np.float32, copy=False), normalization_matrix(cfg))
 
 
+def square_hw(image_hw) -> tuple[int, int]:
+    """(H, W) -> the (S, S) square of the longer side (``cfg.pad_square``)."""
+    side = max(int(image_hw[0]), int(image_hw[1]))
+    return side, side
+
+
+def pad_to_square(im: np.ndarray) -> np.ndarray:
+    """(H, W, ...) -> (S, S, ...) with zeros bottom/right (S = max(H, W)); the same array if square."""
+    h, w = im.shape[:2]
+    if h == w:
+        return im
+    out = np.zeros((max(h, w), max(h, w)) + im.shape[2:], im.dtype)
+    out[:h, :w] = im
+    return out
+
+
 def image_geometry(image_hw, intrinsics: np.ndarray, cfg: ModelConfig):
-    """(H0, W0) of an incoming image and its K (3,3) -> (K at nominal size (3,3), img_aug (4,4))."""
-    h0, w0 = image_hw
+    """(H0, W0) of an incoming image and its K (3,3) -> (K at nominal size (3,3), img_aug (4,4)).
+    With ``cfg.pad_square`` the image counts as its padded square."""
+    h0, w0 = square_hw(image_hw) if cfg.pad_square else image_hw
     wi, hi = cfg.input_size
     s = cfg.img_scale
     k = np.diag([wi / w0 / s, hi / h0 / s, 1.0]) @ np.asarray(intrinsics, np.float64)
@@ -84,6 +105,8 @@ def preprocess_sample(
     img = np.zeros((n, 3, hp, wp), np.float32)
     ks, augs = np.zeros((n, 3, 3)), np.zeros((n, 4, 4))
     for i, im in enumerate(images):
+        if cfg.pad_square:
+            im = pad_to_square(im)
         if im.shape[:2] != (hi, wi):
             # the official pipeline resizes the float32 image (no uint8 rounding)
             im = cv2.resize(im.astype(np.float32), (wi, hi), interpolation=cv2.INTER_LINEAR)

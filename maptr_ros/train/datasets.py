@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from ..model.config import ModelConfig
 from ..model.preprocess import collate as collate_inputs
-from ..model.preprocess import preprocess_sample
+from ..model.preprocess import pad_to_square, preprocess_sample
 from .targets import dense_targets, set_targets
 
 CACHE_VERSION = 2  # 2: frame metadata in meta.json (was meta.pkl)
@@ -102,6 +102,8 @@ def cache_info(source: dict, cfg: ModelConfig) -> dict:
             "img_scale",
         )
     }
+    if cfg.pad_square:  # only when on, so the caches of earlier models keep their identity
+        geo["pad_square"] = True
     return json.loads(json.dumps({"version": CACHE_VERSION, "source": source, "geometry": geo}))
 
 
@@ -110,6 +112,8 @@ def _resize_sample(sample: dict, cfg: ModelConfig) -> tuple:
     w, h = cfg.input_size
     images, ks = [], []
     for im, k in zip(sample["images"], np.asarray(sample["intrinsics"], np.float64)):
+        if cfg.pad_square:  # K is unchanged by padding bottom/right
+            im = pad_to_square(im)
         h0, w0 = im.shape[:2]
         if (h0, w0) != (h, w):
             im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)

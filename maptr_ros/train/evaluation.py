@@ -22,7 +22,8 @@ def predict_frames(
 ) -> tuple:
     """Inference over every frame of ``dataset``.
 
-    Returns (preds {token: [(cls, score, pts (P,2) metres)]}, gts {token: [(cls, pts (n,2))]}).
+    Returns (preds {token: [(cls, score, pts (P,code) metres)]}, gts {token: [(cls, pts (n,code))]}),
+    code = ``cfg.code_size`` (3: 3-D maps, scored in 3-D).
     """
     from ..model import decode
 
@@ -30,6 +31,7 @@ def predict_frames(
     model.eval()
     collate = TrainCollate(cfg, seed=0)
     preds, gts = {}, {}
+    code = cfg.code_size
     order = range(0, len(dataset), batch_size)
     for start in tqdm(
         order, desc="evaluating", unit="batch", disable=not progress, dynamic_ncols=True, leave=False
@@ -42,11 +44,13 @@ def predict_frames(
         cls, pts = out["cls"][-1].float(), out["pts"][-1].float()
         for tok, vecs, pred in zip(targets["tokens"], targets["vectors"], decode(cls, pts, cfg)):
             preds[tok] = [
-                (int(l), float(s), np.asarray(p)[:, :2])
+                (int(l), float(s), np.asarray(p)[:, :code])
                 for l, s, p in zip(pred.labels, pred.scores, pred.pts)
             ]
             gts[tok] = [
-                (int(v["cls"]), np.asarray(v["pts"])[:, :2]) for v in vecs if int(v["cls"]) < cfg.num_classes
+                (int(v["cls"]), np.asarray(v["pts"])[:, :code])
+                for v in vecs
+                if int(v["cls"]) < cfg.num_classes
             ]
     model.train(was_training)
     return preds, gts
@@ -56,7 +60,7 @@ def score(preds: dict, gts: dict, cfg: ModelConfig) -> dict:
     """Official metric: dict(AP {class: {thr: ap}}, AP_class {class: ap}, mAP)."""
     from ..eval.chamfer_ap import evaluate
 
-    return evaluate(gts, preds, list(cfg.class_names))
+    return evaluate(gts, preds, list(cfg.class_names), code_size=cfg.code_size)
 
 
 def evaluate_model(

@@ -2,8 +2,10 @@
 
 * classification: sigmoid focal loss (gamma 2, alpha 0.25), one-hot targets, background all-zero,
   ``w_cls * sum / num_pos``;
-* points: ``w_pts * sum |pred_n - tgt_n| / num_pos`` over the 20 x 2 normalised coordinates;
-* direction: ``w_dir * sum (1 - cos(d_pred, d_gt)) / num_pos`` over the 19 edge vectors in metres;
+* points: ``w_pts * sum |pred_n - tgt_n| / num_pos`` over the 20 x code normalised coordinates
+  (code 2: x, y; code 3: x, y, z for 3-D maps, the height supervised like x and y);
+* direction: ``w_dir * sum (1 - cos(d_pred, d_gt)) / num_pos`` over the 19 edge vectors in metres
+  (3-D vectors for code 3);
 * BEV / PV segmentation: BCE-with-logits (pos_weight 4 / 1), mean, weights 1 / 2;
 * depth: ``w_depth * mean_valid -log p(gt bin)`` on 32x32 min-pooled GT depth.
 
@@ -74,10 +76,11 @@ def sigmoid_focal_loss_sum(
 
 
 def dir_cos_loss_sum(pred_m: torch.Tensor, tgt_m: torch.Tensor, interval: int = 1) -> torch.Tensor:
-    """Summed (1 - cos) between edge vectors. pred_m, tgt_m (M, P, 2) metres -> scalar."""
+    """Summed (1 - cos) between edge vectors. pred_m, tgt_m (M, P, code) metres -> scalar."""
     dp = pred_m[:, interval:] - pred_m[:, :-interval]
     dt = tgt_m[:, interval:] - tgt_m[:, :-interval]
-    cos = F.cosine_similarity(dp.reshape(-1, 2), dt.reshape(-1, 2), dim=1, eps=1e-8)
+    code = dp.shape[-1]
+    cos = F.cosine_similarity(dp.reshape(-1, code), dt.reshape(-1, code), dim=1, eps=1e-8)
     return (1 - cos).sum()
 
 
@@ -86,8 +89,8 @@ def layer_set_loss(
 ) -> dict:
     """One decoder layer's set loss.
 
-    cls (B, V, C) logits; pts (B, V, P, 2) normalised; targets[b] = dict(labels<group> (G,) int64,
-    orders<group> (G, O, P, 2) metres padded with -10000), group "" (one-to-one) or "_one2many".
+    cls (B, V, C) logits; pts (B, V, P, code) normalised; targets[b] = dict(labels<group> (G,) int64,
+    orders<group> (G, O, P, code) metres padded with -10000), group "" (one-to-one) or "_one2many".
     Returns dict(cls, pts, dir) scalars.
     """
     B, V, C = cls.shape
@@ -130,7 +133,7 @@ def layer_set_loss(
 def set_loss(
     cls_layers: torch.Tensor, pts_layers: torch.Tensor, targets, pc_range, cfg: LossConfig, group: str = ""
 ) -> dict:
-    """Set loss over decoder layers. cls_layers (L, B, V, C), pts_layers (L, B, V, P, 2).
+    """Set loss over decoder layers. cls_layers (L, B, V, C), pts_layers (L, B, V, P, code).
 
     Keys: ``loss_cls``/``loss_pts``/``loss_dir`` for the last layer, ``d{i}.loss_*`` for the
     earlier ones (only the last when ``cfg.aux_layers`` is off), each followed by ``group``.
@@ -205,7 +208,7 @@ def total_loss(
     labels, orders, labels_one2many, orders_one2many), min_depth, bev_mask, pv_mask). Returns (sum, dict of parts).
     """
     per_sample = batch_targets["per_sample"]
-    code = 2
+    code = out["pts"].shape[-1]  # 2, or 3 for a 3-D map model (targets built with the same code)
     parts = set_loss(out["cls"], out["pts"][..., :code], per_sample, pc_range, cfg)
     if cfg.one2many and "cls_one2many" in out:
         o2m = set_loss(

@@ -34,7 +34,8 @@ def focal_class_cost(cls_logits: torch.Tensor, gt_labels: torch.Tensor, cfg: Mat
 
 
 def ordered_pts_cost(pts_pred: torch.Tensor, gt_orders: torch.Tensor, cfg: MatchConfig) -> torch.Tensor:
-    """OrderedPtsL1Cost. pts_pred (V, P, 2), gt_orders (G, O, P, 2) (same normalisation) -> (V, G, O)."""
+    """OrderedPtsL1Cost. pts_pred (V, P, code), gt_orders (G, O, P, code) (same normalisation)
+    -> (V, G, O); code 2 or 3 (3-D maps: the height counts like x and y)."""
     V = pts_pred.shape[0]
     G, O = gt_orders.shape[:2]
     d = torch.cdist(pts_pred.reshape(V, -1), gt_orders.reshape(G * O, -1), p=1)
@@ -51,7 +52,7 @@ def hungarian_match(
 ):
     """Match V queries of one sample to its G GT elements.
 
-    cls_logits (V, C); pts_pred (V, P, 2) normalised; gt_labels (G,) int64; gt_orders (G, O, P, 2)
+    cls_logits (V, C); pts_pred (V, P, code) normalised; gt_labels (G,) int64; gt_orders (G, O, P, code)
     normalised (padding rows stay far away, so they never win the order minimum).
     Returns (query_idx (M,), gt_idx (M,), order_idx (M,)) int64 tensors, M = min(V, G);
     all empty when G == 0.

@@ -1,8 +1,8 @@
 """Ground-truth tensors for training, built from a sample dict (DESIGN.md "data").
 
 * set targets (rebuilt every time a sample is drawn, since the polygon-order subset is random):
-  ``labels`` (G,), ``orders`` (G, O, P, 2) metres, and the one-to-many copies
-  ``labels_one2many`` (K*G,), ``orders_one2many`` (K*G, O, P, 2) (GT list repeated K times,
+  ``labels`` (G,), ``orders`` (G, O, P, code) metres, and the one-to-many copies
+  ``labels_one2many`` (K*G,), ``orders_one2many`` (K*G, O, P, code) (GT list repeated K times,
   ``[g0..gG-1] x K``, each copy with its own draw);
 * dense targets (fixed per frame, so they can be cached): ``min_depth`` (N, fh, fw) the smallest
   non-zero GT depth of each feature cell, ``bev_mask`` (1, bev_h, bev_w), ``pv_mask`` (N, 1, fh, fw).
@@ -17,7 +17,7 @@ import torch
 
 from ..geometry import lidar2img
 from ..model.config import ModelConfig
-from ..model.preprocess import image_geometry
+from ..model.preprocess import image_geometry, pad_to_square
 from .permutations import build_gt_orders
 
 NO_DEPTH = 1e5
@@ -33,6 +33,8 @@ def min_pool_depth(depth: np.ndarray, cfg: ModelConfig) -> np.ndarray:
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 3:
         raise ValueError(f"depth must be (N, H, W), got shape {depth.shape}")
+    if cfg.pad_square and depth.shape[1] != depth.shape[2]:  # the images' padding has no depth
+        depth = np.stack([pad_to_square(d) for d in depth])
     n, h0, w0 = depth.shape
     w, h = cfg.input_size
     pw, ph = cfg.padded_size
@@ -123,7 +125,14 @@ def set_targets(
 ) -> dict:
     """Labels and padded point orders (torch tensors) for the one-to-one and one-to-many groups."""
     vecs = model_vectors(vectors, cfg)
-    kw = dict(pc_range=cfg.pc_range, num_pts=cfg.num_pts, max_orders=max_orders, mode=perm_mode, rng=rng)
+    kw = dict(
+        pc_range=cfg.pc_range,
+        num_pts=cfg.num_pts,
+        max_orders=max_orders,
+        mode=perm_mode,
+        rng=rng,
+        code=cfg.code_size,
+    )
     labels, orders, _ = build_gt_orders(vecs, **kw)
     out = {"labels": torch.from_numpy(labels), "orders": torch.from_numpy(orders)}
     if cfg.one2many and cfg.num_vec_one2many > 0:
