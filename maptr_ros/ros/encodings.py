@@ -42,8 +42,14 @@ class EncodingError(ValueError):
     """A buffer that does not hold an image of its encoding and size."""
 
 
-def _rows(data, height: int, width: int, step: int, bpp: int, encoding: str) -> np.ndarray:
-    """The image bytes as (height, width * bpp) uint8, row padding dropped."""
+def packed_rows(data, height: int, width: int, step: int, bpp: int, encoding: str) -> np.ndarray:
+    """The image bytes of a raw buffer (rows of ``step`` bytes) as (height, width * bpp) uint8, row
+    padding dropped (a view, no copy).
+
+    Raises:
+        EncodingError: an empty size, ``step`` shorter than a row, or a buffer shorter than
+            ``step * height``.
+    """
     if height <= 0 or width <= 0:
         raise EncodingError(f"empty image size {width}x{height}")
     row = width * bpp
@@ -69,7 +75,7 @@ def decode_driver_encoding(
     enc = encoding.lower()
     if enc not in BYTES_PER_PIXEL:
         raise EncodingError(f"not a driver encoding: '{encoding}'")
-    rows = _rows(data, height, width, step, BYTES_PER_PIXEL[enc], enc)
+    rows = packed_rows(data, height, width, step, BYTES_PER_PIXEL[enc], enc)
     if enc in BAYER:
         if height < 2 or width < 2:
             raise EncodingError(f"{enc} {width}x{height}: a Bayer mosaic needs at least 2x2 pixels")

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import simplejpeg
 
-from .encodings import DRIVER_ENCODINGS, EncodingError, decode_driver_encoding
+from .encodings import DRIVER_ENCODINGS, EncodingError, decode_driver_encoding, packed_rows
 
 # encoding -> (channels, conversion to BGR or None when already BGR)
 RAW_ENCODINGS = {
@@ -52,18 +52,13 @@ def decode_raw(encoding: str, height: int, width: int, step: int, data) -> np.nd
             f"unsupported raw encoding '{encoding}' (supported: {', '.join(RAW_ENCODINGS)})"
         )
     channels, conversion = RAW_ENCODINGS[enc]
-    if height <= 0 or width <= 0:
-        raise ImageDecodeError(f"empty image size {width}x{height}")
-    row = width * channels
-    if step < row:
-        raise ImageDecodeError(f"step {step} < width*channels {row} for {enc} {width}x{height}")
-    buf = np.frombuffer(data, np.uint8)
-    if buf.size < step * height:
-        raise ImageDecodeError(f"{enc} {width}x{height}: data has {buf.size} bytes, expected {step * height}")
-    rows = buf[: step * height].reshape(height, step)[:, :row]
+    try:
+        rows = packed_rows(data, height, width, step, channels, enc)
+    except EncodingError as exc:
+        raise ImageDecodeError(str(exc)) from None
     img = rows.reshape(height, width, channels) if channels > 1 else rows.reshape(height, width)
     if conversion is None:
-        return img if step == row else np.ascontiguousarray(img)
+        return img if step == width * channels else np.ascontiguousarray(img)
     return cv2.cvtColor(np.ascontiguousarray(img), conversion)
 
 
