@@ -77,7 +77,9 @@ def main(argv=None) -> int:
             shutil.rmtree(rec, ignore_errors=True)
             params = [f"tracking:={str(tracking).lower()}", *args.node_param]
             t0 = time.perf_counter()
-            replay_offline(bag, rec, ReplayOptions(offline=True, start_node=False, node_params=params, progress=False))
+            replay_offline(
+                bag, rec, ReplayOptions(offline=True, start_node=False, node_params=params, progress=False)
+            )
             rows.append(row(name, tracking, score_bag(rec), time.perf_counter() - t0))
             print(json.dumps(rows[-1]), flush=True)
     (args.out / "tracking.json").write_text(json.dumps(rows, indent=1))

@@ -73,9 +73,8 @@ def test_jitter_hand_worked_with_ego_motion():
 
 
 def test_consistency_map_hand_worked():
-    # two GT dividers in 2 frames. Track 1 follows GT 10 in both frames; track 2 follows GT 20 in
-    # frame 0 and jumps onto GT 10's neighbour place in frame 1... so that in frame 1 track 2 sits on
-    # GT 20 again but track 1 jumped to GT 20 and track 3 took GT 10.
+    # two GT dividers in 2 frames: in frame 0 track 1 is on GT 10 and track 2 on GT 20; in frame 1
+    # track 1 jumped onto GT 20 and a new track 3 is on GT 10
     f0 = Frame([gt(0, 10), gt(3.5, 20)], [pred(0, 1, 0.9), pred(3.5, 2, 0.8)])
     f1 = Frame([gt(0, 10), gt(3.5, 20)], [pred(3.5, 1, 0.9), pred(0, 3, 0.8)])
     per_frame = consistency_map([f0, f1], NAMES)
@@ -116,7 +115,7 @@ def test_gt_identities_follow_clipped_pieces_across_frames():
     assert sorted(divider_ids.values()) == [1, 2, 3]  # one id per divider over 30 frames
     crossing_ids = {i for s in seen for key, i in s.items() if key[0] == 1}
     assert len(crossing_ids) == 1  # the crossing entered, grew and left: one identity
-    # half of [0, 10] lies on [5, 30]: overlap = max(1/2, 5/25); a vertex-only polyline of 2 points
+    # overlap() takes sampled points: 2 of the 3 points of [0, 10] lie on [5, 30] (the other way 1 of 2)
     assert overlap(np.array([[0.0, 0], [0, 5], [0, 10]]), np.array([[0.0, 5], [0, 30]])) == pytest.approx(
         2 / 3
     )

@@ -25,7 +25,6 @@ from .io import BagReader, BagWriter
 from .remap import Adapter
 from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
 
-
 LOCAL_MAP = "/map/local"
 """The node's local map topic in the root namespace (``map_node.LOCAL_MAP_TOPIC``)."""
 

@@ -5,7 +5,9 @@ A thin managed (lifecycle) rclpy node around :class:`maptr_ros.pipeline.MapPipel
 * ``configure`` (unconfigured -> inactive): read the parameters, load the model, subscribe to
   CameraInfo, ``/tf`` and ``/tf_static``, create the publishers and the diagnostics timer;
 * ``activate`` (inactive -> active): subscribe to the images, start the inference worker and
-  enable the ``map/elements`` and ``map/markers`` lifecycle publishers;
+  enable the ``map/elements`` and ``map/markers`` lifecycle publishers (and ``map/local``, the
+  tracker's local map, published by a timer every ``local_map_period_s``; tracking itself runs
+  in the processor, :mod:`maptr_ros.tracking`);
 * ``deactivate`` undoes ``activate``; ``cleanup`` undoes ``configure`` (parameters are read again
   on the next ``configure``); ``shutdown`` from any state releases everything.
 
