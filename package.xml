@@ -27,7 +27,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
-  <!-- torch, rosbags, mcap, nuscenes-devkit have no rosdep keys: pip install -r requirements.txt -->
+  <!-- torch, rosbags, mcap, nuscenes-devkit, pyarrow have no rosdep keys: pip install -r requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 
