@@ -119,3 +119,13 @@ def test_gt_identities_follow_clipped_pieces_across_frames():
     assert overlap(np.array([[0.0, 0], [0, 5], [0, 10]]), np.array([[0.0, 5], [0, 30]])) == pytest.approx(
         2 / 3
     )
+
+
+def test_a_duplicate_next_to_the_tracked_output_is_no_id_switch():
+    # GT 1 followed by track 5; from frame 1 on a duplicate (track 6) sits nearer to the GT
+    frames = [Frame([gt(0, 1)], [pred(0.3, 5)])] + [
+        Frame([gt(0, 1)], [pred(0.3, 5), pred(0.05, 6)]) for _ in range(3)
+    ]
+    assert identity_metrics(frames)["id_switches"] == 0
+    assert match_frame([gt(0, 1)], [pred(0.3, 5), pred(0.05, 6)]) == {0: 1}  # nearest without history
+    assert match_frame([gt(0, 1)], [pred(0.3, 5), pred(0.05, 6)], keep=[(0, 0)]) == {0: 0}

@@ -172,3 +172,14 @@ def test_local_map_merges_bounds_and_keeps_reborn_elements_once():
     assert sorted(m.entries) == [1, 2]
     m.update([], (0, 200))  # everything out of the radius
     assert m.elements() == []
+
+
+def test_duplicate_tracks_of_one_element_merge_into_the_older():
+    tr = Tracker(TrackerConfig(min_hits=1, merge_m=1.0))
+    tr.step([el(DIVIDER, line(0))])
+    out = tr.step([el(DIVIDER, line(0.05), 0.9), el(DIVIDER, line(0.3), 0.6), el(DIVIDER, line(3.5))])
+    assert [e.instance_id for e in out] == [1, 3]  # the duplicate's new track 2 ends, 3.5 m away stays
+    assert sorted(t.track_id for t in tr.tracks) == [1, 3]
+    tr = Tracker(TrackerConfig(min_hits=1, merge_m=0.0))  # off
+    tr.step([el(DIVIDER, line(0)), el(DIVIDER, line(0.3))])
+    assert len(tr.tracks) == 2

@@ -8,7 +8,9 @@ unknown, the ego taken as standing still).
 
 * Matching per frame (:func:`match_frame`): per class, one bipartite assignment of predictions to
   GT by Chamfer distance (:data:`RESAMPLE_POINTS` points each), pairs within ``match_m``.
-* ID switch: a GT instance matched to a track other than the one it was last matched to.
+* ID switch: a GT instance matched to a track other than the one it was last matched to (a
+  correspondence of the last frame is kept while it stays within ``match_m``, as in CLEAR MOT:
+  a duplicate output next to the tracked one is no switch).
   Fragmentation: a GT instance matched again after frames where it was present but unmatched.
   Both per 100 frames. An untracked prediction is a new track every frame, so per-frame outputs
   switch ids at every frame a GT instance is matched again.
@@ -55,20 +57,24 @@ def _samples(e) -> np.ndarray:
     return resample_polyline(np.asarray(e.points)[:, :2], RESAMPLE_POINTS, closed=e.closed)
 
 
-def match_frame(gt: list, preds: list, match_m: float = MATCH_M) -> dict:
+def match_frame(gt: list, preds: list, match_m: float = MATCH_M, keep=()) -> dict:
     """{GT index: prediction index}: per class, one bipartite assignment by Chamfer distance,
-    pairs within ``match_m``."""
+    pairs within ``match_m``; pairs in ``keep`` ((GT index, prediction index), e.g. last frame's
+    correspondences, as CLEAR MOT keeps them) win while they stay within ``match_m``."""
     out = {}
     gs = [_samples(g) for g in gt]
     ps = [_samples(p) for p in preds]
+    keep = set(keep)
     for cls in {g.class_id for g in gt}:
         gi = [i for i, g in enumerate(gt) if g.class_id == cls]
         pi = [j for j, p in enumerate(preds) if p.class_id == cls and len(p.points) >= 2]
         if not pi:
             continue
         cost = np.array([[chamfer(gs[i], ps[j]) for j in pi] for i in gi])
-        for r, c in zip(*linear_sum_assignment(np.where(cost <= match_m, cost, 1e6))):
-            if cost[r, c] <= match_m:
+        within = cost <= match_m
+        bonus = np.array([[-1.0 if (i, j) in keep else 0.0 for j in pi] for i in gi])
+        for r, c in zip(*linear_sum_assignment(np.where(within, cost + bonus, 1e6))):
+            if within[r, c]:
                 out[gi[r]] = pi[c]
     return out
 
@@ -80,7 +86,13 @@ def identity_metrics(frames: list, match_m: float = MATCH_M) -> dict:
     switches = frags = matched = 0
     fresh = -1  # untracked predictions: a new negative id per frame and element
     for f in frames:
-        m = match_frame(f.gt, f.preds, match_m)
+        keep = [
+            (gi, pj)
+            for gi, g in enumerate(f.gt)
+            for pj, p in enumerate(f.preds)
+            if p.instance_id > 0 and last_track.get(g.instance_id) == p.instance_id
+        ]
+        m = match_frame(f.gt, f.preds, match_m, keep)
         for gi, g in enumerate(f.gt):
             gid = g.instance_id
             if gid <= 0:

@@ -38,6 +38,8 @@ class TrackerConfig:
         fov: (x_min, y_min, x_max, y_max) of the field of view in the tracking frame (None: no
             field-of-view test).
         min_inside: share of a track's points inside the field of view for it to be shown.
+        merge_m: two tracks of a class closer than this (Chamfer, m) are one element seen twice
+            (a duplicate detection): the younger one ends (0 = never).
     """
 
     gate_m: float = 1.5
@@ -48,6 +50,7 @@ class TrackerConfig:
     coast_score_scale: float = 0.5
     fov: tuple | None = None
     min_inside: float = 0.5
+    merge_m: float = 1.0
 
 
 @dataclass
@@ -150,7 +153,29 @@ class Tracker:
             self.tracks.append(t)
             if t.confirmed and inside_share(d.points, cfg.fov) >= cfg.min_inside:
                 shown[di] = self._out(t, d.score)
+        ended = self._merge_duplicates()
+        shown = {i: e for i, e in shown.items() if e.instance_id not in ended}
+        coasting = [e for e in coasting if e.instance_id not in ended]
         return [shown[i] for i in sorted(shown)] + coasting
+
+    def _merge_duplicates(self) -> set:
+        """End the younger of two tracks of one class within ``merge_m``; returns the ended ids."""
+        if self.cfg.merge_m <= 0.0 or len(self.tracks) < 2:
+            return set()
+        from .association import chamfer
+
+        order = sorted(self.tracks, key=lambda t: (-t.hits, t.track_id))  # most seen first
+        kept, ended = [], set()
+        for t in order:
+            if any(
+                k.element.class_id == t.element.class_id and chamfer(k.samples, t.samples) < self.cfg.merge_m
+                for k in kept
+            ):
+                ended.add(t.track_id)
+            else:
+                kept.append(t)
+        self.tracks = [t for t in self.tracks if t.track_id not in ended]
+        return ended
 
     @staticmethod
     def _out(t: Track, score: float) -> MapElement:
