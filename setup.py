@@ -52,6 +52,7 @@ setup(
             "maptr-eval-model = maptr_ros.train.eval_model:main",
             "maptr-make-demo-bag = maptr_ros.tools.make_demo_bag:main",
             "maptr-convert-nuscenes = maptr_ros.tools.convert_nuscenes:main",
+            "maptr-convert-av2 = maptr_ros.tools.convert_av2:main",
             "maptr-replay = maptr_ros.tools.replay:main",
             "maptr-score-bag = maptr_ros.tools.score_bag:main",
             "maptr-draw-bag = maptr_ros.tools.draw_bag:main",
