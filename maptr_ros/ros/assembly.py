@@ -201,6 +201,7 @@ def build_tracker(params, pipeline_cfg=None):
             max_misses=params.track_max_misses,
             smoothing=params.track_smoothing,
             coast=params.track_coast,
+            merge_m=params.track_merge_m,
             fov=fov,
         )
     )

@@ -163,6 +163,9 @@ class NodeParams:
     track_smoothing: float = _param(
         0.3, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
     )
+    track_merge_m: float = _param(
+        1.0, "two tracks of a class closer than this are one element: the younger ends (m, 0 = never)", lo=0.0
+    )
     track_coast: bool = _param(True, "publish confirmed tracks while they coast (missed, within max_misses)")
     local_map: bool = _param(
         True, "publish the accumulated local map (map/local) in fixed_frame; needs tracking"
