@@ -159,7 +159,7 @@ class NodeParams:
         1.5, "largest Chamfer distance of a track-detection match (m)", lo=0.0, lo_open=True
     )
     track_min_hits: int = _param(2, "detections before a track is published", lo=1)
-    track_max_misses: int = _param(2, "frame sets a track survives without a detection", lo=0)
+    track_max_misses: int = _param(3, "frame sets a track survives without a detection", lo=0)
     track_smoothing: float = _param(
         0.3, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
     )

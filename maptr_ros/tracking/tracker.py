@@ -44,7 +44,7 @@ class TrackerConfig:
 
     gate_m: float = 1.5
     min_hits: int = 2
-    max_misses: int = 2
+    max_misses: int = 3
     smoothing: float = 0.3
     coast: bool = True
     coast_score_scale: float = 0.5
