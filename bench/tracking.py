@@ -7,7 +7,7 @@ processing, every frame set) with ``tracking:=false`` and ``tracking:=true``, an
 are scored by ``maptr-score-bag``'s :func:`~maptr_ros.bag.score.score_bag`. Prints a Markdown
 table and writes ``tracking.json`` into the output folder.
 
-    .venv/bin/python bench/tracking.py --out /tmp/tracking_bench [--long-frames 240]
+    .venv/bin/python bench/tracking.py --out /tmp/tracking_bench [--long-frames 240] [--jobs 4]
 """
 
 from __future__ import annotations
@@ -53,35 +53,47 @@ def table(rows: list) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    from maptr_ros.bag.demo_bag import write_demo_bag
+def replay_and_score(bag: Path, rec: Path, name: str, tracking: bool, extra: list) -> dict:
+    """One offline replay of ``bag`` into ``rec`` and its score (a row of the table)."""
     from maptr_ros.bag.offline import replay_offline
     from maptr_ros.bag.replay_options import ReplayOptions
     from maptr_ros.bag.score import score_bag
+
+    shutil.rmtree(rec, ignore_errors=True)
+    params = [f"tracking:={str(tracking).lower()}", *extra]
+    t0 = time.perf_counter()
+    replay_offline(
+        bag, rec, ReplayOptions(offline=True, start_node=False, node_params=params, progress=False)
+    )
+    return row(name, tracking, score_bag(rec), time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    from concurrent.futures import ProcessPoolExecutor
+
+    from maptr_ros.bag.demo_bag import write_demo_bag
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="output folder (bags, recordings, JSON)")
     ap.add_argument("--long-frames", type=int, default=DRIVES["long"][0], help="frames of the long drive")
     ap.add_argument("--drives", nargs="+", default=list(DRIVES), choices=list(DRIVES))
     ap.add_argument("--node-param", action="append", default=[], help="extra NAME:=VALUE for both runs")
+    ap.add_argument("--jobs", type=int, default=1, help="replays at once (processes)")
     args = ap.parse_args(argv)
-    rows = []
+    runs = []
     for name in args.drives:
         frames, seed, kind = DRIVES[name]
         frames = args.long_frames if name == "long" else frames
         bag = args.out / f"{name}_bag"
-        if not bag.exists():
+        if not (bag / "metadata.yaml").exists():  # made once, reused by later runs
             write_demo_bag(bag, frames=frames, seed=seed, image_scale=0.5, kind=kind, progress=False)
         for tracking in (False, True):
             rec = args.out / f"{name}_tracking_{'on' if tracking else 'off'}"
-            shutil.rmtree(rec, ignore_errors=True)
-            params = [f"tracking:={str(tracking).lower()}", *args.node_param]
-            t0 = time.perf_counter()
-            replay_offline(
-                bag, rec, ReplayOptions(offline=True, start_node=False, node_params=params, progress=False)
-            )
-            rows.append(row(name, tracking, score_bag(rec), time.perf_counter() - t0))
-            print(json.dumps(rows[-1]), flush=True)
+            runs.append((bag, rec, name, tracking, list(args.node_param)))
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        rows = list(pool.map(replay_and_score, *zip(*runs)))
+    for r in rows:
+        print(json.dumps(r), flush=True)
     (args.out / "tracking.json").write_text(json.dumps(rows, indent=1))
     print(table(rows))
     return 0

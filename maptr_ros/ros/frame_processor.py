@@ -5,7 +5,9 @@ Decode the N images (a thread pool; JPEGs at a reduced size when the model input
 node starts a set's decoding with :meth:`FrameSetProcessor.start_decode` as soon as the set is
 complete, so it overlaps the previous set's inference), build the calibration
 (:class:`CalibrationSource`), run :class:`MapPipeline`, move the elements and the model's
-perception range (:func:`observed_area`) into the output frame and convert them. Any fault of the set is classified (:data:`FAULT_OF_EXCEPTION`),
+perception range (:func:`observed_area`) into the output frame and convert them. With
+``tracking`` on, the model-frame elements go through the tracker first (:mod:`maptr_ros.tracking`,
+ego motion from tf, see :meth:`FrameSetProcessor._track`) and feed the local map. Any fault of the set is classified (:data:`FAULT_OF_EXCEPTION`),
 reported through ``on_fault(kind, message)`` and the set is skipped (``None``). Stage latencies go
 to :class:`NodeStats`. Used by ``map_node`` and usable by offline tools with the node's
 parameters, so both produce the same output for the same inputs.
