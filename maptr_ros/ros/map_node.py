@@ -454,7 +454,9 @@ class MapNode(LifecycleNode):
     def _on_diagnostics_timer(self) -> None:
         self.stats.set_sync(self.sync.stats)
         if self.processor is not None:
-            self.stats.set_value("tracking", self.processor.tracking_state)
+            state = self.processor.tracking_state
+            self.stats.set_value("tracking", state)
+            self._note_once("tracking", f"tracking {state}" if state.startswith("in the ego frame") else None)
         if not self._ready:
             self.stats.set_waiting(self.calib.missing(self._frames))
         else:
