@@ -47,7 +47,7 @@ def run(setup, images, infos, params=None, encoding="bgr8"):
         calib.set_camera_info(c, info)
     faults = []
     proc = FrameSetProcessor(
-        params or NodeParams(compressed=False),
+        params or NodeParams(compressed=False, tracking=False),
         calib,
         pipe,
         NodeStats(cams),
@@ -92,7 +92,7 @@ def test_raw_distorted_cameras_give_the_map_of_the_undistorted_images(setup, mod
         kr = raw_k(p)
         raw.append(distort(clean[k], kr, DISTORTIONS[model], model, p))
         infos.append(CameraInfo(kr, rig.width, rig.height, c, DISTORTIONS[model], model, p))
-    params = NodeParams(compressed=False, camera_model="raw")
+    params = NodeParams(compressed=False, camera_model="raw", tracking=False)
     got = run(setup, raw, infos, params)
     assert_same_map(got, expected, atol_m=0.1)  # measured: 0.011 m
     # the same raw images taken as rectified (distortion ignored) are a different map
