@@ -78,3 +78,35 @@ def test_unknown_log_and_broken_map_are_one_line(converted, tmp_path, capsys):
     assert main(["--root", str(log), str(tmp_path / "o2")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "city_SE3_egovehicle.feather: missing" in err[0]
+
+
+def test_a_7_camera_3d_model_file_runs_on_the_bag(converted, tmp_path):
+    """The node's pipeline with a 7-camera 3-D model file on one frame set read back from the
+    bag (JPEGs, camera_info and tf_static as the node receives them): 3-D elements come out."""
+    import cv2
+    import torch
+
+    from maptr_ros.model import build_model, get_config, save_model_file
+    from maptr_ros.pipeline import MapPipeline
+
+    _, out = converted
+    cfg = get_config("tiny_3d")
+    torch.manual_seed(0)
+    model_file = save_model_file(tmp_path / "tiny_3d.pt", build_model(cfg), cfg)
+    reader = BagReader(out / "log0")
+    msgs = reader.read()
+    tf = load_transforms(reader)
+    t0 = min(m.log_time for m in msgs)
+    images, ks = [], []
+    for cam in AV2_CAM_NAMES:
+        img = next(m.decode() for m in msgs if m.topic == T.image_topic(cam))
+        images.append(cv2.imdecode(np.frombuffer(bytes(img.data), np.uint8), cv2.IMREAD_COLOR))
+        ks.append(M.intrinsics_of(next(m.decode() for m in msgs if m.topic == T.info_topic(cam))))
+    calib = {
+        "intrinsics": np.stack(ks),
+        "cam2ego": np.stack([tf.lookup(BASE_FRAME, c, t0) for c in AV2_CAM_NAMES]),
+        "lidar2ego": tf.lookup(BASE_FRAME, LIDAR_FRAME, t0),
+    }
+    result = MapPipeline(model_file, score_threshold=0.0).run(images, calib)
+    assert len(result.elements) == cfg.max_num
+    assert all(e.points.shape == (cfg.num_pts, 3) for e in result.elements)

@@ -43,6 +43,11 @@ Named configurations (``get_config(name)``):
     Forward + backward of one 6-camera sample is about 0.3 s on 2 idle CPU cores.
 ``tiny_pv`` / ``tiny_hybrid`` / ``tiny_bevfree``
     ``tiny`` with the other cross-attention kinds (the synthetic-world ablation).
+``tiny_3d`` / ``tiny_3d_hybrid``
+    ``tiny`` for 3-D maps on the synthetic world's 7-camera ring rig (AV2 camera names, 2048x1550
+    x 0.125 = 256x194, padded 256x224): ``code_size`` 3, z range [-5, 3] m in the lidar frame
+    (the ground is at about -1.84 m, tilted by the body's pitch and roll), BEV or hybrid
+    cross-attention.
 """
 
 from __future__ import annotations
@@ -392,6 +397,18 @@ def _r50_av2_3d_hybrid() -> ModelConfig:
     return _r50_av2_3d().replace(name="r50_av2_3d_hybrid", cross_attn="hybrid")
 
 
+def _tiny_3d() -> ModelConfig:
+    return _tiny().replace(
+        name="tiny_3d",
+        cam_names=AV2_CAM_NAMES,
+        img_scale=0.125,
+        input_size=(256, 194),
+        pc_range=(-15.0, -30.0, -5.0, 15.0, 30.0, 3.0),
+        voxel_size=(0.3, 0.3, 8.0),
+        code_size=3,
+    )
+
+
 def _tiny_variant(name: str, **changes) -> Callable[[], ModelConfig]:
     return lambda: _tiny().replace(name=name, **changes)
 
@@ -410,6 +427,8 @@ _CONFIGS = {
     "tiny_pv": _tiny_variant("tiny_pv", cross_attn="pv"),
     "tiny_hybrid": _tiny_variant("tiny_hybrid", cross_attn="hybrid"),
     "tiny_bevfree": _tiny_variant("tiny_bevfree", cross_attn="pv", bev_encoder=False, bev_seg=False),
+    "tiny_3d": _tiny_3d,
+    "tiny_3d_hybrid": lambda: _tiny_3d().replace(name="tiny_3d_hybrid", cross_attn="hybrid"),
 }
 CONFIG_NAMES = tuple(_CONFIGS)
 

@@ -6,8 +6,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from ..model.config import ModelConfig
+from ..vocabulary import AV2_CAM_NAMES
 
 SOURCES = ("synthetic", "nuscenes")
+SYNTHETIC_BODY_TILT_DEG = 2.0  # body pitch amplitude of the synthetic world for 3-D map models
 
 
 @dataclass
@@ -44,8 +46,23 @@ def open_split(data: DataConfig, split: str, cfg: ModelConfig):
             "image_scale": cfg.img_scale,
             "world_version": WORLD_VERSION,
         }
+        rig, tilt = None, 0.0
+        if tuple(cfg.cam_names) == AV2_CAM_NAMES:  # the 7-camera ring rig
+            from ..data.synthetic.ring_rig import ring_rig
+
+            rig = ring_rig()
+            source["rig"] = "ring7"
+        if cfg.code_size == 3:  # 3-D maps: the body pitches and rolls, the ground has height
+            tilt = SYNTHETIC_BODY_TILT_DEG
+            source["body_tilt_deg"] = tilt
         return SyntheticDataset(
-            split=split, num_scenes=scenes, frames_per_scene=frames, seed=data.seed, image_scale=cfg.img_scale
+            split=split,
+            num_scenes=scenes,
+            frames_per_scene=frames,
+            seed=data.seed,
+            image_scale=cfg.img_scale,
+            rig=rig,
+            body_tilt_deg=tilt,
         ), source
     if data.source == "nuscenes":
         if not data.dataroot:

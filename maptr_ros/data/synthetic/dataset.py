@@ -7,6 +7,7 @@ layout, drive and vehicles are cached, frames are rendered on demand).
 
 from __future__ import annotations
 
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -15,6 +16,7 @@ import numpy as np
 from ...geometry import transform_from_rotation, yaw_matrix
 from ..rig import Rig, nuscenes_rig
 from .layout import Layout, generate_layout
+from .ring_rig import body_tilt, lift_to_ground
 from .trajectory import END_MARGIN, FRAME_RATE_HZ, place_vehicles, plan_route, sample_drive
 
 SPLITS = {"train": 0x7472414E, "val": 0x76414C31}
@@ -108,7 +110,10 @@ class SyntheticDataset:
 
     ``image_scale`` renders smaller images directly (intrinsics scaled by it; 0.16 -> 256x144).
     ``with_depth`` adds ``depth`` (N,H,W); ``with_centerline`` keeps class-3 vectors;
-    ``noise`` is the std of the additive pixel noise; ``kind`` fixes the layout kind."""
+    ``noise`` is the std of the additive pixel noise; ``kind`` fixes the layout kind; ``rig`` replaces
+    the nuScenes rig (e.g. :func:`ring_rig`, 7 cameras). ``body_tilt_deg`` > 0 pitches and rolls the
+    car body over the ground (:func:`body_tilt`, a per-drive phase): the cameras move with it and
+    the GT vectors become (n, 3) points on the ground in the tilted lidar frame (3-D maps)."""
 
     def __init__(
         self,
@@ -122,6 +127,7 @@ class SyntheticDataset:
         noise: float = 2.0,
         kind: str | None = None,
         rig: Rig | None = None,
+        body_tilt_deg: float = 0.0,
     ):
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r} (expected one of {sorted(SPLITS)})")
@@ -132,6 +138,7 @@ class SyntheticDataset:
         self.split, self.num_scenes, self.frames_per_scene = split, int(num_scenes), int(frames_per_scene)
         self.seed, self.image_scale, self.noise, self.kind = int(seed), float(image_scale), float(noise), kind
         self.with_depth, self.with_centerline = with_depth, with_centerline
+        self.body_tilt_deg = float(body_tilt_deg)
         self.base_rig = rig if rig is not None else nuscenes_rig()
         self.rig = self.base_rig.scaled(self.image_scale) if self.image_scale != 1.0 else self.base_rig
         self._renderer = None
@@ -173,10 +180,24 @@ class SyntheticDataset:
         k = i % self.frames_per_scene
         return scene, k, ego_pose_matrix(scene.poses[k])
 
+    def tilt(self, i: int) -> np.ndarray | None:
+        """The body tilt (4,4) of sample ``i`` (None without ``body_tilt_deg``)."""
+        if self.body_tilt_deg <= 0:
+            return None
+        scene, k, _ = self.frame_pose(i)
+        phase = float(np.random.default_rng(zlib.crc32(scene.name.encode())).uniform(0, 2 * np.pi))
+        return body_tilt(k, phase, self.body_tilt_deg)
+
     def ground_truth(self, i: int) -> dict:
         """The sample without images (token, scene, timestamp, calibration, vectors): cheap."""
         scene, k, ego2global = self.frame_pose(i)
+        tilt = self.tilt(i)
+        if tilt is not None:  # the body (base_link) over the ground-aligned frame
+            ego2global = ego2global @ tilt
         lidar2global = ego2global @ self.rig.lidar2ego
+        vectors = _vectorise(scene.layout, lidar2global, self.with_centerline)
+        if tilt is not None:
+            vectors = lift_to_ground(vectors, lidar2global)
         return {
             "token": f"{scene.name}-{k:03d}",
             "scene": scene.name,
@@ -188,7 +209,7 @@ class SyntheticDataset:
             "cam2ego": self.rig.cam2ego.copy(),
             "lidar2ego": self.rig.lidar2ego.copy(),
             "ego2global": ego2global,
-            "vectors": _vectorise(scene.layout, lidar2global, self.with_centerline),
+            "vectors": vectors,
         }
 
     def __getitem__(self, i: int) -> dict:
@@ -197,7 +218,9 @@ class SyntheticDataset:
         rng = np.random.default_rng(
             np.random.SeedSequence([self.seed, SPLITS[self.split], i // self.frames_per_scene, k, 7])
         )
-        images, depth = self.renderer.render(scene.layout, ego2global, scene.vehicles, rng, self.with_depth)
+        images, depth = self.renderer.render(
+            scene.layout, ego2global, scene.vehicles, rng, self.with_depth, self.tilt(i)
+        )
         sample["images"] = images
         if self.with_depth:
             sample["depth"] = depth

@@ -155,6 +155,16 @@ def paint_layers(layout: Layout) -> list:
     return layers
 
 
+def _haze(st: dict, maps: CameraMaps) -> tuple:
+    """(1 - f) (H,W,3) and f * sky/haze colour (H,W,3) of one camera's lookups, f = the haze
+    weight (1 for sky)."""
+    f = (1.0 - np.exp(-maps.dist / float(st["fog"])))[..., None]
+    bg = st["sky_bottom"].astype(np.float32) + maps.elevation[..., None] * (
+        st["sky_top"] - st["sky_bottom"]
+    ).astype(np.float32)
+    return np.repeat(1.0 - f, 3, axis=2).astype(np.float32), (bg * f).astype(np.float32)
+
+
 class Renderer:
     """Renders frames of a layout for a rig at ``image_scale`` (1.0 = 1600x900).
 
@@ -204,19 +214,12 @@ class Renderer:
             self._paint_cache = (layout, paint_layers(layout))
         return self._paint_cache[1]
 
-    def _atmosphere(self, layout: Layout, k: int):
+    def _atmosphere(self, layout: Layout, k: int):  # see _haze
         """Per-layout cached (1 - f) (H,W,3) and f * sky/haze colour (H,W,3) of camera ``k``, where f is
         the haze weight (1 for sky)."""
         if self._atmo_cache[0] is not layout:
             st = layout.style
-            out = []
-            for maps in self.maps:
-                f = (1.0 - np.exp(-maps.dist / float(st["fog"])))[..., None]
-                bg = st["sky_bottom"].astype(np.float32) + maps.elevation[..., None] * (
-                    st["sky_top"] - st["sky_bottom"]
-                ).astype(np.float32)
-                out.append((np.repeat(1.0 - f, 3, axis=2).astype(np.float32), (bg * f).astype(np.float32)))
-            self._atmo_cache = (layout, out)
+            self._atmo_cache = (layout, [_haze(st, maps) for maps in self.maps])
         return self._atmo_cache[1][k]
 
     def _global_to_px(self, grid: TextureGrid, ego2global: np.ndarray) -> np.ndarray:
@@ -273,9 +276,12 @@ class Renderer:
         vehicles: list,
         rng: np.random.Generator,
         with_depth: bool = True,
+        tilt: np.ndarray | None = None,
     ):
         """Images (list (N) of (H,W,3) uint8 BGR) and depth (N,H,W) float32 (None without depth) of
-        the frame at ``ego2global`` (4,4)."""
+        the frame at ``ego2global`` (4,4) (ground-aligned). ``tilt`` (4,4): the car body's pose over
+        that ground-aligned frame this frame (pitch / roll): the rig moves with it, so the ground
+        lookups are computed for this frame instead of taken from the per-rig cache."""
         st = layout.style
         atlas = np.zeros(self.atlas_shape, np.uint8)
         shadows = [footprint(v, 1.05, 1.1) for v in vehicles]
@@ -292,11 +298,27 @@ class Renderer:
         sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), 0.6])
         sun /= np.linalg.norm(sun)
         images, depths = [], []
-        for k, (maps, out_maps) in enumerate(zip(self.maps, self.out_maps)):
-            e2c = rigid_inverse(self.rig.cam2ego[k])
+        cam2ego, all_maps, all_out = self.rig.cam2ego, self.maps, self.out_maps
+        if tilt is not None:  # the rig over the ground this frame: its own lookups
+            cam2ego = np.asarray(tilt, np.float64) @ self.rig.cam2ego
+            w, h = self.out_size
+            all_maps = [
+                _camera_maps(K, T, w * self.ss, h * self.ss, self.near, self.far)
+                for K, T in zip(self.K_ss, cam2ego)
+            ]
+            all_out = (
+                all_maps
+                if self.ss == 1
+                else [
+                    _camera_maps(K, T, w, h, self.near, self.far)
+                    for K, T in zip(self.rig.intrinsics, cam2ego)
+                ]
+            )
+        for k, (maps, out_maps) in enumerate(zip(all_maps, all_out)):
+            e2c = rigid_inverse(cam2ego[k])
             boxes_cam = [((c4 @ e2c.T)[:, :3], col) for c4, col in boxes]
             img = cv2.remap(atlas, maps.map_x, maps.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            keep, haze = self._atmosphere(layout, k)
+            keep, haze = self._atmosphere(layout, k) if tilt is None else _haze(layout.style, maps)
             img = cv2.multiply(img, keep, dtype=cv2.CV_32F)
             img += haze
             zbuf = maps.zbuf()
