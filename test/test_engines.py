@@ -197,3 +197,13 @@ def test_export_needs_no_batch_other_than_the_layout(exported, tmp_path):
     assert [o.name for o in proto.graph.output] == ["cls", "pts"]
     engine = build_engine("onnxruntime", model, cfg, engine_file=path)  # checked by the weights' hash
     assert engine.path == path
+
+
+def test_a_backend_that_is_not_installed_names_what_to_install(exported, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "openvino", None)  # what Python does for a missing package
+    with pytest.raises(
+        EngineUnavailableError, match=r"backend 'openvino' is not installed .*pip install openvino=="
+    ):
+        build_engine("openvino", exported["model"], exported["cfg"], engine_file=exported["onnx"])
