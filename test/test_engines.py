@@ -207,3 +207,13 @@ def test_a_backend_that_is_not_installed_names_what_to_install(exported, monkeyp
         EngineUnavailableError, match=r"backend 'openvino' is not installed .*pip install openvino=="
     ):
         build_engine("openvino", exported["model"], exported["cfg"], engine_file=exported["onnx"])
+
+
+def test_openvino_refuses_unreadable_files_in_one_line(exported, tmp_path):
+    e = exported
+    for name in ("junk.onnx", "junk.xml"):
+        junk = tmp_path / name
+        junk.write_text("<not a model")
+        with pytest.raises(EngineFileError, match=f"{name}: ") as info:
+            build_engine("openvino", e["model"], e["cfg"], engine_file=junk)
+        assert "\n" not in str(info.value)

@@ -106,7 +106,7 @@ def check_metadata(meta: dict[str, str], cfg: ModelConfig, model_sha256: str | N
 
 
 def read_onnx_metadata(path) -> dict[str, str]:
-    """The ``maptr.*`` metadata_props of an ONNX file (the graph itself is not loaded)."""
+    """The ``maptr.*`` metadata_props of an ONNX file."""
     import onnx
 
     try:
@@ -120,10 +120,8 @@ def read_openvino_metadata(ov_model) -> dict[str, str]:
     """The ``maptr`` rt_info section of an OpenVINO model as ``maptr.<key>`` strings."""
     if not ov_model.has_rt_info(["maptr"]):
         return {}
-    section = ov_model.get_rt_info(["maptr"])
     out = {}
     for key in METADATA_KEYS:
         if ov_model.has_rt_info(["maptr", key]):
             out[f"maptr.{key}"] = str(ov_model.get_rt_info(["maptr", key]).astype(str))
-    del section
     return out

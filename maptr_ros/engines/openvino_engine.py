@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .layout import INPUT_NAMES, OUTPUT_NAMES, check_metadata, read_onnx_metadata, read_openvino_metadata
+from .layout import (
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    EngineFileError,
+    check_metadata,
+    read_onnx_metadata,
+    read_openvino_metadata,
+)
 
 HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16"}
 """precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part."""
@@ -84,9 +91,16 @@ class OpenVinoEngine:
                 raise EngineUnavailableError(
                     f"backend 'openvino' precision '{precision}': this CPU has no bf16 support ({caps})"
                 )
-        ov_model = core.read_model(str(path))
-        meta = read_onnx_metadata(path) if str(path).endswith(".onnx") else read_openvino_metadata(ov_model)
-        check_metadata(meta, cfg, model_sha256, path)
+        is_onnx = str(path).endswith(".onnx")
+        if is_onnx:  # refused before OpenVINO reads it (its errors run over many lines)
+            check_metadata(read_onnx_metadata(path), cfg, model_sha256, path)
+        try:
+            ov_model = core.read_model(str(path))
+        except RuntimeError as e:
+            first = next((ln for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
+            raise EngineFileError(f"{path}: OpenVINO cannot read it ({first.strip()[:200]})") from e
+        if not is_onnx:
+            check_metadata(read_openvino_metadata(ov_model), cfg, model_sha256, path)
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": torch.get_num_threads()}
         self.path, self.precision = path, precision
         if precision == "fp32":
