@@ -138,3 +138,34 @@ def test_3d_chamfer_ap_matches_a_per_pair_reference_on_random_scenes():
             i = np.where(mrec[1:] != mrec[:-1])[0]
             ap = np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1])
             assert got["AP"][name][t] == pytest.approx(ap, abs=1e-5), (name, t)
+
+
+def test_maptr_eval_code_size_3_reads_and_scores_heights(tmp_path, capsys):
+    import json
+
+    from maptr_ros.eval import cli
+    from maptr_ros.eval.formats import write_results_json
+
+    gt = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0]]
+    gt_file = tmp_path / "gt.json"
+    gt_file.write_text(
+        json.dumps(
+            {"GTs": [{"sample_token": "s", "vectors": [{"pts": gt, "type": 0, "cls_name": "divider"}]}]}
+        )
+    )
+    pred_file = tmp_path / "pred.json"
+    write_results_json(str(pred_file), {"s": [(0, 0.9, np.array(gt) + [0, 0, 1.2])]}, ["divider"])
+    assert len(json.loads(pred_file.read_text())["results"][0]["vectors"][0]["pts"][0]) == 3  # z kept
+    out = tmp_path / "m.json"
+    assert (
+        cli.main(["--gt", str(gt_file), "--pred", str(pred_file), "--code-size", "3", "--out", str(out)]) == 0
+    )
+    assert json.loads(out.read_text())["AP"]["divider"] == {"0.5": 0.0, "1.0": 0.0, "1.5": 1.0}
+    assert cli.main(["--gt", str(gt_file), "--pred", str(pred_file), "--out", str(out)]) == 0  # planar
+    assert json.loads(out.read_text())["AP"]["divider"] == {"0.5": 1.0, "1.0": 1.0, "1.5": 1.0}
+    gt_file.write_text(
+        json.dumps({"GTs": [{"sample_token": "s", "vectors": [{"pts": [[0, 0], [1, 0]], "type": 0}]}]})
+    )
+    capsys.readouterr()
+    assert cli.main(["--gt", str(gt_file), "--pred", str(pred_file), "--code-size", "3"]) == 1
+    assert "must be a list of [x, y, z] points" in capsys.readouterr().err

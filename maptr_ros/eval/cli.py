@@ -86,6 +86,13 @@ def main(argv=None) -> int:
         default=",".join(map(str, DEFAULT_THRESHOLDS)),
         help="Chamfer thresholds in metres (default 0.5,1.0,1.5)",
     )
+    ap.add_argument(
+        "--code-size",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="3: score (x, y, z) points, the official AV2 3-D evaluation (default 2)",
+    )
     args = ap.parse_args(argv)
     try:
         thresholds = [float(t) for t in args.thresholds.split(",") if t.strip()]
@@ -93,8 +100,8 @@ def main(argv=None) -> int:
             raise ValueError
     except ValueError:
         ap.error(f"--thresholds must be positive numbers separated by commas, got {args.thresholds!r}")
-    gts, names = read_gt_json(args.gt)
-    preds, _meta = read_results_json(args.pred)
+    gts, names = read_gt_json(args.gt, args.code_size)
+    preds, _meta = read_results_json(args.pred, args.code_size)
     missing = [t for t in gts if t not in preds]
     extra = [t for t in preds if t not in gts]
     if missing or extra:
@@ -103,7 +110,7 @@ def main(argv=None) -> int:
         raise ToolError(f"{args.gt} and {args.pred} do not pair by sample_token: " + "; ".join(parts))
     class_names = args.classes.split(",") if args.classes else infer_class_names(gts, names)
     check_class_ids(args.pred, preds, class_names)
-    metrics = evaluate(gts, preds, class_names, thresholds, progress=True)
+    metrics = evaluate(gts, preds, class_names, thresholds, progress=True, code_size=args.code_size)
     print(format_table(metrics))
     if args.out:
         with open(args.out, "w") as fh:

@@ -41,7 +41,7 @@ def _load(path: str, top_key: str) -> dict:
     return data
 
 
-def _points(path: str, where: str, vec: dict, min_pts: int) -> np.ndarray:
+def _points(path: str, where: str, vec: dict, min_pts: int, code: int = 2) -> np.ndarray:
     try:
         pts = np.asarray(vec["pts"], dtype=np.float64)
     except KeyError:
@@ -49,14 +49,15 @@ def _points(path: str, where: str, vec: dict, min_pts: int) -> np.ndarray:
     except (TypeError, ValueError):
         raise ValueError(f"{path}: {where} 'pts' is not a list of numbers") from None
     if pts.size == 0:
-        pts = pts.reshape(0, 2)
-    if pts.ndim != 2 or pts.shape[1] < 2:
-        raise ValueError(f"{path}: {where} 'pts' must be a list of [x, y] points, got shape {pts.shape}")
+        pts = pts.reshape(0, code)
+    if pts.ndim != 2 or pts.shape[1] < code:
+        what = "[x, y]" if code == 2 else "[x, y, z]"
+        raise ValueError(f"{path}: {where} 'pts' must be a list of {what} points, got shape {pts.shape}")
     if len(pts) < min_pts:
         raise ValueError(f"{path}: {where} has {len(pts)} point(s), needs at least {min_pts}")
     if not np.isfinite(pts).all():
         raise ValueError(f"{path}: {where} 'pts' holds non-finite values")
-    return pts[:, :2]
+    return pts[:, :code]
 
 
 def _entries(path: str, data: dict, top_key: str):
@@ -97,20 +98,21 @@ def _vectors(path: str, data: dict, top_key: str, what: str):
         yield token, items
 
 
-def read_gt_json(path: str) -> tuple[dict, dict]:
-    """-> (gts ``{token: [(cls, pts (n, 2))]}``, names ``{cls: cls_name}`` seen in the file)."""
+def read_gt_json(path: str, code: int = 2) -> tuple[dict, dict]:
+    """-> (gts ``{token: [(cls, pts (n, code))]}``, names ``{cls: cls_name}`` seen in the file);
+    ``code`` 3 reads (x, y, z) points (3-D maps)."""
     gts, names = {}, {}
     for token, items in _vectors(path, _load(path, "GTs"), "GTs", "GT"):
         for _, vec, cls in items:
             name = vec.get("cls_name")
             if name is not None and names.setdefault(cls, name) != name:
                 raise ValueError(f"{path}: class id {cls} is named both {names[cls]!r} and {name!r}")
-        gts[token] = [(cls, _points(path, where, vec, 2)) for where, vec, cls in items]
+        gts[token] = [(cls, _points(path, where, vec, 2, code)) for where, vec, cls in items]
     return gts, names
 
 
-def read_results_json(path: str) -> tuple[dict, dict]:
-    """-> (preds ``{token: [(cls, score, pts (n, 2))]}``, meta). Vectors under 2 points are kept
+def read_results_json(path: str, code: int = 2) -> tuple[dict, dict]:
+    """-> (preds ``{token: [(cls, score, pts (n, code))]}``, meta). Vectors under 2 points are kept
     (the metric skips them, like the official code)."""
     data = _load(path, "results")
     preds = {}
@@ -125,7 +127,7 @@ def read_results_json(path: str) -> tuple[dict, dict]:
                 raise ValueError(
                     f"{path}: {where} has confidence_level {score!r}, expected a finite number in [0, 1]"
                 )
-            out.append((cls, score, _points(path, where, vec, 0)))
+            out.append((cls, score, _points(path, where, vec, 0, code)))
         preds[token] = out
     return preds, data.get("meta") or {}
 
@@ -143,7 +145,7 @@ def check_class_ids(path: str, preds: Mapping[str, list], class_names: Sequence[
 
 
 def _vector_json(cls: int, pts: np.ndarray, class_names: Sequence[str]) -> dict:
-    pts = np.asarray(pts, dtype=np.float64)[:, :2]
+    pts = np.asarray(pts, dtype=np.float64)[:, :3]  # 2-D points as they are; 3-D maps keep z
     if not 0 <= int(cls) < len(class_names):
         raise ValueError(f"class id {cls} outside the {len(class_names)} class names {list(class_names)}")
     return {
