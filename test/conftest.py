@@ -36,3 +36,14 @@ def model_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
     write_random_model(path)
     return path
+
+
+@pytest.fixture
+def procs(ros_env, tmp_path):
+    """The node and helper processes of one test (:class:`maptr_ros.testing.launch.RosProcesses`,
+    logs and records in ``tmp_path``), stopped after it."""
+    from maptr_ros.testing.launch import RosProcesses
+
+    p = RosProcesses(ros_env, tmp_path)
+    yield p
+    p.close()

@@ -12,7 +12,6 @@ the ament index like ``ros2 run``; camera driver, map listener and parameter cli
 """
 
 import signal
-import sys
 import time
 
 import cv2
@@ -23,51 +22,14 @@ import torch
 from maptr_ros.geometry import transform_points
 from maptr_ros.pipeline import MapPipeline
 from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
-from maptr_ros.testing.launch import HELPERS, RosProcesses, lifecycle
+from maptr_ros.testing.launch import TINY_CLASSES, lifecycle, map_node_params, params
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RATE = 12.0
 SPEED = 5.0  # driver_camera's ego speed along x of its fixed frame (m/s)
-CLASSES = ["divider", "ped_crossing", "boundary"]
+CLASSES = list(TINY_CLASSES)  # the test model's, in its order
 NS = "/perception"
-
-
-def node_args(model_file, *extra):
-    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "log_throttle_s:=0.5"]
-    args += ["-p", "tracking:=false"]  # per-frame outputs, compared with the pipeline's
-    for c in ["default", *CLASSES]:
-        args += ["-p", f"score_threshold.{c}:=0.0"]
-    for e in extra:
-        args += ["-p", e]
-    return args
-
-
-@pytest.fixture
-def procs(ros_env, tmp_path):
-    p = RosProcesses(ros_env, tmp_path)
-    yield p
-    p.close()
-
-
-def start_driver(procs, *args):
-    log = str(procs.workdir / "publisher.jsonl")
-    return procs._start("publisher", [sys.executable, "-m", f"{HELPERS}.driver_camera", "--log", log, *args])
-
-
-def params(env, node, command, *items) -> list:
-    import json
-    import subprocess
-
-    out = subprocess.run(
-        [sys.executable, "-m", f"{HELPERS}.param_client", "--node", node, command, *items],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=90,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    return [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
 
 
 def frame_of(stamp):
@@ -97,9 +59,9 @@ def lidar_to_base_ground(rig):
 
 @pytest.mark.timeout(240)
 def test_namespaced_node_on_a_nuscenes_converted_stream_without_lidar_tf(procs, model_file, ros_env):
-    procs.start_node(*node_args(model_file, "output_frame:=odom"), "-r", f"__ns:={NS}")
+    procs.start_node(*map_node_params(model_file, "output_frame:=odom"), "-r", f"__ns:={NS}")
     procs.start_listener("--points", "--ns", NS)
-    start_driver(procs, "--ns", NS, "--compressed")
+    procs.start_publisher("--ns", NS, "--compressed", helper="driver_camera")
     procs.wait_for(lambda: len(elements(procs)) >= 3, 90, f"outputs on {NS}/map/elements")
     log = procs.log("node")
     assert f"publishing {NS}/map/elements and {NS}/map/markers in 'odom'" in log, log
@@ -171,11 +133,12 @@ DESCRIBED = {"cameras": 9, "lidar_pose": 8, "score_threshold.divider": 3, "max_e
 
 @pytest.mark.timeout(240)
 def test_raw_distorted_bayer_cameras_give_the_undistorted_map(procs, model_file):
-    procs.start_node(*node_args(model_file, "compressed:=false", "camera_model:=raw"))
+    procs.start_node(*map_node_params(model_file, "compressed:=false", "camera_model:=raw"))
     procs.start_listener("--points")
     # a lidar frame 0.3 m above the model's pose; only map -> base_link on /tf
-    start_driver(
-        procs, "--encoding", "bayer_rggb8", "--distortion", "plumb_bob", "--lidar-z", "0.3", "--fixed", "map"
+    procs.start_publisher(
+        *("--encoding", "bayer_rggb8", "--distortion", "plumb_bob", "--lidar-z", "0.3", "--fixed", "map"),
+        helper="driver_camera",
     )
     procs.wait_for(lambda: len(elements(procs)) >= 3, 120, "outputs from distorted bayer images")
     procs.wait_for(
@@ -223,7 +186,7 @@ def test_nav2_style_lifecycle_by_ids_in_a_namespace_with_a_reconfigure(procs, mo
     configure: refused while inactive, accepted once unconfigured, used by the next configure.
     The cameras send a distortion the (default) rectified camera model ignores: said once per
     camera in the log and on /diagnostics."""
-    procs.start_node(*node_args(model_file, "autostart:=false"), "-r", f"__ns:={NS}")
+    procs.start_node(*map_node_params(model_file, "autostart:=false"), "-r", f"__ns:={NS}")
     node = f"{NS[1:]}/map_node"
     configure, cleanup, activate = "id:1", "id:2", "id:3"  # lifecycle_msgs/Transition ids
     assert lifecycle(ros_env, configure, node=node) == [
@@ -237,7 +200,7 @@ def test_nav2_style_lifecycle_by_ids_in_a_namespace_with_a_reconfigure(procs, mo
     steps = lifecycle(ros_env, configure, activate, node=node)
     assert [(s["success"], s["state"]) for s in steps] == [(True, "inactive"), (True, "active")]
     procs.start_listener("--ns", NS)
-    start_driver(procs, "--ns", NS, "--compressed", "--distortion", "plumb_bob")
+    procs.start_publisher("--ns", NS, "--compressed", "--distortion", "plumb_bob", helper="driver_camera")
     procs.wait_for(lambda: len(elements(procs)) >= 2, 90, "outputs once active")
     assert {r["frame_id"] for r in elements(procs)} == {"odom"}  # the value set while unconfigured
     procs.wait_for(

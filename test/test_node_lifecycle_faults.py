@@ -10,19 +10,12 @@ import time
 import pytest
 
 from maptr_ros.ros_process import ros2_run_argv
-from maptr_ros.testing.launch import RosProcesses, lifecycle
+from maptr_ros.testing.launch import lifecycle
 
 pytestmark = pytest.mark.ros
 
 # lifecycle_msgs/Transition ids
 CONFIGURE, CLEANUP, ACTIVATE, DEACTIVATE = 1, 2, 3, 4
-
-
-@pytest.fixture
-def procs(ros_env, tmp_path):
-    p = RosProcesses(ros_env, tmp_path)
-    yield p
-    p.close()
 
 
 def steps(ros_env, *names):

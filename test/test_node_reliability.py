@@ -5,39 +5,15 @@ its outputs. The node is started like ``ros2 run`` (ament index), a fault publis
 
 import re
 import signal
-import sys
 
 import pytest
 
-from maptr_ros.testing.launch import RosProcesses
+from maptr_ros.testing.launch import map_node_params
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-CLASSES = ["divider", "ped_crossing", "boundary"]
 EVERY = 30  # frames between faults
 FAULT_ORDER = ["future_image", "future_tf", "bad_quat", "corrupt_jpeg", "nan_info", "clock_back"]
-
-
-def node_args(model_file, *extra):
-    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "log_throttle_s:=0.2"]
-    args += ["-p", "tracking:=false"]  # per-frame outputs
-    for c in ["default", *CLASSES]:
-        args += ["-p", f"score_threshold.{c}:=0.0"]
-    for e in extra:
-        args += ["-p", e]
-    return args
-
-
-@pytest.fixture
-def procs(ros_env, tmp_path):
-    p = RosProcesses(ros_env, tmp_path)
-    yield p
-    p.close()
-
-
-def start_fault_publisher(procs, *args):
-    argv = [sys.executable, "-m", "maptr_ros.testing.fault_publisher", "--log"]
-    return procs._start("publisher", [*argv, str(procs.workdir / "publisher.jsonl"), *args])
 
 
 def output_frames(procs):
@@ -61,9 +37,10 @@ def test_outputs_resume_after_every_input_fault(procs, model_file):
     sent = dict(schedule)
     first_corrupt = next(f for f, k in schedule.items() if k == "corrupt_jpeg")
     sent.update(dict.fromkeys(range(first_corrupt, first_corrupt + 6), "corrupt_jpeg"))  # one is decoded
-    procs.start_node(*node_args(model_file))
+    procs.start_node(*map_node_params(model_file, log_throttle_s=0.2))
     procs.start_listener()
-    start_fault_publisher(procs, "--frames", str(frames), *(f"--fault={k}@{f}" for f, k in sent.items()))
+    faults = (f"--fault={k}@{f}" for f, k in sent.items())
+    procs.start_publisher("--frames", str(frames), *faults, helper="fault_publisher")
     procs.wait_for(lambda: len(procs.records("publisher")) >= frames, 150, f"{frames} published frames")
     procs.wait_for(
         lambda: output_frames(procs) and output_frames(procs)[-1] >= frames - 10, 20, "last outputs"

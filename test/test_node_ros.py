@@ -12,33 +12,16 @@ import numpy as np
 import pytest
 import torch
 from ros_procs.frames import frame_image, make_rig, stamp_ns
-from ros_procs.launch import RosProcesses, lifecycle
 
 from maptr_ros.geometry import transform_points
 from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline
+from maptr_ros.testing.launch import TINY_CLASSES, lifecycle, map_node_params
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RATE = 12.0
-CLASSES = ["divider", "ped_crossing", "boundary"]
-
-
-def node_args(model_file, *extra):
-    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "log_throttle_s:=0.5"]
-    args += ["-p", "tracking:=false"]  # per-frame outputs, compared with the pipeline's
-    for c in ["default", *CLASSES]:
-        args += ["-p", f"score_threshold.{c}:=0.0"]
-    for e in extra:
-        args += ["-p", e]
-    return args
-
-
-@pytest.fixture
-def procs(ros_env, tmp_path):
-    p = RosProcesses(ros_env, tmp_path)
-    yield p
-    p.close()
+CLASSES = list(TINY_CLASSES)  # the test model's, in its order
 
 
 def frame_of(stamp):
@@ -59,7 +42,7 @@ def published_after(procs, frame):
 
 @pytest.mark.timeout(150)
 def test_outputs_stamps_markers_match_pipeline_and_corrupt_jpeg(procs, model_file):
-    procs.start_node(*node_args(model_file))
+    procs.start_node(*map_node_params(model_file))
     procs.start_listener("--points")
     procs.start_publisher("--frames", "60", "--corrupt", "cam_front_left:30:41")
     procs.wait_for(lambda: len(procs.records("publisher")) >= 60, 90, "60 published frames")
@@ -135,7 +118,7 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
     that appears late, a wrong encoding, a wrong size, a /tf gap (stale transforms) and a camera
     that stops. SIGTERM ends the node with code 0."""
     procs.start_node(
-        *node_args(
+        *map_node_params(
             model_file, "compressed:=false", "tf_tolerance_s:=0.15", "tf_cache_s:=10", "fixed_frame:=map"
         )
     )  # an int for a float is fine; the publisher's /tf has map -> base_link (no odom)
@@ -198,7 +181,7 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
 
 @pytest.mark.timeout(90)
 def test_no_inference_without_subscribers(procs, model_file):
-    procs.start_node(*node_args(model_file))
+    procs.start_node(*map_node_params(model_file))
     procs.start_listener("--diagnostics-only")
     procs.start_publisher("--frames", "1000")
     procs.wait_for(
@@ -241,7 +224,7 @@ def test_no_inference_without_subscribers(procs, model_file):
     ],
 )
 def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args, message):
-    procs.start_node(*node_args(model_file, *args))
+    procs.start_node(*map_node_params(model_file, *args))
     rc = procs.procs["node"].wait(timeout=60)
     assert rc == 1 and message in procs.log("node"), procs.log("node")
 
@@ -253,7 +236,7 @@ def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_t
     output frame other than base_link (map) is ready with map -> base_link alone."""
     rig_file = Path(__file__).resolve().parents[1] / "config" / "rig_nuscenes.yaml"
     procs.start_node(
-        *node_args(
+        *map_node_params(
             model_file,
             f"rig_file:={rig_file}",
             "camera_info_topic:=/{camera}/no_camera_info",  # nobody publishes these
@@ -284,7 +267,7 @@ def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
     """autostart:=false: nothing until configure (diagnostics) and activate (images, outputs);
     deactivate stops the outputs, cleanup + configure + activate runs again, shutdown finalizes;
     SIGINT still ends the process with 0."""
-    procs.start_node(*node_args(model_file, "autostart:=false"))
+    procs.start_node(*map_node_params(model_file, "autostart:=false"))
     procs.start_listener()
     procs.start_publisher("--frames", "100000")  # waits for image subscribers
     assert lifecycle(ros_env, "get") == [{"step": "get", "state": "unconfigured"}]
@@ -328,7 +311,7 @@ def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
 
 @pytest.mark.timeout(90)
 def test_failed_configure_leaves_the_node_unconfigured_and_alive(procs, model_file, ros_env):
-    procs.start_node(*node_args(model_file, "autostart:=false", "model_file:=/nonexistent/model.pt"))
+    procs.start_node(*map_node_params(model_file, "autostart:=false", "model_file:=/nonexistent/model.pt"))
     steps = lifecycle(ros_env, "configure", "get")
     assert steps == [
         {"step": "configure", "success": False, "state": "unconfigured"},

@@ -16,22 +16,18 @@ Runs until ``--frames`` frames are out or SIGTERM / SIGINT.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 
 import numpy as np
-import rclpy
-from geometry_msgs.msg import TransformStamped
-from rclpy.executors import ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 
-from maptr_ros.geometry import matrix_to_quat_xyzw
 from maptr_ros.ros.convert import ns_to_time
 from maptr_ros.ros.image_codec import encode_compressed, encode_raw_fields
 from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
+from maptr_ros.testing.helper_node import helper_node
+from maptr_ros.testing.paced import run_paced
+from maptr_ros.testing.rig_topics import camera_info, create_rig_publishers, transform_msg
 from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, MAP_FRAME
 
 
@@ -45,17 +41,6 @@ def _ranges(items):
 
 def _active(ranges, cam, i):
     return any(a <= i <= b for a, b in ranges.get(cam, []))
-
-
-def _tf(parent, child, matrix, stamp):
-    ts = TransformStamped()
-    ts.header.frame_id, ts.child_frame_id = parent, child
-    ts.header.stamp = stamp
-    t, q = matrix[:3, 3], matrix_to_quat_xyzw(matrix[:3, :3])
-    ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = map(float, t)
-    r = ts.transform.rotation
-    r.x, r.y, r.z, r.w = map(float, q)
-    return ts
 
 
 def main(argv=None):
@@ -82,104 +67,71 @@ def main(argv=None):
     )
     ap.add_argument("--log", default="")
     args = ap.parse_args(argv)
-    rclpy.init()
-    node = rclpy.create_node("test_camera_publisher")
     rig, cams = make_rig(args.scale)
     corrupt, bad_enc, wrong = _ranges(args.corrupt), _ranges(args.bad_encoding), _ranges(args.wrong_size)
     stop = {c: r[0][0] for c, r in _ranges(args.stop).items()}
     tf_from = {c: r[0][0] for c, r in _ranges(args.tf_from).items()}
-    img_type = Image if args.raw else CompressedImage
-    suffix = "image_raw" if args.raw else "image_raw/compressed"
-    pub_img = {c: node.create_publisher(img_type, f"/{c}/{suffix}", 5) for c in cams}
-    pub_info = {c: node.create_publisher(CameraInfo, f"/{c}/camera_info", 5) for c in cams}
-    pub_tf = node.create_publisher(TFMessage, "/tf", 100)
-    static_qos = QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
-    pub_static = node.create_publisher(TFMessage, "/tf_static", static_qos)
-    log = open(args.log, "w") if args.log else None
+    gap = [int(v) for v in args.map_tf_gap.split(":")] if args.map_tf_gap else [-1, -1]
     statics_sent = set()
     cache: dict = {}
-    try:
-        while not all(p.get_subscription_count() for p in pub_img.values()):
-            rclpy.spin_once(node, timeout_sec=0.05)
-        t_start = time.monotonic()
-        for i in range(args.frames):
-            stamp = ns_to_time(stamp_ns(i, args.rate))
-            statics = {LIDAR_FRAME} | {c for c in cams if tf_from.get(c, 0) <= i}
-            if statics != statics_sent:
-                tfs = [_tf(BASE_FRAME, LIDAR_FRAME, rig.lidar2ego, stamp)]
-                tfs += [_tf(BASE_FRAME, c, rig.cam2ego[k], stamp) for k, c in enumerate(cams) if c in statics]
-                pub_static.publish(TFMessage(transforms=tfs))
-                statics_sent = statics
-            gap = [int(v) for v in args.map_tf_gap.split(":")] if args.map_tf_gap else [-1, -1]
-            if i <= args.map_tf_until and not gap[0] <= i <= gap[1]:
-                ego = np.eye(4)
-                ego[0, 3] = args.speed * i / args.rate
-                pub_tf.publish(TFMessage(transforms=[_tf(MAP_FRAME, BASE_FRAME, ego, stamp)]))
-            sent = []
-            for k, c in enumerate(cams):
-                if c in stop and i >= stop[c]:
-                    continue
-                k_mat = rig.intrinsics[k]
-                info = CameraInfo(
-                    width=rig.width,
-                    height=rig.height,
-                    distortion_model="plumb_bob",
-                    k=k_mat.ravel().tolist(),
-                    d=[0.0] * 5,
-                    r=np.eye(3).ravel().tolist(),
-                    p=np.hstack([k_mat, np.zeros((3, 1))]).ravel().tolist(),
-                )
-                cam_stamp = ns_to_time(stamp_ns(i, args.rate) + int(k * args.cam_offset_ms * 1e6))
-                info.header.stamp, info.header.frame_id = cam_stamp, c
-                pub_info[c].publish(info)
-                content = i % args.cycle if args.cycle else i
-                if (k, content) not in cache:
-                    img = frame_image(k, content, rig.width, rig.height)
-                    if _active(wrong, c, i):
-                        img = np.ascontiguousarray(img[::2, ::2])
-                    payload = (
-                        encode_raw_fields(img, args.raw) if args.raw else encode_compressed(img, "jpeg", 90)
+
+    def send_frame(i):
+        nonlocal statics_sent
+        stamp = ns_to_time(stamp_ns(i, args.rate))
+        statics = {LIDAR_FRAME} | {c for c in cams if tf_from.get(c, 0) <= i}
+        if statics != statics_sent:
+            tfs = [transform_msg(BASE_FRAME, LIDAR_FRAME, rig.lidar2ego, stamp)]
+            tfs += [
+                transform_msg(BASE_FRAME, c, rig.cam2ego[k], stamp)
+                for k, c in enumerate(cams)
+                if c in statics
+            ]
+            pubs.tf_static.publish(TFMessage(transforms=tfs))
+            statics_sent = statics
+        if i <= args.map_tf_until and not gap[0] <= i <= gap[1]:
+            ego = np.eye(4)
+            ego[0, 3] = args.speed * i / args.rate
+            pubs.tf.publish(TFMessage(transforms=[transform_msg(MAP_FRAME, BASE_FRAME, ego, stamp)]))
+        sent = []
+        for k, c in enumerate(cams):
+            if c in stop and i >= stop[c]:
+                continue
+            info = camera_info(rig.width, rig.height, rig.intrinsics[k])
+            cam_stamp = ns_to_time(stamp_ns(i, args.rate) + int(k * args.cam_offset_ms * 1e6))
+            info.header.stamp, info.header.frame_id = cam_stamp, c
+            pubs.infos[c].publish(info)
+            content = i % args.cycle if args.cycle else i
+            if (k, content) not in cache:
+                img = frame_image(k, content, rig.width, rig.height)
+                if _active(wrong, c, i):
+                    img = np.ascontiguousarray(img[::2, ::2])
+                payload = encode_raw_fields(img, args.raw) if args.raw else encode_compressed(img, "jpeg", 90)
+                if args.cycle and not _active(wrong, c, i):
+                    cache[(k, content)] = payload
+            else:
+                payload = cache[(k, content)]
+            if args.raw:
+                fields = dict(payload)
+                if _active(bad_enc, c, i):
+                    fields.update(
+                        encoding="16UC1",
+                        step=fields["width"] * 2,
+                        data=fields["data"][: fields["width"] * 2 * fields["height"]],
                     )
-                    if args.cycle and not _active(wrong, c, i):
-                        cache[(k, content)] = payload
-                else:
-                    payload = cache[(k, content)]
-                if args.raw:
-                    fields = dict(payload)
-                    if _active(bad_enc, c, i):
-                        fields.update(
-                            encoding="16UC1",
-                            step=fields["width"] * 2,
-                            data=fields["data"][: fields["width"] * 2 * fields["height"]],
-                        )
-                    msg = Image(**fields)
-                else:
-                    data = payload
-                    if _active(corrupt, c, i):
-                        data = b"\xff\xd8\xff\xe0" + bytes(len(data) // 2)
-                    msg = CompressedImage(format="jpeg", data=data)
-                msg.header.stamp, msg.header.frame_id = cam_stamp, c
-                pub_img[c].publish(msg)
-                sent.append(c)
-            if log:
-                log.write(
-                    json.dumps({"i": i, "stamp_ns": stamp_ns(i, args.rate), "cams": sent, "t": time.time()})
-                    + "\n"
-                )
-                log.flush()
-            rclpy.spin_once(node, timeout_sec=0.0)
-            delay = t_start + (i + 1) / args.rate - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if log:
-            log.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
+                msg = Image(**fields)
+            else:
+                data = payload
+                if _active(corrupt, c, i):
+                    data = b"\xff\xd8\xff\xe0" + bytes(len(data) // 2)
+                msg = CompressedImage(format="jpeg", data=data)
+            msg.header.stamp, msg.header.frame_id = cam_stamp, c
+            pubs.images[c].publish(msg)
+            sent.append(c)
+        return {"i": i, "stamp_ns": stamp_ns(i, args.rate), "cams": sent}
+
+    with helper_node("test_camera_publisher") as node:
+        pubs = create_rig_publishers(node, cams, compressed=not args.raw)
+        run_paced(node, pubs.images.values(), args.frames, args.rate, send_frame, args.log)
     return 0
 
 

@@ -14,22 +14,18 @@ Runs until ``--frames`` frames are out or SIGTERM / SIGINT.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 
 import numpy as np
-import rclpy
-from geometry_msgs.msg import TransformStamped
-from rclpy.executors import ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, CompressedImage
+from sensor_msgs.msg import CompressedImage
 from tf2_msgs.msg import TFMessage
 
-from maptr_ros.geometry import transform_to_translation_quat_xyzw
 from maptr_ros.ros.convert import ns_to_time
 from maptr_ros.ros.image_codec import ImageDecodeError, decode_compressed, encode_compressed
 from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
+from maptr_ros.testing.helper_node import helper_node
+from maptr_ros.testing.paced import run_paced
+from maptr_ros.testing.rig_topics import camera_info, create_rig_publishers, transform_msg
 
 HOUR_NS = 3_600 * 1_000_000_000
 
@@ -58,17 +54,6 @@ def corrupt_jpeg(data: bytes) -> bytes:
     raise RuntimeError("no detectable 3-byte damage found")
 
 
-def _tf(parent, child, matrix, stamp, quat_scale=1.0):
-    ts = TransformStamped()
-    ts.header.frame_id, ts.child_frame_id = parent, child
-    ts.header.stamp = stamp
-    t, q = transform_to_translation_quat_xyzw(matrix)
-    ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = map(float, t)
-    r = ts.transform.rotation
-    r.x, r.y, r.z, r.w = (float(v) * quat_scale for v in q)
-    return ts
-
-
 def parse_faults(items) -> dict:
     """``["future_image@30", ...]`` -> {frame: kind}; ValueError naming a bad item."""
     out = {}
@@ -92,86 +77,60 @@ def main(argv=None):
     ap.add_argument("--log", default="")
     args = ap.parse_args(argv)
     faults = parse_faults(args.fault)
-    rclpy.init()
-    node = rclpy.create_node("test_fault_publisher")
     rig, cams = make_rig(args.scale)
-    pub_img = {c: node.create_publisher(CompressedImage, f"/{c}/image_raw/compressed", 5) for c in cams}
-    pub_info = {c: node.create_publisher(CameraInfo, f"/{c}/camera_info", 5) for c in cams}
-    pub_tf = node.create_publisher(TFMessage, "/tf", 100)
-    static_qos = QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
-    pub_static = node.create_publisher(TFMessage, "/tf_static", static_qos)
-    log = open(args.log, "w") if args.log else None
     jpegs: dict = {}
     offset_ns = 0  # grows negative at each clock_back
     earliest_ns = stamp_ns(0, args.rate)
-    try:
-        while not all(p.get_subscription_count() for p in pub_img.values()):
-            rclpy.spin_once(node, timeout_sec=0.05)
+
+    def send_statics():
         t0 = ns_to_time(stamp_ns(0, args.rate))
-        tfs = [_tf("base_link", "lidar_top", rig.lidar2ego, t0)]
-        tfs += [_tf("base_link", c, rig.cam2ego[k], t0) for k, c in enumerate(cams)]
-        pub_static.publish(TFMessage(transforms=tfs))
-        t_start = time.monotonic()
-        for i in range(args.frames):
-            fault = faults.get(i)
-            if fault == "clock_back":  # to a timeline no stamp of which was sent before
-                run_ns = int(args.frames * 1e9 / args.rate) if args.frames < 1 << 30 else 0
-                back_to = earliest_ns - int(args.step_back_s * 1e9) - run_ns
-                offset_ns = back_to - stamp_ns(i, args.rate)
-            s_ns = stamp_ns(i, args.rate) + offset_ns
-            earliest_ns = min(earliest_ns, s_ns)
-            stamp = ns_to_time(s_ns)
-            ego = np.eye(4)
-            ego[0, 3] = args.speed * i / args.rate
-            scale = 0.58 if fault == "bad_quat" else 1.0
-            pub_tf.publish(TFMessage(transforms=[_tf("map", "base_link", ego, stamp, scale)]))
-            if fault == "future_tf":
-                far = ns_to_time(s_ns + HOUR_NS)
-                pub_tf.publish(TFMessage(transforms=[_tf("map", "base_link", ego, far)]))
-            for k, c in enumerate(cams):
-                k_mat = np.array(rig.intrinsics[k], dtype=np.float64)
-                if fault == "nan_info" and c == "cam_front":
-                    k_mat[0, 0] = float("nan")
-                info = CameraInfo(
-                    width=rig.width,
-                    height=rig.height,
-                    distortion_model="plumb_bob",
-                    k=k_mat.ravel().tolist(),
-                    d=[0.0] * 5,
-                    r=np.eye(3).ravel().tolist(),
-                    p=np.hstack([k_mat, np.zeros((3, 1))]).ravel().tolist(),
-                )
-                info.header.stamp, info.header.frame_id = stamp, c
-                pub_info[c].publish(info)
-                key = (k, i % args.cycle if args.cycle else i)
-                if key not in jpegs:
-                    jpegs[key] = encode_compressed(frame_image(k, key[1], rig.width, rig.height), "jpeg", 90)
-                data = jpegs[key]
-                img_stamp = stamp
-                if fault == "corrupt_jpeg" and c == "cam_front_left":
-                    data = corrupt_jpeg(data)
-                if fault == "future_image" and c == "cam_back":
-                    img_stamp = ns_to_time(s_ns + HOUR_NS)
-                msg = CompressedImage(format="jpeg", data=data)
-                msg.header.stamp, msg.header.frame_id = img_stamp, c
-                pub_img[c].publish(msg)
-            if log:
-                rec = {"i": i, "stamp_ns": s_ns, "t": time.time(), "fault": fault}
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-            rclpy.spin_once(node, timeout_sec=0.0)
-            delay = t_start + (i + 1) / args.rate - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if log:
-            log.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        tfs = [transform_msg("base_link", "lidar_top", rig.lidar2ego, t0)]
+        tfs += [transform_msg("base_link", c, rig.cam2ego[k], t0) for k, c in enumerate(cams)]
+        pubs.tf_static.publish(TFMessage(transforms=tfs))
+
+    def send_frame(i):
+        nonlocal offset_ns, earliest_ns
+        fault = faults.get(i)
+        if fault == "clock_back":  # to a timeline no stamp of which was sent before
+            run_ns = int(args.frames * 1e9 / args.rate) if args.frames < 1 << 30 else 0
+            back_to = earliest_ns - int(args.step_back_s * 1e9) - run_ns
+            offset_ns = back_to - stamp_ns(i, args.rate)
+        s_ns = stamp_ns(i, args.rate) + offset_ns
+        earliest_ns = min(earliest_ns, s_ns)
+        stamp = ns_to_time(s_ns)
+        ego = np.eye(4)
+        ego[0, 3] = args.speed * i / args.rate
+        scale = 0.58 if fault == "bad_quat" else 1.0
+        pubs.tf.publish(TFMessage(transforms=[transform_msg("map", "base_link", ego, stamp, scale)]))
+        if fault == "future_tf":
+            far = ns_to_time(s_ns + HOUR_NS)
+            pubs.tf.publish(TFMessage(transforms=[transform_msg("map", "base_link", ego, far)]))
+        for k, c in enumerate(cams):
+            k_mat = np.array(rig.intrinsics[k], dtype=np.float64)
+            if fault == "nan_info" and c == "cam_front":
+                k_mat[0, 0] = float("nan")
+            info = camera_info(rig.width, rig.height, k_mat)
+            info.header.stamp, info.header.frame_id = stamp, c
+            pubs.infos[c].publish(info)
+            key = (k, i % args.cycle if args.cycle else i)
+            if key not in jpegs:
+                jpegs[key] = encode_compressed(frame_image(k, key[1], rig.width, rig.height), "jpeg", 90)
+            data = jpegs[key]
+            img_stamp = stamp
+            if fault == "corrupt_jpeg" and c == "cam_front_left":
+                data = corrupt_jpeg(data)
+            if fault == "future_image" and c == "cam_back":
+                img_stamp = ns_to_time(s_ns + HOUR_NS)
+            msg = CompressedImage(format="jpeg", data=data)
+            msg.header.stamp, msg.header.frame_id = img_stamp, c
+            pubs.images[c].publish(msg)
+        return {"i": i, "stamp_ns": s_ns, "fault": fault}
+
+    with helper_node("test_fault_publisher") as node:
+        pubs = create_rig_publishers(node, cams, compressed=True)
+        run_paced(
+            node, pubs.images.values(), args.frames, args.rate, send_frame, args.log, start=send_statics
+        )
     return 0
 
 

@@ -13,19 +13,10 @@ import argparse
 import json
 import sys
 
-import rclpy
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 
-
-def call(node, client, request, timeout):
-    if not client.wait_for_service(timeout_sec=timeout):
-        raise SystemExit(f"service {client.srv_name} not available after {timeout} s")
-    future = client.call_async(request)
-    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
-    if not future.done():
-        raise SystemExit(f"service {client.srv_name} did not answer within {timeout} s")
-    return future.result()
+from maptr_ros.testing.helper_node import call_service, helper_node
 
 
 def main(argv=None):
@@ -34,23 +25,18 @@ def main(argv=None):
     ap.add_argument("--timeout", type=float, default=60.0)
     ap.add_argument("steps", nargs="+")
     args = ap.parse_args(argv)
-    rclpy.init()
-    node = rclpy.create_node("test_lifecycle_client")
-    get_state = node.create_client(GetState, f"/{args.node}/get_state")
-    change_state = node.create_client(ChangeState, f"/{args.node}/change_state")
-    try:
+    with helper_node("test_lifecycle_client", quiet_stop=False) as node:
+        get_state = node.create_client(GetState, f"/{args.node}/get_state")
+        change_state = node.create_client(ChangeState, f"/{args.node}/change_state")
         for step in args.steps:
             rec = {"step": step}
             if step != "get":
                 # "id:N": by transition id only (as launch's / nav2's lifecycle managers call it)
                 t = Transition(id=int(step[3:])) if step.startswith("id:") else Transition(label=step)
-                resp = call(node, change_state, ChangeState.Request(transition=t), args.timeout)
+                resp = call_service(node, change_state, ChangeState.Request(transition=t), args.timeout)
                 rec["success"] = bool(resp.success)
-            rec["state"] = call(node, get_state, GetState.Request(), args.timeout).current_state.label
+            rec["state"] = call_service(node, get_state, GetState.Request(), args.timeout).current_state.label
             print(json.dumps(rec), flush=True)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
     return 0
 
 

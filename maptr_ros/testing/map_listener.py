@@ -15,11 +15,11 @@ import time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from maptr_msgs.msg import MapElementArray
-from rclpy.executors import ExternalShutdownException
 from visualization_msgs.msg import MarkerArray
 
 from maptr_ros.ros.convert import time_to_ns
 from maptr_ros.ros.diagnostics import diagnostics_to_dict
+from maptr_ros.testing.helper_node import helper_node
 
 
 def main(argv=None):
@@ -34,63 +34,54 @@ def main(argv=None):
         help="subscribe to /diagnostics only (nobody listens to the map)",
     )
     args = ap.parse_args(argv)
-    rclpy.init()
-    node = rclpy.create_node("test_map_listener")
-    out = open(args.out, "w")
+    with helper_node("test_map_listener") as node, open(args.out, "w") as out:
 
-    def write(rec):
-        rec["t"] = time.time()
-        out.write(json.dumps(rec) + "\n")
-        out.flush()
+        def write(rec):
+            rec["t"] = time.time()
+            out.write(json.dumps(rec) + "\n")
+            out.flush()
 
-    def on_elements(m):
-        rec = {
-            "topic": "elements",
-            "stamp_ns": time_to_ns(m.header.stamp),
-            "frame_id": m.header.frame_id,
-            "model_name": m.model_name,
-            "class_names": list(m.class_names),
-            "class_ids": [e.class_id for e in m.elements],
-            "names": [e.class_name for e in m.elements],
-            "scores": [e.score for e in m.elements],
-            "closed": [e.closed for e in m.elements],
-            "n_points": [len(e.points) for e in m.elements],
-        }
-        if args.points:
-            rec["points"] = [[[p.x, p.y, p.z] for p in e.points] for e in m.elements]
-            rec["observed_area"] = [[p.x, p.y, p.z] for p in m.observed_area.points]
-        write(rec)
-
-    def on_markers(m):
-        write(
-            {
-                "topic": "markers",
-                "stamps_ns": [time_to_ns(k.header.stamp) for k in m.markers],
-                "frame_ids": sorted({k.header.frame_id for k in m.markers}),
-                "actions": [k.action for k in m.markers],
-                "types": [k.type for k in m.markers],
-                "ns": [k.ns for k in m.markers],
-                "n_points": [len(k.points) for k in m.markers],
+        def on_elements(m):
+            rec = {
+                "topic": "elements",
+                "stamp_ns": time_to_ns(m.header.stamp),
+                "frame_id": m.header.frame_id,
+                "model_name": m.model_name,
+                "class_names": list(m.class_names),
+                "class_ids": [e.class_id for e in m.elements],
+                "names": [e.class_name for e in m.elements],
+                "scores": [e.score for e in m.elements],
+                "closed": [e.closed for e in m.elements],
+                "n_points": [len(e.points) for e in m.elements],
             }
-        )
+            if args.points:
+                rec["points"] = [[[p.x, p.y, p.z] for p in e.points] for e in m.elements]
+                rec["observed_area"] = [[p.x, p.y, p.z] for p in m.observed_area.points]
+            write(rec)
 
-    def on_diag(m):
-        write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})
+        def on_markers(m):
+            write(
+                {
+                    "topic": "markers",
+                    "stamps_ns": [time_to_ns(k.header.stamp) for k in m.markers],
+                    "frame_ids": sorted({k.header.frame_id for k in m.markers}),
+                    "actions": [k.action for k in m.markers],
+                    "types": [k.type for k in m.markers],
+                    "ns": [k.ns for k in m.markers],
+                    "n_points": [len(k.points) for k in m.markers],
+                }
+            )
 
-    if not args.diagnostics_only:
-        node.create_subscription(MapElementArray, f"{args.ns}/map/elements", on_elements, 10)
-        node.create_subscription(MarkerArray, f"{args.ns}/map/markers", on_markers, 10)
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-    end = time.monotonic() + args.duration
-    try:
+        def on_diag(m):
+            write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})
+
+        if not args.diagnostics_only:
+            node.create_subscription(MapElementArray, f"{args.ns}/map/elements", on_elements, 10)
+            node.create_subscription(MarkerArray, f"{args.ns}/map/markers", on_markers, 10)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+        end = time.monotonic() + args.duration
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        out.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
     return 0
 
 

@@ -15,20 +15,11 @@ import argparse
 import json
 import sys
 
-import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import DescribeParameters, SetParameters
 from rclpy.parameter import get_parameter_value
 
-
-def call(node, client, request, timeout):
-    if not client.wait_for_service(timeout_sec=timeout):
-        raise SystemExit(f"service {client.srv_name} not available after {timeout} s")
-    future = client.call_async(request)
-    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
-    if not future.done():
-        raise SystemExit(f"service {client.srv_name} did not answer within {timeout} s")
-    return future.result()
+from maptr_ros.testing.helper_node import call_service, helper_node
 
 
 def main(argv=None):
@@ -38,9 +29,7 @@ def main(argv=None):
     ap.add_argument("command", choices=["set", "describe"])
     ap.add_argument("items", nargs="+")
     args = ap.parse_args(argv)
-    rclpy.init(args=[])
-    node = rclpy.create_node("test_param_client")
-    try:
+    with helper_node("test_param_client", init_args=[], quiet_stop=False) as node:
         if args.command == "set":
             client = node.create_client(SetParameters, f"{args.node}/set_parameters")
             for item in args.items:
@@ -48,12 +37,14 @@ def main(argv=None):
                 req = SetParameters.Request(
                     parameters=[ParameterMsg(name=name, value=get_parameter_value(value))]
                 )
-                (result,) = call(node, client, req, args.timeout).results
+                (result,) = call_service(node, client, req, args.timeout).results
                 rec = {"set": name, "successful": bool(result.successful), "reason": result.reason}
                 print(json.dumps(rec), flush=True)
         else:
             client = node.create_client(DescribeParameters, f"{args.node}/describe_parameters")
-            resp = call(node, client, DescribeParameters.Request(names=list(args.items)), args.timeout)
+            resp = call_service(
+                node, client, DescribeParameters.Request(names=list(args.items)), args.timeout
+            )
             for d in resp.descriptors:
                 rec = {
                     "describe": d.name,
@@ -63,9 +54,6 @@ def main(argv=None):
                     "additional_constraints": d.additional_constraints,
                 }
                 print(json.dumps(rec), flush=True)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
     return 0
 
 
