@@ -13,12 +13,13 @@ import time
 from pathlib import Path
 
 from maptr_ros.cli_errors import cli_main
+from maptr_ros.tools.common_args import add_node_args, tool_parser
 
 PROG = "maptr-demo"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = tool_parser(PROG, __doc__)
     p.add_argument("--out-dir", default=None, help="output folder (default: ./maptr_demo_<date>_<time>)")
     p.add_argument("--frames", type=int, default=48, help="frames at 12 Hz (default 48 = 4 s)")
     p.add_argument(
@@ -27,7 +28,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rate", type=float, default=0.25, help="replay speed (default 0.25: 3 frame sets/s for a CPU)"
     )
-    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
     p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
     p.add_argument(
         "--kind",
@@ -38,20 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--offline", action="store_true", help="run the pipeline in-process instead of through the ROS node"
     )
-    p.add_argument(
-        "--node-param",
-        dest="node_params",
-        action="append",
-        default=[],
-        metavar="NAME:=VALUE",
-        help="extra node parameter (repeatable)",
-    )
-    p.add_argument(
-        "--domain-id",
-        type=int,
-        default=None,
-        help="ROS_DOMAIN_ID for the node and the replay (default: a random one)",
-    )
+    add_node_args(p, domain_help="ROS_DOMAIN_ID for the node and the replay (default: a random one)")
     return p
 
 

@@ -8,12 +8,13 @@ from __future__ import annotations
 import argparse
 
 from maptr_ros.cli_errors import cli_main
+from maptr_ros.tools.common_args import beside, tool_parser
 
 PROG = "maptr-draw-bag"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = tool_parser(PROG, __doc__)
     p.add_argument("bag", help="output bag of maptr-replay")
     p.add_argument("--out-dir", default=None, help="picture folder (default: <bag>_pictures)")
     p.add_argument("--input", default=None, help="input bag (default: the one the replay played)")
@@ -34,7 +35,7 @@ def main(argv=None) -> int:
     from maptr_ros.bag.draw import draw_bag
 
     a = build_parser().parse_args(argv)
-    out_dir = a.out_dir or f"{str(a.bag).rstrip('/')}_pictures"
+    out_dir = a.out_dir or beside(a.bag, "pictures")
     info = draw_bag(a.bag, out_dir, a.input, a.every, a.video, a.cameras, a.score_threshold)
     print(
         f"wrote {len(info['png'])} PNGs to {out_dir}"

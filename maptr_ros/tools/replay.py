@@ -12,12 +12,13 @@ import json
 
 from maptr_ros.bag.replay_options import ReplayOptions
 from maptr_ros.cli_errors import cli_main
+from maptr_ros.tools.common_args import add_node_args, beside, tool_parser
 
 PROG = "maptr-replay"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = tool_parser(PROG, __doc__)
     p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
     p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
@@ -59,17 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain",
     )
-    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
     p.add_argument("--params-file", default=None, help="node parameter YAML (default: config/map_node.yaml)")
-    p.add_argument(
-        "--node-param",
-        dest="node_params",
-        action="append",
-        default=[],
-        metavar="NAME:=VALUE",
-        help="extra node parameter (repeatable)",
-    )
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    add_node_args(p, domain_help="ROS_DOMAIN_ID to use")
     p.add_argument(
         "--wait", dest="wait_s", type=float, default=120.0, help="seconds to wait for the node to come up"
     )
@@ -88,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     a = vars(build_parser().parse_args(argv))
     bag, out = a.pop("bag"), a.pop("out")
-    out = out or f"{str(bag).rstrip('/')}_replay"
+    out = out or beside(bag, "replay")
     opt = ReplayOptions(**a)
     if opt.offline:
         from maptr_ros.bag.offline import replay_offline

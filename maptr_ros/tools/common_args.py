@@ -1,0 +1,31 @@
+"""Command-line pieces the ``maptr-*`` tools share: the parser, the node's arguments, the default
+output path next to a bag."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def tool_parser(prog: str, doc: str) -> argparse.ArgumentParser:
+    """A parser named ``prog`` described by the first paragraph of ``doc`` (the tool's docstring)."""
+    return argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
+
+
+def add_node_args(p: argparse.ArgumentParser, domain_help: str) -> None:
+    """``--model-file``, ``--node-param NAME:=VALUE`` (repeatable, into ``node_params``) and
+    ``--domain-id`` (help: ``domain_help``): what the tools that run ``map_node`` pass on to it."""
+    p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
+    p.add_argument(
+        "--node-param",
+        dest="node_params",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="extra node parameter (repeatable)",
+    )
+    p.add_argument("--domain-id", type=int, default=None, help=domain_help)
+
+
+def beside(bag, suffix: str) -> str:
+    """The default output path of a tool reading ``bag``: ``<bag>_<suffix>`` (a trailing / dropped)."""
+    return f"{str(bag).rstrip('/')}_{suffix}"
