@@ -86,7 +86,8 @@ def test_missing_or_malformed_params_file_is_one_line(ros_env, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5])
+# Not earlier: the console-script wrapper itself (importlib.metadata) runs before any of our code.
+@pytest.mark.parametrize("delay_s", [0.8, 1.5])
 def test_ctrl_c_during_start_up_is_one_line(ros_env, model_file, delay_s):
     """Ctrl-C while the node's modules load or its model is read: exit 0, one line, no traceback."""
     p = subprocess.Popen(
