@@ -8,7 +8,9 @@ and BEV-free (``<family>_bevfree``) models run on the nuScenes rig (six random i
 config's input size, batch 1, fp32, eval mode): the whole network, then the part after the
 image neck (PV-to-BEV + decoder + heads, the part the kinds change). Each model runs in a forked
 process; memory is the growth of the process's peak resident set over the first frame
-(``ru_maxrss``, weights excluded), time the median of the next ``--repeats`` frames. ``--train``
+(``ru_maxrss``, weights excluded), GFLOP counted by ``torch.utils.flop_counter`` (matmuls and
+convolutions; the deformable sampling's ``grid_sample`` is memory-bound and not counted), time
+the median of the next ``--repeats`` frames. ``--train``
 measures a training step (forward + backward, one-to-one queries) instead. Numbers are printed,
 not asserted.
 """
@@ -73,17 +75,23 @@ def _measure(name, threads, repeats, train, queue):
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     frame()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        frame()
+    gflop = counter.get_total_flops() / 1e9
     times = []
     for _ in range(repeats):
         total, head = frame()
         times.append(total)
         neck_time.append(head)
     head = statistics.median(neck_time) if not train else None
-    queue.put((n_params / 1e6, peak / 1024.0, statistics.median(times), head))
+    queue.put((n_params / 1e6, peak / 1024.0, gflop, statistics.median(times), head))
 
 
 def measure(name, threads, repeats, train):
-    """(M params, peak MB, seconds per frame, seconds after the neck) in a fresh forked process."""
+    """(M params, peak MB, GFLOP, seconds per frame, seconds after the neck) in a fresh forked process."""
     ctx = mp.get_context("fork")
     q = ctx.Queue()
     p = ctx.Process(target=_measure, args=(name, threads, repeats, train, q))
@@ -103,14 +111,15 @@ def main(argv=None):
     what = "training step" if args.train else "inference frame"
     print(f"per {what}, batch 1, 6 cameras, fp32, {args.threads} threads, median of {args.repeats}")
     head = "" if args.train else " after the neck |"
-    print(f"| config | kind | params (M) | peak memory (MB) | time per frame |{head}")
-    print("|---|---|---|---|---|" + ("" if args.train else "---|"))
+    print(f"| config | kind | params (M) | peak memory (MB) | GFLOP | time per frame |{head}")
+    print("|---|---|---|---|---|---|" + ("" if args.train else "---|"))
     for family in args.family:
         for kind, suffix in KINDS:
             name = family + suffix
-            params, mem, total, after = measure(name, args.threads, args.repeats, args.train)
+            params, mem, gflop, total, after = measure(name, args.threads, args.repeats, args.train)
             tail = "" if args.train else f" {after * 1000:.0f} ms |"
-            print(f"| `{name}` | {kind} | {params:.1f} | {mem:.0f} | {total * 1000:.0f} ms |{tail}", flush=True)
+            row = f"| `{name}` | {kind} | {params:.1f} | {mem:.0f} | {gflop:.1f} | {total * 1000:.0f} ms |{tail}"
+            print(row, flush=True)
 
 
 if __name__ == "__main__":
