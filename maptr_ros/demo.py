@@ -30,6 +30,7 @@ def run_demo(
     node_params=(),
     domain_id: int | None = None,
     kind: str | None = "crossing",
+    namespace: str = "",
 ) -> dict:
     """Run the four steps into ``out_dir``; returns the score report."""
     from maptr_ros.bag.demo_bag import write_demo_bag
@@ -53,6 +54,7 @@ def run_demo(
         node_params=list(node_params),
         offline=offline,
         domain_id=domain_id,
+        namespace=namespace,
     )
     if offline:
         from maptr_ros.bag.offline import replay_offline
@@ -63,7 +65,8 @@ def run_demo(
         _step(
             2,
             n,
-            f"starting map_node ({model_file or 'shipped weights'}) and replaying at "
+            f"starting map_node{' in ' + namespace if namespace else ''} "
+            f"({model_file or 'shipped weights'}) and replaying at "
             f"{rate}x real time -> {rec}",
         )
         summary = replay_live(bag, rec, opt)

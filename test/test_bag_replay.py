@@ -3,6 +3,7 @@ and pictures of the recordings. A random-weight tiny model keeps inference cheap
 make it publish elements."""
 
 import json
+import re
 import subprocess
 from pathlib import Path
 
@@ -393,3 +394,39 @@ def test_replay_start_cleans_segments_of_hard_killed_processes(demo_bag, tmp_pat
     run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and "did not come up" in run.stderr.strip().splitlines()[-1], run.stderr
     assert not any((Path("/dev/shm") / f).exists() for f in zombies)
+
+
+def test_live_replay_into_a_namespaced_node(demo_bag, model_file, offline, tmp_path, ros_env):
+    """The launch-file way: the node in /perception; the replay plays and records under it (tf and
+    diagnostics global) and the recording keeps the bag's names, so scoring is unchanged."""
+    out = tmp_path / "rec"
+    argv = [
+        _tool("maptr-replay"),
+        str(demo_bag),
+        "--out",
+        str(out),
+        "--start-node",
+        "--namespace",
+        "/perception",
+        "--model-file",
+        str(model_file),
+        "--rate",
+        "0.5",
+        "--domain-id",
+        ros_env["ROS_DOMAIN_ID"],
+        "--no-progress",
+    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
+    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = json.loads(run.stdout[run.stdout.index("{") :])
+    assert summary["anchor_sets_published"] == FRAMES and summary["node_exit_code"] == 0
+    reader = BagReader(out)
+    assert reader.custom_data.get("maptr.namespace") == "/perception"
+    assert T.DIAGNOSTICS in reader.topics  # global: recorded from /diagnostics
+    live, ref = _outputs(out), _outputs(offline[0])
+    assert live and set(live) <= set(ref)
+    for stamp, value in live.items():
+        _same_elements(value, ref[stamp])
+    log = Path(re.search(r"\(log: (\S+)\)", run.stderr).group(1)).read_text()
+    assert "-r __ns:=/perception" in log.splitlines()[0]  # the command line the replay ran
+    assert "publishing /perception/map/elements" in log  # the node's own resolved name

@@ -39,7 +39,14 @@ from . import topics as T
 from .inputs import IMAGE_TYPES, input_topics
 from .io import BagReader, BagWriter
 from .remap import Adapter
-from .replay_options import ReplayOptions, copied_topics, custom_data, outcome_data, played_window
+from .replay_options import (
+    ReplayOptions,
+    copied_topics,
+    custom_data,
+    in_namespace,
+    outcome_data,
+    played_window,
+)
 from .typestore import ELEMENT_ARRAY
 
 RECORDED = {T.ELEMENTS: ELEMENT_ARRAY, T.MARKERS: M.MARKER_ARRAY, T.DIAGNOSTICS: M.DIAGNOSTIC_ARRAY}
@@ -57,6 +64,8 @@ def node_argv(opt: ReplayOptions) -> list[str]:
         args += ["--params-file", params_file]
     if opt.model_file:
         args += ["-p", f"model_file:={opt.model_file}"]
+    if opt.namespace:
+        args += ["-r", f"__ns:={in_namespace(opt.namespace, '')}"]
     for item in opt.node_params:
         args += ["-p", item]
     return ros2_run_argv("maptr_ros", "map_node", *args)
@@ -97,7 +106,7 @@ def playable_topics(sources: dict, bag) -> dict:
 class _RosSide:
     """rclpy publishers for the played topics and raw subscriptions recording the node's outputs."""
 
-    def __init__(self, played: dict, writer: BagWriter, lock: threading.Lock):
+    def __init__(self, played: dict, writer: BagWriter, lock: threading.Lock, namespace: str = ""):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -111,9 +120,10 @@ class _RosSide:
         )
         normal = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         classes = _msg_classes()
+        self.namespace = namespace  # topics as a node in it sees them; the recording keeps bag names
         self.pubs = {
             topic: self.node.create_publisher(
-                classes[msgtype], topic, latched if topic == T.TF_STATIC else normal
+                classes[msgtype], in_namespace(namespace, topic), latched if topic == T.TF_STATIC else normal
             )
             for topic, msgtype in played.items()
         }
@@ -125,7 +135,7 @@ class _RosSide:
         for topic, msgtype in RECORDED.items():
             self.node.create_subscription(
                 classes[msgtype],
-                topic,
+                in_namespace(namespace, topic),
                 lambda data, t=topic, m=msgtype: self._record(t, m, data),
                 record_qos,
                 raw=True,
@@ -207,7 +217,7 @@ def _wait_ready(ros: _RosSide, image_topics: list, proc, log_path, timeout_s: fl
     deadline = time.monotonic() + timeout_s
     while True:
         unmatched = ros.matched(image_topics)
-        has_output = ros.node.count_publishers(T.ELEMENTS) > 0
+        has_output = ros.node.count_publishers(in_namespace(ros.namespace, T.ELEMENTS)) > 0
         if not unmatched and has_output:
             time.sleep(0.5)  # let the node see our subscriptions too
             return
@@ -402,7 +412,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     proc = start_node_process(opt, log_path, env) if opt.start_node else None
     ros, error, code = None, None, None
     try:
-        ros = _RosSide(played, writer, lock)
+        ros = _RosSide(played, writer, lock, opt.namespace)
         print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...", file=sys.stderr)
         _wait_ready(ros, [t for t in images if t in expected] or images, proc, log_path, opt.wait_s)
         for topic, data in _preroll(reader, adapter, sources, start):

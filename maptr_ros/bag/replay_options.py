@@ -35,6 +35,7 @@ class ReplayOptions:
     wait_s: float = 120.0  # for the node to come up (model loading)
     drain_s: float = 5.0  # quiet time after the last input before stopping
     progress: bool = True
+    namespace: str = ""  # live: the node runs in this namespace (-r __ns:=...); "" = root
 
 
 def played_window(reader: BagReader, opt: ReplayOptions) -> tuple[int, int | None, int]:
@@ -79,4 +80,18 @@ def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
         "maptr.sync_slop_s": params.sync_slop_s,
         "maptr.cameras": json.dumps(params.cameras),
         "maptr.image_topic": params.image_topic if params.compressed else params.raw_image_topic,
+        "maptr.namespace": opt.namespace,
     }
+
+
+GLOBAL_TOPICS = ("/tf", "/tf_static", "/diagnostics")
+"""Topics a namespaced node still uses in the root namespace (REP 105 tf, diagnostics aggregators)."""
+
+
+def in_namespace(namespace: str, topic: str) -> str:
+    """``topic`` (absolute, as the bag and the recording name it) as a node in ``namespace`` sees it:
+    ``/perception`` + ``/map/elements``; global topics stay as they are."""
+    ns = namespace.strip().rstrip("/")
+    if not ns or topic in GLOBAL_TOPICS:
+        return topic
+    return (ns if ns.startswith("/") else "/" + ns) + topic

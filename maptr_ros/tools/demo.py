@@ -38,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--offline", action="store_true", help="run the pipeline in-process instead of through the ROS node"
     )
+    p.add_argument(
+        "--namespace",
+        default="",
+        help="run the node in this namespace, e.g. /perception (as a launch file would put it)",
+    )
     add_node_args(p, domain_help="ROS_DOMAIN_ID for the node and the replay (default: a random one)")
     return p
 
@@ -65,6 +70,7 @@ def main(argv=None) -> int:
         a.node_params,
         a.domain_id,
         a.kind,
+        a.namespace,
     )
     acc = report["accuracy"].get("all_frames", {})
     print(

@@ -61,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain",
     )
     p.add_argument("--params-file", default=None, help="node parameter YAML (default: config/map_node.yaml)")
+    p.add_argument(
+        "--namespace",
+        default="",
+        help="live: the node runs in this namespace (-r __ns:=NS); inputs are played and outputs "
+        "recorded under it (/tf, /tf_static, /diagnostics stay global); the recording keeps the "
+        "bag's names",
+    )
     add_node_args(p, domain_help="ROS_DOMAIN_ID to use")
     p.add_argument(
         "--wait", dest="wait_s", type=float, default=120.0, help="seconds to wait for the node to come up"
