@@ -57,9 +57,20 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def max_published(cfg) -> int:
+    """Most elements one output may hold: the model's ``max_num`` detections, plus the confirmed
+    tracks coasting through up to ``track_max_misses`` missed frames when tracking is on (the node's
+    defaults, which the soak runs with)."""
+    from maptr_ros.ros.node_params import NodeParams
+
+    p = NodeParams()
+    return cfg.max_num * (p.track_max_misses + 1) if p.tracking else cfg.max_num
+
+
 def check_outputs(outs, pub, corrupt_stamps, cfg) -> list[str]:
     """Problems of the recorded /map/elements messages (empty: all fine)."""
     problems = []
+    most = max_published(cfg)
     for r in outs:
         where = f"output stamped {r['stamp_ns']}"
         if r["stamp_ns"] not in pub:
@@ -68,7 +79,7 @@ def check_outputs(outs, pub, corrupt_stamps, cfg) -> list[str]:
             problems.append(f"{where}: computed from a corrupt JPEG")
         if r["frame_id"] != "base_link":
             problems.append(f"{where}: frame '{r['frame_id']}'")
-        if len(r["class_ids"]) > cfg.max_num or set(r["n_points"]) - {cfg.num_pts}:
+        if len(r["class_ids"]) > most or set(r["n_points"]) - {cfg.num_pts}:
             problems.append(
                 f"{where}: {len(r['class_ids'])} elements with {sorted(set(r['n_points']))} points"
             )
