@@ -7,7 +7,7 @@ processing, every frame set) with ``tracking:=false`` and ``tracking:=true``, an
 are scored by ``maptr-score-bag``'s :func:`~maptr_ros.bag.score.score_bag`. Prints a Markdown
 table and writes ``tracking.json`` into the output folder.
 
-    .venv/bin/python bench/tracking.py --out /tmp/tracking_bench [--long-frames 240] [--jobs 4]
+    .venv/bin/python bench/tracking.py --out tracking_bench [--long-frames 240] [--jobs 4]
 """
 
 from __future__ import annotations
