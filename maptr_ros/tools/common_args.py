@@ -29,3 +29,14 @@ def add_node_args(p: argparse.ArgumentParser, domain_help: str) -> None:
 def beside(bag, suffix: str) -> str:
     """The default output path of a tool reading ``bag``: ``<bag>_<suffix>`` (a trailing / dropped)."""
     return f"{str(bag).rstrip('/')}_{suffix}"
+
+
+def take_out_folder(p: argparse.ArgumentParser, a: argparse.Namespace, names_attr: str) -> str:
+    """The optional positional ``out`` of a converter; ``--<names> A B OUT`` swallows it into the
+    name list, so there the last word is the output folder. Missing: a usage error."""
+    names = getattr(a, names_attr)
+    if a.out is None and names:
+        a.out = names.pop()
+    if a.out is None:
+        p.error("the output folder OUT is required")
+    return a.out

@@ -11,13 +11,14 @@ from __future__ import annotations
 import argparse
 
 from maptr_ros.cli_errors import cli_main
+from maptr_ros.tools.common_args import take_out_folder, tool_parser
 from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, MAP_FRAME
 
 PROG = "maptr-convert-av2"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = tool_parser(PROG, __doc__)
     p.add_argument("--root", required=True, help="an AV2 split folder (holds <log id>/), or one log folder")
     p.add_argument("--logs", nargs="*", default=[], help="log ids (default: all)")
     p.add_argument(
@@ -36,10 +37,7 @@ def main(argv=None) -> int:
 
     p = build_parser()
     a = p.parse_args(argv)
-    if a.out is None and a.logs:  # "--logs A B OUT": the last word is the output folder
-        a.out = a.logs.pop()
-    if a.out is None:
-        p.error("the output folder OUT is required")
+    take_out_folder(p, a, "logs")
     convert(a.root, a.logs, a.out, a.output_frame)
     return 0
 

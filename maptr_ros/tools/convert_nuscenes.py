@@ -11,12 +11,13 @@ from __future__ import annotations
 import argparse
 
 from maptr_ros.cli_errors import cli_main
+from maptr_ros.tools.common_args import take_out_folder, tool_parser
 
 PROG = "maptr-convert-nuscenes"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = tool_parser(PROG, __doc__)
     p.add_argument("--dataroot", required=True, help="nuScenes root (holds <version>/ and maps/)")
     p.add_argument("--version", default="v1.0-mini", help="table version (default v1.0-mini)")
     p.add_argument("--scenes", nargs="*", default=[], help="scene names (default: all)")
@@ -36,10 +37,7 @@ def main(argv=None) -> int:
 
     p = build_parser()
     a = p.parse_args(argv)
-    if a.out is None and a.scenes:  # "--scenes A B OUT": the last word is the output folder
-        a.out = a.scenes.pop()
-    if a.out is None:
-        p.error("the output folder OUT is required")
+    take_out_folder(p, a, "scenes")
     convert(a.dataroot, a.version, a.scenes, a.out, a.output_frame, a.keyframes_only)
     return 0
 
