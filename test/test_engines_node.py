@@ -15,7 +15,8 @@ CLASSES = ["divider", "ped_crossing", "boundary"]
 
 
 def node_args(model_file, *extra):
-    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1"]
+    # tracking off: per-frame outputs, at most max_num elements each (coasting tracks add more)
+    args = ["-p", f"model_file:={model_file}", "-p", "torch_threads:=1", "-p", "tracking:=false"]
     for c in ["default", *CLASSES]:
         args += ["-p", f"score_threshold.{c}:=0.0"]
     for e in extra:
