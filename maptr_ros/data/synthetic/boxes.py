@@ -55,10 +55,17 @@ def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
 
 
 def draw_boxes(
-    boxes_cam: list, K: np.ndarray, zbuf: np.ndarray, rays: np.ndarray, image=None, light=None
+    boxes_cam: list,
+    K: np.ndarray,
+    zbuf: np.ndarray,
+    rays: np.ndarray,
+    image=None,
+    light=None,
+    ambient: float | None = None,
 ) -> None:
     """Z-buffered drawing of boxes (list of ((8,3) camera-frame corners, BGR colour)) into ``zbuf``
-    (H,W) float32 (inf = empty) and, when given, ``image`` (H,W,3) float32."""
+    (H,W) float32 (inf = empty) and, when given, ``image`` (H,W,3) float32. Faces are shaded
+    ``ambient + (1 - ambient) |n . light|`` (``ambient`` None: 0.55 + 0.45 |n . light|)."""
     H, W = zbuf.shape
     faces = np.array(_FACES)
     for corners, color in boxes_cam:
@@ -99,7 +106,12 @@ def draw_boxes(
             hit = (mask > 0) & (depth > 0) & (depth < sub)
             sub[hit] = depth[hit]
             if image is not None:
-                shade = 0.55 + 0.45 * abs(float(normals[f] @ light)) if light is not None else 1.0
+                if light is None:
+                    shade = 1.0
+                elif ambient is None:
+                    shade = 0.55 + 0.45 * abs(float(normals[f] @ light))
+                else:
+                    shade = ambient + (1.0 - ambient) * abs(float(normals[f] @ light))
                 image[y0 : y1 + 1, x0 : x1 + 1][hit] = color * shade
 
 
@@ -115,3 +127,51 @@ def footprint(v: Vehicle, grow_length: float = 1.0, grow_width: float = 1.0) -> 
     c, s = np.cos(v.yaw), np.sin(v.yaw)
     corners = np.array([[L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2], [L / 2, -W / 2]])
     return corners @ np.array([[c, s], [-s, c]]) + [v.x, v.y]
+
+
+def _wall_chunks(ring: np.ndarray, max_len: float, max_turn_deg: float) -> list:
+    """Split a closed ring (K,2) into straight chunks (start, end) at most ``max_len`` long, cut
+    earlier where the ring turns more than ``max_turn_deg`` from the chunk's first direction."""
+    cos_max = np.cos(np.deg2rad(max_turn_deg))
+    out = []
+    i, n = 0, len(ring) - 1
+    while i < n:
+        d0 = ring[i + 1] - ring[i]
+        d0 = d0 / (np.linalg.norm(d0) + 1e-12)
+        j = i + 1
+        while j < n:
+            step = ring[j + 1] - ring[j]
+            if np.linalg.norm(ring[j + 1] - ring[i]) > max_len:
+                break
+            if step @ d0 < cos_max * (np.linalg.norm(step) + 1e-12):
+                break
+            j += 1
+        out.append((ring[i], ring[j]))
+        i = j
+    return out
+
+
+def edge_wall_boxes(rings: list, inside, width: float, height: float, color) -> tuple:
+    """A low wall standing just outside the edge ``rings`` (list of (K,2) closed rings of the
+    polygon ``inside``): boxes (list of ((8,3) global corners, BGR colour)) of straight pieces of at
+    most 6 m, and their centres (M,2) for culling by distance."""
+    from shapely.geometry import Point
+
+    boxes, centres = [], []
+    col = np.asarray(color, np.float32)
+    for ring in rings:
+        for p, q in _wall_chunks(np.asarray(ring, np.float64), 6.0, 8.0):
+            t = q - p
+            length = np.linalg.norm(t)
+            if length < 1e-3:
+                continue
+            nrm = np.array([-t[1], t[0]]) / length
+            mid = (p + q) / 2
+            if inside.contains(Point(*(mid + 0.05 * nrm))):
+                nrm = -nrm
+            p0, q0 = p - 0.02 * t / length, q + 0.02 * t / length  # slight overlap at joints
+            xy = np.array([p0, q0, q0 + width * nrm, p0 + width * nrm])
+            corners = np.concatenate([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, height)]])
+            boxes.append((corners, col))
+            centres.append(mid)
+    return boxes, np.asarray(centres).reshape(-1, 2)

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from shapely.geometry import LineString, MultiPolygon, Polygon
+from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from shapely.ops import substring, unary_union
 
 from ..dense_gt import resample_by_step
@@ -28,7 +28,8 @@ STEP = 0.5  # spacing of reference polylines [m]
 class Divider:
     """A painted divider: ``line`` is its centre (the GT), ``style`` 'dashed' | 'solid' | 'double',
     ``color`` 'white' | 'yellow', ``width`` of one painted line [m], dash ``period``/``dash`` and the
-    arc length ``phase`` where the first dash starts [m]."""
+    arc length ``phase`` where the first dash starts [m]; ``wear`` the fraction of paint missing
+    (pieces dropped at random, drawn from ``wear_seed``; 0 = intact)."""
 
     line: LineString
     style: str
@@ -38,14 +39,20 @@ class Divider:
     period: float = 9.0
     phase: float = 0.0
     is_road_divider: bool = False
+    wear: float = 0.0
+    wear_seed: int = 0
 
 
 @dataclass
 class Crossing:
-    """A zebra crossing: ``polygon`` (the GT) and the painted white ``stripes`` inside it."""
+    """A zebra crossing: ``polygon`` (the GT) and the painted ``stripes`` inside it (paint
+    ``color`` 'white' | 'yellow'; ``wear``: holes of missing paint, drawn from ``wear_seed``)."""
 
     polygon: Polygon
     stripes: list
+    color: str = "white"
+    wear: float = 0.0
+    wear_seed: int = 0
 
 
 @dataclass
@@ -167,8 +174,71 @@ def _substring(ls: LineString, a: float, b: float):
     return seg if isinstance(seg, LineString) and seg.length > 1e-3 else None
 
 
+def _worn_intervals(intervals: list, wear: float, rng) -> list:
+    """Painted arc-length intervals [(a, b)] with pieces of 0.3-2.5 m dropped with probability
+    ``wear``; consecutive kept pieces stay one interval."""
+    out = []
+    for a, b in intervals:
+        s, run = a, None
+        while s < b:
+            e = min(s + rng.uniform(0.3, 2.5), b)
+            if rng.random() >= wear:
+                run = (run[0], e) if run is not None else (s, e)
+            elif run is not None:
+                out.append(run)
+                run = None
+            s = e
+        if run is not None:
+            out.append(run)
+    return out
+
+
+def _worn_paint(div: Divider) -> list:
+    """Polygons (list) of the paint of a worn divider (``div.wear`` > 0)."""
+    rng = np.random.default_rng(div.wear_seed)
+    if div.style == "double":
+        gap = 0.5 * div.width + 0.06
+        lines = [div.line.offset_curve(side * gap) for side in (-1, 1)]
+    else:
+        lines = [div.line]
+    out = []
+    for ls in lines:
+        if not isinstance(ls, LineString) or ls.length < 1e-3:
+            continue
+        if div.style == "dashed":
+            intervals = [
+                (s, min(s + div.dash, ls.length)) for s in np.arange(div.phase, ls.length, div.period)
+            ]
+        else:
+            intervals = [(0.0, ls.length)]
+        for a, b in _worn_intervals(intervals, div.wear, rng):
+            seg = _substring(ls, a, b)
+            if seg is not None:
+                out.append(seg.buffer(div.width / 2, cap_style="flat"))
+    return out
+
+
+def crossing_paint(c: Crossing) -> list:
+    """Polygons (list) of the paint of a zebra crossing: its stripes, with holes when worn."""
+    if c.wear <= 0:
+        return c.stripes
+    rng = np.random.default_rng(c.wear_seed)
+    out = []
+    for stripe in c.stripes:
+        x0, y0, x1, y1 = stripe.bounds
+        n = rng.poisson(c.wear * stripe.area * 4.0)
+        holes = [
+            Point(rng.uniform(x0, x1), rng.uniform(y0, y1)).buffer(rng.uniform(0.08, 0.35), 8)
+            for _ in range(n)
+        ]
+        out.append(stripe.difference(unary_union(holes)) if holes else stripe)
+    return out
+
+
 def divider_paint(div: Divider) -> list:
     """Polygons (list) of the paint of one divider."""
+    if div.wear > 0:
+        return _worn_paint(div)
     pts = np.asarray(div.line.coords)
     if div.style == "dashed":
         return _dash_polygons(pts, div.width, div.dash, div.period, div.phase)

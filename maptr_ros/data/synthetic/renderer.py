@@ -18,12 +18,14 @@ from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from ..rig import Rig
-from .boxes import SHIFT, building_box, draw_boxes, footprint, vehicle_boxes
-from .layout import Layout, divider_paint
+from .appearance import paint_color
+from .boxes import SHIFT, building_box, draw_boxes, edge_wall_boxes, footprint, vehicle_boxes
+from .layout import Layout, crossing_paint, divider_paint
 
 NEAR_RANGE = 34.0  # half size of the fine ground texture [m]
 FAR_RANGE = 150.0  # half size of the coarse ground texture; beyond it the ground is haze [m]
 MAX_DEPTH = 150.0
+WALL_RANGE = 60.0  # edge walls are drawn as boxes up to this far; beyond, only their tops [m]
 
 
 @dataclass
@@ -134,22 +136,47 @@ def _rings(geom) -> list:
     return out
 
 
+def _edge_band(st: dict) -> tuple:
+    """(BGR colour, width [m]) of the band just outside the drivable edge: the kerb, the top of a
+    wall or the shoulder (``style["edge"]``, absent: the kerb)."""
+    edge = st.get("edge", "kerb")
+    if edge == "kerb":
+        return st["kerb"], st["kerb_width"]
+    if edge == "wall":
+        return st["wall"], st["wall_width"]
+    if edge in ("none", "line"):
+        return st["shoulder"], st["shoulder_width"]
+    raise ValueError(f"unknown road edge {edge!r}")
+
+
+def edge_line_paint(drivable, inset: float, width: float) -> list:
+    """Polygons (list) of a painted edge line ``width`` wide, its centre ``inset`` inside the edge of
+    ``drivable``."""
+    outer = drivable.buffer(-(inset - width / 2), join_style="round")
+    inner = drivable.buffer(-(inset + width / 2), join_style="round")
+    line = outer.difference(inner)
+    return [] if line.is_empty else [line]
+
+
 def paint_layers(layout: Layout) -> list:
     """Colour layers of ``layout`` in paint order: list of (BGR colour, rings in the global frame)."""
     st = layout.style
+    band_color, band_width = _edge_band(st)
     layers = []
     if st["sidewalk_width"] > 0:
-        layers.append(
-            (st["sidewalk"], _rings(layout.drivable.buffer(st["kerb_width"] + st["sidewalk_width"])))
-        )
-    layers.append((st["kerb"], _rings(layout.drivable.buffer(st["kerb_width"]))))
+        layers.append((st["sidewalk"], _rings(layout.drivable.buffer(band_width + st["sidewalk_width"]))))
+    layers.append((band_color, _rings(layout.drivable.buffer(band_width))))
     layers.append((st["asphalt"], _rings(layout.drivable)))
+    layers += [(color, rings) for color, rings in st.get("asphalt_patches", ()) if rings]
     white, yellow = [], []
+    if st.get("edge") == "line":
+        edge_line = edge_line_paint(layout.drivable, st["edge_line_inset"], st["edge_line_width"])
+        (yellow if st["edge_line_color"] == "yellow" else white).extend(edge_line)
     for div in layout.dividers:
         (yellow if div.color == "yellow" else white).extend(divider_paint(div))
     for c in layout.crossings:
-        white.extend(c.stripes)
-    for color, polys in ((st["white"], white), (st["yellow"], yellow)):
+        (yellow if c.color == "yellow" else white).extend(crossing_paint(c))
+    for color, polys in ((paint_color(st, "white"), white), (paint_color(st, "yellow"), yellow)):
         if polys:
             layers.append((color, _rings(unary_union(polys))))
     return layers
@@ -209,17 +236,40 @@ class Renderer:
         self._pixel_noise = noise_rng.standard_normal(W * H * 3 + 4096).astype(np.float32)
 
     # ----------------------------------------------------------------------------------------------
+    @staticmethod
+    def _look(layout: Layout) -> tuple:
+        """Cache key of a layout's look: the layout and the appearance painted into it (if any)."""
+        return layout, layout.style.get("appearance")
+
+    @staticmethod
+    def _same(key: tuple, cached) -> bool:
+        return cached is not None and cached[0] is key[0] and cached[1] is key[1]
+
     def _paint(self, layout: Layout) -> list:
-        if self._paint_cache[0] is not layout:
-            self._paint_cache = (layout, paint_layers(layout))
+        key = self._look(layout)
+        if not self._same(key, self._paint_cache[0]):
+            self._paint_cache = (key, paint_layers(layout))
         return self._paint_cache[1]
+
+    def _walls(self, layout: Layout) -> tuple:
+        """Per-look cached edge-wall boxes and their centres (see ``edge_wall_boxes``)."""
+        key = self._look(layout)
+        cached = getattr(self, "_wall_cache", (None, None))
+        if not self._same(key, cached[0]):
+            st = layout.style
+            walls = edge_wall_boxes(
+                _rings(layout.drivable), layout.drivable, st["wall_width"], st["wall_height"], st["wall"]
+            )
+            self._wall_cache = cached = (key, walls)
+        return cached[1]
 
     def _atmosphere(self, layout: Layout, k: int):  # see _haze
         """Per-layout cached (1 - f) (H,W,3) and f * sky/haze colour (H,W,3) of camera ``k``, where f is
         the haze weight (1 for sky)."""
-        if self._atmo_cache[0] is not layout:
+        key = self._look(layout)
+        if not self._same(key, self._atmo_cache[0]):
             st = layout.style
-            self._atmo_cache = (layout, [_haze(st, maps) for maps in self.maps])
+            self._atmo_cache = (key, [_haze(st, maps) for maps in self.maps])
         return self._atmo_cache[1][k]
 
     def _global_to_px(self, grid: TextureGrid, ego2global: np.ndarray) -> np.ndarray:
@@ -241,7 +291,7 @@ class Renderer:
         view[:] = np.clip(st["ground"], 0, 255).astype(np.uint8)
         scale = float(1 << SHIFT)
         offset = np.array([grid.col0, 0.0])
-        layers = list(self._paint(layout)) + [(st["asphalt"] * 0.35, shadows)]
+        layers = list(self._paint(layout)) + [(st["asphalt"] * st.get("shadow", 0.35), shadows)]
         for color, rings in layers:
             if not rings:
                 continue
@@ -285,18 +335,27 @@ class Renderer:
         st = layout.style
         atlas = np.zeros(self.atlas_shape, np.uint8)
         shadows = [footprint(v, 1.05, 1.1) for v in vehicles]
+        if st.get("shadow_offset", 0.0) > 0:  # cast away from the sun (an ego-frame direction)
+            away = -ego2global[:2, :2] @ [np.cos(st["sun"]), np.sin(st["sun"])] * st["shadow_offset"]
+            shadows = [s + away for s in shadows]
         self._draw_texture(atlas, self.near, layout, ego2global, shadows)
         self._draw_texture(atlas, self.far, layout, ego2global, shadows)
         global2ego = rigid_inverse(ego2global)
         solids = [b for v in vehicles for b in vehicle_boxes(v)]
-        solids += [
-            building_box(b)
-            for b in layout.buildings
-            if np.linalg.norm(b.corners.mean(axis=0) - ego2global[:2, 3]) < FAR_RANGE
-        ]
+        if st.get("buildings", True):
+            solids += [
+                building_box(b)
+                for b in layout.buildings
+                if np.linalg.norm(b.corners.mean(axis=0) - ego2global[:2, 3]) < FAR_RANGE
+            ]
+        if st.get("edge") == "wall":
+            walls, centres = self._walls(layout)
+            near = np.flatnonzero(np.linalg.norm(centres - ego2global[:2, 3], axis=1) < WALL_RANGE)
+            solids += [walls[i] for i in near]
         boxes = [(np.c_[c, np.ones(8)] @ global2ego.T, col) for c, col in solids]
-        sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), 0.6])
+        sun = np.array([np.cos(st["sun"]), np.sin(st["sun"]), st.get("sun_z", 0.6)])
         sun /= np.linalg.norm(sun)
+        ambient = st.get("ambient")
         images, depths = [], []
         cam2ego, all_maps, all_out = self.rig.cam2ego, self.maps, self.out_maps
         if tilt is not None:  # the rig over the ground this frame: its own lookups
@@ -322,7 +381,7 @@ class Renderer:
             img = cv2.multiply(img, keep, dtype=cv2.CV_32F)
             img += haze
             zbuf = maps.zbuf()
-            draw_boxes(boxes_cam, self.K_ss[k], zbuf, maps.rays, img, e2c[:3, :3] @ sun)
+            draw_boxes(boxes_cam, self.K_ss[k], zbuf, maps.rays, img, e2c[:3, :3] @ sun, ambient)
             gain = st["light"] * rng.uniform(0.9, 1.1) * (1 + rng.uniform(-0.04, 0.04, 3))
             img = cv2.multiply(img, tuple(float(g) for g in gain) + (1.0,))
             if self.ss > 1:
