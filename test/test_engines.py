@@ -217,3 +217,34 @@ def test_openvino_refuses_unreadable_files_in_one_line(exported, tmp_path):
         with pytest.raises(EngineFileError, match=f"{name}: ") as info:
             build_engine("openvino", e["model"], e["cfg"], engine_file=junk)
         assert "\n" not in str(info.value)
+
+
+def test_a_stale_cached_export_is_made_again(exported, tmp_path, monkeypatch):
+    """A cached export written by an older maptr_ros (here: its config metadata lacks a field that
+    the current config has) is exported again, not refused: the cache is ours, not the user's."""
+    import json
+    import shutil
+
+    from maptr_ros.engines.layout import check_metadata
+
+    e = exported
+    monkeypatch.setenv("MAPTR_ENGINE_CACHE", str(tmp_path))
+    cached = tmp_path / e["onnx"].name
+    shutil.copy(e["onnx"], cached)
+    proto = onnx.load(str(cached))
+    for prop in proto.metadata_props:
+        if prop.key == "maptr.config":
+            old = json.loads(prop.value)
+            old.pop("pad_square")
+            prop.value = json.dumps(old, sort_keys=True)
+    onnx.save(proto, str(cached))
+    with pytest.raises(EngineFileError, match="pad_square"):
+        check_metadata(read_onnx_metadata(cached), e["cfg"], e["sha"], cached)
+    said = []
+    path, sha = onnx_file_for(e["model"], e["cfg"], DEFAULT_MODEL_FILE, None, said.append)
+    assert path == cached and sha == e["sha"]
+    check_metadata(read_onnx_metadata(path), e["cfg"], sha, path)  # fits now
+    assert len(said) == 1 and "stale" in said[0] and "pad_square" in said[0]
+    said.clear()
+    assert onnx_file_for(e["model"], e["cfg"], DEFAULT_MODEL_FILE, None, said.append)[0] == cached
+    assert said == []  # a fitting cached export is used as it is

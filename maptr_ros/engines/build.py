@@ -72,10 +72,13 @@ def onnx_file_for(
         return path, sha
     stem = Path(model_file).stem if model_file else cfg.name
     path = cache_dir() / f"{stem}-{sha[:16]}.onnx"
-    if not path.is_file():
+    stale = path.is_file() and _stale_export(path, cfg, sha)
+    if stale and log:
+        log(f"re-exporting {stem} to {path}: the cached export is stale ({stale})")
+    if not path.is_file() or stale:
         from maptr_ros.model.export import export_onnx
 
-        if log:
+        if log and not stale:
             log(f"exporting {stem} to {path} (once per model file)")
         try:
             export_onnx(model, cfg, path, model_sha256=sha)
@@ -83,6 +86,18 @@ def onnx_file_for(
             path = Path(tempfile.mkdtemp(prefix="maptr_engine_")) / path.name
             export_onnx(model, cfg, path, model_sha256=sha)
     return path, sha
+
+
+def _stale_export(path: Path, cfg: ModelConfig, sha: str) -> str:
+    """Why a cached export no longer fits this model (another export version or config layout,
+    e.g. after an upgrade of maptr_ros, or an unreadable file); "" when it fits."""
+    from .layout import check_metadata, read_onnx_metadata
+
+    try:
+        check_metadata(read_onnx_metadata(path), cfg, sha, path)
+    except EngineFileError as e:
+        return str(e).removeprefix(f"{path}: ")
+    return ""
 
 
 def build_engine(
