@@ -1,8 +1,8 @@
 """Tracking on vs off, from one run: per-frame mAP, consistency-aware mAP, id switches and
 fragmentations per 100 frames, mean point jitter (README "Tracking").
 
-For each drive (the default demo drive: 48 frames, seed 0, half-size images, a crossing; and a
-longer synthetic drive) a demo bag is made once, replayed offline (``maptr-replay --offline``'s
+For each drive (the default demo drive: 48 frames, seed 0, half-size images, a crossing; a
+longer synthetic drive; and a long drive through a crossing) a demo bag is made once, replayed offline (``maptr-replay --offline``'s
 processing, every frame set) with ``tracking:=false`` and ``tracking:=true``, and both recordings
 are scored by ``maptr-score-bag``'s :func:`~maptr_ros.bag.score.score_bag`. Prints a Markdown
 table and writes ``tracking.json`` into the output folder.
@@ -22,6 +22,8 @@ DRIVES = {
     # name: (frames, seed, kind); images at half size like maptr-demo
     "demo": (48, 0, "crossing"),
     "long": (240, 1, None),
+    # 20 s through a crossing: more GT instances, elements entering and leaving the view
+    "junction": (240, 2, "crossing"),
 }
 
 
@@ -75,7 +77,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="output folder (bags, recordings, JSON)")
-    ap.add_argument("--long-frames", type=int, default=DRIVES["long"][0], help="frames of the long drive")
+    ap.add_argument("--long-frames", type=int, default=DRIVES["long"][0], help="frames of the long drives")
     ap.add_argument("--drives", nargs="+", default=list(DRIVES), choices=list(DRIVES))
     ap.add_argument("--node-param", action="append", default=[], help="extra NAME:=VALUE for both runs")
     ap.add_argument("--jobs", type=int, default=1, help="replays at once (processes)")
@@ -83,7 +85,7 @@ def main(argv=None) -> int:
     runs = []
     for name in args.drives:
         frames, seed, kind = DRIVES[name]
-        frames = args.long_frames if name == "long" else frames
+        frames = args.long_frames if name != "demo" else frames
         bag = args.out / f"{name}_bag"
         if not (bag / "metadata.yaml").exists():  # made once, reused by later runs
             write_demo_bag(bag, frames=frames, seed=seed, image_scale=0.5, kind=kind, progress=False)

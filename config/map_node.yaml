@@ -68,7 +68,7 @@
     track_gate_m: 1.5                                 # largest Chamfer distance of a match (m)
     track_min_hits: 2                                 # detections before a track is published
     track_max_misses: 3                               # frame sets a track survives undetected
-    track_smoothing: 0.3                              # weight of the new detection per point (1 = none)
+    track_smoothing: 0.25                             # weight of the new detection per point (1 = none)
     track_merge_m: 1.0                                # tracks closer than this: one element (0 = never)
     track_coast: true                                 # publish confirmed tracks while they coast
     local_map: true                                   # map/local in fixed_frame (reliable, transient

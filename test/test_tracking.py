@@ -183,3 +183,17 @@ def test_duplicate_tracks_of_one_element_merge_into_the_older():
     tr = Tracker(TrackerConfig(min_hits=1, merge_m=0.0))  # off
     tr.step([el(DIVIDER, line(0)), el(DIVIDER, line(0.3))])
     assert len(tr.tracks) == 2
+
+
+def test_vectorised_costs_equal_the_pairwise_chamfer():
+    from maptr_ros.tracking.association import chamfer_matrix
+
+    rng = np.random.default_rng(3)
+    tracks = [rng.normal(size=(20, 3)) * 5 for _ in range(7)]
+    dets = [rng.normal(size=(20, 3)) * 5 for _ in range(5)]
+    tc, dc = [0, 1, 2, 0, 1, 2, 0], [0, 0, 1, 2, 2]
+    cost = cost_matrix(tracks, tc, dets, dc)
+    want = [[chamfer(t, d) if a == b else np.inf for d, b in zip(dets, dc)] for t, a in zip(tracks, tc)]
+    np.testing.assert_allclose(cost, want, rtol=1e-9, atol=1e-9)
+    assert np.allclose(np.diag(chamfer_matrix(np.stack(tracks), np.stack(tracks))), 0.0)
+    assert cost_matrix([], [], dets, dc).shape == (0, 5) and cost_matrix(tracks, tc, [], []).shape == (7, 0)

@@ -97,7 +97,11 @@ class NodeParams:
     """Every parameter of ``map_node`` (names = ROS parameter names; thresholds: see the module)."""
 
     autostart: bool = _param(True, "configure + activate at start (false: wait for lifecycle transitions)")
-    cameras: list = _param(list(ROS_CAMERA_NAMES), "camera names in the model's camera order")
+    cameras: list = _param(
+        list(ROS_CAMERA_NAMES),
+        "camera names in the model's camera order (left at this default: the model file's own "
+        "cameras where it names others, e.g. the 7 AV2 ring cameras)",
+    )
     compressed: bool = _param(True, "subscribe to CompressedImage (true) or raw Image (false)")
     image_topic: str = _param(
         "{camera}/image_raw/compressed",
@@ -161,7 +165,7 @@ class NodeParams:
     track_min_hits: int = _param(2, "detections before a track is published", lo=1)
     track_max_misses: int = _param(3, "frame sets a track survives without a detection", lo=0)
     track_smoothing: float = _param(
-        0.3, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
+        0.25, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
     )
     track_merge_m: float = _param(
         1.0, "two tracks of a class closer than this are one element: the younger ends (m, 0 = never)", lo=0.0
@@ -455,4 +459,38 @@ def read_params(node, refused: dict | None = None) -> NodeParams:
         value = node.get_parameter_or(name, None)
         values[name] = default if value is None or value.value is None else value.value
     values.update(refused or {})
-    return NodeParams.from_ros_values(values)
+    return with_model_cameras(NodeParams.from_ros_values(values))
+
+
+def follow_model_cameras(params: NodeParams, cam_names) -> NodeParams:
+    """``params`` with ``cameras`` = a model's camera names (lower case) where ``cameras`` is left
+    at its default (the six nuScenes cameras) and the model names others (the seven AV2 ring
+    cameras); ``anchor_camera``, left at its default, follows to the model's first camera.
+    Otherwise ``params`` itself (an explicit ``cameras`` always wins).
+
+    Raises:
+        ValueError: an explicit ``anchor_camera`` that is not among the model's cameras.
+    """
+    default = NodeParams()
+    names = [str(c).lower() for c in cam_names]
+    if list(params.cameras) != default.cameras or not names or names == default.cameras:
+        return params
+    anchor = names[0] if params.anchor_camera == default.anchor_camera else params.anchor_camera
+    return params.with_values({"cameras": names, "anchor_camera": anchor})
+
+
+def with_model_cameras(params: NodeParams) -> NodeParams:
+    """:func:`follow_model_cameras` with the camera names of ``params.model_file``'s config (read
+    only where ``cameras`` is at its default; '' = the shipped weights, nuScenes cameras). A model
+    file that cannot be read leaves ``params`` as they are: the pipeline then reports the file."""
+    if not params.model_file or list(params.cameras) != NodeParams().cameras:
+        return params
+    from maptr_ros.model.checkpoint import read_model_file
+    from maptr_ros.model.config import ModelConfig
+
+    try:
+        blob = read_model_file(params.model_file)
+        cfg = ModelConfig.from_dict(blob["config"], source=params.model_file, version=blob["config_version"])
+    except (OSError, TypeError, ValueError):
+        return params
+    return follow_model_cameras(params, cfg.cam_names)

@@ -33,18 +33,34 @@ def chamfer(a: np.ndarray, b: np.ndarray) -> float:
     return 0.5 * float(d.min(axis=1).mean() + d.min(axis=0).mean())
 
 
+def chamfer_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Symmetric Chamfer distances (as :func:`chamfer`) of every pair of two stacks of point sets
+    (A, P, D) and (B, Q, D) -> (A, B): squared distances of all points at once from one matrix
+    product, the square root only of the nearest ones."""
+    na, p = a.shape[:2]
+    nb, q = b.shape[:2]
+    x = a[..., :2].reshape(na * p, 2)
+    y = b[..., :2].reshape(nb * q, 2)
+    d2 = (x * x).sum(1)[:, None] + (y * y).sum(1)[None, :] - 2.0 * (x @ y.T)
+    d2 = np.maximum(d2, 0.0).reshape(na, p, nb, q)
+    a_to_b = np.sqrt(d2.min(axis=3)).mean(axis=1)  # (A, B)
+    b_to_a = np.sqrt(d2.min(axis=1)).mean(axis=2)  # (A, B)
+    return 0.5 * (a_to_b + b_to_a)
+
+
 def cost_matrix(track_points, track_classes, det_points, det_classes) -> np.ndarray:
     """(T, D) Chamfer costs between resampled tracks and detections; ``inf`` across classes.
 
     Args:
-        track_points, det_points: lists of (P, 3) resampled polylines.
+        track_points, det_points: lists of (P, 3) resampled polylines (P equal for all).
         track_classes, det_classes: class ids of each.
     """
     cost = np.full((len(track_points), len(det_points)), np.inf)
-    for i, (tp, tc) in enumerate(zip(track_points, track_classes)):
-        for j, (dp, dc) in enumerate(zip(det_points, det_classes)):
-            if tc == dc:
-                cost[i, j] = chamfer(tp, dp)
+    if not len(track_points) or not len(det_points):
+        return cost
+    same = np.asarray(track_classes)[:, None] == np.asarray(det_classes)[None, :]
+    if same.any():
+        cost[same] = chamfer_matrix(np.stack(track_points), np.stack(det_points))[same]
     return cost
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from maptr_ros.elements import MapElement
 from maptr_ros.geometry import transform_points
 
-from .association import associate, cost_matrix, resample_polyline
+from .association import associate, chamfer_matrix, cost_matrix, resample_polyline
 from .smoothing import smooth_points
 
 
@@ -45,7 +45,7 @@ class TrackerConfig:
     gate_m: float = 1.5
     min_hits: int = 2
     max_misses: int = 3
-    smoothing: float = 0.3
+    smoothing: float = 0.25
     coast: bool = True
     coast_score_scale: float = 0.5
     fov: tuple | None = None
@@ -162,18 +162,16 @@ class Tracker:
         """End the younger of two tracks of one class within ``merge_m``; returns the ended ids."""
         if self.cfg.merge_m <= 0.0 or len(self.tracks) < 2:
             return set()
-        from .association import chamfer
-
         order = sorted(self.tracks, key=lambda t: (-t.hits, t.track_id))  # most seen first
+        classes = np.array([t.element.class_id for t in order])
+        samples = np.stack([t.samples for t in order])
+        close = (classes[:, None] == classes[None, :]) & (chamfer_matrix(samples, samples) < self.cfg.merge_m)
         kept, ended = [], set()
-        for t in order:
-            if any(
-                k.element.class_id == t.element.class_id and chamfer(k.samples, t.samples) < self.cfg.merge_m
-                for k in kept
-            ):
+        for i, t in enumerate(order):
+            if close[i, kept].any():
                 ended.add(t.track_id)
             else:
-                kept.append(t)
+                kept.append(i)
         self.tracks = [t for t in self.tracks if t.track_id not in ended]
         return ended
 
