@@ -48,8 +48,6 @@ SKIES = ("clear", "overcast", "dusk")
 
 # ---- the style holdout (the one place it is defined) --------------------------------------------
 CREAM_RED_MINUS_BLUE = (25.0, 70.0)  # BGR paint with R - B in this range (and B < G < R) is cream
-TRAIN_WHITE_MAX_RED_MINUS_BLUE = 16.0  # train white paint: nearly neutral
-TRAIN_YELLOW_MIN_RED_MINUS_BLUE = 100.0  # train yellow paint: saturated (also after fading)
 GREY_GRAVEL_MAX_SPREAD = 18.0  # a shoulder whose BGR channels spread at most this ...
 GREY_GRAVEL_MEAN = (90.0, 170.0)  # ... with a mean in this range is the holdout's grey gravel
 HOLDOUT_EDGE = "line"
@@ -77,7 +75,7 @@ def is_holdout_style(style: dict) -> bool:
     curbless edge onto grey gravel)."""
     cream = any(is_cream(paint_color(style, k)) for k in ("white", "yellow"))
     gravel = style.get("edge", "kerb") in ("none", "line") and is_grey_gravel(style["shoulder"])
-    return cream or gravel
+    return bool(cream or gravel)
 
 
 def paint_color(style: dict, key: str) -> np.ndarray:
@@ -195,6 +193,25 @@ def _material(rng, kind: str) -> np.ndarray:
     raise ValueError(f"unknown shoulder material {kind!r}")
 
 
+EDGE_CONTRAST = 40.0  # least BGR distance of a shoulder or wall colour from the asphalt
+
+
+def _apart(color: np.ndarray, asphalt: np.ndarray) -> np.ndarray:
+    """``color`` made brighter (darker when it cannot be) by the least amount that puts it at
+    EDGE_CONTRAST (BGR distance) from ``asphalt``, so that a curbless edge is always visible; its
+    hue and chroma (the channel differences) are kept."""
+    d = np.asarray(color, np.float64) - asphalt
+    if float(np.linalg.norm(d)) >= EDGE_CONTRAST:
+        return np.asarray(color, np.float64)
+    # |d + t (1,1,1)| = EDGE_CONTRAST: 3 t^2 + 2 t sum(d) + |d|^2 - EDGE_CONTRAST^2 = 0
+    sd = float(d.sum())
+    root = np.sqrt(sd**2 - 3.0 * (float(d @ d) - EDGE_CONTRAST**2))
+    t = (-sd + root) / 3.0
+    if float(np.mean(color)) + t > 240.0:
+        t = (-sd - root) / 3.0
+    return np.asarray(color, np.float64) + t
+
+
 def _sky(rng, kind: str) -> tuple:
     if kind == "clear":
         return np.array([200.0, 140.0, 80.0]) + rng.uniform(-40, 40, 3), np.array(
@@ -252,7 +269,7 @@ def sample_appearance(rng: np.random.Generator, family: str) -> Appearance:
         palette=palette,
         white=white,
         yellow=yellow,
-        paint_contrast=1.0 if rng.random() < 0.6 else float(rng.uniform(0.6, 0.95)),
+        paint_contrast=1.0 if rng.random() < 0.6 else float(rng.uniform(0.7, 0.95)),
         center_style=center_style,
         center_color=center_color,
         lane_style=lane_style,
@@ -266,13 +283,13 @@ def sample_appearance(rng: np.random.Generator, family: str) -> Appearance:
         edge=edge,
         kerb=_neutral(rng, 160.0, 220.0, 8.0),
         shoulder_kind=shoulder_kind,
-        shoulder=_material(rng, shoulder_kind),
+        shoulder=_apart(_material(rng, shoulder_kind), asphalt),
         shoulder_width=float(rng.uniform(0.3, 3.0)),
         ground=_material(rng, str(rng.choice(["grass", "dirt"], p=[0.7, 0.3]))),
         edge_line_color="yellow" if (not holdout and rng.random() < 0.25) else "white",
         edge_line_width=float(rng.uniform(0.10, 0.25)),
         edge_line_inset=float(rng.uniform(0.2, 0.6)),
-        wall=_neutral(rng, 110.0, 200.0, 6.0),
+        wall=_apart(_neutral(rng, 110.0, 200.0, 6.0), asphalt),
         wall_width=float(rng.uniform(0.3, 0.6)),
         wall_height=float(rng.uniform(0.5, 1.1)),
         sidewalk=bool(rng.random() < sidewalk_p),
@@ -361,7 +378,8 @@ def apply(layout: Layout, app: Appearance) -> None:
         appearance=app,
     )
     st.setdefault("original_sidewalk_width", st["sidewalk_width"])
-    st["sidewalk_width"] = (st["original_sidewalk_width"] or rng.uniform(2.0, 4.5)) if app.sidewalk else 0.0
+    new_width = float(rng.uniform(2.0, 4.5))  # drawn always, so that one knob never shifts the others
+    st["sidewalk_width"] = (st["original_sidewalk_width"] or new_width) if app.sidewalk else 0.0
     for div in layout.dividers:
         if div.is_road_divider:
             div.style, div.color = app.center_style, app.center_color
@@ -370,7 +388,7 @@ def apply(layout: Layout, app: Appearance) -> None:
         div.width = float(app.line_width * rng.uniform(0.9, 1.1))
         div.dash, div.period = app.dash, app.period
         div.phase = float(rng.uniform(0.0, app.period))
-        div.wear = float(app.wear * rng.uniform(0.5, 1.0)) if app.wear > 0 else 0.0
+        div.wear = float(app.wear * rng.uniform(0.5, 1.0))
         div.wear_seed = int(rng.integers(2**31))
     for c in layout.crossings:
         c.color = app.crossing_color
