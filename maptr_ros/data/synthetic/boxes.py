@@ -54,6 +54,25 @@ def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
     return np.array(out) if len(out) >= 3 else np.zeros((0, 3))
 
 
+def _in_frustum(boxes_cam: list, K: np.ndarray, W: int, H: int, margin: float = 2.0) -> list:
+    """The boxes (list of ((8,3) camera-frame corners, colour)) that may cover a pixel. A box whose
+    eight corners all lie beyond one side plane of the camera's frustum (widened by ``margin`` px) is
+    dropped: every point of its near-clipped faces is a convex combination of those corners, so it
+    projects more than ``margin`` px off the image and ``draw_boxes`` would draw nothing of it."""
+    if not boxes_cam:
+        return boxes_cam
+    c = np.stack([b[0] for b in boxes_cam])  # (B,8,3)
+    x, y, z = c[..., 0], c[..., 1], c[..., 2]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    off = (
+        (fx * x + (cx + margin) * z < 0).all(axis=1)
+        | (fx * x + (cx - (W - 1) - margin) * z > 0).all(axis=1)
+        | (fy * y + (cy + margin) * z < 0).all(axis=1)
+        | (fy * y + (cy - (H - 1) - margin) * z > 0).all(axis=1)
+    )
+    return [b for b, o in zip(boxes_cam, off) if not o]
+
+
 def draw_boxes(
     boxes_cam: list,
     K: np.ndarray,
@@ -68,7 +87,7 @@ def draw_boxes(
     ``ambient + (1 - ambient) |n . light|`` (``ambient`` None: 0.55 + 0.45 |n . light|)."""
     H, W = zbuf.shape
     faces = np.array(_FACES)
-    for corners, color in boxes_cam:
+    for corners, color in _in_frustum(boxes_cam, K, W, H):
         z = corners[:, 2]
         if z.max() < 0.05:
             continue
@@ -154,13 +173,13 @@ def _wall_chunks(ring: np.ndarray, max_len: float, max_turn_deg: float) -> list:
 def edge_wall_boxes(rings: list, inside, width: float, height: float, color) -> tuple:
     """A low wall standing just outside the edge ``rings`` (list of (K,2) closed rings of the
     polygon ``inside``): boxes (list of ((8,3) global corners, BGR colour)) of straight pieces of at
-    most 6 m, and their centres (M,2) for culling by distance."""
+    most 10 m, and their centres (M,2) for culling by distance."""
     from shapely.geometry import Point
 
     boxes, centres = [], []
     col = np.asarray(color, np.float32)
     for ring in rings:
-        for p, q in _wall_chunks(np.asarray(ring, np.float64), 6.0, 8.0):
+        for p, q in _wall_chunks(np.asarray(ring, np.float64), 10.0, 6.0):
             t = q - p
             length = np.linalg.norm(t)
             if length < 1e-3:

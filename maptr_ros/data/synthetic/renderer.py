@@ -25,7 +25,7 @@ from .layout import Layout, crossing_paint, divider_paint
 NEAR_RANGE = 34.0  # half size of the fine ground texture [m]
 FAR_RANGE = 150.0  # half size of the coarse ground texture; beyond it the ground is haze [m]
 MAX_DEPTH = 150.0
-WALL_RANGE = 60.0  # edge walls are drawn as boxes up to this far; beyond, only their tops [m]
+WALL_RANGE = 50.0  # edge walls are drawn as boxes up to this far; beyond, only their tops [m]
 
 
 @dataclass
