@@ -3,6 +3,7 @@
 import json
 import os
 
+import numpy as np
 import pytest
 import torch
 
@@ -314,3 +315,79 @@ def test_eval_model_cli_refuses_missing_or_garbage_model_file(tmp_path, capsys):
     assert eval_model.main([str(tmp_path / "absent.pt"), *args]) == 1
     _one_line_error(capsys, "maptr-eval-model", tmp_path / "absent.pt")
     assert not (tmp_path / "eval").exists()
+
+
+def test_world_flag_reaches_the_data_config_and_needs_the_synthetic_source(tmp_path, capsys):
+    tc = cli.config_from_args(cli.build_parser().parse_args(["--world", "randomised"]))
+    assert tc.data.world == "randomised"
+    assert cli.config_from_args(cli.build_parser().parse_args([])).data.world == "fixed"
+    args = ["--out", str(tmp_path / "run"), "--dataset", "nuscenes", "--world", "randomised"]
+    assert cli.main(args) == 1
+    assert "synthetic world" in capsys.readouterr().err
+    assert eval_model.main(["default", "--out", str(tmp_path / "e"), "--split", "test"]) == 1
+    assert "--split test" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists() and not (tmp_path / "e").exists()
+
+
+def _eval_args(out, cache, *extra):
+    return [
+        "--out",
+        str(out),
+        "--scenes",
+        "1",
+        "--frames-per-scene",
+        "2",
+        "--data-seed",
+        "3",
+        "--cache-root",
+        str(cache),
+        "--pictures",
+        "0",
+        *extra,
+    ]
+
+
+def test_eval_model_on_the_style_holdout_split(tmp_path, model_file):
+    out = tmp_path / "hold"
+    assert (
+        eval_model.main(
+            [
+                str(model_file),
+                *_eval_args(out, tmp_path / "cache", "--world", "randomised", "--split", "holdout"),
+            ]
+        )
+        == 0
+    )
+    metrics = json.load(open(out / "metrics.json"))
+    assert metrics["num_frames"] == 2 and metrics["backend"] == "torch"
+    assert metrics["data"]["world"] == "randomised" and metrics["data"]["split"] == "holdout"
+    caches = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert caches and all(c.startswith("synthetic_randomised_holdout_s1x2_seed3_") for c in caches)
+
+
+@pytest.mark.slow
+def test_eval_model_backend_onnxruntime_scores_like_torch(tmp_path, model_file, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    monkeypatch.setenv("MAPTR_ENGINE_CACHE", str(tmp_path / "engines"))
+    from maptr_ros.eval.formats import read_results_json
+
+    runs = {}
+    for backend in ("torch", "onnxruntime"):
+        out = tmp_path / backend
+        assert (
+            eval_model.main([str(model_file), *_eval_args(out, tmp_path / "cache", "--backend", backend)])
+            == 0
+        )
+        runs[backend] = (
+            json.load(open(out / "metrics.json")),
+            read_results_json(str(out / "results.json"))[0],
+        )
+    (m_t, p_t), (m_o, p_o) = runs["torch"], runs["onnxruntime"]
+    assert m_o["backend"] == "onnxruntime" and list((tmp_path / "engines").glob("*.onnx"))
+    assert set(p_t) == set(p_o) and len(p_t) == 2
+    for tok in p_t:
+        a = sorted(p_t[tok], key=lambda e: -e[1])
+        b = sorted(p_o[tok], key=lambda e: -e[1])
+        assert len(a) == len(b)
+        np.testing.assert_allclose([e[1] for e in a], [e[1] for e in b], atol=2e-3)
+    assert m_o["mAP"] == pytest.approx(m_t["mAP"], abs=0.02)

@@ -18,7 +18,7 @@ from ..cli_errors import ToolError, cli_main
 from ..model.checkpoint import read_model_file
 from ..model.config import ModelConfig
 from .losses import LossConfig
-from .sources import SOURCES, DataConfig
+from .sources import SOURCES, WORLDS, DataConfig
 from .trainer import OptimConfig, TrainConfig, Trainer
 
 MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(ModelConfig))
@@ -66,6 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--val-scenes", type=int, default=d.val_scenes)
     g.add_argument("--val-frames-per-scene", type=int, default=d.val_frames_per_scene)
     g.add_argument("--data-seed", type=int, default=d.seed)
+    g.add_argument(
+        "--world",
+        choices=WORLDS,
+        default=d.world,
+        help="synthetic world: fixed (one rig and paint) or randomised (per scene appearance, rig, "
+        "camera effects; issue 13)",
+    )
     g.add_argument("--dataroot", default=d.dataroot, help="nuScenes directory")
     g.add_argument("--version", default=d.version, help="nuScenes version")
     g.add_argument("--cache-root", default=d.cache_root, help="where prepared frames are cached")
@@ -139,6 +146,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         val_scenes=a.val_scenes,
         val_frames_per_scene=a.val_frames_per_scene,
         seed=a.data_seed,
+        world=a.world,
         dataroot=a.dataroot,
         version=a.version,
         cache_root=a.cache_root,
@@ -189,6 +197,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
 @cli_main("maptr-train")
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    if a.world != "fixed" and a.dataset != "synthetic":
+        raise ToolError(f"--world {a.world} is a synthetic world; --dataset {a.dataset} has none")
     tc = config_from_args(a)
     try:
         tc.model_config()

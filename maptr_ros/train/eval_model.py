@@ -1,6 +1,13 @@
 """``maptr-eval-model MODEL_FILE``: run a model file over a dataset split, write the official
 results JSON (and the matching GT JSON, so ``maptr-eval --gt --pred`` can score it), the metrics,
-a per-class x threshold table, and BEV pictures of a few samples."""
+a per-class x threshold table, and BEV pictures of a few samples.
+
+Synthetic data: ``--world fixed`` (the original world) or ``randomised`` (issue 13), ``--split``
+train, val or holdout (in the randomised world the style holdout: appearances and a rig never
+trained on). ``--backend``: ``torch`` (default) runs the model file in PyTorch exactly as the
+trainer's evaluation does (batched; the same mAP as the training log); ``onnxruntime``,
+``openvino`` and ``tensorrt`` run the engine the node builds for that backend (``MapPipeline``,
+one frame at a time, its exported graph cached per model file)."""
 
 from __future__ import annotations
 
@@ -13,10 +20,14 @@ import numpy as np
 import torch
 
 from ..cli_errors import ToolError, cli_main
+from ..engines.build import BACKENDS
+from ..engines.torch_engine import PRECISIONS
 from ..vocabulary import DEFAULT_SCORE_THRESHOLD
-from .datasets import FrameDataset, build_cache
+from .datasets import FrameDataset, TrainCollate, build_cache
 from .evaluation import format_table, predict_frames, score
-from .sources import SOURCES, DataConfig, cache_dir_for, open_split
+from .sources import SOURCES, WORLDS, DataConfig, cache_dir_for, open_split
+
+SPLITS = ("train", "val", "holdout")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,7 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model_file", help="model file (save_model_file format); 'default' = the shipped weights")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--dataset", choices=SOURCES, default="synthetic")
-    p.add_argument("--split", default="val")
+    p.add_argument(
+        "--split",
+        default="val",
+        help=f"synthetic: one of {', '.join(SPLITS)} (holdout: the style holdout of --world randomised); "
+        "nuScenes: its split names",
+    )
+    p.add_argument(
+        "--world", choices=WORLDS, default=d.world, help="synthetic world: fixed (original) or randomised"
+    )
     p.add_argument("--scenes", type=int, default=d.val_scenes, help="synthetic: number of scenes")
     p.add_argument("--frames-per-scene", type=int, default=d.val_frames_per_scene, help="synthetic")
     p.add_argument("--data-seed", type=int, default=d.seed)
@@ -34,7 +53,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache-root", default=d.cache_root)
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--bf16", action="store_true")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="torch",
+        help="what runs the network: torch (the model file in PyTorch, batched) or the node's engine",
+    )
+    p.add_argument("--precision", choices=tuple(PRECISIONS), default="fp32", help="as the node's parameter")
+    p.add_argument("--bf16", action="store_true", help="short for --precision bf16all (bf16 autocast)")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--pictures", type=int, default=4, help="BEV PNGs of this many samples")
     p.add_argument(
@@ -72,9 +98,39 @@ def save_pictures(out_dir: str, preds: dict, gts: dict, cfg, count: int, thr: fl
     return paths
 
 
+def predict_frames_engine(engine, dataset: FrameDataset, cfg, device="cpu", progress: bool = True) -> tuple:
+    """:func:`~maptr_ros.train.evaluation.predict_frames` through an engine (``engine(batch) ->
+    (cls (1,V,C), pts (1,V,P,code))``, :mod:`maptr_ros.engines`), one frame per call: the same
+    inputs (``TrainCollate``, no augmentation), the same decode and output format."""
+    from tqdm import tqdm
+
+    from ..model import decode
+
+    collate = TrainCollate(cfg, seed=0)
+    preds, gts = {}, {}
+    code = cfg.code_size
+    for i in tqdm(range(len(dataset)), desc="evaluating", unit="frame", disable=not progress, leave=False):
+        inputs, targets = collate([dataset[i]])
+        cls, pts = engine({k: v.to(device) for k, v in inputs.items()})
+        tok, vecs = targets["tokens"][0], targets["vectors"][0]
+        pred = decode(cls.float(), pts.float(), cfg)[0]
+        preds[tok] = [
+            (int(l), float(s), np.asarray(p)[:, :code]) for l, s, p in zip(pred.labels, pred.scores, pred.pts)
+        ]
+        gts[tok] = [
+            (int(v["cls"]), np.asarray(v["pts"])[:, :code]) for v in vecs if int(v["cls"]) < cfg.num_classes
+        ]
+    return preds, gts
+
+
 @cli_main("maptr-eval-model")
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    if a.dataset == "synthetic" and a.split not in SPLITS:
+        raise ToolError(f"--split {a.split}: the synthetic world has the splits {', '.join(SPLITS)}")
+    if a.world != "fixed" and a.dataset != "synthetic":
+        raise ToolError(f"--world {a.world} is a synthetic world; --dataset {a.dataset} has none")
+    precision = "bf16all" if a.bf16 else a.precision
     from ..eval.formats import write_gt_json, write_results_json
     from ..model import DEFAULT_MODEL_FILE, load_model_file
 
@@ -85,6 +141,15 @@ def main(argv=None) -> int:
         raise ToolError(f"{path}: no such model file")
     model, cfg, meta = load_model_file(path, map_location=a.device)
     model.to(a.device).eval()
+    engine = None
+    if a.backend != "torch" or precision not in ("fp32", "bf16all"):
+        from ..engines.build import EngineUnavailableError
+        from ..pipeline import MapPipeline
+
+        try:
+            engine = MapPipeline(path, device=a.device, precision=precision, backend=a.backend).engine
+        except (EngineUnavailableError, ValueError, RuntimeError) as e:
+            raise ToolError(f"--backend {a.backend} --precision {precision}: {e}") from None
     data = DataConfig(
         source=a.dataset,
         val_scenes=a.scenes,
@@ -92,6 +157,7 @@ def main(argv=None) -> int:
         train_scenes=a.scenes,
         train_frames_per_scene=a.frames_per_scene,
         seed=a.data_seed,
+        world=a.world,
         dataroot=a.dataroot,
         version=a.version,
         cache_root=a.cache_root,
@@ -101,7 +167,10 @@ def main(argv=None) -> int:
         samples, cfg, cache_dir_for(data, a.split, cfg), source, desc=f"caching {a.split} frames"
     )
     ds = FrameDataset(cache)
-    preds, gts = predict_frames(model, ds, cfg, a.batch_size, a.device, a.bf16)
+    if engine is None:  # torch fp32 / bf16 autocast: the trainer's own evaluation
+        preds, gts = predict_frames(model, ds, cfg, a.batch_size, a.device, precision == "bf16all")
+    else:
+        preds, gts = predict_frames_engine(engine, ds, cfg, a.device)
     os.makedirs(a.out, exist_ok=True)
     names = list(cfg.class_names)
     write_results_json(
@@ -116,12 +185,16 @@ def main(argv=None) -> int:
             "use_external": False,
             "model_file": os.path.abspath(path),
             "model": cfg.name,
+            "backend": a.backend,
+            "precision": precision,
         },
     )
     write_gt_json(os.path.join(a.out, "gt.json"), [(t, g) for t, g in gts.items()], names)
     metrics = score(preds, gts, cfg)
     metrics["num_frames"] = len(ds)
     metrics["model_file"] = os.path.abspath(path)
+    metrics["backend"], metrics["precision"] = a.backend, precision
+    metrics["data"] = {**source, "world": a.world} if a.dataset == "synthetic" else source
     with open(os.path.join(a.out, "metrics.json"), "w") as f:
         json.dump(metrics, f, indent=1)
     table = format_table(metrics)

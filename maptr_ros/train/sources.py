@@ -9,6 +9,7 @@ from ..model.config import ModelConfig
 from ..vocabulary import AV2_CAM_NAMES
 
 SOURCES = ("synthetic", "nuscenes")
+WORLDS = ("fixed", "randomised")  # synthetic worlds (maptr_ros.data.synthetic.dataset.WORLDS)
 SYNTHETIC_BODY_TILT_DEG = 2.0  # body pitch amplitude of the synthetic world for 3-D map models
 
 
@@ -23,6 +24,9 @@ class DataConfig:
     val_scenes: int = 20
     val_frames_per_scene: int = 10
     seed: int = 0
+    # "fixed" (the one rig and paint of the original world) or "randomised" (issue 13: per scene
+    # appearance, rig and camera model; split "holdout" is then the style holdout)
+    world: str = "fixed"
     # nuScenes
     dataroot: str = ""
     version: str = "v1.0-trainval"
@@ -33,8 +37,10 @@ class DataConfig:
 def open_split(data: DataConfig, split: str, cfg: ModelConfig):
     """-> (samples: a sequence of DESIGN.md sample dicts, source: JSON-able description)."""
     if data.source == "synthetic":
-        from ..data.synthetic import WORLD_VERSION, SyntheticDataset
+        from ..data.synthetic import RANDOMISED_VERSION, WORLD_VERSION, SyntheticDataset
 
+        if data.world not in WORLDS:
+            raise ValueError(f"unknown synthetic world {data.world!r}; expected one of {WORLDS}")
         scenes = data.train_scenes if split == "train" else data.val_scenes
         frames = data.train_frames_per_scene if split == "train" else data.val_frames_per_scene
         source = {
@@ -46,6 +52,9 @@ def open_split(data: DataConfig, split: str, cfg: ModelConfig):
             "image_scale": cfg.img_scale,
             "world_version": WORLD_VERSION,
         }
+        if data.world != "fixed":  # only then: the fixed world's caches keep their identity
+            source["world"] = data.world
+            source["randomised_version"] = RANDOMISED_VERSION
         rig, tilt = None, 0.0
         if tuple(cfg.cam_names) == AV2_CAM_NAMES:  # the 7-camera ring rig
             from ..data.synthetic.ring_rig import ring_rig
@@ -63,6 +72,7 @@ def open_split(data: DataConfig, split: str, cfg: ModelConfig):
             image_scale=cfg.img_scale,
             rig=rig,
             body_tilt_deg=tilt,
+            world=data.world,
         ), source
     if data.source == "nuscenes":
         if not data.dataroot:
@@ -111,7 +121,8 @@ def cache_dir_for(data: DataConfig, split: str, cfg: ModelConfig) -> str:
     if data.source == "synthetic":
         scenes = data.train_scenes if split == "train" else data.val_scenes
         frames = data.train_frames_per_scene if split == "train" else data.val_frames_per_scene
-        name = f"synthetic_{split}_s{scenes}x{frames}_seed{data.seed}_{cfg.input_size[0]}x{cfg.input_size[1]}"
+        world = "" if data.world == "fixed" else f"{data.world}_"
+        name = f"synthetic_{world}{split}_s{scenes}x{frames}_seed{data.seed}_{cfg.input_size[0]}x{cfg.input_size[1]}"
     else:
         name = f"nuscenes_{data.version}_{split}_{cfg.input_size[0]}x{cfg.input_size[1]}"
     fw, fh = cfg.feat_size

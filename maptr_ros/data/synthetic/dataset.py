@@ -3,6 +3,20 @@
 Scene ``j`` of a split is generated from its own seed stream ``(seed, split, j)``, so splits never
 share a layout and every sample is reproducible on its own (random access is cheap: a scene's
 layout, drive and vehicles are cached, frames are rendered on demand).
+
+Two worlds (issue 13):
+
+- ``world="fixed"``: the world as it always was: one rig, the layout's own paint, no sensor
+  effects.
+- ``world="randomised"``: per scene the layout is re-painted (``appearance.apply_appearance``,
+  stream 3; a style without vehicles drops the parked cars), the rig is varied
+  (``rig_variation.vary_rig``, stream 4) and a camera model drawn (``sensor.sample_sensor``,
+  stream 5), applied to every frame after rendering with the frame's rng. The ground truth never
+  changes with any of it: it is in the LiDAR frame, whose pose the rig variation keeps.
+
+Splits: ``train``, ``val`` and ``holdout``, each with its own layout seeds. In the randomised world
+``holdout`` is the style holdout: the appearance family "holdout" and the one holdout rig, both
+never used by a train or val scene (those draw the family "train").
 """
 
 from __future__ import annotations
@@ -19,21 +33,39 @@ from .layout import Layout, generate_layout
 from .ring_rig import body_tilt, lift_to_ground
 from .trajectory import END_MARGIN, FRAME_RATE_HZ, place_vehicles, plan_route, sample_drive
 
-SPLITS = {"train": 0x7472414E, "val": 0x76414C31}
+SPLITS = {"train": 0x7472414E, "val": 0x76414C31, "holdout": 0x484F4C44}
+WORLDS = ("fixed", "randomised")
 # Bumped whenever the generated geometry or the rendering changes, so frame caches can tell.
 WORLD_VERSION = 2
+# Bumped whenever the randomisation (appearance, rig variation, sensor effects) changes; only the
+# randomised world's caches carry it.
+RANDOMISED_VERSION = 1
 _BASE_TIME_US = 1_700_000_000_000_000
 ARM_LENGTH = 200.0  # length of every road arm [m]
 
 
 @dataclass
 class Scene:
-    """One drive: ``name``, ``layout``, ego ``poses`` (F,3) = (x, y, yaw), static ``vehicles``."""
+    """One drive: ``name``, ``layout``, ego ``poses`` (F,3) = (x, y, yaw), static ``vehicles``;
+    in the randomised world also the scene's own ``rig`` (full resolution) and ``sensor`` effects."""
 
     name: str
     layout: Layout
     poses: np.ndarray
     vehicles: list
+    rig: Rig | None = None
+    sensor: object | None = None  # sensor.SensorEffects
+
+
+def family_of(split: str) -> str:
+    """The appearance family of a split: "holdout" for the style-holdout split, else "train"."""
+    return "holdout" if split == "holdout" else "train"
+
+
+def scene_stream(seed: int, split: str, index: int, k: int) -> np.random.Generator:
+    """The random stream ``k`` of scene ``index`` of ``split`` (0 layout, 1 drive, 2 vehicles,
+    3 appearance, 4 rig, 5 sensor)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), SPLITS[split], int(index), k]))
 
 
 def ego_pose_matrix(pose) -> np.ndarray:
@@ -91,7 +123,7 @@ def make_scene(seed: int, split: str, index: int, frames: int, kind: str | None 
         raise ValueError(f"unknown split {split!r} (expected one of {sorted(SPLITS)})")
 
     def stream(k: int) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([int(seed), SPLITS[split], int(index), k]))
+        return scene_stream(seed, split, index, k)
 
     name = f"syn-{split}-{int(seed)}-{int(index):05d}"
     drive = 12.0 * max(frames - 1, 1) / FRAME_RATE_HZ  # at the top speed
@@ -105,6 +137,23 @@ def make_scene(seed: int, split: str, index: int, frames: int, kind: str | None 
     return Scene(name, layout, poses, vehicles)
 
 
+def randomise_scene(scene: Scene, seed: int, split: str, index: int, base_rig: Rig) -> Scene:
+    """The randomised-world version of scene ``index`` (in place, returned): the layout re-painted
+    (stream 3), no vehicles when its new style has none, the scene's rig varied from ``base_rig``
+    (stream 4) and its camera model (stream 5); the family follows the split (:func:`family_of`)."""
+    from .appearance import apply_appearance
+    from .rig_variation import vary_rig
+    from .sensor import sample_sensor
+
+    family = family_of(split)
+    apply_appearance(scene.layout, scene_stream(seed, split, index, 3), family)
+    if not scene.layout.style.get("vehicles", True):
+        scene.vehicles = []
+    scene.rig = vary_rig(base_rig, scene_stream(seed, split, index, 4), family)
+    scene.sensor = sample_sensor(scene_stream(seed, split, index, 5), family)
+    return scene
+
+
 class SyntheticDataset:
     """Sequence of DESIGN.md samples: ``num_scenes`` drives of ``frames_per_scene`` frames at 12 Hz.
 
@@ -113,7 +162,9 @@ class SyntheticDataset:
     ``noise`` is the std of the additive pixel noise; ``kind`` fixes the layout kind; ``rig`` replaces
     the nuScenes rig (e.g. :func:`ring_rig`, 7 cameras). ``body_tilt_deg`` > 0 pitches and rolls the
     car body over the ground (:func:`body_tilt`, a per-drive phase): the cameras move with it and
-    the GT vectors become (n, 3) points on the ground in the tilted lidar frame (3-D maps)."""
+    the GT vectors become (n, 3) points on the ground in the tilted lidar frame (3-D maps).
+    ``world``: "fixed" (the default) or "randomised" (see the module docstring): then every scene
+    has its own rig (``scene_rig``), its samples carry that rig's calibration and image size."""
 
     def __init__(
         self,
@@ -128,7 +179,10 @@ class SyntheticDataset:
         kind: str | None = None,
         rig: Rig | None = None,
         body_tilt_deg: float = 0.0,
+        world: str = "fixed",
     ):
+        if world not in WORLDS:
+            raise ValueError(f"unknown world {world!r} (expected one of {WORLDS})")
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r} (expected one of {sorted(SPLITS)})")
         if num_scenes < 1 or frames_per_scene < 1:
@@ -141,12 +195,14 @@ class SyntheticDataset:
         self.body_tilt_deg = float(body_tilt_deg)
         self.base_rig = rig if rig is not None else nuscenes_rig()
         self.rig = self.base_rig.scaled(self.image_scale) if self.image_scale != 1.0 else self.base_rig
+        self.world = world
         self._renderer = None
         self._scenes = OrderedDict()
+        self._scene_renderers = OrderedDict()  # randomised world: scene name -> Renderer
 
-    def __getstate__(self):  # worker processes rebuild the renderer and caches
+    def __getstate__(self):  # worker processes rebuild the renderers and caches
         state = dict(self.__dict__)
-        state["_renderer"], state["_scenes"] = None, OrderedDict()
+        state["_renderer"], state["_scenes"], state["_scene_renderers"] = None, OrderedDict(), OrderedDict()
         return state
 
     def __len__(self) -> int:
@@ -160,12 +216,35 @@ class SyntheticDataset:
             self._renderer = Renderer(self.base_rig, self.image_scale, noise=self.noise)
         return self._renderer
 
+    def renderer_for(self, scene: Scene):
+        """The renderer of ``scene``'s rig: the dataset's one, or in the randomised world the scene's
+        own (the last two are kept: their per-camera lookups take a moment to build)."""
+        if scene.rig is None:
+            return self.renderer
+        if scene.name not in self._scene_renderers:
+            from .renderer import Renderer
+
+            self._scene_renderers[scene.name] = Renderer(scene.rig, self.image_scale, noise=self.noise)
+            while len(self._scene_renderers) > 2:
+                self._scene_renderers.popitem(last=False)
+        self._scene_renderers.move_to_end(scene.name)
+        return self._scene_renderers[scene.name]
+
+    def scene_rig(self, scene: Scene) -> Rig:
+        """The rig (at the rendered image size) that ``scene``'s frames are seen through."""
+        if scene.rig is None:
+            return self.rig
+        return scene.rig.scaled(self.image_scale) if self.image_scale != 1.0 else scene.rig
+
     def scene(self, index: int) -> Scene:
         """Scene ``index`` (cached)."""
         if not 0 <= index < self.num_scenes:
             raise IndexError(f"scene {index} out of range (0..{self.num_scenes - 1})")
         if index not in self._scenes:
-            self._scenes[index] = make_scene(self.seed, self.split, index, self.frames_per_scene, self.kind)
+            scene = make_scene(self.seed, self.split, index, self.frames_per_scene, self.kind)
+            if self.world == "randomised":
+                scene = randomise_scene(scene, self.seed, self.split, index, self.base_rig)
+            self._scenes[index] = scene
             while len(self._scenes) > 8:
                 self._scenes.popitem(last=False)
         self._scenes.move_to_end(index)
@@ -194,7 +273,8 @@ class SyntheticDataset:
         tilt = self.tilt(i)
         if tilt is not None:  # the body (base_link) over the ground-aligned frame
             ego2global = ego2global @ tilt
-        lidar2global = ego2global @ self.rig.lidar2ego
+        rig = self.scene_rig(scene)
+        lidar2global = ego2global @ rig.lidar2ego
         vectors = _vectorise(scene.layout, lidar2global, self.with_centerline)
         if tilt is not None:
             vectors = lift_to_ground(vectors, lidar2global)
@@ -204,10 +284,10 @@ class SyntheticDataset:
             "timestamp": _BASE_TIME_US
             + (i // self.frames_per_scene) * 10**9
             + int(round(k * 1e6 / FRAME_RATE_HZ)),
-            "cam_names": list(self.rig.cam_names),
-            "intrinsics": self.rig.intrinsics.copy(),
-            "cam2ego": self.rig.cam2ego.copy(),
-            "lidar2ego": self.rig.lidar2ego.copy(),
+            "cam_names": list(rig.cam_names),
+            "intrinsics": rig.intrinsics.copy(),
+            "cam2ego": rig.cam2ego.copy(),
+            "lidar2ego": rig.lidar2ego.copy(),
             "ego2global": ego2global,
             "vectors": vectors,
         }
@@ -218,9 +298,13 @@ class SyntheticDataset:
         rng = np.random.default_rng(
             np.random.SeedSequence([self.seed, SPLITS[self.split], i // self.frames_per_scene, k, 7])
         )
-        images, depth = self.renderer.render(
+        images, depth = self.renderer_for(scene).render(
             scene.layout, ego2global, scene.vehicles, rng, self.with_depth, self.tilt(i)
         )
+        if scene.sensor is not None:
+            from .sensor import apply_sensor
+
+            images = [apply_sensor(im, scene.sensor, rng) for im in images]
         sample["images"] = images
         if self.with_depth:
             sample["depth"] = depth

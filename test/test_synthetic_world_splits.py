@@ -1,0 +1,165 @@
+"""The fixed and the randomised synthetic world, and the style-holdout split (issue 13)."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from maptr_ros.data.rig import nuscenes_rig
+from maptr_ros.data.synthetic import SPLITS, SyntheticDataset, make_scene
+from maptr_ros.data.synthetic.dataset import family_of
+from maptr_ros.data.synthetic.renderer import Renderer
+from maptr_ros.data.synthetic.rig_variation import HOLDOUT_RIG, TRAIN_RESOLUTIONS, vary_rig
+from maptr_ros.model.config import get_config
+from maptr_ros.train.sources import DataConfig, cache_dir_for, open_split
+
+SCALE = 0.16
+
+# sha256 of _digest(SyntheticDataset("train", 2, 2, seed=5, image_scale=0.16)) and of the same for
+# "val", rendered by the code before the randomised world existed (commit 1cacf04): the fixed
+# world stays bit for bit what it was (same images, depth, GT and calibration).
+FIXED_WORLD_SHA256 = {
+    "train": "01e44f0a7257d21c869ab1f49948b7a7237044bbabb589483307f9c124162126",
+    "val": "947882d3856240d33e8d67c9fc9af44fe881ea6d334f48fdab16c21949247f72",
+}
+
+
+def _digest(ds) -> str:
+    h = hashlib.sha256()
+    for i in range(len(ds)):
+        s = ds[i]
+        for im in s["images"]:
+            h.update(np.ascontiguousarray(im).tobytes())
+        h.update(np.ascontiguousarray(s["depth"]).tobytes())
+        for key in ("intrinsics", "cam2ego", "lidar2ego", "ego2global"):
+            h.update(np.asarray(s[key], np.float64).tobytes())
+        for v in s["vectors"]:
+            h.update(int(v["cls"]).to_bytes(1, "little"))
+            h.update(np.asarray(v["pts"], np.float64).tobytes())
+        h.update(f"{s['token']} {s['timestamp']}".encode())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("split", ["train", "val"])
+def test_the_fixed_world_is_bit_identical_to_before(split):
+    ds = SyntheticDataset(split, 2, 2, seed=5, image_scale=SCALE)
+    assert _digest(ds) == FIXED_WORLD_SHA256[split]
+    assert _digest(SyntheticDataset(split, 2, 2, seed=5, image_scale=SCALE, world="fixed")) == _digest(ds)
+
+
+def test_the_fixed_world_renders_through_the_one_nuscenes_rig_renderer():
+    """The same frame from make_scene + Renderer by hand (the path the fixed world always took)."""
+    ds = SyntheticDataset("val", 2, 3, seed=1, image_scale=SCALE)
+    scene = make_scene(1, "val", 1, 3)
+    i = 1 * 3 + 2
+    ego2global = ds.ground_truth(i)["ego2global"]
+    rng = np.random.default_rng(np.random.SeedSequence([1, SPLITS["val"], 1, 2, 7]))
+    images, depth = Renderer(nuscenes_rig(), SCALE).render(scene.layout, ego2global, scene.vehicles, rng)
+    s = ds[i]
+    for a, b in zip(images, s["images"], strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(depth, s["depth"])
+    assert ds.scene(1).rig is None and ds.scene(1).sensor is None
+
+
+def test_the_holdout_split_has_layouts_of_its_own():
+    assert set(SPLITS) == {"train", "val", "holdout"} and len(set(SPLITS.values())) == 3
+    assert family_of("holdout") == "holdout" and family_of("train") == family_of("val") == "train"
+    hold = [make_scene(0, "holdout", i, 5).layout for i in range(6)]
+    others = [make_scene(0, split, i, 5).layout for split in ("train", "val") for i in range(6)]
+    for h in hold:
+        assert h.name.startswith("syn-holdout-")
+        for o in others:
+            assert not np.allclose(h.center, o.center)
+            assert h.drivable.symmetric_difference(o.drivable).area > 0.5 * h.drivable.area
+
+
+def test_randomised_ground_truth_equals_the_fixed_worlds():
+    """Appearance, rig and camera model never touch the GT: the same layouts, drives and vectors."""
+    for split in ("train", "holdout"):
+        fixed = SyntheticDataset(split, 3, 2, seed=2, image_scale=SCALE, with_depth=False)
+        rand = SyntheticDataset(split, 3, 2, seed=2, image_scale=SCALE, with_depth=False, world="randomised")
+        for i in range(len(fixed)):
+            a, b = fixed.ground_truth(i), rand.ground_truth(i)
+            assert a["token"] == b["token"] and a["timestamp"] == b["timestamp"]
+            np.testing.assert_array_equal(a["ego2global"], b["ego2global"])
+            np.testing.assert_array_equal(a["lidar2ego"], b["lidar2ego"])
+            assert len(a["vectors"]) == len(b["vectors"]) > 0
+            for u, v in zip(a["vectors"], b["vectors"]):
+                assert u["cls"] == v["cls"]
+                np.testing.assert_array_equal(u["pts"], v["pts"])
+
+
+def test_randomised_scenes_have_their_own_rig_look_and_camera():
+    ds = SyntheticDataset("train", 6, 1, seed=0, image_scale=SCALE, world="randomised")
+    hold = vary_rig(nuscenes_rig(), np.random.default_rng(0), "holdout").scaled(SCALE)
+    sizes, sensors = set(), set()
+    for j in range(6):
+        s = ds[j]
+        scene = ds.scene(j)
+        assert scene.layout.style["family"] == "train"
+        assert not np.allclose(s["intrinsics"], hold.intrinsics)
+        h, w = s["images"][0].shape[:2]
+        assert (w, h) in {(round(a * SCALE), round(b * SCALE)) for a, b in TRAIN_RESOLUTIONS}
+        assert s["depth"].shape[1:] == (h, w)
+        np.testing.assert_array_equal(s["intrinsics"], ds.scene_rig(scene).intrinsics)
+        sizes.add((w, h))
+        sensors.add(scene.sensor)
+        if not scene.layout.style["vehicles"]:
+            assert scene.vehicles == []
+        else:
+            assert len(scene.vehicles) == len(make_scene(0, "train", j, 1).vehicles)
+    assert len(sizes) >= 2 and len(sensors) == 6
+    a = SyntheticDataset("train", 1, 1, seed=0, image_scale=SCALE, world="randomised")[0]
+    b = SyntheticDataset("train", 1, 1, seed=0, image_scale=SCALE)[0]
+    assert (
+        a["images"][0].shape != b["images"][0].shape
+        or np.abs(a["images"][0].astype(int) - b["images"][0].astype(int)).mean() > 5
+    )
+    again = SyntheticDataset("train", 1, 1, seed=0, image_scale=SCALE, world="randomised")[0]
+    for x, y in zip(a["images"], again["images"]):
+        np.testing.assert_array_equal(x, y)  # reproducible
+
+
+def test_the_style_holdout_split_uses_the_holdout_look_and_rig_only():
+    from maptr_ros.data.synthetic.appearance import is_holdout_style
+
+    ds = SyntheticDataset("holdout", 3, 1, seed=0, image_scale=SCALE, world="randomised")
+    hold = vary_rig(nuscenes_rig(), np.random.default_rng(0), "holdout").scaled(SCALE)
+    for j in range(3):
+        s = ds[j]
+        assert ds.scene(j).layout.style["family"] == "holdout"
+        assert is_holdout_style(ds.scene(j).layout.style)
+        np.testing.assert_array_equal(s["intrinsics"], hold.intrinsics)
+        np.testing.assert_array_equal(s["cam2ego"], hold.cam2ego)
+        assert s["images"][0].shape == (
+            round(HOLDOUT_RIG.height * SCALE),
+            round(HOLDOUT_RIG.width * SCALE),
+            3,
+        )
+    train = SyntheticDataset("train", 8, 1, seed=0, image_scale=SCALE, world="randomised")
+    val = SyntheticDataset("val", 8, 1, seed=0, image_scale=SCALE, world="randomised")
+    for d in (train, val):
+        for j in range(8):
+            assert not is_holdout_style(d.scene(j).layout.style)
+            assert d.ground_truth(j)["intrinsics"].shape == (6, 3, 3)
+            assert not np.allclose(d.ground_truth(j)["intrinsics"], hold.intrinsics)
+
+
+def test_world_names_the_cache_and_the_source_only_when_randomised(tmp_path):
+    cfg = get_config("tiny")
+    fixed = DataConfig(train_scenes=2, val_scenes=1, cache_root=str(tmp_path))
+    rand = DataConfig(train_scenes=2, val_scenes=1, cache_root=str(tmp_path), world="randomised")
+    name = cache_dir_for(fixed, "val", cfg)
+    assert "randomised" not in name and name.startswith(str(tmp_path / "synthetic_val_s1x10_seed0_256x144"))
+    assert cache_dir_for(rand, "val", cfg) == name.replace("synthetic_val", "synthetic_randomised_val")
+    assert cache_dir_for(rand, "holdout", cfg) != cache_dir_for(rand, "val", cfg)
+    samples, source = open_split(fixed, "val", cfg)
+    assert "world" not in source and samples.world == "fixed"
+    samples, source = open_split(rand, "holdout", cfg)
+    assert source["world"] == "randomised" and source["split"] == "holdout" and samples.world == "randomised"
+    assert "randomised_version" in source
+    with pytest.raises(ValueError, match="world"):
+        open_split(DataConfig(world="painted"), "val", cfg)
+    with pytest.raises(ValueError, match="world"):
+        SyntheticDataset("val", world="painted")
