@@ -58,24 +58,25 @@ def _pose_columns(mats):
     }
 
 
-def _pts(xy):
+def map_points(xy):
+    """Map-archive points {x, y, z} on the climbing road (z = SLOPE * x)."""
     return [{"x": float(x), "y": float(y), "z": SLOPE * float(x)} for x, y in xy]
 
 
 def road_map() -> dict:
     xs = np.linspace(-100, 100, 41)
-    centre = _pts([(x, 0.0) for x in xs])
+    centre = map_points([(x, 0.0) for x in xs])
     lanes = {
         "1": {  # right lane (y < 0), driving +x: left boundary = the centre line
             "id": 1,
             "left_lane_boundary": centre,
             "left_lane_mark_type": "DASHED_WHITE",
-            "right_lane_boundary": _pts([(x, -LANE_HALF) for x in xs]),
+            "right_lane_boundary": map_points([(x, -LANE_HALF) for x in xs]),
             "right_lane_mark_type": "NONE",
         },
         "2": {  # left lane, driving -x: its right boundary is the same centre line, reversed
             "id": 2,
-            "left_lane_boundary": _pts([(x, LANE_HALF) for x in xs[::-1]]),
+            "left_lane_boundary": map_points([(x, LANE_HALF) for x in xs[::-1]]),
             "left_lane_mark_type": "NONE",
             "right_lane_boundary": centre[::-1],
             "right_lane_mark_type": "DASHED_WHITE",
@@ -86,14 +87,14 @@ def road_map() -> dict:
         "pedestrian_crossings": {
             "10": {
                 "id": 10,
-                "edge1": _pts([(15, -ROAD_HALF), (15, ROAD_HALF)]),
-                "edge2": _pts([(19, -ROAD_HALF), (19, ROAD_HALF)]),
+                "edge1": map_points([(15, -ROAD_HALF), (15, ROAD_HALF)]),
+                "edge2": map_points([(19, -ROAD_HALF), (19, ROAD_HALF)]),
             }
         },
         "drivable_areas": {
             "20": {
                 "id": 20,
-                "area_boundary": _pts(
+                "area_boundary": map_points(
                     [(-100, -ROAD_HALF), (100, -ROAD_HALF), (100, ROAD_HALF), (-100, ROAD_HALF)]
                 ),
             }

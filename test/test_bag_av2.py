@@ -1,5 +1,9 @@
 """maptr-convert-av2 on the AV2-format fixture: one MCAP bag per log with 7 ring cameras,
-calibration, tf and 3-D /map/gt; errors in one line."""
+calibration, tf and 3-D /map/gt with GT instance ids; maptr-score-bag scores such bags with the
+3-D Chamfer AP and the temporal figures; the node's cameras follow a 7-camera model file; errors
+in one line."""
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -11,10 +15,12 @@ from av2_fixture import SLOPE, build_av2_log
 from maptr_ros.bag import messages as M
 from maptr_ros.bag import topics as T
 from maptr_ros.bag.inputs import load_transforms
-from maptr_ros.bag.io import BagReader
+from maptr_ros.bag.io import BagReader, BagWriter
+from maptr_ros.bag.score import score_bag
+from maptr_ros.bag.typestore import ELEMENT_ARRAY
 from maptr_ros.data.av2 import AV2Log
 from maptr_ros.tools.convert_av2 import main
-from maptr_ros.vocabulary import AV2_CAM_NAMES, BASE_FRAME, LIDAR_FRAME, MAP_FRAME
+from maptr_ros.vocabulary import AV2_CAM_NAMES, BASE_FRAME, CAM_NAMES, LIDAR_FRAME, MAP_FRAME
 
 
 @pytest.fixture(scope="module")
@@ -25,6 +31,19 @@ def converted(tmp_path_factory):
     out = root / "bags"
     assert main(["--root", str(root / "val"), "--logs", "log0", str(out)]) == 0
     return root, out
+
+
+@pytest.fixture(scope="module")
+def av2_model_file(tmp_path_factory):
+    """A 7-camera 3-D model file (tiny_3d, seeded random weights) whose frame is the ego frame."""
+    import torch
+
+    from maptr_ros.model import build_model, get_config, save_model_file
+
+    cfg = get_config("tiny_3d")
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("model") / "tiny_3d.pt"
+    return save_model_file(path, build_model(cfg), cfg, meta={"lidar2ego": np.eye(4).tolist()}), cfg
 
 
 def test_bag_has_every_stream(converted):
@@ -80,19 +99,15 @@ def test_unknown_log_and_broken_map_are_one_line(converted, tmp_path, capsys):
     assert len(err) == 1 and "city_SE3_egovehicle.feather: missing" in err[0]
 
 
-def test_a_7_camera_3d_model_file_runs_on_the_bag(converted, tmp_path):
+def test_a_7_camera_3d_model_file_runs_on_the_bag(converted, av2_model_file):
     """The node's pipeline with a 7-camera 3-D model file on one frame set read back from the
     bag (JPEGs, camera_info and tf_static as the node receives them): 3-D elements come out."""
     import cv2
-    import torch
 
-    from maptr_ros.model import build_model, get_config, save_model_file
     from maptr_ros.pipeline import MapPipeline
 
     _, out = converted
-    cfg = get_config("tiny_3d")
-    torch.manual_seed(0)
-    model_file = save_model_file(tmp_path / "tiny_3d.pt", build_model(cfg), cfg)
+    model_file, cfg = av2_model_file
     reader = BagReader(out / "log0")
     msgs = reader.read()
     tf = load_transforms(reader)
@@ -110,3 +125,62 @@ def test_a_7_camera_3d_model_file_runs_on_the_bag(converted, tmp_path):
     result = MapPipeline(model_file, score_threshold=0.0).run(images, calib)
     assert len(result.elements) == cfg.max_num
     assert all(e.points.shape == (cfg.num_pts, 3) for e in result.elements)
+
+
+def test_ground_truth_instance_ids_follow_the_map_elements(converted):
+    _, out = converted
+    gts = [m.decode() for m in BagReader(out / "log0").messages([T.GT])]
+    assert all(gt.model_name == T.GT_3D_MODEL_NAME for gt in gts)
+    frames = [[(e.class_id, e.instance_id) for e in M.elements_of(gt)] for gt in gts]
+    assert len(frames) == 3 and all(f == frames[0] for f in frames)  # the same elements in every frame
+    ids = [i for _, i in frames[0]]
+    assert len(ids) == 4 and len(set(ids)) == 4 and min(ids) >= 1  # divider, crossing, two road edges
+
+
+def _recording(src, dst, dz=0.0):
+    """A recording of a perfect node: /map/gt (and tf) of ``src``, and as /map/elements the same
+    elements (score 0.9, track id = GT id) raised by ``dz`` metres."""
+    with BagWriter(dst) as w:
+        for m in BagReader(src).messages([T.GT, T.TF, T.TF_STATIC]):
+            w.write_raw(m.topic, m.msgtype, m.log_time, m.data)
+            if m.topic == T.GT:
+                gt = m.decode()
+                els = [
+                    dataclasses.replace(e, points=e.points + [0.0, 0.0, dz], score=0.9)
+                    for e in M.elements_of(gt)
+                ]
+                msg = M.element_array(
+                    M.stamp_ns(gt.header), gt.header.frame_id, els, list(gt.class_names)[:3], "perfect"
+                )
+                w.write(T.ELEMENTS, ELEMENT_ARRAY, m.log_time, msg)
+
+
+def test_score_bag_uses_the_3d_chamfer_ap_and_the_gt_ids(converted, tmp_path):
+    _, out = converted
+    _recording(out / "log0", tmp_path / "perfect")
+    report = score_bag(tmp_path / "perfect")
+    acc, tem = report["accuracy"], report["temporal"]
+    assert acc["code_size"] == 3 and acc["frames"] == acc["frames_with_output"] == 3
+    assert acc["all_frames"]["mAP"] == pytest.approx(1.0)
+    assert tem["identity"]["gt_instances"] == 4 and tem["identity"]["matches"] == 12
+    assert tem["identity"]["id_switches"] == tem["identity"]["fragmentations"] == 0
+    assert tem["consistency_mAP"]["mAP"] == pytest.approx(1.0)
+    assert tem["jitter"]["mean_jitter_m"] == pytest.approx(0.0, abs=1e-3) and tem["jitter"]["ego_motion"]
+    # 2 m too high: a planar score would not see it, the 3-D one does
+    _recording(out / "log0", tmp_path / "high", dz=2.0)
+    assert score_bag(tmp_path / "high")["accuracy"]["all_frames"]["mAP"] == 0.0
+
+
+def test_node_cameras_follow_a_7_camera_model_file(av2_model_file, tmp_path):
+    from maptr_ros.ros.node_params import NodeParams, follow_model_cameras, with_model_cameras
+
+    p = NodeParams()
+    q = follow_model_cameras(p, AV2_CAM_NAMES)
+    assert q.cameras == list(AV2_CAM_NAMES) and q.anchor_camera == AV2_CAM_NAMES[0]
+    assert follow_model_cameras(p, CAM_NAMES) is p  # a nuScenes model: the defaults are its cameras
+    explicit = p.with_values({"cameras": ["a", "b"], "anchor_camera": "b"})
+    assert follow_model_cameras(explicit, AV2_CAM_NAMES) is explicit  # set explicitly: kept
+    model_file = str(av2_model_file[0])
+    assert with_model_cameras(dataclasses.replace(p, model_file=model_file)).cameras == list(AV2_CAM_NAMES)
+    missing = dataclasses.replace(p, model_file=str(tmp_path / "missing.pt"))
+    assert with_model_cameras(missing) is missing  # the pipeline reports the file

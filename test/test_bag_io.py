@@ -29,7 +29,7 @@ def test_demo_bag_contents(demo):
     path, info = demo
     reader = BagReader(path, strict=True)
     assert (path / "metadata.yaml").is_file()
-    cams = T.find_cameras(reader.topics)
+    cams = T.find_cameras(reader.topics, ROS_CAMERA_NAMES)
     assert [c.name for c in cams] == list(ROS_CAMERA_NAMES)
     msgs = reader.read()
     by_topic = {}

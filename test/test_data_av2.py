@@ -1,14 +1,17 @@
 """The AV2 loader on a fixture log the test writes (7 ring cameras, a climbing road): frames,
-calibration, 3-D GT by the AV2 rules, and errors that name the file."""
+calibration, 3-D GT by the AV2 rules, GT instance ids across frames, and errors that name the
+file."""
+
+import json
 
 import numpy as np
 import pytest
 
 pytest.importorskip("pyarrow")
 
-from av2_fixture import LANE_HALF, ROAD_HALF, SLOPE, build_av2_log
+from av2_fixture import LANE_HALF, ROAD_HALF, SLOPE, build_av2_log, map_points
 
-from maptr_ros.data.av2 import AV2FormatError, AV2Log, find_logs
+from maptr_ros.data.av2 import AV2FormatError, AV2Identities, AV2Log, find_logs
 from maptr_ros.model import get_config
 from maptr_ros.train.targets import dense_targets, set_targets
 from maptr_ros.vocabulary import AV2_CAM_NAMES, CLASS_IDS
@@ -93,3 +96,61 @@ def test_bad_files_are_named(tmp_path):
         AV2Log(log2)
     with pytest.raises(AV2FormatError, match="no AV2 logs"):
         find_logs(tmp_path / "nothing")
+
+
+def test_vectors_name_their_map_element(log_dir):
+    vec = AV2Log(log_dir, load_images=False).ground_truth(1)["vectors"]
+    sources = {v["cls"]: [] for v in vec}
+    for v in vec:
+        sources[v["cls"]].append(v["source"])
+    assert sources[CLASS_IDS["divider"]] == ["lane_segment 1 left_lane_boundary"]  # listed first by lane 1
+    assert sources[CLASS_IDS["ped_crossing"]] == ["pedestrian_crossing 10"]
+    assert sources[CLASS_IDS["boundary"]] == [None, None]  # a union of drivable areas: matched
+
+
+def _ids_by_frame(log, identities):
+    out = []
+    for i in range(len(log)):
+        s = log.ground_truth(i)
+        out.append([(v["cls"], v["instance_id"]) for v in identities.assign(s["vectors"], s["ego2global"])])
+    return out
+
+
+def test_instance_ids_are_stable_across_frames_and_distinct(log_dir):
+    log = AV2Log(log_dir, load_images=False)
+    frames = _ids_by_frame(log, AV2Identities())
+    assert len(frames) == 3 and all(f == frames[0] for f in frames)  # same elements, same ids
+    ids = [i for _, i in frames[0]]
+    assert len(ids) == 4 and len(set(ids)) == 4 and min(ids) >= 1  # divider, crossing, 2 road edges
+
+
+def test_merged_crossings_and_split_dividers_fall_back_to_matching(tmp_path):
+    """Two overlapping crossings are one ring (no single source: matched); a divider that leaves
+    the patch and comes back is two pieces of one source (the first takes the source's id, the
+    second is matched); every id stays from frame to frame and no two differ in kind."""
+    log_dir = build_av2_log(tmp_path, frames=3)
+    data = json.loads(next((log_dir / "map").glob("*.json")).read_text())
+    data["pedestrian_crossings"]["11"] = {
+        "id": 11,
+        "edge1": map_points([(18, -ROAD_HALF), (18, ROAD_HALF)]),
+        "edge2": map_points([(21, -ROAD_HALF), (21, ROAD_HALF)]),
+    }
+    bump = [(-40, 12), (-20, 12), (-20, 20), (20, 20), (20, 12), (40, 12)]  # out of the patch at y = 15
+    data["lane_segments"]["3"] = {
+        "id": 3,
+        "left_lane_boundary": map_points(bump),
+        "left_lane_mark_type": "SOLID_WHITE",
+        "right_lane_boundary": map_points([(x, y - 3) for x, y in bump]),
+        "right_lane_mark_type": "NONE",
+    }
+    next((log_dir / "map").glob("*.json")).write_text(json.dumps(data))
+    log = AV2Log(log_dir, load_images=False)
+    vec = log.ground_truth(0)["vectors"]
+    peds = [v for v in vec if v["cls"] == CLASS_IDS["ped_crossing"]]
+    assert len(peds) == 1 and peds[0]["source"] is None  # 15..21 m: one ring of two crossings
+    split = [v for v in vec if v["source"] == "lane_segment 3 left_lane_boundary"]
+    assert len(split) == 2
+    frames = _ids_by_frame(log, AV2Identities())
+    assert all(f == frames[0] for f in frames)
+    ids = [i for _, i in frames[0]]
+    assert len(ids) == len(vec) == 6 and len(set(ids)) == 6

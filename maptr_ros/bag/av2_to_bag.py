@@ -11,10 +11,16 @@ One bag per log (``OUT/<log id>/``), stamped with the log's own timestamps (nano
 * ``/tf``: ``map -> base_link`` at every image, from the ego pose nearest to it (city frame);
 * ``/map/gt`` per frame: the 3-D map ground truth (AV2 rules, heights kept), stamped like the
   frame's ``ring_front_center`` image, in the output frame at that time (``base_link`` at the
-  anchor image's ego pose by default), so outputs and ground truth pair by stamp.
+  anchor image's ego pose by default), so outputs and ground truth pair by stamp; ``model_name``
+  :data:`maptr_ros.bag.topics.GT_3D_MODEL_NAME` (``maptr-score-bag`` scores it with the 3-D
+  Chamfer AP); ``instance_id`` is the element's GT instance, the same in every frame of the log
+  (:class:`maptr_ros.data.av2.AV2Identities`: the map element's id where the vector is one
+  element, else the nuScenes converter's matching).
 
-A 7-camera model file (``r50_av2_3d`` or a model trained with the AV2 camera names) runs on these
-bags with the node's ``cameras`` parameter set to the seven ring-camera names.
+A 7-camera model file (``r50_av2_3d``, ``tiny_3d`` or a model trained with the AV2 camera names)
+runs on these bags as they are: the node's ``cameras`` (and ``anchor_camera``), left at their
+defaults, follow the model file's camera names
+(:func:`maptr_ros.ros.node_params.follow_model_cameras`).
 """
 
 from __future__ import annotations
@@ -23,12 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+from maptr_ros.elements import elements_from_vectors, transform_elements
 from maptr_ros.geometry import output_from_lidar
 from maptr_ros.vocabulary import AV2_CAM_NAMES, BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME
 
 from . import messages as M
 from . import topics as T
-from .demo_bag import gt_message, static_transforms
+from .demo_bag import static_transforms
 from .io import BagWriter
 from .typestore import ELEMENT_ARRAY
 
@@ -36,6 +43,8 @@ from .typestore import ELEMENT_ARRAY
 def write_log_bag(log, out: Path, output_frame: str = BASE_FRAME, progress: bool = True) -> dict:
     """Convert one :class:`maptr_ros.data.av2.AV2Log` into the bag ``out``; returns counts."""
     from tqdm import tqdm
+
+    from maptr_ros.data.av2 import AV2Identities
 
     if output_frame not in (BASE_FRAME, LIDAR_FRAME, MAP_FRAME):
         raise ValueError(f"output frame must be {BASE_FRAME}, {LIDAR_FRAME} or {MAP_FRAME}")
@@ -50,6 +59,7 @@ def write_log_bag(log, out: Path, output_frame: str = BASE_FRAME, progress: bool
     counts = {"images": 0, "gt": 0}
     cams = list(AV2_CAM_NAMES)
     t0 = int(log.frames[0][0])
+    identities = AV2Identities()  # one GT instance id per map element across the log
     with BagWriter(out, custom) as bag:
         bag.write(T.TF_STATIC, M.TF_MESSAGE, t0, static_transforms(t0, cams, log.cam2ego, np.eye(4)))
         for i in tqdm(range(len(log)), desc=log.log_id, unit="frame", disable=not progress):
@@ -82,12 +92,10 @@ def write_log_bag(log, out: Path, output_frame: str = BASE_FRAME, progress: bool
             anchor = stamps[0]
             out_from_ego = s["ego2global"] if output_frame == MAP_FRAME else None
             to_out = output_from_lidar(np.eye(4), out_from_ego, ground_plane=False)  # 3-D points
-            bag.write(
-                T.GT,
-                ELEMENT_ARRAY,
-                anchor,
-                gt_message(anchor, s["vectors"], to_out, output_frame, CLASS_NAMES),
-            )
+            vectors = identities.assign(s["vectors"], s["ego2global"])
+            elements = transform_elements(to_out, elements_from_vectors(vectors, CLASS_NAMES))
+            gt = M.element_array(anchor, output_frame, elements, CLASS_NAMES, model_name=T.GT_3D_MODEL_NAME)
+            bag.write(T.GT, ELEMENT_ARRAY, anchor, gt)
             counts["gt"] += 1
     return counts
 

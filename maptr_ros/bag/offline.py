@@ -29,13 +29,17 @@ LOCAL_MAP = "/map/local"
 """The node's local map topic in the root namespace (``map_node.LOCAL_MAP_TOPIC``)."""
 
 
-def offline_params(opt: ReplayOptions):
-    """The node's parameters of a replay: the parameter file (default config/map_node.yaml),
-    then ``opt.node_params`` (``name:=value``, parsed like ``-p``), then ``opt.model_file``."""
+def replay_params(opt: ReplayOptions):
+    """The node's parameters of a replay (live and offline): the parameter file (default
+    config/map_node.yaml), then ``opt.node_params`` (``name:=value``, parsed like ``-p``), then
+    ``opt.model_file``; ``cameras`` left at the default follow the model file, as in the node
+    (:func:`~maptr_ros.ros.node_params.with_model_cameras`)."""
+    from maptr_ros.ros.node_params import with_model_cameras
+
     params = T.node_params(opt.params_file).with_overrides(opt.node_params)
     if opt.model_file:
         params = dataclasses.replace(params, model_file=str(opt.model_file))
-    return params
+    return with_model_cameras(params)
 
 
 def build_offline(bag, opt: ReplayOptions) -> tuple:
@@ -43,7 +47,7 @@ def build_offline(bag, opt: ReplayOptions) -> tuple:
     pieces from the node's ``build_*`` functions (:mod:`maptr_ros.ros.assembly`)."""
     from maptr_ros.ros.assembly import build_pipeline
 
-    params = offline_params(opt)
+    params = replay_params(opt)
     reader = BagReader(bag)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
     pipeline = build_pipeline(params)

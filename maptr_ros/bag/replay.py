@@ -38,6 +38,7 @@ from . import messages as M
 from . import topics as T
 from .inputs import IMAGE_TYPES, input_topics
 from .io import BagReader, BagWriter
+from .offline import replay_params
 from .remap import Adapter
 from .replay_options import (
     ReplayOptions,
@@ -368,7 +369,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     """
     if opt.rate <= 0:
         raise ValueError(f"--rate must be > 0, got {opt.rate}")
-    params = T.node_params(opt.params_file)
+    params = replay_params(opt)  # what the node will read: file, --node-param, model file's cameras
     reader = BagReader(bag)
     adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
     sources = playable_topics(input_topics(reader, adapter), bag)

@@ -1,7 +1,9 @@
 """Scoring a recorded replay (the ``maptr-score-bag`` tool prints :func:`format_report`).
 
 * Accuracy: ``/map/elements`` against ``/map/gt`` (the same bag, or ``--gt BAG``) with the
-  official Chamfer AP (:func:`maptr_ros.eval.chamfer_ap.evaluate`), paired by header stamp. Every
+  official Chamfer AP (:func:`maptr_ros.eval.chamfer_ap.evaluate`; the 3-D one, as the AV2 3-D
+  evaluation, where the ground truth says its heights are true: ``model_name``
+  :data:`~maptr_ros.bag.topics.GT_3D_MODEL_NAME`, the AV2 bags), paired by header stamp. Every
   ground-truth frame counts: a frame without an output scores as an empty prediction
   (``mAP``); ``mAP_processed`` uses only the frames that have one. Both are in the frame of the
   ground truth (outputs in another frame are moved with the bag's transforms).
@@ -43,6 +45,7 @@ class Recording:
     gt: dict[int, list[MapElement]] = field(default_factory=dict)  # stamp -> ground truth
     gt_frame: str = ""
     gt_classes: list = field(default_factory=list)
+    gt_model: str = ""  # model_name of the /map/gt messages (T.GT_3D_MODEL_NAME: 3-D ground truth)
     preds: dict[int, list[MapElement]] = field(default_factory=dict)  # stamp -> the node's output
     pred_frame: str = ""
     pred_classes: list = field(default_factory=list)
@@ -89,6 +92,7 @@ def read_recording(path, gt_path=None) -> Recording:
 def _add_gt(rec: Recording, msg) -> None:
     rec.gt[M.stamp_ns(msg.header)] = M.elements_of(msg)
     rec.gt_frame, rec.gt_classes = msg.header.frame_id, list(msg.class_names)
+    rec.gt_model = str(msg.model_name)
 
 
 def _transforms(path):
@@ -143,15 +147,19 @@ def temporal(rec: Recording, mover, tf, class_names, thresholds=(0.5, 1.0, 1.5))
 
 
 def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
-    """Official metric over all GT frames (missing outputs = empty) and over processed frames."""
+    """Official metric over all GT frames (missing outputs = empty) and over processed frames; 3-D
+    (``code_size`` 3) for 3-D ground truth."""
     from maptr_ros.eval.chamfer_ap import evaluate
     from maptr_ros.eval.cli import metrics_json
 
     names = rec.pred_classes or [n for n in rec.gt_classes if n != "centerline"] or list(CLASS_NAMES[:3])
-    # the metric's own format (maptr_ros.eval): {token: [(cls, pts (n, 2))]}, [(cls, score, pts)]
+    code_size = 3 if rec.gt_model == T.GT_3D_MODEL_NAME else 2
+    # the metric's own format (maptr_ros.eval): {token: [(cls, pts (n, code_size))]}, [(cls, score, pts)]
     gts = {
         str(s): [
-            (e.class_id, e.points[:, :2]) for e in items if e.class_id < len(names) and len(e.points) >= 2
+            (e.class_id, e.points[:, :code_size])
+            for e in items
+            if e.class_id < len(names) and len(e.points) >= 2
         ]
         for s, items in sorted(rec.gt.items())
     }
@@ -159,15 +167,22 @@ def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
     for s in sorted(rec.gt):
         items = rec.preds.get(s, [])
         moved = transform_elements(mover(s), items) if items else []
-        preds[str(s)] = [(e.class_id, e.score, e.points[:, :2]) for e in moved]
-    out = {"classes": names, "frames": len(gts), "frames_with_output": sum(s in rec.preds for s in rec.gt)}
+        preds[str(s)] = [(e.class_id, e.score, e.points[:, :code_size]) for e in moved]
+    out = {
+        "classes": names,
+        "code_size": code_size,
+        "frames": len(gts),
+        "frames_with_output": sum(s in rec.preds for s in rec.gt),
+    }
     if not gts:
         return out
-    out["all_frames"] = metrics_json(evaluate(gts, preds, names, thresholds))
+    out["all_frames"] = metrics_json(evaluate(gts, preds, names, thresholds, code_size=code_size))
     done = [t for t in gts if int(t) in rec.preds]
     if done:
         out["processed_frames"] = metrics_json(
-            evaluate({t: gts[t] for t in done}, {t: preds[t] for t in done}, names, thresholds)
+            evaluate(
+                {t: gts[t] for t in done}, {t: preds[t] for t in done}, names, thresholds, code_size=code_size
+            )
         )
     return out
 
@@ -343,7 +358,8 @@ def format_report(report: dict) -> str:
         }
         lines += [
             "",
-            "Chamfer AP over all ground-truth frames (a frame without output = no predictions):",
+            f"{'3-D ' if acc.get('code_size') == 3 else ''}Chamfer AP over all ground-truth frames "
+            "(a frame without output = no predictions):",
             format_table(table),
         ]
         if "processed_frames" in acc:

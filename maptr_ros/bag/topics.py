@@ -4,15 +4,15 @@ parameters as the tools read them (frame and camera names: :mod:`maptr_ros.vocab
 Bags written here use lower-case camera names: ``/cam_front/image_raw/compressed``,
 ``/cam_front/camera_info``, frames ``map``, ``base_link``, ``lidar_top``, ``cam_front``...
 Bags of other converters (``/CAM_FRONT/image_rect_compressed``, upper-case frames) are found by
-:func:`find_cameras`, which matches cameras by the first topic component, any case.
+:func:`find_cameras`, which matches the wanted cameras (the node's ``cameras``: six nuScenes
+cameras, seven AV2 ring cameras, ...) by the first topic component, any case.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-
-from maptr_ros.vocabulary import ROS_CAMERA_NAMES
 
 TF = "/tf"
 TF_STATIC = "/tf_static"
@@ -21,6 +21,12 @@ ELEMENTS = "/map/elements"
 MARKERS = "/map/markers"
 DIAGNOSTICS = "/diagnostics"
 REPLAY_LOG = "/replay/published"  # std_msgs/Header per replayed image: stamp + topic, log time = send time
+
+GT_MODEL_NAME = "ground_truth"
+"""``model_name`` of ``/map/gt`` messages (planar ground truth: scored with the 2-D Chamfer AP)."""
+GT_3D_MODEL_NAME = "ground_truth_3d"
+"""``model_name`` of ``/map/gt`` messages whose heights are part of the truth (AV2 bags): scored
+with the 3-D Chamfer AP."""
 
 _IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 _INFO_TYPE = "sensor_msgs/msg/CameraInfo"
@@ -46,16 +52,19 @@ class CameraTopics:
     info: str | None
 
 
-def find_cameras(topics: dict) -> list[CameraTopics]:
-    """Cameras of a bag from its topic -> type map, in MapTRv2 camera order.
+def find_cameras(topics: dict, cameras: Sequence[str]) -> list[CameraTopics]:
+    """The wanted ``cameras`` of a bag from its topic -> type map, in the order of ``cameras``.
 
     A camera is a topic of type ``CompressedImage`` or ``Image`` whose first component names it
-    (``/cam_front/...``, ``/CAM_FRONT/...``); its camera_info is the ``CameraInfo`` topic with
-    the same first component. Compressed streams are preferred over raw ones.
+    (``/cam_front/...``, ``/CAM_FRONT/...``, ``/ring_front_center/...``); its camera_info is the
+    ``CameraInfo`` topic with the same first component. Compressed streams are preferred over raw
+    ones. ``cameras``: the names (any case; the node's ``cameras`` parameter, or a model's
+    ``cam_names``).
 
     Raises:
-        ValueError: a camera of the standard rig is missing, listing what the bag has.
+        ValueError: a wanted camera is missing, listing what the bag has.
     """
+    wanted = [c.lower() for c in cameras]
     images, infos = {}, {}
     for topic, msgtype in sorted(topics.items()):
         cam = topic.strip("/").split("/")[0].lower()
@@ -65,13 +74,13 @@ def find_cameras(topics: dict) -> list[CameraTopics]:
                 images[cam] = (topic, msgtype)
         elif msgtype == _INFO_TYPE:
             infos[cam] = topic
-    missing = [c for c in ROS_CAMERA_NAMES if c not in images]
+    missing = [c for c in wanted if c not in images]
     if missing:
         raise ValueError(
             f"no image topic for camera(s) {missing}; image topics in the bag: "
             f"{sorted(t for t, m in topics.items() if m in _IMAGE_TYPES)}"
         )
-    return [CameraTopics(c, images[c][0], images[c][1], infos.get(c)) for c in ROS_CAMERA_NAMES]
+    return [CameraTopics(c, images[c][0], images[c][1], infos.get(c)) for c in wanted]
 
 
 def node_config_path() -> Path:

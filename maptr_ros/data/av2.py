@@ -30,12 +30,18 @@ interpolates z when it cuts):
 * boundary: the union of the drivable areas, rings (exterior clockwise, holes counter-clockwise)
   cut by a box 0.2 m smaller than the patch, merged;
 * centerline: not produced yet (3-class models only).
+
+Each vector names the map element it comes from (``"source"``): ``lane_segment <id>
+<side>_lane_boundary`` for a divider, ``pedestrian_crossing <id>`` for a crossing ring that only
+one crossing of the map forms, None where the ring is a union of several crossings and for the
+boundaries (a union of drivable areas). :class:`AV2Identities` turns these into GT instance ids
+that stay the same across the frames of a log.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -45,6 +51,7 @@ from shapely.geometry import LineString, Polygon, box
 
 from ..geometry import invert_rigid, transform_from_quat_wxyz, transform_points
 from ..vocabulary import AV2_CAM_NAMES, CLASS_IDS
+from .gt_identity import GtIdentities
 from .map_gt import _line_parts, _polygon_parts, _rings_to_instances
 
 PATCH_X = 60.0  # along the ego x axis (forward)
@@ -100,11 +107,14 @@ def _xyz(points, where: str) -> np.ndarray:
 @dataclass
 class AV2Map:
     """A log's vector map in city coordinates: painted lane boundaries (n,3) (each once), ped
-    crossing polygons (n,3) and drivable-area rings (n,3)."""
+    crossing polygons (n,3) and drivable-area rings (n,3); the map element each divider and
+    crossing is (``*_sources``, module docstring)."""
 
     dividers: list
     ped_crossings: list
     drivable_areas: list
+    divider_sources: list = field(default_factory=list)
+    ped_crossing_sources: list = field(default_factory=list)
 
     @classmethod
     def from_json(cls, path: Path) -> AV2Map:
@@ -116,7 +126,7 @@ class AV2Map:
         for key in ("lane_segments", "pedestrian_crossings", "drivable_areas"):
             if not isinstance(data.get(key), dict):
                 raise AV2FormatError(f"{path}: no '{key}' table")
-        dividers, seen = [], set()
+        dividers, divider_sources, seen = [], [], set()
         for lid, lane in data["lane_segments"].items():
             for side in ("left", "right"):
                 mark = lane.get(f"{side}_lane_mark_type", "NONE")
@@ -129,56 +139,103 @@ class AV2Map:
                     continue
                 seen.add(key)
                 dividers.append(pts)
-        peds = []
+                divider_sources.append(f"lane_segment {lid} {side}_lane_boundary")
+        peds, ped_sources = [], []
         for pid, pc in data["pedestrian_crossings"].items():
             e1 = _xyz(pc.get("edge1"), f"{path}: ped crossing {pid} edge1")
             e2 = _xyz(pc.get("edge2"), f"{path}: ped crossing {pid} edge2")
             peds.append(np.concatenate([e1, e2[::-1]]))
+            ped_sources.append(f"pedestrian_crossing {pid}")
         areas = [
             _xyz(da.get("area_boundary"), f"{path}: drivable area {did}")
             for did, da in data["drivable_areas"].items()
         ]
-        return cls(dividers, peds, areas)
+        return cls(dividers, peds, areas, divider_sources, ped_sources)
 
     def vectors(self, ego2city: np.ndarray, class_ids=(0, 1, 2)) -> list[dict]:
-        """GT of one frame: ``[{"cls": id, "pts": (n, 3) float64 ego-frame metres}, ...]`` in
-        class order (module docstring)."""
+        """GT of one frame: ``[{"cls": id, "pts": (n, 3) float64 ego-frame metres, "source": str |
+        None}, ...]`` in class order (module docstring)."""
         to_ego = invert_rigid(ego2city)
         patch = box(-PATCH_X / 2, -PATCH_Y / 2, PATCH_X / 2, PATCH_Y / 2)
-        out = []
+        out = []  # (class id, geometry, source)
 
-        def polygons(rings):
-            polys = []
-            for r in rings:
+        def polygons(rings, sources):
+            polys = []  # (part of a polygon inside the patch, its source)
+            for r, src in zip(rings, sources):
                 p = Polygon(transform_points(to_ego, r))
                 if p.is_valid and p.intersects(patch):
-                    polys.extend(_polygon_parts(p.intersection(patch)))
+                    polys.extend((part, src) for part in _polygon_parts(p.intersection(patch)))
             return polys
 
         def margin_box(m):
             return box(-PATCH_X / 2 - m, -PATCH_Y / 2 - m, PATCH_X / 2 + m, PATCH_Y / 2 + m)
 
+        def ring_source(line, polys):
+            """The one source whose polygon outline the ring ``line`` runs along, else None."""
+            on = {src for part, src in polys if part.exterior.distance(line) < 1e-6}
+            return on.pop() if len(on) == 1 else None
+
         if CLASS_IDS["divider"] in class_ids:
-            for line in self.dividers:
+            sources = self.divider_sources or [None] * len(self.dividers)
+            for line, src in zip(self.dividers, sources):
                 cut = LineString(transform_points(to_ego, line)).intersection(patch)
-                out += [(CLASS_IDS["divider"], p) for p in _line_parts(cut)]
+                out += [(CLASS_IDS["divider"], p, src) for p in _line_parts(cut)]
         if CLASS_IDS["ped_crossing"] in class_ids:
-            peds = polygons(self.ped_crossings)
+            peds = polygons(self.ped_crossings, self.ped_crossing_sources or [None] * len(self.ped_crossings))
             if peds:
-                rings = _rings_to_instances(ops.unary_union(peds), margin_box(MARGIN_PED))
-                out += [(CLASS_IDS["ped_crossing"], p) for p in rings]
+                rings = _rings_to_instances(ops.unary_union([p for p, _ in peds]), margin_box(MARGIN_PED))
+                out += [(CLASS_IDS["ped_crossing"], r, ring_source(r, peds)) for r in rings]
         if CLASS_IDS["boundary"] in class_ids:
-            areas = polygons(self.drivable_areas)
+            areas = polygons(self.drivable_areas, [None] * len(self.drivable_areas))
             if areas:
-                rings = _rings_to_instances(ops.unary_union(areas), margin_box(MARGIN_BOUNDARY))
-                out += [(CLASS_IDS["boundary"], p) for p in rings]
+                union = ops.unary_union([p for p, _ in areas])
+                rings = _rings_to_instances(union, margin_box(MARGIN_BOUNDARY))
+                out += [(CLASS_IDS["boundary"], r, None) for r in rings]
         vectors = []
-        for cls, geom in out:
+        for cls, geom, src in out:
             pts = np.asarray(geom.coords, np.float64)
             if pts.shape[1] == 2:  # shapely lost the height of a cut point: cannot happen with GEOS >= 3.9
                 raise AV2FormatError("a cut map element lost its height")
             if len(pts) >= 2:
-                vectors.append({"cls": int(cls), "pts": pts})
+                vectors.append({"cls": int(cls), "pts": pts, "source": src})
+        return vectors
+
+
+class AV2Identities:
+    """GT instance ids (from 1) for the frames of one log, frame after frame.
+
+    A vector that names its map element (``"source"``) takes that element's id, the same in every
+    frame (where one element gives several pieces in a frame, the first one; the others are
+    treated like unnamed vectors). The unnamed ones are paired with what was seen before by
+    :class:`maptr_ros.data.gt_identity.GtIdentities` (the nuScenes converter's matching), on their
+    city-frame x/y. Both draw from one counter, so ids never collide.
+    """
+
+    def __init__(self):
+        self.matching = GtIdentities()
+        self.by_source: dict[str, int] = {}
+
+    def assign(self, vectors: list, ego2city: np.ndarray) -> list:
+        """Set ``"instance_id"`` of every vector of one frame (``AV2Map.vectors``, ego frame at
+        ``ego2city`` (4, 4)) in place; returns ``vectors``."""
+        named, rest = [], []
+        for v in vectors:
+            src = v.get("source")
+            if src is not None and src not in {n["source"] for n in named}:
+                named.append(v)
+            else:
+                rest.append(v)
+        # the matching's frame is the patch frame of a pose; with the identity it is the city frame
+        city = [{"cls": v["cls"], "pts": transform_points(ego2city, v["pts"])} for v in rest]
+        self.matching.assign(city, np.eye(4))
+        for v, c in zip(rest, city):
+            v["instance_id"] = c["instance_id"]
+        for v in named:
+            ident = self.by_source.get(v["source"])
+            if ident is None:
+                ident = self.by_source[v["source"]] = self.matching.next_id
+                self.matching.next_id += 1
+            v["instance_id"] = ident
         return vectors
 
 
