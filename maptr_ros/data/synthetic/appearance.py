@@ -34,7 +34,7 @@ into the dividers' and crossings' paint attributes.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from shapely.affinity import rotate
@@ -106,19 +106,19 @@ class Appearance:
     center_color: str  # 'white' | 'yellow'
     lane_style: str  # 'dashed' | 'solid' | 'double'
     lane_color: str
-    dash: float
-    period: float
-    line_width: float
+    dash: float  # dash length of dashed lines [m]
+    period: float  # dash period [m]
+    line_width: float  # width of one painted line (each divider within +-10 %) [m]
     wear: float  # at most this fraction of a line's paint is missing (0: none)
-    crossing_color: str
-    crossing_wear: float
+    crossing_color: str  # zebra stripe paint: 'white' | 'yellow'
+    crossing_wear: float  # missing paint in the stripes (holes), 0: none
     # road edge
     edge: str  # one of EDGES
     kerb: np.ndarray
     shoulder_kind: str  # 'grass' | 'dirt' | 'gravel' | 'grey_gravel'
     shoulder: np.ndarray
-    shoulder_width: float
-    ground: np.ndarray
+    shoulder_width: float  # band of the shoulder material at the edge (edges 'none' and 'line') [m]
+    ground: np.ndarray  # everything beyond (grass or dirt)
     edge_line_color: str
     edge_line_width: float
     edge_line_inset: float  # centre of the edge line inside the drivable edge
@@ -134,7 +134,7 @@ class Appearance:
     shadow: float  # shadow brightness as a fraction of the asphalt
     shadow_offset: float  # shadows shifted away from the sun [m]
     ambient: float  # box shading: ambient + (1 - ambient) |n . sun|
-    sky: str
+    sky: str  # the preset ('clear' | 'overcast' | 'dusk') the sky, light and shadows were drawn from
     sky_top: np.ndarray
     sky_bottom: np.ndarray
     fog: float
@@ -142,7 +142,6 @@ class Appearance:
     buildings: bool
     vehicles: bool
     seed: int = 0  # per-divider draws (phase, width, wear pattern) and patch placement
-    extra: dict = field(default_factory=dict)
 
     def replace(self, **changes) -> Appearance:
         """A copy with some knobs changed (tests force one knob at a time)."""

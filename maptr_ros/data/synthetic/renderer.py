@@ -6,6 +6,11 @@ computed once per rig (``CameraMaps``). Per frame only an ego-centred top-down g
 painted (grass/dirt, sidewalk, kerb band, asphalt, markings, vehicle shadows; world-fixed noise) and
 looked up with one ``cv2.remap`` per camera. Box vehicles and buildings are drawn on top with a
 z-buffer (``boxes``). Small images are rendered ``supersample`` times larger and area-averaged down.
+
+A layout's ``style`` holds its look. The keys of the randomised appearance (``appearance.py``: road
+edge type and shoulder / edge line / wall, asphalt patches, paint contrast, shadow strength and
+offset, sun height, box shading, buildings on / off) are all read with ``.get`` and the look of
+before as the default, so a layout that never saw ``apply_appearance`` renders exactly as before.
 """
 
 from __future__ import annotations
