@@ -205,17 +205,23 @@ def _worn_paint(div: Divider) -> list:
     for ls in lines:
         if not isinstance(ls, LineString) or ls.length < 1e-3:
             continue
+        pts = np.asarray(ls.coords)[:, :2]
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         if div.style == "dashed":
-            intervals = [
-                (s, min(s + div.dash, ls.length)) for s in np.arange(div.phase, ls.length, div.period)
-            ]
+            intervals = [(s, min(s + div.dash, cum[-1])) for s in np.arange(div.phase, cum[-1], div.period)]
         else:
-            intervals = [(0.0, ls.length)]
+            intervals = [(0.0, cum[-1])]
         for a, b in _worn_intervals(intervals, div.wear, rng):
-            seg = _substring(ls, a, b)
-            if seg is not None:
-                out.append(seg.buffer(div.width / 2, cap_style="flat"))
+            if b - a > 1e-3:
+                out.append(LineString(_cut(pts, cum, a, b)).buffer(div.width / 2, cap_style="flat"))
     return out
+
+
+def _cut(pts: np.ndarray, cum: np.ndarray, a: float, b: float) -> np.ndarray:
+    """The piece (K,2) of the polyline ``pts`` (N,2) with arc lengths ``cum`` (N,) for s in [a, b]."""
+    ends = np.stack([np.interp([a, b], cum, pts[:, 0]), np.interp([a, b], cum, pts[:, 1])], axis=1)
+    inner = pts[np.searchsorted(cum, a, side="right") : np.searchsorted(cum, b, side="left")]
+    return np.concatenate([ends[:1], inner, ends[1:]])
 
 
 def crossing_paint(c: Crossing) -> list:
