@@ -4,8 +4,8 @@ A layout's geometry (divider centre lines, crossing polygons, drivable area, lan
 footprints) is the ground truth and never changes here; only how it looks does. An
 :class:`Appearance` holds every knob of one scene:
 
-- asphalt grey level and tint (neutral, brownish, bluish), texture gain, darker / lighter repair
-  patches on the road;
+- asphalt grey level and tint (neutral, brownish, bluish), texture gain (sometimes nearly flat
+  colours), darker / lighter repair patches on the road;
 - marking palette (white 170-255, slightly dirty; yellow), paint contrast (faded paint), line
   styles of the centre line (solid / double / dashed, white / yellow) and of the lane dividers
   (dashed with a random dash and period, solid, double), line widths, wear (paint partly missing);
@@ -153,7 +153,7 @@ def _neutral(rng, lo: float, hi: float, jitter: float) -> np.ndarray:
 
 
 def _asphalt(rng) -> np.ndarray:
-    grey = rng.uniform(45.0, 115.0)
+    grey = rng.uniform(40.0, 130.0)
     tint = rng.choice(3, p=[0.5, 0.3, 0.2])
     t = rng.uniform(2.0, 10.0)
     delta = ([0.0, 0.0, 0.0], [-t, -0.2 * t, 0.6 * t], [t, 0.2 * t, -0.5 * t])[tint]
@@ -263,7 +263,7 @@ def sample_appearance(rng: np.random.Generator, family: str) -> Appearance:
     return Appearance(
         family=family,
         asphalt=asphalt,
-        texture_gain=float(rng.uniform(0.04, 0.28)),
+        texture_gain=float(rng.uniform(0.0, 0.03) if rng.random() < 0.15 else rng.uniform(0.04, 0.28)),
         patches=int(rng.integers(1, 6)) if rng.random() < 0.4 else 0,
         palette=palette,
         white=white,
@@ -274,7 +274,7 @@ def sample_appearance(rng: np.random.Generator, family: str) -> Appearance:
         lane_style=lane_style,
         lane_color="yellow" if rng.random() < 0.05 else "white",
         dash=float(dash),
-        period=float(dash + rng.uniform(1.5, 10.0)),
+        period=float(dash + rng.uniform(1.5, 12.0)),
         line_width=float(rng.uniform(0.10, 0.25)),
         wear=0.0 if rng.random() < 0.6 else float(rng.uniform(0.1, 0.5)),
         crossing_color="yellow" if (not holdout and rng.random() < 0.1) else "white",
