@@ -311,3 +311,47 @@ def test_fixed_world_renders_as_before():
         layout, ego2global, scene.vehicles, np.random.default_rng(3)
     )
     assert all(np.array_equal(a, b) for a, b in zip(plain, defaults))
+
+
+def test_gt_dividers_lie_on_their_paint_in_every_look():
+    """Top-down texture (no texture noise): where a GT divider's paint is (all line styles, wear,
+    palettes, faded paint), the texture has the paint's colour, not the asphalt's."""
+    from shapely.ops import unary_union
+
+    from maptr_ros.data.synthetic.layout import divider_paint
+
+    renderer = Renderer(nuscenes_rig(), 0.16, supersample=1, noise=0.0)
+    grid = renderer.near
+    rig = nuscenes_rig()
+    checked = 0
+    for j in range(6):
+        layout = generate_layout(np.random.default_rng(60 + j), "paint-test", "road", min_arm_length=60.0)
+        pts = np.asarray(layout.lanes["a0f0"].line.coords)
+        k = len(pts) // 3
+        d = pts[k + 1] - pts[k]
+        scene = Scene("paint-test", layout, np.array([[pts[k][0], pts[k][1], np.arctan2(d[1], d[0])]]), [])
+        app = sample_appearance(np.random.default_rng(j), FAMILIES[j % 2]).replace(
+            texture_gain=0.0, patches=0
+        )
+        app = app.replace(lane_style=("dashed", "solid", "double")[j % 3], wear=0.4 if j >= 3 else 0.0)
+        apply(layout, app)
+        ego2global = ego_pose_matrix(scene.poses[0])
+        atlas = np.zeros(renderer.atlas_shape, np.uint8)
+        renderer._draw_texture(atlas, grid, layout, ego2global, [])
+        lidar2global = ego2global @ rig.lidar2ego
+        g2e = np.linalg.inv(ego2global)
+        asphalt = layout.style["asphalt"]
+        gt_points = [p for v in _vectorise(layout, lidar2global, False) if v["cls"] == 0 for p in v["pts"]]
+        for div in layout.dividers:
+            paint = unary_union(divider_paint(div))
+            colour = paint_color(layout.style, div.color)
+            for x, y in gt_points:
+                g = lidar2global @ [x, y, 0.0, 1.0]
+                if not paint.contains(Point(g[0], g[1]).buffer(0.04)):
+                    continue  # a gap, worn away, or another divider's paint
+                e = g2e[:2, :2] @ g[:2] + g2e[:2, 3]
+                col, row = grid.ego_to_px(e[0], e[1])
+                px = atlas[int(round(row)), int(round(col))].astype(float)
+                assert np.linalg.norm(px - colour) < np.linalg.norm(px - asphalt), (j, px)
+                checked += 1
+    assert checked > 50
