@@ -163,3 +163,28 @@ def test_world_names_the_cache_and_the_source_only_when_randomised(tmp_path):
         open_split(DataConfig(world="painted"), "val", cfg)
     with pytest.raises(ValueError, match="world"):
         SyntheticDataset("val", world="painted")
+
+
+def test_the_preview_writes_a_contact_sheet_of_the_randomised_world(tmp_path, capsys):
+    import cv2
+
+    from maptr_ros.data.synthetic.__main__ import SHEET_CELL_HEIGHT, main
+
+    out = tmp_path / "sheet.png"
+    args = [
+        "--world",
+        "randomised",
+        "--split",
+        "holdout",
+        "--scale",
+        "0.16",
+        "--sheet",
+        "2",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    sheet = cv2.imread(str(out))
+    assert sheet.shape[0] == 2 * (SHEET_CELL_HEIGHT + 4)
+    assert sheet.shape[1] == 3 * round(HOLDOUT_RIG.width / HOLDOUT_RIG.height * SHEET_CELL_HEIGHT)
+    assert str(out) in capsys.readouterr().out
