@@ -20,11 +20,12 @@ footprints) is the ground truth and never changes here; only how it looks does. 
 
 Two families (``FAMILIES``): ``train`` and ``holdout``. The holdout is a look the train family never
 samples, kept as its own validation split: markings in a *cream* palette (warm off-white paint,
-red minus blue 30-55 in 0-255 units; train white paint is neutral, red - blue < 25, and train
-yellow is saturated, red - blue > 100) on a road edged by a painted edge line with a paved-looking
-*grey gravel* shoulder (a neutral grey, channel spread <= 8; every train shoulder is grass, dirt or
-warm beige gravel, channel spread > 18). Both are defined only here: :func:`is_cream` and
-:func:`is_grey_gravel` with the constants above them.
+red minus blue 30-55 in 0-255 units, for the centre lines too; train white paint is nearly
+neutral, red - blue <= 16, and train yellow is saturated, red - blue > 120, still > 70 when faded)
+on a road edged by a painted edge line with a paved-looking *grey gravel* shoulder (a neutral
+grey, channel spread <= 8; every train shoulder is grass, dirt or warm beige gravel, channel spread
+> 30). Both are defined only here: :func:`is_cream` and :func:`is_grey_gravel` with the constants
+above them; the holdout family draws every other knob like the train family.
 
 ``apply_appearance(layout, rng, family)`` draws an appearance and paints it into ``layout.style``
 (the keys the renderer reads with ``.get``, so a layout that never saw it renders as before) and
@@ -64,10 +65,8 @@ def is_cream(bgr) -> bool:
 def is_grey_gravel(bgr) -> bool:
     """Whether a BGR shoulder colour is the holdout's neutral grey gravel."""
     c = np.asarray(bgr, dtype=np.float64)
-    return (
-        float(c.max() - c.min()) <= GREY_GRAVEL_MAX_SPREAD
-        and GREY_GRAVEL_MEAN[0] <= c.mean() <= (GREY_GRAVEL_MEAN[1])
-    )
+    spread, mean = float(c.max() - c.min()), float(c.mean())
+    return spread <= GREY_GRAVEL_MAX_SPREAD and GREY_GRAVEL_MEAN[0] <= mean <= GREY_GRAVEL_MEAN[1]
 
 
 def is_holdout_style(style: dict) -> bool:
