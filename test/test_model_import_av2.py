@@ -15,6 +15,7 @@ as for nuScenes.
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -60,8 +61,13 @@ def test_av2_import_round_trip(tmp_path, name):
     assert detect_config(state).name == name
     src = tmp_path / "maptrv2_av2_3d_r50_6ep.pth"
     torch.save({"meta": {"epoch": 6}, "state_dict": state}, src)
-    model, cfg, _ = load_model_file(import_checkpoint(src, tmp_path / "av2.pt"))
+    model, cfg, meta = load_model_file(import_checkpoint(src, tmp_path / "av2.pt"))
     assert cfg.name == name and cfg.code_size == 3 and cfg.num_cams == 7
+    # the official AV2 models work in the ego frame: the node must not put them at lidar_top
+    from maptr_ros.ros.assembly import model_lidar_pose
+    from maptr_ros.ros.node_params import NodeParams
+
+    assert np.array_equal(model_lidar_pose(NodeParams(), meta), np.eye(4))
     sd = model.state_dict()
     for official, ours in [
         ("pts_bbox_head.reg_branches.5.4.weight", "reg_branches.5.4.weight"),

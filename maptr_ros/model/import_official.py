@@ -23,7 +23,9 @@ from pathlib import Path
 import torch
 
 from ..cli_errors import cli_main
+from ..vocabulary import AV2_CAM_NAMES
 from .checkpoint import (
+    MODEL_LIDAR_POSE_KEY,
     ModelFileError,
     disallowed_global,
     load_error_summary,
@@ -203,9 +205,10 @@ def import_checkpoint(src, dst, config: str | None = None, trust_pickle: bool = 
     converted = convert_state_dict(state, cfg, str(src))
     model = build_model(cfg)
     load_state_strict(model, converted, str(src))
-    return save_model_file(
-        dst, model, cfg, meta={"source": "official MapTRv2 checkpoint", "source_file": Path(src).name}
-    )
+    meta = {"source": "official MapTRv2 checkpoint", "source_file": Path(src).name}
+    if tuple(cfg.cam_names) == AV2_CAM_NAMES:  # the official AV2 models work in the ego frame
+        meta[MODEL_LIDAR_POSE_KEY] = [[float(i == j) for j in range(4)] for i in range(4)]
+    return save_model_file(dst, model, cfg, meta=meta)
 
 
 @cli_main("maptr-import-checkpoint")

@@ -8,6 +8,8 @@ the pieces were built with (a test compares both paths with it). No ROS imports.
 
 from __future__ import annotations
 
+from maptr_ros.model.checkpoint import MODEL_LIDAR_POSE_KEY  # the model file's frame pose
+
 from .calibration import CalibrationSource
 from .camera_sync import CameraSync
 from .tf_buffer import TransformBuffer
@@ -78,11 +80,6 @@ def build_transform_buffer(params, cache_s: float | None = None) -> TransformBuf
 def camera_info_wait_s(params) -> float:
     """How long CameraInfo is waited for before the rig stands in (0 without CameraInfo topics)."""
     return params.camera_info_wait_s if params.camera_info_topic else 0.0
-
-
-MODEL_LIDAR_POSE_KEY = "lidar2ego"
-"""Key of the model file's meta holding the pose of the model's frame in ``base_link`` (4x4 nested
-lists; the frame the model was trained in, nuScenes ``lidar_top``)."""
 
 
 def model_lidar_pose(params, model_meta: dict | None = None):
