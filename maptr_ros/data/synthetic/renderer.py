@@ -82,8 +82,9 @@ def _camera_maps(
     o = cam2ego[:3, 3]
     down = d[..., 2] < -1e-9
     lam = np.where(down, -o[2] / np.where(down, d[..., 2], -1.0), np.inf)
-    gx = o[0] + lam * d[..., 0]
-    gy = o[1] + lam * d[..., 1]
+    lam_hit = np.where(down, lam, 0.0)  # rays that never hit the ground: masked out below (no inf * 0)
+    gx = o[0] + lam_hit * d[..., 0]
+    gy = o[1] + lam_hit * d[..., 1]
     dist = np.hypot(gx, gy)
     ground = down & (np.maximum(np.abs(gx), np.abs(gy)) < far.half - 2 * far.res) & (lam < MAX_DEPTH)
     in_near = ground & (np.abs(gx) < near.half - 2 * near.res) & (np.abs(gy) < near.half - 2 * near.res)
