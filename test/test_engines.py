@@ -248,3 +248,24 @@ def test_a_stale_cached_export_is_made_again(exported, tmp_path, monkeypatch):
     said.clear()
     assert onnx_file_for(e["model"], e["cfg"], DEFAULT_MODEL_FILE, None, said.append)[0] == cached
     assert said == []  # a fitting cached export is used as it is
+
+
+@pytest.mark.parametrize("tool", ["demo", "replay"])
+def test_demo_and_replay_take_backend_and_precision(tool):
+    """``--backend X --precision Y`` on maptr-demo / maptr-replay are the node parameters, in order
+    with ``--node-param``; an unknown backend is a usage error."""
+    import importlib
+
+    from maptr_ros.ros.node_params import NodeParams
+
+    parser = importlib.import_module(f"maptr_ros.tools.{tool}").build_parser()
+    bag = [] if tool == "demo" else ["some_bag"]
+    a = parser.parse_args(
+        [*bag, "--node-param", "tracking:=false", "--backend", "openvino", "--precision", "bf16"]
+    )
+    assert a.node_params == ["tracking:=false", "backend:=openvino", "precision:=bf16"]
+    p = NodeParams().with_overrides(a.node_params)
+    assert (p.backend, p.precision) == ("openvino", "bf16")
+    assert not hasattr(parser.parse_args(bag), "backend")
+    with pytest.raises(SystemExit):
+        parser.parse_args([*bag, "--backend", "tflite"])

@@ -11,10 +11,32 @@ def tool_parser(prog: str, doc: str) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
 
 
+class _NodeParamShorthand(argparse.Action):
+    """``--backend X`` = ``--node-param backend:=X`` (appended to ``node_params`` in order)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        items = list(getattr(namespace, "node_params", None) or [])
+        items.append(f"{self.const}:={values}")
+        namespace.node_params = items
+
+
 def add_node_args(p: argparse.ArgumentParser, domain_help: str) -> None:
-    """``--model-file``, ``--node-param NAME:=VALUE`` (repeatable, into ``node_params``) and
-    ``--domain-id`` (help: ``domain_help``): what the tools that run ``map_node`` pass on to it."""
+    """``--model-file``, ``--node-param NAME:=VALUE`` (repeatable, into ``node_params``),
+    ``--backend`` / ``--precision`` (shorthands for those node parameters) and ``--domain-id``
+    (help: ``domain_help``): what the tools that run ``map_node`` pass on to it."""
+    from maptr_ros.ros.node_params import BACKEND_NAMES, PRECISION_NAMES
+
     p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
+    for name, choices in (("BACKEND", BACKEND_NAMES), ("PRECISION", PRECISION_NAMES)):
+        p.add_argument(
+            f"--{name.lower()}",
+            action=_NodeParamShorthand,
+            const=name.lower(),
+            default=argparse.SUPPRESS,
+            choices=choices,
+            metavar=name,
+            help=f"= --node-param {name.lower()}:=VALUE ({' | '.join(choices)})",
+        )
     p.add_argument(
         "--node-param",
         dest="node_params",
