@@ -19,25 +19,12 @@ from maptr_ros.bag import topics as T
 from maptr_ros.bag.io import BagReader
 from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay_options import ReplayOptions
-from maptr_ros.ros_process import resolve_executable
+from maptr_ros.testing.replay_checks import LIVE_PARAMS, PER_FRAME_PARAMS, recorded_elements, tool
 from maptr_ros.vocabulary import AV2_CAM_NAMES, BASE_FRAME
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 4
-NODE_PARAMS = [
-    "torch_threads:=1",
-    "tracking:=false",  # per-frame outputs: the live node and the offline replay agree
-    "score_threshold.default:=0.0",
-    "score_threshold.divider:=0.0",
-    "score_threshold.ped_crossing:=0.0",
-    "score_threshold.boundary:=0.0",
-]
-LIVE_PARAMS = NODE_PARAMS + ["image_qos:=reliable"]
-
-
-def _tool(name):
-    return str(resolve_executable("maptr_ros", name))
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +32,7 @@ def av2_bag(tmp_path_factory):
     root = tmp_path_factory.mktemp("av2")
     build_av2_log(root / "val", "log0", frames=FRAMES)
     run = subprocess.run(
-        [_tool("maptr-convert-av2"), "--root", str(root / "val"), str(root / "bags")],
+        [tool("maptr-convert-av2"), "--root", str(root / "val"), str(root / "bags")],
         capture_output=True,
         text=True,
         timeout=120,
@@ -69,25 +56,17 @@ def av2_model(tmp_path_factory):
     return path
 
 
-def _outputs(bag) -> dict:
-    out = {}
-    for m in BagReader(bag).messages([T.ELEMENTS]):
-        msg = m.decode()
-        out[M.stamp_ns(msg.header)] = (msg.header.frame_id, M.elements_of(msg))
-    return out
-
-
 def test_7_camera_bag_live_through_the_node_and_scored_in_3d(av2_bag, av2_model, tmp_path, ros_env):
     ref = tmp_path / "offline"
     summary = replay_offline(
-        av2_bag, ref, ReplayOptions(model_file=str(av2_model), node_params=NODE_PARAMS, progress=False)
+        av2_bag, ref, ReplayOptions(model_file=str(av2_model), node_params=PER_FRAME_PARAMS, progress=False)
     )
     assert summary["sets_complete"] == summary["outputs"] == FRAMES and not summary["faults"]
-    offline = _outputs(ref)
+    offline = recorded_elements(ref)
 
     rec = tmp_path / "rec"
     argv = [
-        _tool("maptr-replay"),
+        tool("maptr-replay"),
         str(av2_bag),
         "--out",
         str(rec),
@@ -114,7 +93,7 @@ def test_7_camera_bag_live_through_the_node_and_scored_in_3d(av2_bag, av2_model,
     node_log = (rec / "node.log").read_text()
     assert "listening to 7 cameras" in node_log and "ring_front_center" in node_log
 
-    outputs = _outputs(rec)
+    outputs = recorded_elements(rec)
     gt_stamps = [M.stamp_ns(m.decode().header) for m in BagReader(av2_bag).messages([T.GT])]
     assert outputs and set(outputs) <= set(gt_stamps) and sorted(offline) == gt_stamps
     for stamp, (frame, elements) in outputs.items():
@@ -130,7 +109,7 @@ def test_7_camera_bag_live_through_the_node_and_scored_in_3d(av2_bag, av2_model,
 
     report_path = tmp_path / "score.json"
     scored = subprocess.run(
-        [_tool("maptr-score-bag"), str(rec), "--json", str(report_path)],
+        [tool("maptr-score-bag"), str(rec), "--json", str(report_path)],
         env=ros_env,
         capture_output=True,
         text=True,

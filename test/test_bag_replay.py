@@ -18,28 +18,13 @@ from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay_options import ReplayOptions
 from maptr_ros.bag.score import score_bag
 from maptr_ros.geometry import transform_from_quat_xyzw
-from maptr_ros.ros_process import resolve_executable
+from maptr_ros.testing.replay_checks import LIVE_PARAMS, PER_FRAME_PARAMS, recorded_elements, tool
 from maptr_ros.vocabulary import BASE_FRAME, ROS_CAMERA_NAMES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 12
 SCALE = 0.1
-NODE_PARAMS = [
-    "torch_threads:=1",
-    "tracking:=false",  # per-frame outputs: the live node (latest-frame policy) and offline agree
-    "score_threshold.default:=0.0",
-    "score_threshold.divider:=0.0",
-    "score_threshold.ped_crossing:=0.0",
-    "score_threshold.boundary:=0.0",
-]
-# reliable image transport: every set the replay sends reaches the node (exact accounting)
-LIVE_PARAMS = NODE_PARAMS + ["image_qos:=reliable"]
-
-
-def _tool(name):
-    """``ros2 run maptr_ros <name>``, resolved through the ament index."""
-    return str(resolve_executable("maptr_ros", name))
 
 
 @pytest.fixture(scope="module")
@@ -52,17 +37,8 @@ def demo_bag(tmp_path_factory):
 @pytest.fixture(scope="module")
 def offline(demo_bag, model_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("offline") / "rec"
-    opt = ReplayOptions(model_file=str(model_file), node_params=NODE_PARAMS, progress=False)
+    opt = ReplayOptions(model_file=str(model_file), node_params=PER_FRAME_PARAMS, progress=False)
     return out, replay_offline(demo_bag, out, opt)
-
-
-def _outputs(bag) -> dict:
-    """stamp -> (frame, [MapElement]) of /map/elements."""
-    out = {}
-    for m in BagReader(bag).messages([T.ELEMENTS]):
-        msg = m.decode()
-        out[M.stamp_ns(msg.header)] = (msg.header.frame_id, M.elements_of(msg))
-    return out
 
 
 def _same_elements(a, b):
@@ -76,7 +52,7 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
     out, summary = offline
     assert summary["sets_complete"] == summary["outputs"] == FRAMES
     assert summary["sets_incomplete"] == 0 and not summary["faults"]
-    outputs = _outputs(out)
+    outputs = recorded_elements(out)
     gt_stamps = [M.stamp_ns(m.decode().header) for m in BagReader(demo_bag).messages([T.GT])]
     assert sorted(outputs) == gt_stamps
     assert all(frame == BASE_FRAME and len(els) > 0 for frame, els in outputs.values())
@@ -91,10 +67,12 @@ def test_offline_replay_processes_every_frame_deterministically(demo_bag, model_
     # a second run gives byte-identical outputs
     again = tmp_path / "again"
     replay_offline(
-        demo_bag, again, ReplayOptions(model_file=str(model_file), node_params=NODE_PARAMS, progress=False)
+        demo_bag,
+        again,
+        ReplayOptions(model_file=str(model_file), node_params=PER_FRAME_PARAMS, progress=False),
     )
     # a second run gives the same outputs (compared decoded: CDR padding bytes are arbitrary)
-    first, second = _outputs(out), _outputs(again)
+    first, second = recorded_elements(out), recorded_elements(again)
     assert sorted(first) == sorted(second)
     for stamp, (frame, elements) in first.items():
         assert frame == second[stamp][0]
@@ -107,7 +85,7 @@ def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline,
     """maptr-demo: bag -> map_node (ament index) over DDS -> recording -> score -> pictures."""
     out_dir = tmp_path / "demo"
     argv = [
-        _tool("maptr-demo"),
+        tool("maptr-demo"),
         "--out-dir",
         str(out_dir),
         "--frames",
@@ -139,7 +117,7 @@ def test_demo_command_end_to_end_through_the_node(demo_bag, model_file, offline,
     assert tim["node"]["published"] == tim["outputs"]
     assert tim["latency_ms"]["count"] == tim["outputs"] and tim["latency_ms"]["mean"] > 0
     # the node computes what the offline pipeline computes
-    live, ref = _outputs(rec), _outputs(offline[0])
+    live, ref = recorded_elements(rec), recorded_elements(offline[0])
     for stamp, value in live.items():
         _same_elements(value, ref[stamp])
     assert len(list(BagReader(rec).messages([T.MARKERS]))) == len(live)
@@ -200,7 +178,7 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
         replay_offline(upper, tmp_path / "plain", ReplayOptions(model_file=str(model_file), progress=False))
     out = tmp_path / "rec"
     argv = [
-        _tool("maptr-replay"),
+        tool("maptr-replay"),
         str(upper),
         "--out",
         str(out),
@@ -219,7 +197,7 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = json.loads(run.stdout[run.stdout.index("{") :])
     assert summary["anchor_sets_published"] == FRAMES and summary["node_exit_code"] == 0
-    live, ref = _outputs(out), _outputs(offline[0])
+    live, ref = recorded_elements(out), recorded_elements(offline[0])
     assert live and set(live) <= set(ref)
     for stamp, value in live.items():
         _same_elements(value, ref[stamp])
@@ -233,15 +211,15 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
 def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):
     out = tmp_path / "window"
     opt = ReplayOptions(
-        model_file=str(model_file), node_params=NODE_PARAMS, progress=False, start_s=0.2, stop_s=0.5
+        model_file=str(model_file), node_params=PER_FRAME_PARAMS, progress=False, start_s=0.2, stop_s=0.5
     )
     summary = replay_offline(demo_bag, out, opt)
     gt = sorted(M.stamp_ns(m.decode().header) for m in BagReader(demo_bag).messages([T.GT]))
     inside = [s for s in gt if gt[0] + 0.2e9 <= s < gt[0] + 0.5e9]
     assert summary["outputs"] == len(inside) == 3  # frames 3, 4, 5 (12 Hz) in [0.2 s, 0.5 s)
-    window = _outputs(out)
+    window = recorded_elements(out)
     assert sorted(window) == inside
-    ref = _outputs(offline[0])
+    ref = recorded_elements(offline[0])
     for stamp, value in window.items():
         _same_elements(value, ref[stamp])
     with pytest.raises(ValueError, match="--stop"):
@@ -250,7 +228,7 @@ def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):
 
 def _live_replay(bag, out, model_file, ros_env, *extra, timeout=180):
     argv = [
-        _tool("maptr-replay"),
+        tool("maptr-replay"),
         str(bag),
         "--out",
         str(out),
@@ -308,7 +286,7 @@ def test_live_replay_of_a_damaged_bag_with_an_unknown_type(demo_bag, model_file,
     problems = json.loads(custom["maptr.input_problems"])
     assert len(problems) == 1 and "cut.mcap" in problems[0] and "truncated" in problems[0]
     scored = subprocess.run(
-        [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
+        [tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
     )
     assert scored.returncode == 0, scored.stderr
     assert "WARNING: damaged input bag:" in scored.stdout and "cut.mcap" in scored.stdout
@@ -330,7 +308,7 @@ def test_live_replay_with_a_camera_missing_fails_and_says_which(demo_bag, model_
     assert last.startswith("maptr-replay: ") and "no output" in last and "cam_back_right" in last
     assert BagReader(out).custom_data["maptr.status"].startswith("failed")
     scored = subprocess.run(
-        [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
+        [tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
     )
     assert scored.returncode == 1 and "failed" in scored.stderr and "Traceback" not in scored.stderr
 
@@ -348,7 +326,7 @@ def test_live_replay_when_the_node_cannot_start(demo_bag, tmp_path, ros_env):
     assert any("no_such_model.pt" in line for line in log if not line.startswith("$ "))  # the reason
     assert BagReader(out).custom_data["maptr.status"].startswith("failed: map_node exited")
     scored = subprocess.run(
-        [_tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
+        [tool("maptr-score-bag"), str(out)], env=ros_env, capture_output=True, text=True, timeout=120
     )
     assert scored.returncode == 1 and "failed" in scored.stderr
 
@@ -383,7 +361,7 @@ def test_replay_start_cleans_segments_of_hard_killed_processes(demo_bag, tmp_pat
     assert zombies and all((Path("/dev/shm") / f).exists() for f in zombies)
     # no node runs: the replay cleans, waits 1 s for a node, gives up with one line
     argv = [
-        _tool("maptr-replay"),
+        tool("maptr-replay"),
         str(demo_bag),
         "--out",
         str(tmp_path / "rec"),
@@ -401,7 +379,7 @@ def test_live_replay_into_a_namespaced_node(demo_bag, model_file, offline, tmp_p
     diagnostics global) and the recording keeps the bag's names, so scoring is unchanged."""
     out = tmp_path / "rec"
     argv = [
-        _tool("maptr-replay"),
+        tool("maptr-replay"),
         str(demo_bag),
         "--out",
         str(out),
@@ -423,7 +401,7 @@ def test_live_replay_into_a_namespaced_node(demo_bag, model_file, offline, tmp_p
     reader = BagReader(out)
     assert reader.custom_data.get("maptr.namespace") == "/perception"
     assert T.DIAGNOSTICS in reader.topics  # global: recorded from /diagnostics
-    live, ref = _outputs(out), _outputs(offline[0])
+    live, ref = recorded_elements(out), recorded_elements(offline[0])
     assert live and set(live) <= set(ref)
     for stamp, value in live.items():
         _same_elements(value, ref[stamp])
