@@ -85,7 +85,7 @@ AV2_CAM_NAMES = (
     "ring_side_left",
 )
 """The 7 Argoverse 2 ring cameras in the official MapTRv2 AV2 order (model input order; also
-their ROS names and frames). Added for issue 16 (AV2 configs, loader and converter)."""
+their ROS names and frames)."""
 
 # --------------------------------------------------------------------------------- frames
 BASE_FRAME = "base_link"
@@ -133,10 +133,10 @@ class DiagKey:
     NO_SUBSCRIBERS = "no_subscribers"
     WAITING = "waiting"
     # time jumps of the inputs (image or /tf stamps far off their stream: an outlier dropped or a
-    # clock step back that reset the synchroniser / a transform history); added by ros-B, issue 12
+    # clock step back that reset the synchroniser / a transform history)
     TIME_JUMPS = "time_jumps"
     COUNTERS = (PUBLISHED, DROPPED, NO_SUBSCRIBERS, WAITING, TIME_JUMPS)
-    # issue 11 (ros-C): whether ego motion between exposures is compensated, persistent warnings
+    # whether ego motion between exposures is compensated, persistent warnings
     # (a lidar frame on tf away from the model's, distortion ignored) and faults in the window
     MOTION_COMPENSATION = "motion_compensation"
     FAULT_WINDOW_S = "fault_window_s"

@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=WORLDS,
         default=d.world,
         help="synthetic world: fixed (one rig and paint) or randomised (per scene appearance, rig, "
-        "camera effects; issue 13)",
+        "camera effects)",
     )
     g.add_argument("--dataroot", default=d.dataroot, help="nuScenes directory")
     g.add_argument("--version", default=d.version, help="nuScenes version")

@@ -2,7 +2,7 @@
 results JSON (and the matching GT JSON, so ``maptr-eval --gt --pred`` can score it), the metrics,
 a per-class x threshold table, and BEV pictures of a few samples.
 
-Synthetic data: ``--world fixed`` (the original world) or ``randomised`` (issue 13), ``--split``
+Synthetic data: ``--world fixed`` (the original world) or ``randomised``, ``--split``
 train, val or holdout (in the randomised world the style holdout: appearances and a rig never
 trained on). ``--backend``: ``torch`` (default) runs the model file in PyTorch exactly as the
 trainer's evaluation does (batched; the same mAP as the training log); ``onnxruntime``,

@@ -24,7 +24,7 @@ class DataConfig:
     val_scenes: int = 20
     val_frames_per_scene: int = 10
     seed: int = 0
-    # "fixed" (the one rig and paint of the original world) or "randomised" (issue 13: per scene
+    # "fixed" (the one rig and paint of the original world) or "randomised" (per scene
     # appearance, rig and camera model; split "holdout" is then the style holdout)
     world: str = "fixed"
     # nuScenes

@@ -1,4 +1,4 @@
-"""Randomised appearance of the synthetic world (issue 13): one re-paint of a layout per scene.
+"""Randomised appearance of the synthetic world: one re-paint of a layout per scene.
 
 A layout's geometry (divider centre lines, crossing polygons, drivable area, lanes, buildings'
 footprints) is the ground truth and never changes here; only how it looks does. An

@@ -4,7 +4,7 @@ Scene ``j`` of a split is generated from its own seed stream ``(seed, split, j)`
 share a layout and every sample is reproducible on its own (random access is cheap: a scene's
 layout, drive and vehicles are cached, frames are rendered on demand).
 
-Two worlds (issue 13):
+Two worlds:
 
 - ``world="fixed"``: the world as it always was: one rig, the layout's own paint, no sensor
   effects.

@@ -1,4 +1,4 @@
-"""Camera rig variation of the randomised synthetic world (issue 13).
+"""Camera rig variation of the randomised synthetic world.
 
 ``vary_rig(rig, rng, "train")`` draws one car's cameras around a base rig (the nuScenes one by
 default):

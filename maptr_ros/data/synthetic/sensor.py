@@ -1,4 +1,4 @@
-"""Camera sensor effects of the randomised synthetic world (issue 13).
+"""Camera sensor effects of the randomised synthetic world.
 
 One :class:`SensorEffects` per scene (one camera model on the car, the same for all its cameras),
 drawn by :func:`sample_sensor`; :func:`apply_sensor` applies it to every rendered image, in the
