@@ -92,6 +92,10 @@ BASE_FRAME = "base_link"
 LIDAR_FRAME = "lidar_top"
 MAP_FRAME = "map"
 ODOM_FRAME = "odom"
+MODEL_LIDAR_POSE_KEY = "lidar2ego"
+"""Key of a model file's meta holding the pose (4x4 nested lists) of the frame the model works in
+(its "lidar" frame) in the ego frame: nuScenes ``lidar_top`` when absent; the identity for
+Argoverse 2 models, whose frame is the ego frame."""
 
 # --------------------------------------------------------------------------------- faults
 FAULT_KINDS = (

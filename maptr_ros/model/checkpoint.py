@@ -24,10 +24,6 @@ from .maptrv2 import MapTRv2, build_model
 FORMAT = "maptr_ros.model"
 VERSION = 1
 DEFAULT_MODEL_FILE = Path(__file__).resolve().parent.parent / "weights" / "tiny_synthetic.pt"
-MODEL_LIDAR_POSE_KEY = "lidar2ego"
-"""Key of a model file's meta holding the pose (4x4 nested lists) of the frame the model works in
-(its "lidar" frame) in the ego frame: nuScenes ``lidar_top`` when absent; the identity for
-Argoverse 2 models, whose frame is the ego frame."""
 """The shipped default weights (the ``tiny`` config trained on the synthetic world)."""
 
 

@@ -23,9 +23,8 @@ from pathlib import Path
 import torch
 
 from ..cli_errors import cli_main
-from ..vocabulary import AV2_CAM_NAMES
+from ..vocabulary import AV2_CAM_NAMES, MODEL_LIDAR_POSE_KEY
 from .checkpoint import (
-    MODEL_LIDAR_POSE_KEY,
     ModelFileError,
     disallowed_global,
     load_error_summary,

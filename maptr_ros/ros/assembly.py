@@ -8,7 +8,7 @@ the pieces were built with (a test compares both paths with it). No ROS imports.
 
 from __future__ import annotations
 
-from maptr_ros.model.checkpoint import MODEL_LIDAR_POSE_KEY  # the model file's frame pose
+from maptr_ros.vocabulary import MODEL_LIDAR_POSE_KEY
 
 from .calibration import CalibrationSource
 from .camera_sync import CameraSync
