@@ -19,7 +19,13 @@ from maptr_ros.bag import topics as T
 from maptr_ros.bag.io import BagReader
 from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay_options import ReplayOptions
-from maptr_ros.testing.replay_checks import LIVE_PARAMS, PER_FRAME_PARAMS, recorded_elements, tool
+from maptr_ros.testing.replay_checks import (
+    PER_FRAME_PARAMS,
+    recorded_elements,
+    replay_summary,
+    run_live_replay,
+    tool,
+)
 from maptr_ros.vocabulary import AV2_CAM_NAMES, BASE_FRAME
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -65,26 +71,11 @@ def test_7_camera_bag_live_through_the_node_and_scored_in_3d(av2_bag, av2_model,
     offline = recorded_elements(ref)
 
     rec = tmp_path / "rec"
-    argv = [
-        tool("maptr-replay"),
-        str(av2_bag),
-        "--out",
-        str(rec),
-        "--start-node",
-        "--model-file",
-        str(av2_model),
-        "--rate",
-        "0.05",  # the 20 Hz sets 1 s apart: a loaded CPU keeps up
-        "--drain",
-        "2",
-        "--domain-id",
-        ros_env["ROS_DOMAIN_ID"],
-        "--no-progress",
-    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
-    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=240)
+    # the 20 Hz sets 1 s apart: a loaded CPU keeps up
+    run = run_live_replay(av2_bag, rec, av2_model, ros_env, "--drain", "2", rate="0.05", timeout=240)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert "WARNING" not in run.stderr, run.stderr  # every camera of the node is in the bag
-    live = json.loads(run.stdout[run.stdout.index("{") :])
+    live = replay_summary(run)
     assert live["anchor_sets_published"] == FRAMES and live["node_exit_code"] == 0
     assert live["images_published"] == 7 * FRAMES and live["outputs"] >= 1
     custom = BagReader(rec).custom_data

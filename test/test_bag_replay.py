@@ -18,7 +18,14 @@ from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay_options import ReplayOptions
 from maptr_ros.bag.score import score_bag
 from maptr_ros.geometry import transform_from_quat_xyzw
-from maptr_ros.testing.replay_checks import LIVE_PARAMS, PER_FRAME_PARAMS, recorded_elements, tool
+from maptr_ros.testing.replay_checks import (
+    LIVE_PARAMS,
+    PER_FRAME_PARAMS,
+    recorded_elements,
+    replay_summary,
+    run_live_replay,
+    tool,
+)
 from maptr_ros.vocabulary import BASE_FRAME, ROS_CAMERA_NAMES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -177,25 +184,9 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     with pytest.raises(ValueError, match="--conventional-names"):
         replay_offline(upper, tmp_path / "plain", ReplayOptions(model_file=str(model_file), progress=False))
     out = tmp_path / "rec"
-    argv = [
-        tool("maptr-replay"),
-        str(upper),
-        "--out",
-        str(out),
-        "--conventional-names",
-        "--static-from-tf",
-        "--start-node",
-        "--model-file",
-        str(model_file),
-        "--rate",
-        "0.5",
-        "--domain-id",
-        ros_env["ROS_DOMAIN_ID"],
-        "--no-progress",
-    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
-    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=180)
+    run = run_live_replay(upper, out, model_file, ros_env, "--conventional-names", "--static-from-tf")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    summary = json.loads(run.stdout[run.stdout.index("{") :])
+    summary = replay_summary(run)
     assert summary["anchor_sets_published"] == FRAMES and summary["node_exit_code"] == 0
     live, ref = recorded_elements(out), recorded_elements(offline[0])
     assert live and set(live) <= set(ref)
@@ -227,24 +218,7 @@ def test_offline_start_stop_window(demo_bag, model_file, offline, tmp_path):
 
 
 def _live_replay(bag, out, model_file, ros_env, *extra, timeout=180):
-    argv = [
-        tool("maptr-replay"),
-        str(bag),
-        "--out",
-        str(out),
-        "--start-node",
-        "--model-file",
-        str(model_file),
-        "--rate",
-        "0.5",
-        "--drain",
-        "1",
-        "--domain-id",
-        ros_env["ROS_DOMAIN_ID"],
-        "--no-progress",
-        *extra,
-    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
-    return subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=timeout)
+    return run_live_replay(bag, out, model_file, ros_env, "--drain", "1", *extra, timeout=timeout)
 
 
 def _damaged_copy_with_unknown_type(src, tmp_path):
@@ -279,7 +253,7 @@ def test_live_replay_of_a_damaged_bag_with_an_unknown_type(demo_bag, model_file,
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert "/foo (this/msg/Foo)" in run.stderr and "not played" in run.stderr
     assert "Beautiful is better than ugly" not in run.stdout + run.stderr  # no `import this`
-    summary = json.loads(run.stdout[run.stdout.index("{") :])
+    summary = replay_summary(run)
     assert summary["outputs"] >= 1 and summary["input_problems"]
     custom = BagReader(out).custom_data
     assert custom["maptr.status"] == "complete"
@@ -378,25 +352,9 @@ def test_live_replay_into_a_namespaced_node(demo_bag, model_file, offline, tmp_p
     """The launch-file way: the node in /perception; the replay plays and records under it (tf and
     diagnostics global) and the recording keeps the bag's names, so scoring is unchanged."""
     out = tmp_path / "rec"
-    argv = [
-        tool("maptr-replay"),
-        str(demo_bag),
-        "--out",
-        str(out),
-        "--start-node",
-        "--namespace",
-        "/perception",
-        "--model-file",
-        str(model_file),
-        "--rate",
-        "0.5",
-        "--domain-id",
-        ros_env["ROS_DOMAIN_ID"],
-        "--no-progress",
-    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
-    run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=180)
+    run = run_live_replay(demo_bag, out, model_file, ros_env, "--namespace", "/perception")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    summary = json.loads(run.stdout[run.stdout.index("{") :])
+    summary = replay_summary(run)
     assert summary["anchor_sets_published"] == FRAMES and summary["node_exit_code"] == 0
     reader = BagReader(out)
     assert reader.custom_data.get("maptr.namespace") == "/perception"

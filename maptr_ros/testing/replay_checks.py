@@ -4,6 +4,9 @@ elements a recording holds."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+
 from maptr_ros.bag import messages as M
 from maptr_ros.bag import topics as T
 from maptr_ros.bag.io import BagReader
@@ -35,3 +38,30 @@ def recorded_elements(bag) -> dict:
         msg = m.decode()
         out[M.stamp_ns(msg.header)] = (msg.header.frame_id, M.elements_of(msg))
     return out
+
+
+def run_live_replay(bag, out, model_file, env: dict, *extra: str, rate="0.5", timeout: float = 180):
+    """``maptr-replay BAG --out OUT --start-node --model-file M --rate R`` live into the node it
+    starts (on ``env``'s ROS_DOMAIN_ID, with :data:`LIVE_PARAMS`), ``extra`` arguments appended;
+    returns the finished ``subprocess.CompletedProcess`` (text output captured)."""
+    argv = [
+        tool("maptr-replay"),
+        str(bag),
+        "--out",
+        str(out),
+        "--start-node",
+        "--model-file",
+        str(model_file),
+        "--rate",
+        str(rate),
+        "--domain-id",
+        env["ROS_DOMAIN_ID"],
+        "--no-progress",
+        *extra,
+    ] + [x for p in LIVE_PARAMS for x in ("--node-param", p)]
+    return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def replay_summary(run) -> dict:
+    """The JSON summary a ``maptr-replay`` run printed."""
+    return json.loads(run.stdout[run.stdout.index("{") :])
