@@ -18,13 +18,14 @@ not asserted.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import resource
 import statistics
 import time
 
 import numpy as np
 import torch
+
+from maptr_ros.testing.forked import run_forked
 
 KINDS = (("BEV", ""), ("PV", "_pv"), ("hybrid", "_hybrid"), ("BEV-free", "_bevfree"))
 
@@ -92,13 +93,7 @@ def _measure(name, threads, repeats, train, queue):
 
 def measure(name, threads, repeats, train):
     """(M params, peak MB, GFLOP, seconds per frame, seconds after the neck) in a fresh forked process."""
-    ctx = mp.get_context("fork")
-    q = ctx.Queue()
-    p = ctx.Process(target=_measure, args=(name, threads, repeats, train, q))
-    p.start()
-    result = q.get()
-    p.join()
-    return result
+    return run_forked(_measure, name, threads, repeats, train)
 
 
 def main(argv=None):

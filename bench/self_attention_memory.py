@@ -18,12 +18,13 @@ quadratically. Numbers are printed, not asserted.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import resource
 import statistics
 import time
 
 import torch
+
+from maptr_ros.testing.forked import run_forked
 
 MODES = ("vanilla", "decoupled", "inter")
 
@@ -71,13 +72,7 @@ def _measure(mode, n, layers, threads, explicit, repeats, queue):
 
 def measure(mode, n, layers, threads, explicit, repeats=3):
     """(peak MB, seconds) of one decoder training step in a fresh forked process."""
-    ctx = mp.get_context("fork")
-    q = ctx.Queue()
-    p = ctx.Process(target=_measure, args=(mode, n, layers, threads, explicit, repeats, q))
-    p.start()
-    result = q.get()
-    p.join()
-    return result
+    return run_forked(_measure, mode, n, layers, threads, explicit, repeats)
 
 
 def main(argv=None):
