@@ -25,9 +25,12 @@ def build_pipeline(params):
 
     Raises:
         FileNotFoundError: no such model file.
-        ValueError: bad device / precision / thresholds, or ``cameras`` not matching the model.
+        ValueError: bad device / precision / thresholds, or ``cameras`` not matching the model
+            (``cameras`` left at the default follow the model: :func:`follow_model_cameras`).
     """
     from maptr_ros.pipeline import MapPipeline
+
+    from .node_params import follow_model_cameras
 
     if params.torch_threads > 0:
         import torch
@@ -41,7 +44,7 @@ def build_pipeline(params):
         backend=params.backend,
     )
     pipe.set_thresholds(params.thresholds(pipe.cfg.class_names))
-    check_cameras(params, pipe)
+    check_cameras(follow_model_cameras(params, pipe.cfg.cam_names), pipe)
     return pipe
 
 

@@ -66,7 +66,15 @@ from .camera_sync import FrameSet
 from .convert import time_to_ns
 from .diagnostics import NodeStats, hardware_id, stats_to_msg
 from .frame_processor import FrameSetProcessor
-from .node_params import coerce_param, declare_params, is_live, read_params, ros_defaults, spec
+from .node_params import (
+    coerce_param,
+    declare_params,
+    follow_model_cameras,
+    is_live,
+    read_params,
+    ros_defaults,
+    spec,
+)
 
 ELEMENTS_TOPIC = "map/elements"
 MARKERS_TOPIC = "map/markers"
@@ -202,12 +210,13 @@ class MapNode(LifecycleNode):
         return entity
 
     def _configure(self) -> None:
-        self.params = p = read_params(self, self._refused_params)
-        self.stats = NodeStats(p.cameras, fault_window_s=p.fault_window_s)
+        p = read_params(self, self._refused_params)
         self._ready, self._frames, self._last_log, self._said = False, {}, {}, set()
         log = self.get_logger()
         self.pipeline = self._torch.submit(build_pipeline, p).result()  # on the torch thread
         cfg = self.pipeline.cfg
+        self.params = p = follow_model_cameras(p, cfg.cam_names)  # cameras left at the default
+        self.stats = NodeStats(p.cameras, fault_window_s=p.fault_window_s)
         log.info(
             f"model '{self.pipeline.model_name}' ({cfg.name}, classes "
             f"{', '.join(cfg.class_names)}) on {p.device}/{p.precision}"

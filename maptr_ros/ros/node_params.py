@@ -459,7 +459,7 @@ def read_params(node, refused: dict | None = None) -> NodeParams:
         value = node.get_parameter_or(name, None)
         values[name] = default if value is None or value.value is None else value.value
     values.update(refused or {})
-    return with_model_cameras(NodeParams.from_ros_values(values))
+    return NodeParams.from_ros_values(values)
 
 
 def follow_model_cameras(params: NodeParams, cam_names) -> NodeParams:
@@ -480,9 +480,11 @@ def follow_model_cameras(params: NodeParams, cam_names) -> NodeParams:
 
 
 def with_model_cameras(params: NodeParams) -> NodeParams:
-    """:func:`follow_model_cameras` with the camera names of ``params.model_file``'s config (read
-    only where ``cameras`` is at its default; '' = the shipped weights, nuScenes cameras). A model
-    file that cannot be read leaves ``params`` as they are: the pipeline then reports the file."""
+    """:func:`follow_model_cameras` with the camera names of ``params.model_file``'s config, for
+    tools that do not load the model themselves (the live replay); the node follows the model its
+    pipeline loaded. Read only where ``cameras`` is at its default ('' = the shipped weights,
+    nuScenes cameras). A model file that cannot be read leaves ``params`` as they are: the
+    pipeline then reports the file."""
     if not params.model_file or list(params.cameras) != NodeParams().cameras:
         return params
     from maptr_ros.model.checkpoint import read_model_file
