@@ -188,3 +188,45 @@ def test_the_preview_writes_a_contact_sheet_of_the_randomised_world(tmp_path, ca
     assert sheet.shape[0] == 2 * (SHEET_CELL_HEIGHT + 4)
     assert sheet.shape[1] == 3 * round(HOLDOUT_RIG.width / HOLDOUT_RIG.height * SHEET_CELL_HEIGHT)
     assert str(out) in capsys.readouterr().out
+
+
+def test_a_randomised_training_split_can_mix_in_fixed_world_scenes(tmp_path):
+    from maptr_ros.train.datasets import ConcatFrames
+    from maptr_ros.train.sources import fixed_share
+    from maptr_ros.train.trainer import TrainConfig, Trainer
+
+    data = DataConfig(
+        train_scenes=2,
+        train_frames_per_scene=1,
+        cache_root=str(tmp_path),
+        world="randomised",
+        mix_fixed_scenes=1,
+    )
+    share = fixed_share(data)
+    assert share.world == "fixed" and share.train_scenes == 1 and share.mix_fixed_scenes == 0
+    assert fixed_share(DataConfig(mix_fixed_scenes=3)) is None  # the fixed world mixes nothing in
+    assert fixed_share(DataConfig(world="randomised")) is None
+    tr = Trainer(TrainConfig(out_dir=str(tmp_path / "run"), data=data, progress=False))
+    train = tr.prepare_split("train")
+    assert isinstance(train, ConcatFrames) and len(train) == 3
+    cfg = get_config("tiny")
+    rand_dir, fixed_dir = cache_dir_for(data, "train", cfg), cache_dir_for(share, "train", cfg)
+    assert [p.cache_dir for p in train.parts] == [rand_dir, fixed_dir]
+    fixed = SyntheticDataset("train", 1, 1, seed=0, image_scale=cfg.img_scale)
+    assert train[2]["token"] == fixed[0]["token"]  # the fixed scene comes after the randomised ones
+    # the same layout (token) drawn in the randomised look first, in the fixed look after
+    assert train[0]["token"] == train[2]["token"] and not np.array_equal(
+        train[0]["images"], train[2]["images"]
+    )
+    np.testing.assert_allclose(train[2]["intrinsics"], fixed[0]["intrinsics"], rtol=1e-5)
+    with pytest.raises(IndexError):
+        train[3]
+    assert len(train.with_gt(cfg.num_classes)) <= 3
+    assert isinstance(tr.prepare_split("val"), type(train.parts[0]))  # val stays randomised only
+
+
+def test_maptr_train_refuses_mixing_fixed_scenes_into_the_fixed_world(tmp_path, capsys):
+    from maptr_ros.train.cli import main
+
+    assert main(["--out", str(tmp_path / "run"), "--mix-fixed-scenes", "5"]) != 0
+    assert "--mix-fixed-scenes" in capsys.readouterr().err

@@ -73,6 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="synthetic world: fixed (one rig and paint) or randomised (per scene appearance, rig, "
         "camera effects)",
     )
+    g.add_argument(
+        "--mix-fixed-scenes",
+        type=int,
+        default=d.mix_fixed_scenes,
+        metavar="N",
+        help="with --world randomised: N scenes of the fixed world join the training split",
+    )
     g.add_argument("--dataroot", default=d.dataroot, help="nuScenes directory")
     g.add_argument("--version", default=d.version, help="nuScenes version")
     g.add_argument("--cache-root", default=d.cache_root, help="where prepared frames are cached")
@@ -147,6 +154,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         val_frames_per_scene=a.val_frames_per_scene,
         seed=a.data_seed,
         world=a.world,
+        mix_fixed_scenes=a.mix_fixed_scenes,
         dataroot=a.dataroot,
         version=a.version,
         cache_root=a.cache_root,
@@ -199,6 +207,12 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     if a.world != "fixed" and a.dataset != "synthetic":
         raise ToolError(f"--world {a.world} is a synthetic world; --dataset {a.dataset} has none")
+    if a.mix_fixed_scenes and a.world == "fixed":
+        raise ToolError(
+            "--mix-fixed-scenes mixes fixed-world scenes into --world randomised; the world is fixed"
+        )
+    if a.mix_fixed_scenes < 0:
+        raise ToolError(f"--mix-fixed-scenes {a.mix_fixed_scenes}: expected a count >= 0")
     tc = config_from_args(a)
     try:
         tc.model_config()

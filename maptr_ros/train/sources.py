@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..model.config import ModelConfig
 from ..vocabulary import AV2_CAM_NAMES
@@ -27,6 +27,9 @@ class DataConfig:
     # "fixed" (the one rig and paint of the original world) or "randomised" (per scene
     # appearance, rig and camera model; split "holdout" is then the style holdout)
     world: str = "fixed"
+    # with world "randomised": this many scenes of the fixed world join the training split (so the
+    # model keeps the original look while it learns the randomised ones); val stays randomised
+    mix_fixed_scenes: int = 0
     # nuScenes
     dataroot: str = ""
     version: str = "v1.0-trainval"
@@ -112,6 +115,13 @@ class LidarDepthSamples(Sequence):
                 pc.points[:3].T, s["cam2lidar"], s["intrinsics"], s["images"][0].shape[:2]
             )
         return s
+
+
+def fixed_share(data: DataConfig) -> DataConfig | None:
+    """The data config of the fixed-world scenes mixed into a randomised training split, or None."""
+    if data.source != "synthetic" or data.world == "fixed" or data.mix_fixed_scenes <= 0:
+        return None
+    return replace(data, world="fixed", train_scenes=data.mix_fixed_scenes, mix_fixed_scenes=0)
 
 
 def cache_dir_for(data: DataConfig, split: str, cfg: ModelConfig) -> str:

@@ -23,10 +23,10 @@ from tqdm import tqdm
 
 from ..model.checkpoint import ModelFileError, disallowed_global, load_error_summary
 from ..model.config import CONFIG_VERSION, ModelConfig, upgrade_config_dict
-from .datasets import FrameDataset, TrainCollate, build_cache, photometric_jitter, targets_to
+from .datasets import ConcatFrames, FrameDataset, TrainCollate, build_cache, photometric_jitter, targets_to
 from .evaluation import evaluate_model, format_table
 from .losses import LossConfig, total_loss
-from .sources import DataConfig, cache_dir_for, open_split
+from .sources import DataConfig, cache_dir_for, fixed_share, open_split
 
 
 @dataclass
@@ -246,17 +246,26 @@ class Trainer:
         self.ckpt_path = os.path.join(tc.out_dir, "last.pt")
 
     # -- data --------------------------------------------------------------------------------
-    def prepare_split(self, split: str) -> FrameDataset:
-        cache = cache_dir_for(self.tc.data, split, self.cfg)
+    def prepare_split(self, split: str) -> FrameDataset | ConcatFrames:
+        """The cached frames of a split; a randomised training split with ``mix_fixed_scenes`` is
+        the randomised cache followed by the fixed-world one."""
+        frames = self.prepare_cache(self.tc.data, split)
+        share = fixed_share(self.tc.data) if split == "train" else None
+        return frames if share is None else ConcatFrames([frames, self.prepare_cache(share, split)])
+
+    def prepare_cache(self, data: DataConfig, split: str) -> FrameDataset:
+        cache = cache_dir_for(data, split, self.cfg)
         if self.dist.main:
-            samples, source = open_split(self.tc.data, split, self.cfg)
+            samples, source = open_split(data, split, self.cfg)
             build_cache(
                 samples,
                 self.cfg,
                 cache,
                 source,
-                desc=f"caching {split} frames",
-                workers=self.tc.data.cache_workers,
+                desc=f"caching {split} frames ({data.world} world)"
+                if data.source == "synthetic"
+                else f"caching {split} frames",
+                workers=data.cache_workers,
             )
         self.dist.barrier()
         return FrameDataset(cache)
