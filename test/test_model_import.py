@@ -251,7 +251,9 @@ def test_version1_model_file_loads(tmp_path):
 def test_shipped_weights_load():
     model, cfg, meta = load_model_file(DEFAULT_MODEL_FILE)
     assert cfg.name == "tiny" and not model.training
-    assert "config_version" not in torch.load(DEFAULT_MODEL_FILE, weights_only=True)  # a version-1 file
+    # the training record travels in the file: fine-tuned on the randomised world with fixed scenes mixed in
+    data = meta["train_config"]["data"]
+    assert data["world"] == "randomised" and data["mix_fixed_scenes"] > 0 and meta["iterations"] > 0
 
 
 def _step_adds_field(d):
