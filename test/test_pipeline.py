@@ -104,6 +104,7 @@ def test_transform_points_and_elements():
 @pytest.mark.parametrize("precision", ["bf16", "bf16all"])
 def test_bf16_precisions_find_the_fp32_elements_with_the_shipped_weights(precision):
     from maptr_ros.data.synthetic.dataset import SyntheticDataset
+    from maptr_ros.tracking.association import chamfer  # the metric's distance (m)
 
     ds = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, image_scale=0.16, with_depth=False)
     sample = ds[0]
@@ -111,10 +112,6 @@ def test_bf16_precisions_find_the_fp32_elements_with_the_shipped_weights(precisi
     ref = MapPipeline(None, score_threshold=0.4).run(sample["images"], calib).elements
     low = MapPipeline(None, precision=precision, score_threshold=0.3).run(sample["images"], calib)
     assert len(ref) >= 3
-
-    def chamfer(a, b):  # the metric's distance: mean of the two nearest-point means (m)
-        d = np.linalg.norm(a[:, None, :2] - b[None, :, :2], axis=-1)
-        return 0.5 * (d.min(1).mean() + d.min(0).mean())
 
     # every confident fp32 element has a bf16 twin: the same element by the metric's distance (a
     # tenth of its tightest threshold); with the head in fp32 (bf16) also point by point within

@@ -246,25 +246,17 @@ class FrameDataset(torch.utils.data.Dataset):
         return FrameDataset(self.cache_dir, [self.indices[k] for k in sel], self.meta)
 
 
-class ConcatFrames(torch.utils.data.Dataset):
+class ConcatFrames(torch.utils.data.ConcatDataset):
     """Several frame datasets read as one (item i of the first, then of the second, ...): a
     training split made of two caches, e.g. the randomised world plus a share of the fixed one."""
 
     def __init__(self, parts: Sequence[FrameDataset]):
-        if not parts:
-            raise ValueError("ConcatFrames needs at least one frame dataset")
-        self.parts = list(parts)
-        self.cache_dir = " + ".join(p.cache_dir for p in self.parts)
-        self.starts = np.cumsum([0] + [len(p) for p in self.parts])
+        super().__init__(parts)
+        self.cache_dir = " + ".join(p.cache_dir for p in parts)
 
-    def __len__(self) -> int:
-        return int(self.starts[-1])
-
-    def __getitem__(self, i: int) -> dict:
-        if not 0 <= i < len(self):
-            raise IndexError(f"frame {i} of {len(self)}")
-        k = int(np.searchsorted(self.starts, i, side="right")) - 1
-        return self.parts[k][i - int(self.starts[k])]
+    @property
+    def parts(self) -> list[FrameDataset]:
+        return self.datasets
 
     def with_gt(self, num_classes: int) -> ConcatFrames:
         return ConcatFrames([p.with_gt(num_classes) for p in self.parts])

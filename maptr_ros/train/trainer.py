@@ -262,9 +262,8 @@ class Trainer:
                 self.cfg,
                 cache,
                 source,
-                desc=f"caching {split} frames ({data.world} world)"
-                if data.source == "synthetic"
-                else f"caching {split} frames",
+                desc=f"caching {split} frames"
+                + (f" ({data.world} world)" if data.source == "synthetic" else ""),
                 workers=data.cache_workers,
             )
         self.dist.barrier()
