@@ -124,7 +124,7 @@ def engine_rows(name, base, cfg, batch, args, peak, gflop, tmp: Path) -> list[tu
     """(backend, precision, median s, min s, comparison, within tolerance) per engine."""
     from maptr_ros.engines import EngineUnavailableError, build_engine
     from maptr_ros.engines.check import TOLERANCES, compare_outputs
-    from maptr_ros.model.export import export_onnx
+    from maptr_ros.engines.export import export_onnx
 
     ref = build_engine("torch", copy.deepcopy(base), cfg, precision="fp32")(batch)
     onnx_path = None

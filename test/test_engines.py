@@ -14,10 +14,10 @@ import torch
 from maptr_ros.engines import EngineFileError, EngineUnavailableError, build_engine
 from maptr_ros.engines.build import onnx_file_for
 from maptr_ros.engines.check import TOLERANCES, check_engine, compare_outputs, demo_batch
+from maptr_ros.engines.export import export_onnx, export_openvino
 from maptr_ros.engines.layout import INPUT_NAMES, file_sha256, input_shapes, read_onnx_metadata
 from maptr_ros.model import build_model, load_model_file
 from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE, save_model_file
-from maptr_ros.model.export import export_onnx, export_openvino
 from maptr_ros.pipeline import MapPipeline
 
 

@@ -13,8 +13,8 @@ from test_parity import FIXTURE_FILES, TOLERANCE, fixture_dir, port_batch, port_
 
 from maptr_ros.engines import build_engine
 from maptr_ros.engines.check import TOLERANCES, compare_outputs
+from maptr_ros.engines.export import export_onnx
 from maptr_ros.model import decode
-from maptr_ros.model.export import export_onnx
 
 pytestmark = pytest.mark.slow
 

@@ -19,7 +19,7 @@ tensors on the pipeline's device, ``batch`` the dict of ``maptr_ros.model.prepro
 
 from __future__ import annotations
 
-from .build import BACKENDS, EngineUnavailableError, build_engine
-from .layout import EngineFileError
+from .build import BACKENDS, build_engine
+from .layout import EngineFileError, EngineUnavailableError
 
 __all__ = ["BACKENDS", "EngineFileError", "EngineUnavailableError", "build_engine"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 from collections.abc import Callable
@@ -14,7 +13,7 @@ import torch
 if TYPE_CHECKING:
     from maptr_ros.model.config import ModelConfig
 
-from .layout import EngineFileError, file_sha256
+from .layout import EngineFileError, EngineUnavailableError, file_sha256, state_sha256
 
 BACKENDS = ("torch", "onnxruntime", "openvino", "tensorrt")
 INSTALL_HINTS = {
@@ -22,10 +21,6 @@ INSTALL_HINTS = {
     "openvino": "pip install openvino==2026.4.1 onnx==1.23.2 (requirements.txt)",
     "tensorrt": "pip install tensorrt (NVIDIA GPU only, see README 'Inference engines')",
 }
-
-
-class EngineUnavailableError(RuntimeError):
-    """The backend is not installed or cannot run here (device, precision, CPU features)."""
 
 
 def require_module(backend: str, module: str):
@@ -50,15 +45,6 @@ def cache_dir() -> Path:
     return Path(base) / "maptr_ros" / "engines"
 
 
-def state_sha256(model: torch.nn.Module) -> str:
-    """A hash of an in-memory model's weights (for models that come without a file)."""
-    h = hashlib.sha256()
-    for key, value in model.state_dict().items():
-        h.update(key.encode())
-        h.update(value.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
 def onnx_file_for(
     model, cfg: ModelConfig, model_file, engine_file, log: Callable[[str], None] | None = None
 ) -> tuple[Path, str]:
@@ -76,7 +62,7 @@ def onnx_file_for(
     if stale and log:
         log(f"re-exporting {stem} to {path}: the cached export is stale ({stale})")
     if not path.is_file() or stale:
-        from maptr_ros.model.export import export_onnx
+        from .export import export_onnx
 
         if log and not stale:
             log(f"exporting {stem} to {path} (once per model file)")

@@ -29,6 +29,10 @@ class EngineFileError(ValueError):
     """An exported file that does not fit the model file (or is not one); names the file."""
 
 
+class EngineUnavailableError(RuntimeError):
+    """The backend is not installed or cannot run here (device, precision, CPU features)."""
+
+
 def input_shapes(cfg: ModelConfig) -> dict[str, tuple[int, ...]]:
     """{input name: shape} of the exported graph for ``cfg`` (batch 1)."""
     n = cfg.num_cams
@@ -49,10 +53,20 @@ def output_shapes(cfg: ModelConfig) -> dict[str, tuple[int, ...]]:
 
 
 def file_sha256(path) -> str:
+    """The sha256 of a file's bytes (a model file's hash, carried by its exports)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
+    return h.hexdigest()
+
+
+def state_sha256(model) -> str:
+    """A hash of an in-memory model's weights (``torch.nn.Module``; for models without a file)."""
+    h = hashlib.sha256()
+    for key, value in model.state_dict().items():
+        h.update(key.encode())
+        h.update(value.detach().cpu().contiguous().numpy().tobytes())
     return h.hexdigest()
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .layout import INPUT_NAMES, check_metadata, read_onnx_metadata
+from .layout import INPUT_NAMES, EngineUnavailableError, check_metadata, read_onnx_metadata
 
 
 class OnnxRuntimeEngine:
@@ -16,8 +16,6 @@ class OnnxRuntimeEngine:
 
     def __init__(self, path, cfg, model_sha256: str, precision: str = "fp32"):
         import onnxruntime as ort
-
-        from .build import EngineUnavailableError
 
         if precision != "fp32":
             raise EngineUnavailableError(

@@ -9,6 +9,7 @@ from .layout import (
     INPUT_NAMES,
     OUTPUT_NAMES,
     EngineFileError,
+    EngineUnavailableError,
     check_metadata,
     read_onnx_metadata,
     read_openvino_metadata,
@@ -77,8 +78,6 @@ class OpenVinoEngine:
 
     def __init__(self, path, cfg, model_sha256: str, precision: str = "fp32"):
         import openvino as ov
-
-        from .build import EngineUnavailableError
 
         if precision not in HINTS:
             raise EngineUnavailableError(

@@ -35,9 +35,9 @@ def parse_args(argv=None):
 @cli_main(PROG)
 def main(argv=None) -> int:
     args = parse_args(argv)
+    from maptr_ros.engines.export import export_onnx, export_openvino
     from maptr_ros.engines.layout import file_sha256
     from maptr_ros.model import load_model_file
-    from maptr_ros.model.export import export_onnx, export_openvino
 
     src, out = Path(args.model_file), Path(args.out)
     want = ".onnx" if args.format == "onnx" else ".xml"

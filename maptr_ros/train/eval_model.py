@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     model.to(a.device).eval()
     engine = None
     if a.backend != "torch" or precision not in ("fp32", "bf16all"):
-        from ..engines.build import EngineUnavailableError
+        from ..engines import EngineUnavailableError
         from ..pipeline import MapPipeline
 
         try:

@@ -5,7 +5,7 @@ Standard ONNX ops only (opset 17): the grid sampling is ``GridSample``, the BEV 
 ``ScatterND`` with reduction ``add``, the 3x3 inverses of the frustum geometry the closed-form
 adjugate (``lss.inverse``), the attention plain MatMul / Softmax. Shapes are static per model
 file; the file carries the model config, the input layout and the model file's sha256 as metadata
-(``maptr_ros.engines.layout``), so an engine refuses a file exported from another model.
+(:mod:`maptr_ros.engines.layout`), so an engine refuses a file exported from another model.
 
     graph = export_onnx(model, cfg, "model.onnx", model_sha256=file_sha256("model.pt"))
     export_openvino("model.onnx", "model.xml")
@@ -20,10 +20,10 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from maptr_ros.engines.layout import INPUT_NAMES, OUTPUT_NAMES, export_metadata, input_shapes
+from maptr_ros.model.config import ModelConfig
+from maptr_ros.model.fuse import prepare_for_inference
 
-from .config import ModelConfig
-from .fuse import prepare_for_inference
+from .layout import INPUT_NAMES, OUTPUT_NAMES, export_metadata, input_shapes, read_onnx_metadata, state_sha256
 
 OPSET = 17
 
@@ -71,8 +71,6 @@ def export_onnx(model: nn.Module, cfg: ModelConfig, path, model_sha256: str | No
     ``build_engine`` checks for a model without a file)."""
     import onnx
 
-    from maptr_ros.engines.build import state_sha256
-
     if model_sha256 is None:
         model_sha256 = state_sha256(model)
     path = Path(path)
@@ -105,8 +103,6 @@ def export_openvino(onnx_path, xml_path) -> Path:
     """ONNX file from :func:`export_onnx` -> OpenVINO IR (``.xml`` + ``.bin``, float32 weights),
     the export metadata copied into the IR's ``rt_info`` (section ``maptr``)."""
     import openvino as ov
-
-    from maptr_ros.engines.layout import read_onnx_metadata
 
     xml_path = Path(xml_path)
     xml_path.parent.mkdir(parents=True, exist_ok=True)
