@@ -1,11 +1,10 @@
 """Randomised appearance of the synthetic world (issue 13): every knob changes the image and never the
 ground truth, the style holdout is never drawn by the train family, the fixed world is unchanged."""
 
-import hashlib
-
 import numpy as np
 import pytest
 from shapely.geometry import Point
+from synthetic_golden import assert_close_to_golden, load_golden, render_appearance_sample
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.data.synthetic import SyntheticDataset, make_scene
@@ -24,11 +23,6 @@ from maptr_ros.data.synthetic.dataset import Scene, _vectorise, ego_pose_matrix
 from maptr_ros.data.synthetic.layout import generate_layout
 from maptr_ros.data.synthetic.renderer import Renderer
 from maptr_ros.data.synthetic.trajectory import place_vehicles
-
-# sha256 of the images and depth of SyntheticDataset("val", 1, 2, image_scale=0.04)[1] as rendered before
-# the appearance randomisation existed: the fixed world must render bit-identically (if the fixed world's
-# rendering is changed on purpose, bump WORLD_VERSION and update this hash)
-FIXED_WORLD_SHA256 = "cb32b2de7752c2e652aa24b8167aacf12a6d96230baf76e5ee9f87f98d8b34e2"
 
 
 def _small_scene():
@@ -293,12 +287,15 @@ def test_every_road_edge_shows_a_cue_at_the_gt_boundary(edge):
 
 
 def test_fixed_world_renders_as_before():
-    """The fixed world never sees apply_appearance and renders bit-identically to before it existed;
-    the new style keys at their defaults change nothing either."""
+    """The fixed world never sees apply_appearance and renders as before it existed (the stored
+    golden, ``test/data``, within the tolerances of ``synthetic_golden``: last-bit differences of
+    other CPUs pass, a changed look does not); the new style keys at their defaults change nothing."""
+    golden = load_golden()
+    now = render_appearance_sample()
+    assert_close_to_golden(
+        now["images"], now["depth"], golden["appearance_images"], golden["appearance_depth"], "val[1]"
+    )
     ds = SyntheticDataset("val", 1, 2, image_scale=0.04)
-    sample = ds[1]
-    digest = hashlib.sha256(np.stack(sample["images"]).tobytes() + sample["depth"].tobytes()).hexdigest()
-    assert digest == FIXED_WORLD_SHA256
     scene, _, ego2global = ds.frame_pose(1)
     layout = scene.layout
     plain, _ = ds.renderer.render(layout, ego2global, scene.vehicles, np.random.default_rng(3))

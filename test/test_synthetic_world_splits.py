@@ -4,6 +4,7 @@ import hashlib
 
 import numpy as np
 import pytest
+from synthetic_golden import assert_close_to_golden, load_golden, render_split
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.data.synthetic import SPLITS, SyntheticDataset, make_scene
@@ -15,22 +16,20 @@ from maptr_ros.train.sources import DataConfig, cache_dir_for, open_split
 
 SCALE = 0.16
 
-# sha256 of _digest(SyntheticDataset("train", 2, 2, seed=5, image_scale=0.16)) and of the same for
-# "val", rendered by the code before the randomised world existed (commit 1cacf04): the fixed
-# world stays bit for bit what it was (same images, depth, GT and calibration).
-FIXED_WORLD_SHA256 = {
-    "train": "01e44f0a7257d21c869ab1f49948b7a7237044bbabb589483307f9c124162126",
-    "val": "947882d3856240d33e8d67c9fc9af44fe881ea6d334f48fdab16c21949247f72",
+# sha256 of _gt_digest(SyntheticDataset(split, 2, 2, seed=5, image_scale=0.16)): the ground truth
+# (calibration, poses, vectors, tokens) is computed CPU-independently (``synthetic.exact``) and stays
+# bit-identical on every CPU. It is the fixed world of before the randomised world existed (commit
+# 1cacf04) up to float noise: "train" bit for bit, "val" within 6e-13 m.
+FIXED_WORLD_GT_SHA256 = {
+    "train": "2e6a1973b3e578096330161096a180d6c5d4800285f3280c3399598d179f6b09",
+    "val": "5c8af99bde78ab9ae4eed7726c70710adc9107b809441dfcf20cc7859637811b",
 }
 
 
-def _digest(ds) -> str:
+def _gt_digest(ds) -> str:
     h = hashlib.sha256()
     for i in range(len(ds)):
-        s = ds[i]
-        for im in s["images"]:
-            h.update(np.ascontiguousarray(im).tobytes())
-        h.update(np.ascontiguousarray(s["depth"]).tobytes())
+        s = ds.ground_truth(i)
         for key in ("intrinsics", "cam2ego", "lidar2ego", "ego2global"):
             h.update(np.asarray(s[key], np.float64).tobytes())
         for v in s["vectors"]:
@@ -42,9 +41,19 @@ def _digest(ds) -> str:
 
 @pytest.mark.parametrize("split", ["train", "val"])
 def test_the_fixed_world_is_bit_identical_to_before(split):
+    """Ground truth bit for bit; images and depth as the stored golden within the tolerances of
+    ``synthetic_golden`` (other CPUs' SIMD kernels change their last bits)."""
     ds = SyntheticDataset(split, 2, 2, seed=5, image_scale=SCALE)
-    assert _digest(ds) == FIXED_WORLD_SHA256[split]
-    assert _digest(SyntheticDataset(split, 2, 2, seed=5, image_scale=SCALE, world="fixed")) == _digest(ds)
+    assert _gt_digest(ds) == FIXED_WORLD_GT_SHA256[split]
+    golden = load_golden()
+    now = render_split(split)
+    assert_close_to_golden(
+        now["images"], now["depth"], golden[f"{split}_images"], golden[f"{split}_depth"], split
+    )
+    fixed = SyntheticDataset(split, 2, 2, seed=5, image_scale=SCALE, world="fixed")
+    assert _gt_digest(fixed) == _gt_digest(ds)
+    for i in range(len(ds)):
+        assert all(np.array_equal(a, b) for a, b in zip(fixed[i]["images"], ds[i]["images"], strict=True))
 
 
 def test_the_fixed_world_renders_through_the_one_nuscenes_rig_renderer():

@@ -29,6 +29,7 @@ import numpy as np
 
 from ...geometry import transform_from_rotation, yaw_matrix
 from ..rig import Rig, nuscenes_rig
+from . import exact
 from .layout import Layout, generate_layout
 from .ring_rig import body_tilt, lift_to_ground
 from .trajectory import END_MARGIN, FRAME_RATE_HZ, place_vehicles, plan_route, sample_drive
@@ -272,9 +273,9 @@ class SyntheticDataset:
         scene, k, ego2global = self.frame_pose(i)
         tilt = self.tilt(i)
         if tilt is not None:  # the body (base_link) over the ground-aligned frame
-            ego2global = ego2global @ tilt
+            ego2global = exact.matmul(ego2global, tilt)
         rig = self.scene_rig(scene)
-        lidar2global = ego2global @ rig.lidar2ego
+        lidar2global = exact.matmul(ego2global, rig.lidar2ego)
         vectors = _vectorise(scene.layout, lidar2global, self.with_centerline)
         if tilt is not None:
             vectors = lift_to_ground(vectors, lidar2global)

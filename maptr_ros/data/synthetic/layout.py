@@ -20,6 +20,7 @@ from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from shapely.ops import substring, unary_union
 
 from ..dense_gt import resample_by_step
+from . import exact
 
 STEP = 0.5  # spacing of reference polylines [m]
 
@@ -146,7 +147,7 @@ def _reference(origin, heading, length, rng, curvy: bool) -> tuple:
         k = np.sign(k) * min(abs(k), np.deg2rad(55.0) / s_len)  # at most ~55 deg of turn
         kappa[(s >= s_start) & (s < s_start + s_len)] = k
     theta = heading + np.concatenate([[0.0], np.cumsum(kappa[:-1] * STEP)])
-    t = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    t = np.stack([exact.cos(theta), exact.sin(theta)], axis=1)
     pts = np.asarray(origin, dtype=np.float64) + np.concatenate(
         [[[0.0, 0.0]], np.cumsum(t[:-1] * STEP, axis=0)]
     )
@@ -260,7 +261,8 @@ def _bezier(p0, t0, p3, t3, n: int = 200) -> np.ndarray:
     L = 0.42 * chord
     c1, c2 = p0 + t0 * L, p3 - t3 * L
     u = np.linspace(0.0, 1.0, n)[:, None]
-    pts = (1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * c1 + 3 * (1 - u) * u**2 * c2 + u**3 * p3
+    v = 1 - u
+    pts = exact.cube(v) * p0 + 3 * (v * v) * u * c1 + 3 * v * (u * u) * c2 + exact.cube(u) * p3
     return resample_by_step(pts, STEP)
 
 
@@ -397,7 +399,7 @@ def generate_layout(
     arms, dividers, crossings, lanes = [], [], [], {}
     if kind == "road":
         length = 2 * min_arm_length
-        start = center - length / 2 * np.array([np.cos(base_heading), np.sin(base_heading)])
+        start = center - length / 2 * np.array([exact.cos(base_heading), exact.sin(base_heading)])
         ref, normal = _reference(start, base_heading, length, rng, curvy=rng.random() < 0.6)
         arm = Arm(ref, normal, lanes_fwd[0], lanes_bwd[0], lane_width, shoulder)
         arms.append(arm)
@@ -414,11 +416,11 @@ def generate_layout(
     else:
         h = np.sort(np.mod(headings, 2 * np.pi))
         min_gap = float(np.min(np.diff(np.append(h, h[0] + 2 * np.pi))))
-        r_j = half_width / np.tan(min_gap / 2) + corner + 1.0
+        r_j = half_width / exact.tan(min_gap / 2) + corner + 1.0
         center_style = _center_style(rng, max(lanes_fwd), max(lanes_bwd))
         hull_pts = []
         for a, h in enumerate(headings):
-            origin = center + r_j * np.array([np.cos(h), np.sin(h)])
+            origin = center + r_j * np.array([exact.cos(h), exact.sin(h)])
             ref, normal = _reference(origin, h, min_arm_length, rng, curvy=rng.random() < 0.35)
             arm = Arm(ref, normal, lanes_fwd[a], lanes_bwd[a], lane_width, shoulder)
             arms.append(arm)
@@ -506,7 +508,7 @@ def _connect(arms: list, lanes: dict, lane_width: float) -> None:
             if a == b:
                 continue
             t_out = np.array([arm_b.normal[0, 1], -arm_b.normal[0, 0]])
-            turn = np.degrees(np.arctan2(t_in[0] * t_out[1] - t_in[1] * t_out[0], t_in @ t_out))
+            turn = np.degrees(exact.arctan2(t_in[0] * t_out[1] - t_in[1] * t_out[0], exact.dot2(t_in, t_out)))
             if abs(turn) < 40:
                 pairs = [(i, i) for i in range(min(arm_a.n_bwd, arm_b.n_fwd))]
             elif turn > 0:

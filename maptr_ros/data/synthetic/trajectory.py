@@ -12,6 +12,7 @@ import numpy as np
 from scipy.ndimage import minimum_filter1d
 
 from ..dense_gt import resample_by_step
+from . import exact
 from .layout import STEP, Layout
 
 FRAME_RATE_HZ = 12.0
@@ -93,11 +94,11 @@ def _curvature(pts: np.ndarray) -> np.ndarray:
     d1 = np.gradient(pts, axis=0)
     d2 = np.gradient(d1, axis=0)
     num = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    return num / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-9)
+    return num / np.maximum(exact.cube(np.linalg.norm(d1, axis=1)), 1e-9)
 
 
 def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
-    return np.convolve(np.pad(x, n // 2, mode="edge"), np.ones(n) / n, mode="valid")
+    return exact.moving_average(x, n)
 
 
 def sample_drive(route: np.ndarray, junction_s, n_frames: int, rng, hz: float = FRAME_RATE_HZ) -> np.ndarray:
@@ -131,7 +132,7 @@ def sample_drive(route: np.ndarray, junction_s, n_frames: int, rng, hz: float = 
     behind = np.maximum(s - 1.5, 0.0)
     dx = np.interp(ahead, s_route, route[:, 0]) - np.interp(behind, s_route, route[:, 0])
     dy = np.interp(ahead, s_route, route[:, 1]) - np.interp(behind, s_route, route[:, 1])
-    return np.stack([x, y, np.arctan2(dy, dx)], axis=1)
+    return np.stack([x, y, exact.arctan2(dy, dx)], axis=1)
 
 
 def place_vehicles(layout: Layout, poses: np.ndarray, rng, density: float | None = None) -> list:
@@ -163,5 +164,5 @@ def place_vehicles(layout: Layout, poses: np.ndarray, rng, density: float | None
             if rng.random() < 0.1:
                 size = (rng.uniform(7.0, 11.0), 2.5, rng.uniform(2.8, 3.4))
             color = tuple(float(c) for c in rng.uniform(20, 230, 3))
-            out.append(Vehicle(float(p[0]), float(p[1]), float(np.arctan2(t[1], t[0])), size, color))
+            out.append(Vehicle(float(p[0]), float(p[1]), exact.arctan2(t[1], t[0]), size, color))
     return out
