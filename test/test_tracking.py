@@ -186,14 +186,23 @@ def test_duplicate_tracks_of_one_element_merge_into_the_older():
 
 
 def test_vectorised_costs_equal_the_pairwise_chamfer():
+    """The vectorised form computes squared distances as |x|^2 + |y|^2 - 2 x.y: for points of norm
+    <= r each is off by at most ~16 eps r^2 (a few roundings of terms of size r^2, in any BLAS's
+    summation order), so a distance near 0 is off by at most sqrt(16 eps) r (6e-8 r: 0.6 um at
+    10 m) and a larger one d by far less (16 eps r^2 / 2d)."""
     from maptr_ros.tracking.association import chamfer_matrix
 
     rng = np.random.default_rng(3)
     tracks = [rng.normal(size=(20, 3)) * 5 for _ in range(7)]
     dets = [rng.normal(size=(20, 3)) * 5 for _ in range(5)]
+    r = max(np.linalg.norm(p[:, :2], axis=1).max() for p in tracks + dets)
+    tol = np.sqrt(16 * np.finfo(np.float64).eps) * r
     tc, dc = [0, 1, 2, 0, 1, 2, 0], [0, 0, 1, 2, 2]
     cost = cost_matrix(tracks, tc, dets, dc)
     want = [[chamfer(t, d) if a == b else np.inf for d, b in zip(dets, dc)] for t, a in zip(tracks, tc)]
-    np.testing.assert_allclose(cost, want, rtol=1e-9, atol=1e-9)
-    assert np.allclose(np.diag(chamfer_matrix(np.stack(tracks), np.stack(tracks))), 0.0)
+    np.testing.assert_allclose(cost, want, rtol=0, atol=tol)
+    self_cost = np.diag(chamfer_matrix(np.stack(tracks), np.stack(tracks)))
+    assert np.all(self_cost >= 0) and np.all(self_cost <= tol), (self_cost, tol)
+    shifted = chamfer_matrix(np.stack(tracks), np.stack(tracks) + [0.01, 0.0, 0.0])
+    np.testing.assert_allclose(np.diag(shifted), 0.01, rtol=0, atol=1e-9)  # a cm is far above the floor
     assert cost_matrix([], [], dets, dc).shape == (0, 5) and cost_matrix(tracks, tc, [], []).shape == (7, 0)
