@@ -15,19 +15,12 @@ import torch.multiprocessing as mp
 
 from maptr_ros.model import build_model, get_config
 from maptr_ros.model.checkpoint import ModelFileError
+from maptr_ros.train.checkpoint import CHECKPOINT_VERSION, read_checkpoint, rng_state, set_rng_state
 from maptr_ros.train.datasets import FrameDataset, TrainCollate, build_cache
 from maptr_ros.train.evaluation import evaluate_model
 from maptr_ros.train.losses import LossConfig, total_loss
 from maptr_ros.train.sources import DataConfig, cache_dir_for, open_split
-from maptr_ros.train.trainer import (
-    CHECKPOINT_VERSION,
-    OptimConfig,
-    TrainConfig,
-    Trainer,
-    read_checkpoint,
-    rng_state,
-    set_rng_state,
-)
+from maptr_ros.train.trainer import OptimConfig, TrainConfig, Trainer
 
 SMALL = dict(
     input_size=(128, 72),

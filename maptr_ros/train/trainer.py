@@ -2,8 +2,9 @@
 
 AdamW with a backbone learning-rate multiplier, linear warm-up then cosine decay (per iteration),
 L2 gradient clipping, optional bf16 autocast, checkpoints with resume (``last.pt``, written
-atomically every few minutes and at each epoch end), periodic evaluation with the official
-metric, a JSONL log, and a PNG of the loss and mAP curves. Only rank 0 writes files.
+atomically every few minutes and at each epoch end; its format: ``train/checkpoint.py``),
+periodic evaluation with the official metric, a JSONL log, and a PNG of the loss and mAP curves.
+Only rank 0 writes files.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from ..model.checkpoint import ModelFileError, disallowed_global, load_error_summary
-from ..model.config import CONFIG_VERSION, ModelConfig, upgrade_config_dict
+from ..model.config import ModelConfig
+from .checkpoint import read_checkpoint, restore_checkpoint, write_checkpoint
 from .datasets import ConcatFrames, FrameDataset, TrainCollate, build_cache, photometric_jitter, targets_to
 from .evaluation import evaluate_model, format_table
 from .losses import LossConfig, total_loss
@@ -125,79 +126,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-CHECKPOINT_FORMAT = "maptr_ros.train_checkpoint"
-CHECKPOINT_VERSION = 2
-"""Version 2: every entry loads with ``torch.load(..., weights_only=True)`` (tensors, lists and
-dicts of plain values; the RNG states converted). Version 1 pickled numpy's RNG state as numpy
-objects, which only a full unpickling (that can run code) reads; such files are refused."""
-
-
-def rng_state() -> dict:
-    """The torch, numpy and Python global RNG states as tensors and plain values."""
-    kind, keys, pos, has_gauss, cached_gaussian = np.random.get_state()
-    py_version, py_state, py_gauss = random.getstate()
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": {
-            "kind": str(kind),
-            "keys": torch.from_numpy(np.asarray(keys, np.int64)),
-            "pos": int(pos),
-            "has_gauss": int(has_gauss),
-            "cached_gaussian": float(cached_gaussian),
-        },
-        "python": {"version": int(py_version), "state": list(py_state), "gauss_next": py_gauss},
-    }
-
-
-def set_rng_state(state: dict) -> None:
-    """Restore what :func:`rng_state` returned."""
-    torch.set_rng_state(state["torch"].cpu())
-    n = state["numpy"]
-    np.random.set_state(
-        (n["kind"], n["keys"].cpu().numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"])
-    )
-    p = state["python"]
-    random.setstate((p["version"], tuple(p["state"]), p["gauss_next"]))
-
-
-def read_checkpoint(path: str, map_location="cpu") -> dict:
-    """A training checkpoint (``last.pt``), loaded with ``weights_only=True``: a file that needs
-    full unpickling (pickled Python objects, e.g. planted or from an old maptr_ros) is refused.
-    Raises ModelFileError naming the file."""
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:
-        obj = disallowed_global(e)
-        if obj is not None:
-            raise ModelFileError(
-                f"{path}: refusing a training checkpoint that holds the Python object {obj} (loading it "
-                "could run code; checkpoints of maptr_ros before checkpoint version 2 hold numpy "
-                "objects): start over with --resume never or another --out"
-            ) from e
-        raise ModelFileError(f"{path}: not a readable training checkpoint ({load_error_summary(e)})") from e
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ModelFileError(f"{path}: not a maptr-train checkpoint (no format '{CHECKPOINT_FORMAT}')")
-    if ckpt.get("version") != CHECKPOINT_VERSION:
-        raise ModelFileError(
-            f"{path}: training checkpoint version {ckpt.get('version')}, this maptr_ros reads "
-            f"version {CHECKPOINT_VERSION}"
-        )
-    for key, kind in (
-        ("model", dict),
-        ("optimizer", dict),
-        ("state", dict),
-        ("model_config", dict),
-        ("rng", dict),
-    ):
-        if not isinstance(ckpt.get(key), kind):
-            raise ModelFileError(f"{path}: training checkpoint has no '{key}' {kind.__name__}")
-    try:
-        ckpt["model_config"] = upgrade_config_dict(ckpt["model_config"], ckpt.get("config_version", 1), path)
-    except ValueError as e:
-        raise ModelFileError(str(e)) from None
-    return ckpt
-
-
 def epoch_indices(n: int, epoch: int, seed: int, rank: int, world: int) -> list:
     """This process's shuffled frame order for one epoch (equal length on every rank)."""
     perm = np.random.default_rng(seed * 1000003 + epoch).permutation(n)
@@ -271,25 +199,13 @@ class Trainer:
 
     # -- checkpoints ---------------------------------------------------------------------------
     def save_checkpoint(self, model, opt, state: dict) -> None:
-        if not self.dist.main:
-            return
-        ckpt = {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "model": model.state_dict(),
-            "optimizer": opt.state_dict(),
-            "state": state,
-            "train_config": self.tc.to_dict(),
-            "config_version": CONFIG_VERSION,
-            "model_config": self.cfg.to_dict(),
-            "rng": rng_state(),
-        }
-        tmp = self.ckpt_path + ".tmp"
-        torch.save(ckpt, tmp)
-        os.replace(tmp, self.ckpt_path)
+        """``last.pt`` of this run (rank 0 only), see :func:`~maptr_ros.train.checkpoint.write_checkpoint`."""
+        if self.dist.main:
+            write_checkpoint(self.ckpt_path, model, opt, state, self.tc.to_dict(), self.cfg.to_dict())
 
     def read_checkpoint(self, path: str) -> dict:
-        """:func:`read_checkpoint`, refused unless it was trained with this run's model config."""
+        """:func:`~maptr_ros.train.checkpoint.read_checkpoint`, refused unless it was trained
+        with this run's model config."""
         ckpt = read_checkpoint(path, self.device)
         if ckpt["model_config"] != self.cfg.to_dict():
             raise ValueError(
@@ -297,14 +213,6 @@ class Trainer:
                 f"resume with the same --model and overrides"
             )
         return ckpt
-
-    @staticmethod
-    def load_checkpoint(model, opt, ckpt: dict) -> dict:
-        """Weights, optimizer and RNG states of a read checkpoint -> its loop state."""
-        model.load_state_dict(ckpt["model"])
-        opt.load_state_dict(ckpt["optimizer"])
-        set_rng_state(ckpt["rng"])
-        return ckpt["state"]
 
     # -- logging -------------------------------------------------------------------------------
     def log(self, record: dict) -> None:
@@ -351,11 +259,24 @@ class Trainer:
 
     # -- the loop ------------------------------------------------------------------------------
     def run(self, resume: str | None = None) -> dict:
+        """Train to ``epochs`` (or ``max_iters``), resuming from ``resume`` ("auto": ``last.pt``
+        when present, or a path), then the final evaluation and export. -> ``{"state",
+        "metrics", "model"}``."""
+        loop = self.start(resume)
+        while loop.state["iter"] < loop.total and loop.state["epoch"] < self.tc.epochs:
+            if not self.run_epoch(loop):
+                break  # the iteration budget ran out inside the epoch
+            self.end_epoch(loop)
+        return self.finish(loop)
+
+    def start(self, resume: str | None) -> Loop:
+        """Everything the loop needs: the checkpoint (read first, so a bad one is refused before
+        any data is prepared), the cached splits, the model, optimizer and schedule length."""
         from ..model import build_model
 
         tc, cfg = self.tc, self.cfg
         ckpt, path = None, None
-        if resume:  # read first: a bad checkpoint is refused before any data is prepared
+        if resume:
             path = self.ckpt_path if resume == "auto" else resume
             if os.path.exists(path):
                 ckpt = self.read_checkpoint(path)
@@ -372,7 +293,7 @@ class Trainer:
         )
         state = {"iter": 0, "epoch": 0, "iter_in_epoch": 0, "wall": 0.0}
         if ckpt is not None:
-            state = self.load_checkpoint(model, opt, ckpt)
+            state = restore_checkpoint(model, opt, ckpt)
             del ckpt
             if self.dist.main:
                 print(f"resumed from {path} at iteration {state['iter']} (epoch {state['epoch']})")
@@ -400,8 +321,6 @@ class Trainer:
             seed=tc.seed * 7919 + self.dist.rank + state["iter"],
             augment=photometric_jitter if tc.augment else None,
         )
-        amp = dict(device_type=self.device.type, dtype=torch.bfloat16, enabled=tc.bf16)
-        pc_range, dbound = cfg.pc_range, cfg.dbound
         bar = tqdm(
             total=total,
             initial=state["iter"],
@@ -410,106 +329,151 @@ class Trainer:
             dynamic_ncols=True,
             disable=not (tc.progress and self.dist.main),
         )
-        last_ckpt = time.time()
-        t_start = time.time() - state["wall"]
-        acc, acc_n, t_log = {}, 0, time.time()
-        metrics = None
-        while state["iter"] < total and state["epoch"] < tc.epochs:
-            order = epoch_indices(len(train), state["epoch"], tc.seed, self.dist.rank, self.dist.world)
-            batches = [order[i : i + tc.batch_size] for i in range(0, len(order), tc.batch_size)]
-            for bi in range(state["iter_in_epoch"], len(batches)):
-                if state["iter"] >= total:
-                    break
-                for g in opt.param_groups:
-                    g["lr"] = g["base_lr"] * lr_factor(state["iter"], total, tc.optim)
-                inputs, targets = collate([train[i] for i in batches[bi]])
-                inputs = {k: v.to(self.device) for k, v in inputs.items()}
-                targets = targets_to(targets, self.device)
-                with torch.autocast(**amp):
-                    out = ddp(**inputs)
-                out = {k: v.float() for k, v in out.items()}
-                loss, parts = total_loss(out, targets, tc.loss, pc_range, dbound)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.optim.grad_clip)
-                opt.step()
-                state["iter"] += 1
-                state["iter_in_epoch"] = bi + 1
-                for k, v in parts.items():
-                    acc[k] = acc.get(k, 0.0) + float(v.detach())
-                acc["loss"] = acc.get("loss", 0.0) + float(loss.detach())
-                acc["grad_norm"] = acc.get("grad_norm", 0.0) + float(grad_norm)
-                acc_n += 1
-                bar.update(1)
-                if state["iter"] % tc.log_every == 0 or state["iter"] == total:
-                    rec = {k: v / acc_n for k, v in acc.items()}
-                    now = time.time()
-                    self.log(
-                        {
-                            "type": "train",
-                            "iter": state["iter"],
-                            "epoch": state["epoch"],
-                            "lr": opt.param_groups[0]["lr"],
-                            "sec_per_iter": (now - t_log) / acc_n,
-                            "time": now,
-                            **rec,
-                        }
-                    )
-                    bar.set_postfix(loss=f"{rec['loss']:.3f}", lr=f"{opt.param_groups[0]['lr']:.2e}")
-                    acc, acc_n, t_log = {}, 0, now
-                if time.time() - last_ckpt > tc.ckpt_minutes * 60:
-                    state["wall"] = time.time() - t_start
-                    self.save_checkpoint(model, opt, state)
-                    last_ckpt = time.time()
-            else:
-                state["epoch"] += 1
-                state["iter_in_epoch"] = 0
-                state["wall"] = time.time() - t_start
-                self.save_checkpoint(model, opt, state)
-                last_ckpt = time.time()
-                ep = state["epoch"]
-                every = tc.eval_every
-                if (
-                    val is not None
-                    and every > 0
-                    and ep < tc.epochs
-                    and int(ep / every) != int((ep - 1) / every)
-                ):
-                    if self.dist.main:
-                        m = self.evaluate(model, val, tc.eval_frames or None, state)
-                        if m is not None:
-                            tqdm.write(
-                                f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames"
-                            )
-                    self.dist.barrier()
-                continue
-            break
-        bar.close()
-        state["wall"] = time.time() - t_start
-        self.save_checkpoint(model, opt, state)
+        now = time.time()
+        return Loop(model, ddp, opt, train, val, collate, total, state, bar, now, now - state["wall"], now)
+
+    def run_epoch(self, loop: Loop) -> bool:
+        """The rest of the current epoch's batches (from ``iter_in_epoch``); False when the
+        iteration budget ran out before the epoch's last batch."""
+        tc, state = self.tc, loop.state
+        order = epoch_indices(len(loop.train), state["epoch"], tc.seed, self.dist.rank, self.dist.world)
+        batches = [order[i : i + tc.batch_size] for i in range(0, len(order), tc.batch_size)]
+        for bi in range(state["iter_in_epoch"], len(batches)):
+            if state["iter"] >= loop.total:
+                return False
+            self.step(loop, batches[bi])
+            state["iter_in_epoch"] = bi + 1
+            self.after_step(loop)
+        return True
+
+    def step(self, loop: Loop, indices: list) -> None:
+        """One optimisation step on the training frames ``indices``: the scheduled lr, forward
+        (bf16 autocast when configured), losses, backward, gradient clipping, AdamW; the losses
+        and the gradient norm are added to the log accumulator."""
+        tc, state, opt = self.tc, loop.state, loop.opt
+        for g in opt.param_groups:
+            g["lr"] = g["base_lr"] * lr_factor(state["iter"], loop.total, tc.optim)
+        inputs, targets = loop.collate([loop.train[i] for i in indices])
+        inputs = {k: v.to(self.device) for k, v in inputs.items()}
+        targets = targets_to(targets, self.device)
+        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=tc.bf16):
+            out = loop.ddp(**inputs)
+        out = {k: v.float() for k, v in out.items()}
+        loss, parts = total_loss(out, targets, tc.loss, self.cfg.pc_range, self.cfg.dbound)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(loop.model.parameters(), tc.optim.grad_clip)
+        opt.step()
+        state["iter"] += 1
+        for k, v in parts.items():
+            loop.acc[k] = loop.acc.get(k, 0.0) + float(v.detach())
+        loop.acc["loss"] = loop.acc.get("loss", 0.0) + float(loss.detach())
+        loop.acc["grad_norm"] = loop.acc.get("grad_norm", 0.0) + float(grad_norm)
+        loop.acc_n += 1
+        loop.bar.update(1)
+
+    def after_step(self, loop: Loop) -> None:
+        """Every ``log_every`` iterations (and at the last) a ``train`` log record of the
+        accumulated means; every ``ckpt_minutes`` a checkpoint."""
+        tc, state = self.tc, loop.state
+        if state["iter"] % tc.log_every == 0 or state["iter"] == loop.total:
+            rec = {k: v / loop.acc_n for k, v in loop.acc.items()}
+            now = time.time()
+            lr = loop.opt.param_groups[0]["lr"]
+            self.log(
+                {
+                    "type": "train",
+                    "iter": state["iter"],
+                    "epoch": state["epoch"],
+                    "lr": lr,
+                    "sec_per_iter": (now - loop.t_log) / loop.acc_n,
+                    "time": now,
+                    **rec,
+                }
+            )
+            loop.bar.set_postfix(loss=f"{rec['loss']:.3f}", lr=f"{lr:.2e}")
+            loop.acc, loop.acc_n, loop.t_log = {}, 0, now
+        if time.time() - loop.last_ckpt > tc.ckpt_minutes * 60:
+            state["wall"] = time.time() - loop.t_start
+            self.save_checkpoint(loop.model, loop.opt, state)
+            loop.last_ckpt = time.time()
+
+    def end_epoch(self, loop: Loop) -> None:
+        """After an epoch's last batch: next epoch, a checkpoint, and the quick evaluation every
+        ``eval_every`` epochs (not after the last epoch: the final evaluation follows)."""
+        tc, state = self.tc, loop.state
+        state["epoch"] += 1
+        state["iter_in_epoch"] = 0
+        state["wall"] = time.time() - loop.t_start
+        self.save_checkpoint(loop.model, loop.opt, state)
+        loop.last_ckpt = time.time()
+        ep, every = state["epoch"], tc.eval_every
+        if loop.val is None or every <= 0 or ep >= tc.epochs or int(ep / every) == int((ep - 1) / every):
+            return
         if self.dist.main:
-            if val is not None and tc.final_eval:
-                metrics = self.evaluate(model, val, None, state)
+            m = self.evaluate(loop.model, loop.val, tc.eval_frames or None, state)
+            if m is not None:
+                tqdm.write(f"epoch {ep}: quick val mAP {100 * m['mAP']:.1f} on {m['num_frames']} frames")
+        self.dist.barrier()
+
+    def finish(self, loop: Loop) -> dict:
+        """The last checkpoint, the final evaluation on the whole val split
+        (``final_metrics.json``), the model file export, and the process group closed."""
+        tc, state, model = self.tc, loop.state, loop.model
+        loop.bar.close()
+        state["wall"] = time.time() - loop.t_start
+        self.save_checkpoint(model, loop.opt, state)
+        metrics = None
+        if self.dist.main:
+            if loop.val is not None and tc.final_eval:
+                metrics = self.evaluate(model, loop.val, None, state)
                 if metrics is not None:
                     with open(os.path.join(tc.out_dir, "final_metrics.json"), "w") as f:
                         json.dump(metrics, f, indent=1)
                     print(format_table(metrics))
             if tc.export:
-                from ..model import save_model_file
-
-                meta = {
-                    "train_config": tc.to_dict(),
-                    "iterations": state["iter"],
-                    "epochs": state["epoch"],
-                    "wall_seconds": state["wall"],
-                }
-                if metrics is not None:
-                    meta["val_mAP"] = metrics["mAP"]
-                    meta["val_AP_class"] = metrics["AP_class"]
-                    meta["val_frames"] = metrics["num_frames"]
-                os.makedirs(os.path.dirname(os.path.abspath(tc.export)), exist_ok=True)
-                save_model_file(tc.export, model, cfg, meta=meta)
-                print(f"model file written: {tc.export}")
+                self.export(model, state, metrics)
         self.dist.barrier()
         self.dist.close()
         return {"state": state, "metrics": metrics, "model": model}
+
+    def export(self, model, state: dict, metrics: dict | None) -> None:
+        """The trained model as a model file at ``tc.export``, its meta holding the training
+        config, iterations, epochs, wall time and (when evaluated) the val metrics."""
+        from ..model import save_model_file
+
+        tc = self.tc
+        meta = {
+            "train_config": tc.to_dict(),
+            "iterations": state["iter"],
+            "epochs": state["epoch"],
+            "wall_seconds": state["wall"],
+        }
+        if metrics is not None:
+            meta["val_mAP"] = metrics["mAP"]
+            meta["val_AP_class"] = metrics["AP_class"]
+            meta["val_frames"] = metrics["num_frames"]
+        os.makedirs(os.path.dirname(os.path.abspath(tc.export)), exist_ok=True)
+        save_model_file(tc.export, model, self.cfg, meta=meta)
+        print(f"model file written: {tc.export}")
+
+
+@dataclass
+class Loop:
+    """What one :meth:`Trainer.run` works on: the model (and its DDP wrapper), optimizer, data,
+    schedule length, the checkpointed loop ``state`` and the progress / log bookkeeping."""
+
+    model: torch.nn.Module
+    ddp: torch.nn.Module
+    opt: torch.optim.Optimizer
+    train: FrameDataset | ConcatFrames
+    val: FrameDataset | ConcatFrames | None
+    collate: TrainCollate
+    total: int  # iterations of the whole run
+    state: dict  # iter, epoch, iter_in_epoch, wall: what a checkpoint carries
+    bar: tqdm
+    last_ckpt: float  # time of the last checkpoint
+    t_start: float  # start time, less the wall time of earlier (resumed) runs
+    t_log: float  # time of the last train log record
+    acc: dict = field(default_factory=dict)  # loss sums since the last log record
+    acc_n: int = 0
