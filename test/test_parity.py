@@ -7,6 +7,14 @@ are converted by our importer, our ``preprocess`` runs on the fixture's PNGs wit
 of its ``img_metas``, the model runs once in fp32 eval with the seg heads on, and every stage is
 compared with the official outputs at the tolerances of the fixture's own checker
 (``check_parity.py``): preprocessing, depth net, BEV, every decoder layer and the decoded top-50.
+
+With ``official_cells.pth`` in the fixture (its README, "CPU differences") the comparison does not
+depend on the CPU: the port's BEV-pool cell of every frustum point is compared with the official
+one first. They may differ only at points within ``VOXEL_NEAR`` cell of a cell boundary (float
+rounding of the geometry decides those: ``inverse(K)`` differs by an ulp between CPUs), at most
+``VOXEL_MAX_DIFF`` of them; only then are those points pinned to the official cell for the rest of
+the forward, and the final points are held to 5e-3 m (the official code itself differs by 2.4e-3 m
+between two CPUs with the point pinned). Without the file the old comparison runs (2e-3 m).
 """
 
 import json
@@ -18,6 +26,7 @@ import numpy as np
 import pytest
 import torch
 
+import maptr_ros.model.lss as lss
 from maptr_ros.geometry import lidar2img
 from maptr_ros.model import build_model, decode, get_config, preprocess
 from maptr_ros.model.checkpoint import load_state_strict
@@ -28,6 +37,9 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURE_FILES = ("official_state_dict.pth", "inputs.json", "outputs.pth")
+CELLS_FILE = "official_cells.pth"
+VOXEL_NEAR = 1e-4  # cells: a port's cell may differ from the official one only this close to a boundary
+VOXEL_MAX_DIFF = 8  # ... and at most at this many frustum points
 
 TOLERANCE = {  # max abs difference, in the unit of each quantity (the fixture checker's values)
     "img": 1e-4,  # normalised image values at the fixture's sample positions
@@ -44,8 +56,9 @@ TOLERANCE = {  # max abs difference, in the unit of each quantity (the fixture c
     "cls": 1e-3,  # per-layer class logits
     "pts": 1e-4,  # per-layer normalised points
     "scores": 1e-4,  # final top-50 scores
-    "final_pts": 2e-3,  # final top-50 points, metres
+    "final_pts": 5e-3,  # final top-50 points, metres (FINAL_PTS_WITHOUT_CELLS without the cells file)
 }
+FINAL_PTS_WITHOUT_CELLS = 2e-3
 
 
 def fixture_dir() -> Path:
@@ -168,12 +181,64 @@ def top50(out: dict, cfg):
     return pred, (flat // classes)[0].numpy()
 
 
-def bad_rows(diffs: dict) -> list[str]:
+def bad_rows(diffs: dict, tolerance: dict = TOLERANCE) -> list[str]:
     return [
-        f"{name}: {v:.2e} > {TOLERANCE[key]:.0e} ({v / TOLERANCE[key]:.1f} x)"
+        f"{name}: {v:.2e} > {tolerance[key]:.0e} ({v / tolerance[key]:.1f} x)"
         for name, (key, v) in diffs.items()
-        if not v <= TOLERANCE[key]
+        if not v <= tolerance[key]
     ]
+
+
+class PinnedVoxels:
+    """Stands in for ``lss.voxel_indices`` during one forward: runs the port's own assignment,
+    records where it differs from the official cells and, only if every difference is at a
+    knife-edge point (``boundary_distance <= VOXEL_NEAR``) and there are at most
+    ``VOXEL_MAX_DIFF``, returns the official cell there. Otherwise the port's own assignment is
+    returned unchanged and ``ok`` is False. ``differ`` is the number of differing points."""
+
+    def __init__(self, cells: dict):
+        self.cell, self.valid = cells["cell"].long(), cells["valid"]
+        self.distance = cells["boundary_distance"].float()
+        self.own = lss.voxel_indices
+        self.calls, self.differ, self.worst, self.ok = 0, None, None, False
+
+    def __call__(self, points, lower, dx, nx):
+        cell, valid = self.own(points, lower, dx, nx)
+        assert cell.shape == self.cell.shape, (tuple(cell.shape), tuple(self.cell.shape))
+        differ = (valid != self.valid) | (self.valid & (cell != self.cell))
+        self.calls += 1
+        self.differ = int(differ.sum())
+        self.worst = float(self.distance[differ].max()) if self.differ else 0.0
+        self.ok = self.differ <= VOXEL_MAX_DIFF and self.worst <= VOXEL_NEAR
+        if self.ok:
+            cell = torch.where(differ & self.valid, self.cell, cell)
+            valid = torch.where(differ, self.valid, valid)
+        return cell, valid
+
+    def row(self) -> str | None:
+        """None if the assignment passed, else why it failed."""
+        if self.calls != 1:
+            return f"voxel assignment: voxel_indices called {self.calls} times (expected once)"
+        if not self.ok:
+            return (
+                f"voxel assignment: {self.differ} points differ from the official cells (at most "
+                f"{VOXEL_MAX_DIFF}), the farthest {self.worst:.1e} cell from a boundary (at most {VOXEL_NEAR:.0e})"
+            )
+        return None
+
+
+def port_forward(model, batch: dict, cells: dict | None) -> tuple:
+    """(outputs as float32, the PinnedVoxels of the forward or None without the cells file)."""
+    pin = PinnedVoxels(cells) if cells is not None else None
+    if pin is not None:
+        lss.voxel_indices = pin
+    try:
+        with torch.inference_mode():
+            out = {k: v.float() for k, v in model(**batch, dense=True).items()}
+    finally:
+        if pin is not None:
+            lss.voxel_indices = pin.own
+    return out, pin
 
 
 @pytest.fixture(scope="module")
@@ -186,11 +251,34 @@ def parity():
     model, cfg = port_model(fx)
     metas = json.loads((fx / "inputs.json").read_text())["img_metas"]
     ref = torch.load(str(fx / "outputs.pth"), map_location="cpu", weights_only=True)["outputs"]
+    cells = torch.load(str(fx / CELLS_FILE), weights_only=True) if (fx / CELLS_FILE).is_file() else None
+    tolerance = TOLERANCE if cells is not None else {**TOLERANCE, "final_pts": FINAL_PTS_WITHOUT_CELLS}
     batch = port_batch(fx, metas, cfg)
-    with torch.inference_mode():
-        out = {k: v.float() for k, v in model(**batch, dense=True).items()}
+    out, pin = port_forward(model, batch, cells)
     pred, query = top50(out, cfg)
-    return dict(fx=fx, cfg=cfg, metas=metas, ref=ref, batch=batch, out=out, pred=pred, query=query)
+    return dict(
+        fx=fx,
+        cfg=cfg,
+        model=model,
+        metas=metas,
+        ref=ref,
+        cells=cells,
+        pin=pin,
+        tolerance=tolerance,
+        batch=batch,
+        out=out,
+        pred=pred,
+        query=query,
+    )
+
+
+def test_voxel_assignment(parity):
+    """The port's BEV-pool cells are the official ones up to a few knife-edge points (which are
+    then pinned for the other tests)."""
+    if parity["pin"] is None:
+        pytest.skip(f"no {CELLS_FILE} in the fixture (the other tests compare without pinning)")
+    pin = parity["pin"]
+    assert pin.row() is None, pin.row()
 
 
 def test_preprocessing_and_camera_vector(parity):
@@ -217,11 +305,12 @@ def test_final_top50(parity):
         "final scores": ("scores", _max_diff(pred.scores, final["scores"])),
         "final points, metres": ("final_pts", _max_diff(pred.pts, final["pts"])),
     }
-    assert not bad_rows(diffs), bad_rows(diffs)
+    assert not bad_rows(diffs, parity["tolerance"]), bad_rows(diffs, parity["tolerance"])
 
 
 def test_the_comparison_catches_broken_ports(parity):
-    """The same comparisons on a port broken on purpose: BEV rows upside down, K halved."""
+    """The same comparisons on a port broken on purpose: BEV rows upside down, K halved (with the
+    cells file: its voxel assignment fails too and nothing is pinned)."""
     flipped = dict(parity["out"], bev=parity["out"]["bev"].flip(2))
     failing = {row.split(":")[0] for row in bad_rows(bev_diffs(flipped, parity["ref"]))}
     assert {"BEV row/column/channel means", "BEV at the sample positions"} <= failing
@@ -231,3 +320,8 @@ def test_the_comparison_catches_broken_ports(parity):
     failing = {row.split(":")[0] for row in bad_rows(input_diffs(half_k, parity["ref"], parity["metas"]))}
     assert {"intrinsics", "lidar2img", "depth-net camera vector"} <= failing
     assert "image at the sample positions" not in failing
+    if parity["cells"] is not None:
+        out, pin = port_forward(parity["model"], half_k, parity["cells"])
+        assert pin.row() is not None and pin.differ > 1000, (pin.differ, pin.row())
+        failing = {row.split(":")[0] for row in bad_rows(bev_diffs(out, parity["ref"]))}
+        assert {"BEV seg logits", "BEV at the sample positions"} <= failing, failing
