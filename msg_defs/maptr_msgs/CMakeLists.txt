@@ -7,6 +7,8 @@ find_package(geometry_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MapElement.msg"
   "msg/MapElementArray.msg"
+  "msg/Lane.msg"
+  "msg/LaneArray.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 ament_export_dependencies(rosidl_default_runtime)

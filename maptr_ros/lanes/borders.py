@@ -1,0 +1,235 @@
+"""Lanes between consecutive borders (dividers and road boundaries): the 3-class model's lanes.
+
+Every border is sampled every ``sample_step`` metres; from each sample a ray goes to the left and
+one to the right (normal to the border). The first other border a ray meets, when it lies
+``min_lane_width`` .. ``max_lane_width`` away and runs parallel (within ``max_angle_deg``), is the
+next border on that side. A stretch of consecutive samples of border i whose rays meet border j
+(gaps of one sample bridged) that is at least ``min_lane_length`` long is a lane; a pair of borders
+seen from both sides keeps the side with more hits. Its two borders are the samples and their
+hits; its centerline runs half-way between them, except where a lane lies between a divider and a
+road boundary wider than the frame's lane width (a shoulder beyond the lane): there the centerline
+keeps half that width from the divider. Lanes sharing a border, on opposite sides of it and
+overlapping along it, are neighbours; a lane change across a border follows its paint (dashed:
+allowed, solid / double / kerb: forbidden, paint not known: unknown).
+
+The borders do not tell the driving direction: lanes are oriented by :func:`orient` (their
+centerline runs along ``forward`` where it can) and ``directed`` is false.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import LaneConfig
+from .lane import KIND_BOUNDARY, KIND_DIVIDER, STYLE_KINDS, Lane, change_across
+from .polylines import as_points3, cast_rays, left_normals, project_arc, resample, runs, segments, tangents
+
+
+@dataclass
+class Border:
+    """One border line: points (N, 3), ``kind`` (``KIND_*``), element ``score``, track ``instance_id``
+    (0 = none)."""
+
+    points: np.ndarray
+    kind: int
+    score: float = 1.0
+    instance_id: int = 0
+
+    @property
+    def is_boundary(self) -> bool:
+        return self.kind == KIND_BOUNDARY
+
+
+def borders_from_elements(elements, styles=None, min_score: float = 0.0) -> list[Border]:
+    """The dividers and road boundaries of ``elements`` (:class:`~maptr_ros.elements.MapElement`)
+    as borders; ``styles``: per element (same order) the divider's paint ``"dashed"`` | ``"solid"``
+    | ``"double"`` or None (unknown), or None for all unknown."""
+    out = []
+    for k, e in enumerate(elements):
+        if e.score < min_score or len(e.points) < 2 or e.class_name not in ("divider", "boundary"):
+            continue
+        if e.class_name == "boundary":
+            kind = KIND_BOUNDARY
+        else:
+            style = styles[k] if styles is not None else None
+            kind = STYLE_KINDS.get(style, KIND_DIVIDER)
+        out.append(Border(as_points3(e.points), kind, float(e.score), int(e.instance_id)))
+    return out
+
+
+def orient(lane: Lane, forward=(0.0, 1.0)) -> Lane:
+    """``lane`` (undirected) reversed in place where its centerline runs against ``forward`` (a
+    lane across ``forward``, within 78 degrees of its normal: against the normal to the left of
+    ``forward``); left and right swap with the order."""
+    c = lane.centerline
+    if lane.directed or len(c) < 2:
+        return lane
+    f = np.asarray(forward, dtype=np.float64)[:2]
+    f = f / max(np.linalg.norm(f), 1e-12)
+    d = c[-1, :2] - c[0, :2]
+    along = float(d @ f)
+    if abs(along) < 0.2 * np.linalg.norm(d):
+        along = float(d @ np.array([-f[1], f[0]]))
+    if along < 0:
+        lane.centerline = c[::-1].copy()
+        lane.left_border, lane.right_border = lane.right_border[::-1].copy(), lane.left_border[::-1].copy()
+        lane.left_kind, lane.right_kind = lane.right_kind, lane.left_kind
+        lane.left_neighbor, lane.right_neighbor = lane.right_neighbor, lane.left_neighbor
+        lane.left_change, lane.right_change = lane.right_change, lane.left_change
+    return lane
+
+
+@dataclass
+class _Run:
+    line: int  # the border sampled
+    other: int  # the border its rays met
+    side: int  # +1: ``other`` lies to the left of ``line``'s point order, -1: to the right
+    own: np.ndarray  # (K, 3) samples on ``line``
+    hits: np.ndarray  # (K, 3) hit points on ``other``
+    count: int
+
+
+def _side_hits(samples, normals, tangent_list, seg, cfg: LaneConfig, side: int) -> list:
+    """Per border: (other border (K,), hit points (K, 3)) of its rays to ``side``; -1 = no valid hit."""
+    seg_a, seg_b, owner = seg
+    seg_dir = (seg_b - seg_a)[:, :2]
+    seg_dir /= np.maximum(np.linalg.norm(seg_dir, axis=1, keepdims=True), 1e-12)
+    cos_max = np.cos(np.radians(cfg.max_angle_deg))
+    out = []
+    for i, (p, n, t) in enumerate(zip(samples, normals, tangent_list)):
+        skip = np.broadcast_to(owner[None, :] == i, (len(p), len(owner)))
+        dist, index, hit = cast_rays(p, side * n, seg_a, seg_b, cfg.max_lane_width, skip)
+        other = np.where(index >= 0, owner[np.maximum(index, 0)], -1)
+        parallel = np.abs((t * seg_dir[np.maximum(index, 0)]).sum(axis=1)) >= cos_max
+        ok = (index >= 0) & (dist >= cfg.min_lane_width) & parallel
+        out.append((np.where(ok, other, -1), hit))
+    return out
+
+
+def _runs(borders, cfg: LaneConfig) -> list[_Run]:
+    samples = [resample(b.points, cfg.sample_step) for b in borders]
+    keep = [len(s) >= 2 for s in samples]
+    tangent_list = [tangents(s) if k else np.zeros((len(s), 2)) for s, k in zip(samples, keep)]
+    normals = [left_normals(t) for t in tangent_list]
+    seg = segments([s if k else s[:0] for s, k in zip(samples, keep)])
+    found = []
+    for side in (1, -1):
+        for i, (other, hit) in enumerate(_side_hits(samples, normals, tangent_list, seg, cfg, side)):
+            if not keep[i]:
+                continue
+            for j in np.unique(other[other >= 0]):
+                for k0, k1 in runs(other == j, max_gap=1):
+                    if (k1 - k0) * cfg.sample_step < cfg.min_lane_length:
+                        continue
+                    ks = np.arange(k0, k1 + 1)
+                    ks = ks[other[ks] == j]
+                    found.append(_Run(i, int(j), side, samples[i][ks], hit[ks], len(ks)))
+    # one pair of borders seen from both of them: keep the border with more hits
+    total: dict = {}
+    for r in found:
+        total[(r.line, r.other)] = total.get((r.line, r.other), 0) + r.count
+    kept = []
+    for r in found:
+        mine, theirs = total[(r.line, r.other)], total.get((r.other, r.line), 0)
+        if mine > theirs or (mine == theirs and r.line < r.other):
+            kept.append(r)
+    return kept
+
+
+def _nominal_width(runs_: list[_Run], borders, cfg: LaneConfig) -> float:
+    widths = [
+        np.median(np.linalg.norm((r.own - r.hits)[:, :2], axis=1))
+        for r in runs_
+        if not borders[r.line].is_boundary and not borders[r.other].is_boundary
+    ]
+    return float(np.median(widths)) if widths else cfg.nominal_lane_width
+
+
+def _centerline(divider_side: np.ndarray, kerb_side: np.ndarray, half: float) -> np.ndarray:
+    """Points half-way across, but at most ``half`` metres from the divider side."""
+    v = kerb_side - divider_side
+    w = np.linalg.norm(v[:, :2], axis=1, keepdims=True)
+    frac = np.minimum(0.5, half / np.maximum(w, 1e-9))
+    return divider_side + frac * v
+
+
+@dataclass
+class BorderLanes:
+    """Lanes between borders and, per lane, the indices of its two borders (sorted; for ids)."""
+
+    lanes: list
+    border_pairs: list
+
+
+def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 1.0)) -> BorderLanes:
+    """Lanes between ``borders`` (ids 1..n in output order; neighbours filled in, oriented by
+    :func:`orient`)."""
+    cfg.check()
+    runs_ = _runs(borders, cfg)
+    half = _nominal_width(runs_, borders, cfg) / 2.0
+    lanes, pairs = [], []
+    for r in runs_:
+        left, right = (r.hits, r.own) if r.side > 0 else (r.own, r.hits)
+        li, ri = (r.other, r.line) if r.side > 0 else (r.line, r.other)
+        lb, rb = borders[li], borders[ri]
+        if lb.is_boundary and not rb.is_boundary:
+            center = _centerline(right, left, half)
+        elif rb.is_boundary and not lb.is_boundary:
+            center = _centerline(left, right, half)
+        else:
+            center = (left + right) / 2.0
+        width = float(np.median(np.linalg.norm((left - right)[:, :2], axis=1)))
+        lane = Lane(
+            id=len(lanes) + 1,
+            centerline=center,
+            left_border=left.copy(),
+            right_border=right.copy(),
+            width=width,
+            left_kind=lb.kind,
+            right_kind=rb.kind,
+            confidence=float(min(lb.score, rb.score)),
+            directed=False,
+            left_change=change_across(lb.kind),
+            right_change=change_across(rb.kind),
+        )
+        lanes.append(lane)
+        pairs.append((li, ri))
+    _link_neighbours(lanes, pairs, borders, cfg)
+    for lane in lanes:
+        orient(lane, forward)
+    return BorderLanes(lanes, [tuple(sorted(p)) for p in pairs])
+
+
+def _link_neighbours(lanes: list[Lane], pairs: list, borders, cfg: LaneConfig) -> None:
+    """Left / right neighbours: the lane across the shared border that overlaps this one most
+    along it (at least ``min_lane_length`` / 2)."""
+    min_overlap = cfg.min_lane_length / 2.0
+    for a, lane in enumerate(lanes):
+        for side, shared in (("left", pairs[a][0]), ("right", pairs[a][1])):
+            line = resample(borders[shared].points, cfg.sample_step)
+            if len(line) < 2:
+                continue
+            mine = project_arc(getattr(lane, f"{side}_border"), line)
+            my_side = _side_of(line, lane.centerline)
+            best, best_overlap = 0, min_overlap
+            for b, other in enumerate(lanes):
+                if b == a or shared not in pairs[b]:
+                    continue
+                if _side_of(line, other.centerline) == my_side:
+                    continue
+                theirs = project_arc(other.left_border if pairs[b][0] == shared else other.right_border, line)
+                overlap = min(mine.max(), theirs.max()) - max(mine.min(), theirs.min())
+                if overlap > best_overlap:
+                    best, best_overlap = other.id, overlap
+            setattr(lane, f"{side}_neighbor", best)
+
+
+def _side_of(line: np.ndarray, points: np.ndarray) -> int:
+    """+1 when ``points`` lie mostly to the left of ``line``'s order, else -1."""
+    a, b = line[:-1, :2], line[1:, :2]
+    mid = points[len(points) // 2, :2]
+    k = int(np.argmin(np.linalg.norm((a + b) / 2 - mid, axis=1)))
+    e, w = b[k] - a[k], mid - a[k]
+    return 1 if e[0] * w[1] - e[1] * w[0] > 0 else -1
