@@ -180,9 +180,14 @@ def test_upper_case_tf_only_bag_via_remapping(demo_bag, model_file, offline, tmp
     _upper_case_copy(demo_bag, upper)
     assert "/CAM_FRONT/image_rect_compressed" in BagReader(upper).topics
     assert T.TF_STATIC not in BagReader(upper).topics
-    # without adaptation the node's topics are not there: a clear error
-    with pytest.raises(ValueError, match="--conventional-names"):
-        replay_offline(upper, tmp_path / "plain", ReplayOptions(model_file=str(model_file), progress=False))
+    # the layout is found without flags (maptr_ros.bag.layout): the outputs of the bag itself
+    plain = tmp_path / "plain"
+    opt = ReplayOptions(model_file=str(model_file), node_params=PER_FRAME_PARAMS, progress=False)
+    replay_offline(upper, plain, opt)
+    auto, ref = recorded_elements(plain), recorded_elements(offline[0])
+    assert sorted(auto) == sorted(ref)
+    for stamp, value in auto.items():
+        _same_elements(value, ref[stamp])
     out = tmp_path / "rec"
     run = run_live_replay(upper, out, model_file, ros_env, "--conventional-names", "--static-from-tf")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]

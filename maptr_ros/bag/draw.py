@@ -88,7 +88,7 @@ def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_
     params = _replay_params(custom)
     reader = BagReader(input_bag)
     a = _replay_adapter(custom)
-    adapter = Adapter.for_bag(reader, a["remap"], a["conventional"], a["static_from_tf"])
+    adapter = Adapter.for_bag(reader, a["remap"], a["conventional"], a["static_from_tf"], params=params)
     inputs = BagInputs(reader, params, adapter)
     topics = [
         t

@@ -91,6 +91,7 @@ class BagInputs:
                 f"{reader.path}: the node's image topics {missing} are not in the bag "
                 f"(topics after adaptation: {sorted(self.played)}); use --remap or "
                 f"--conventional-names"
+                + (f"; not read: {reader.describe_skipped()}" if reader.skipped else "")
             )
         self.tf = load_transforms(
             reader, self.adapter, tf=build_transform_buffer(params, cache_s=WHOLE_BAG_CACHE_S)

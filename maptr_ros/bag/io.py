@@ -5,9 +5,12 @@ file, rosbags writer, format version 9) that ``ros2 bag play`` replays; ``/tf_st
 offered transient-local like ``ros2 bag record`` does.
 
 :class:`BagReader` reads a rosbag2 folder (MCAP or sqlite3 storage), a folder of ``.mcap`` files
-without ``metadata.yaml`` (an interrupted recording) or a single ``.mcap`` file, including files
-written with the ``mcap`` + ``mcap-ros2-support`` writer. Payloads stay CDR bytes until
-:meth:`BagMessage.decode` is called. A truncated or corrupt file is reported in
+without ``metadata.yaml`` (an interrupted recording), a single ``.mcap`` file (including files
+written with the ``mcap`` + ``mcap-ros2-support`` writer) or a ROS 1 ``.bag`` file. Payloads stay
+CDR bytes until :meth:`BagMessage.decode` is called. Other converters' messages become the ROS 2
+messages the node consumes as they are read: Foxglove protobuf (:mod:`maptr_ros.bag.foxglove`) and
+ROS 1 (``ros1msg`` MCAP channels and ``.bag`` files, :mod:`maptr_ros.bag.ros1`); their other topics
+(point clouds, annotations, ...) are listed in :attr:`BagReader.skipped` and not read. A truncated or corrupt file is reported in
 :attr:`BagReader.problems` (and raised as :class:`BagError` with ``strict=True``), naming the
 file; every message before the damage is still returned.
 """
@@ -23,6 +26,7 @@ from pathlib import Path
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from . import foxglove, ros1
 from .typestore import register_msgdef, typestore
 
 _ZERO = QosTime(0, 0)
@@ -146,6 +150,10 @@ class _McapFile:
 
         self.path, self.problems, self.strict = path, problems, strict
         self.topics: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}  # topic -> why it is not read
+        self._channels: dict[
+            int, tuple
+        ] = {}  # channel id -> (ROS 2 type, converter or None); absent: skipped
         self._scanned: list[BagMessage] | None = None
         self._counts: dict = {}
         self.time_range: tuple[int, int] | None = None  # first and last log time (ns)
@@ -160,13 +168,13 @@ class _McapFile:
             with path.open("rb") as f:
                 magic = f.read(5)
             if magic != b"\x89MCAP":
-                raise BagError(f"{path}: not an MCAP file ({exc})") from exc
+                raise BagError(f"{path}: not an MCAP file nor a ROS 1 bag ({exc})") from exc
             summary, reason = None, f"{type(exc).__name__}: {exc}"
         if summary is None or not summary.chunk_indexes:
             self._scan(reason)
             return
-        for channel in summary.channels.values():
-            self._register(channel.topic, summary.schemas.get(channel.schema_id))
+        for cid, channel in summary.channels.items():
+            self._register(cid, channel, summary.schemas.get(channel.schema_id))
         if summary.statistics is not None:
             st = summary.statistics
             if st.message_count:
@@ -184,19 +192,30 @@ class _McapFile:
             self.problems.append(text)
             print(f"WARNING: {text}", file=sys.stderr)
 
-    def _register(self, topic: str, schema) -> str:
+    def _register(self, cid: int, channel, schema) -> None:
+        """What channel ``cid`` is read as: ROS 2 CDR as it is, Foxglove protobuf and ROS 1
+        converted; anything else is skipped (:attr:`skipped` says why)."""
         if schema is None:
-            raise BagError(f"{self.path}: topic {topic} has no schema (not a ROS 2 bag?)")
-        msgtype = _normalise_type(schema.name)
-        if schema.encoding == "ros2msg":
-            register_msgdef(typestore(), msgtype, schema.data.decode())
-        elif msgtype not in typestore().fielddefs:
-            raise BagError(
-                f"{self.path}: topic {topic}: unsupported schema encoding "
-                f"'{schema.encoding}' for unknown type {msgtype}"
+            got = f"no schema (message encoding '{channel.message_encoding}')"
+        elif schema.encoding == "protobuf":
+            got = foxglove.converter(schema, channel.message_encoding)
+        elif schema.encoding == "ros1msg":
+            got = ros1.converter(schema.name, schema.data.decode(errors="replace"))
+        else:
+            msgtype = _normalise_type(schema.name)
+            if schema.encoding == "ros2msg":
+                register_msgdef(typestore(), msgtype, schema.data.decode())
+            known = msgtype in typestore().fielddefs
+            got = (
+                (msgtype, None)
+                if known
+                else f"unsupported schema encoding '{schema.encoding}' for unknown type {schema.name}"
             )
-        self.topics.setdefault(topic, msgtype)
-        return msgtype
+        if isinstance(got, str):
+            self.skipped.setdefault(channel.topic, got)
+            return
+        self._channels[cid] = got
+        self.topics.setdefault(channel.topic, got[0])
 
     def _scan(self, reason: str | None, indexed: bool = False) -> None:
         """Read records in file order until the damage; keep everything before it.
@@ -209,9 +228,10 @@ class _McapFile:
             schemas, channels, raw, damage = scan_file(self.path)
         except Damage as exc:
             raise BagError(f"{self.path}: {exc}") from exc
-        types = {cid: self._register(c.topic, schemas.get(c.schema_id)) for cid, c in channels.items()}
-        messages = [BagMessage(channels[cid].topic, types[cid], t, data) for cid, t, data in raw]
-        messages.sort(key=lambda m: m.log_time)
+        for cid, c in channels.items():
+            self._register(cid, c, schemas.get(c.schema_id))
+        messages = [self._message(cid, channels[cid].topic, t, data) for cid, t, data in raw]
+        messages = sorted((m for m in messages if m is not None), key=lambda m: m.log_time)
         if damage is None and indexed:
             damage = reason
         if damage is not None:
@@ -225,13 +245,23 @@ class _McapFile:
         if messages:
             self.time_range = (messages[0].log_time, messages[-1].log_time)
 
+    def _message(self, cid: int, topic: str, log_time: int, data) -> BagMessage | None:
+        """The record as a ROS 2 message (None: a skipped channel, or a payload that does not
+        convert: reported in :attr:`problems`)."""
+        if cid not in self._channels:
+            return None
+        msgtype, convert = self._channels[cid]
+        if convert is None:
+            return BagMessage(topic, msgtype, log_time, bytes(data))
+        return _converted(self._problem, self.path, topic, msgtype, log_time, convert, data)
+
     def messages(self, topics: set | None, start: int | None, stop: int | None) -> Iterator[BagMessage]:
         if self._scanned is not None:
             yield from (m for m in self._scanned if _wanted(m, topics, start, stop))
             return
         from mcap.reader import SeekingReader
 
-        count = 0
+        count = yielded = 0
         with self.path.open("rb") as f:
             it = SeekingReader(f).iter_messages(
                 topics=sorted(topics) if topics is not None else None,
@@ -246,12 +276,13 @@ class _McapFile:
                     break
                 except Exception as exc:
                     self._scan(f"{type(exc).__name__}: {exc}", indexed=True)
-                    yield from [m for m in self._scanned if _wanted(m, topics, start, stop)][count:]
+                    yield from [m for m in self._scanned if _wanted(m, topics, start, stop)][yielded:]
                     return
                 count += 1
-                yield BagMessage(
-                    channel.topic, self.topics[channel.topic], record.log_time, bytes(record.data)
-                )
+                m = self._message(record.channel_id, channel.topic, record.log_time, record.data)
+                if m is not None:
+                    yielded += 1
+                    yield m
         if start is None and stop is None and self._counts:
             expected = sum(n for t, n in self._counts.items() if topics is None or t in topics)
             if count < expected:
@@ -259,6 +290,42 @@ class _McapFile:
                     f"{self.path}: corrupt (the index lists {expected} messages, "
                     f"{count} were readable); kept those"
                 )
+
+
+def _converted(problem, path, topic, msgtype, log_time, convert, data) -> BagMessage | None:
+    """A foreign payload converted to the CDR of ``msgtype``; one that does not convert is
+    reported through ``problem`` (once per topic) and skipped."""
+    try:
+        return BagMessage(topic, msgtype, log_time, convert(bytes(data)))
+    except Exception as exc:  # protobuf / ROS 1 decoding of a damaged payload
+        problem(f"{path}: {topic}: messages that do not decode ({type(exc).__name__}); skipped them")
+        return None
+
+
+class _Rosbag1Part:
+    """A ROS 1 ``.bag`` file as a part of a :class:`BagReader` (:class:`~maptr_ros.bag.ros1.Rosbag1File`)."""
+
+    def __init__(self, path: Path, problems: list, strict: bool):
+        self.path, self.problems, self.strict = path, problems, strict
+        self._file = ros1.Rosbag1File(path, BagError)
+        self.topics, self.skipped, self.time_range = (
+            self._file.topics,
+            self._file.skipped,
+            self._file.time_range,
+        )
+
+    def _problem(self, text: str) -> None:
+        if self.strict:
+            raise BagError(text)
+        if text not in self.problems:
+            self.problems.append(text)
+            print(f"WARNING: {text}", file=sys.stderr)
+
+    def messages(self, topics, start, stop) -> Iterator[BagMessage]:
+        for topic, msgtype, t, convert, data in self._file.records(topics, start, stop):
+            m = _converted(self._problem, self.path, topic, msgtype, t, convert, data)
+            if m is not None:
+                yield m
 
 
 class _RosbagsStorage:
@@ -286,14 +353,16 @@ class _RosbagsStorage:
 
 
 class BagReader:
-    """Read a bag: rosbag2 folder, folder of ``.mcap`` files, or one ``.mcap`` file.
+    """Read a bag: rosbag2 folder, folder of ``.mcap`` files, one ``.mcap`` file or a ROS 1 ``.bag``.
 
     Args:
         path: the bag.
         strict: raise :class:`BagError` on damage instead of recording it in :attr:`problems`.
 
     Attributes:
-        topics: topic -> message type (``pkg/msg/Type``).
+        topics: topic -> message type (``pkg/msg/Type``, ROS 2: what the messages are read as).
+        skipped: topic -> why it is not read (a foreign type the node does not consume, an
+            unknown schema); named in one warning line.
         custom_data: ``metadata.yaml`` custom data (empty when there is none).
         problems: what was wrong with the files (each text names its file).
     """
@@ -307,12 +376,26 @@ class BagReader:
             raise BagError(f"{self.path}: no such bag")
         self._parts = self._open_parts()
         self.topics: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}
         for part in self._parts:
             for topic, msgtype in part.topics.items():
                 self.topics.setdefault(topic, msgtype)
+            for topic, why in getattr(part, "skipped", {}).items():
+                self.skipped.setdefault(topic, why)
+        self.skipped = {t: why for t, why in self.skipped.items() if t not in self.topics}
+        if self.skipped:
+            print(f"WARNING: {self.path}: not read: {self.describe_skipped()}", file=sys.stderr)
+
+    def describe_skipped(self, topics=None) -> str:
+        """``/topic (why), ...`` of the skipped topics (of ``topics``: all when None)."""
+        return ", ".join(
+            f"{t} ({w})" for t, w in sorted(self.skipped.items()) if topics is None or t in topics
+        )
 
     def _open_parts(self) -> list:
         if self.path.is_file():
+            if self.path.stat().st_size and ros1.is_rosbag1(self.path):
+                return [_Rosbag1Part(self.path, self.problems, self.strict)]
             return [_McapFile(self.path, self.problems, self.strict)]
         meta = self.path / "metadata.yaml"
         files: list[Path] = []

@@ -49,7 +49,7 @@ def build_offline(bag, opt: ReplayOptions) -> tuple:
 
     params = replay_params(opt)
     reader = BagReader(bag)
-    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
+    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf, params=params)
     pipeline = build_pipeline(params)
     return params, reader, adapter, pipeline, BagInputs(reader, params, adapter, pipeline.cfg, pipeline.meta)
 

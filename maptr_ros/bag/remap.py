@@ -9,6 +9,9 @@
   converters that write no ``/tf_static``) are published once on ``/tf_static`` and left out of
   ``/tf``.
 
+Given the node's parameters, :meth:`Adapter.for_bag` switches the last two on by itself where a
+bag's layout needs them (:mod:`maptr_ros.bag.layout`).
+
 Messages pass through as CDR bytes unless a frame id has to be rewritten.
 """
 
@@ -85,9 +88,20 @@ class Adapter:
     static_edges: dict = field(default_factory=dict)
 
     @classmethod
-    def for_bag(cls, reader: BagReader, remap=None, conventional=False, static_from_tf=False):
+    def for_bag(cls, reader: BagReader, remap=None, conventional=False, static_from_tf=False, params=None):
+        """The adaptation of ``reader``'s bag: the flags given and, with the node's ``params``, what
+        the bag's layout needs besides (:func:`maptr_ros.bag.layout.detect`), checked for what the
+        node needs (:func:`~maptr_ros.bag.layout.check_inputs`: ValueError)."""
+        from . import layout
+
+        remap = parse_remaps(remap) if not isinstance(remap, dict) else dict(remap)
+        if params is not None:
+            conventional, static_from_tf = layout.detect(reader, params, remap, conventional, static_from_tf)
         edges = constant_tf_edges(reader) if static_from_tf else {}
-        return cls(parse_remaps(remap) if not isinstance(remap, dict) else dict(remap), conventional, edges)
+        adapter = cls(remap, conventional, edges)
+        if params is not None:
+            layout.check_inputs(reader, adapter, params)
+        return adapter
 
     def topic(self, topic: str, msgtype: str) -> str:
         if self.conventional:

@@ -371,7 +371,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         raise ValueError(f"--rate must be > 0, got {opt.rate}")
     params = replay_params(opt)  # what the node will read: file, --node-param, model file's cameras
     reader = BagReader(bag)
-    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf)
+    adapter = Adapter.for_bag(reader, opt.remap, opt.conventional_names, opt.static_from_tf, params=params)
     sources = playable_topics(input_topics(reader, adapter), bag)
     played = {adapter.topic(t, m): m for t, m in sources.items()}
     if adapter.static_edges:
