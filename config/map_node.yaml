@@ -9,22 +9,23 @@
                                                       # lifecycle transitions (ros2 lifecycle set ...)
     # --- inputs -------------------------------------------------------------------------------
     # Camera names in the model's camera order (nuScenes / MapTRv2: front, front right,
-    # front left, back, back left, back right). "{camera}" in the topic templates is replaced
-    # by each name. Topic names are relative: `-r __ns:=/perception` moves every input and output
-    # (/tf, /tf_static and /diagnostics stay global); with no namespace they are /cam_front/...
-    # (image_pipeline naming: a driver's image_raw, image_proc's image_rect).
+    # front left, back, back left, back right). Each topic name below is relative and goes under
+    # each camera's name: <camera>/image_raw/compressed. `-r __ns:=/perception` moves every input
+    # and output (/tf, /tf_static and /diagnostics stay global); with no namespace they are
+    # /cam_front/... (image_pipeline naming: a driver's image_raw, image_proc's image_rect);
+    # remap anything else: -r cam_front/image_raw/compressed:=/sensing/front/compressed.
     cameras: [cam_front, cam_front_right, cam_front_left, cam_back, cam_back_left, cam_back_right]
     compressed: true                                  # true: sensor_msgs/CompressedImage (JPEG/PNG)
-    image_topic: "{camera}/image_raw/compressed"      # used when compressed is true
-    raw_image_topic: "{camera}/image_raw"             # used when compressed is false (bgr8, rgb8, mono8,
+    image_topic: image_raw/compressed                 # <camera>/image_raw/compressed, compressed: true
+    raw_image_topic: image_raw                        # used when compressed is false (bgr8, rgb8, mono8,
                                                       # mono16, bayer_*8, uyvy/yuv422, yuyv/yuv422_yuy2)
     camera_model: rectified                           # rectified: no distortion, K' = P (K where P = 0),
-                                                      # e.g. image_proc's {camera}/image_rect or nuScenes;
+                                                      # e.g. image_proc's image_rect or nuScenes;
                                                       # raw: undistorted here with K, D (plumb_bob,
                                                       # rational_polynomial, equidistant) into P
     jpeg_reduced_decode: true                         # decode JPEGs at 1/2, 1/4 or 1/8 size when the
                                                       # model input is still covered (DCT scaling)
-    camera_info_topic: "{camera}/camera_info"         # "" = no camera_info (rig_file intrinsics)
+    camera_info_topic: camera_info                    # "" = no camera_info (rig_file intrinsics)
     camera_info_wait_s: 2.0                           # wait this long for camera_info (from the first
                                                       # frame set) before rig_file intrinsics stand in
     image_qos: sensor_data                            # sensor_data (best effort) | reliable
@@ -49,10 +50,10 @@
     # --- frames and transforms ----------------------------------------------------------------
     base_frame: base_link
     lidar_frame: lidar_top                            # name of the model's frame (x right, y forward)
-    # lidar_pose: [0.943713, 0.0, 1.84023, 0.0, 0.0, -0.7071068, 0.7071068]
-                                                      # its pose in base_frame, x y z qx qy qz qw; not
-                                                      # set = the model file's (else nuScenes lidar_top,
-                                                      # above); a lidar frame on tf is only compared
+    lidar_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # its pose in base_frame, x y z qx qy qz qw; all 0
+                                                      # = the model file's (else nuScenes lidar_top:
+                                                      # [0.943713, 0.0, 1.84023, 0.0, 0.0, -0.7071068,
+                                                      # 0.7071068]); a lidar frame on tf is only compared
     output_frame: base_link                           # frame of map/elements and map/markers: any frame
                                                       # on tf at the image stamp (odom, map, ...)
     fixed_frame: odom                                 # ego-motion compensation between cameras (REP 105;

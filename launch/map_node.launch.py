@@ -7,8 +7,11 @@ and autostart.
 
 ``remaps`` is a ``;``-separated list of ``FROM:=TO`` topic remappings, FROM as the node names it
 (its topics are relative, e.g. ``cam_front/image_raw/compressed``, so they follow the namespace).
-With ``autostart:=false`` the node waits in ``unconfigured`` for a lifecycle manager
-(``ros2 lifecycle set <node> configure``; nav2's lifecycle manager needs ``bond_timeout: 0.0``).
+A ``params_file`` that is not a file stops the launch with an error (exit code 1) instead of
+running the node on its defaults. ``autostart`` and ``model_file`` override the params file only
+when given; with ``autostart:=false`` (or ``autostart: false`` in the params file) the node waits
+in ``unconfigured`` for a lifecycle manager (``ros2 lifecycle set <node> configure``; nav2's
+lifecycle manager needs ``bond_timeout: 0.0``).
 ``launch`` and ``launch_ros`` come with a ROS 2 install (they are not on PyPI), so they are imported
 inside :func:`generate_launch_description` only.
 """
@@ -29,6 +32,15 @@ def parse_remaps(text: str) -> list[tuple[str, str]]:
             raise ValueError(f"remap '{item}' must look like FROM:=TO")
         out.append((src, dst))
     return out
+
+
+def check_params_file(path: str) -> str:
+    """``path`` when it is a file; raises ValueError saying so (launch then exits with code 1)."""
+    import os
+
+    if not os.path.isfile(path):
+        raise ValueError(f"params_file '{path}' is not a file (give a ROS parameter YAML)")
+    return path
 
 
 def _as_bool(text: str) -> bool:
@@ -53,7 +65,7 @@ def generate_launch_description():
         def arg(name):
             return LaunchConfiguration(name).perform(context)
 
-        overrides = {"autostart": _as_bool(arg("autostart"))}
+        overrides = {"autostart": _as_bool(arg("autostart"))} if arg("autostart") else {}
         if arg("model_file"):
             overrides["model_file"] = arg("model_file")
         return [
@@ -63,7 +75,7 @@ def generate_launch_description():
                 name=arg("node_name"),
                 namespace=arg("namespace"),
                 output="screen",
-                parameters=[arg("params_file"), overrides],
+                parameters=[check_params_file(arg("params_file")), overrides],
                 remappings=parse_remaps(arg("remaps")),
             )
         ]
@@ -81,7 +93,9 @@ def generate_launch_description():
                 "model_file", default_value="", description="model file ('' = the params file's / shipped)"
             ),
             DeclareLaunchArgument(
-                "autostart", default_value="true", description="configure and activate at start"
+                "autostart",
+                default_value="",
+                description="configure and activate at start: true | false ('' = the params file's, else true)",
             ),
             DeclareLaunchArgument("remaps", default_value="", description="'FROM:=TO;FROM2:=TO2' remaps"),
             OpaqueFunction(function=make_node),

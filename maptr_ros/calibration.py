@@ -8,6 +8,7 @@ for CameraInfo messages and rig files as well. No ROS, no torch.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -17,14 +18,31 @@ KEYS = ("intrinsics", "cam2ego", "lidar2ego")
 PRINCIPAL_POINT_MARGIN = 0.5
 """How far (in image sizes) the principal point may lie outside the image: cx in
 [-0.5 W, 1.5 W], cy in [-0.5 H, 1.5 H] (crops move it; a wrong or unscaled K puts it far off)."""
+FOV_RANGE_DEG = {"pinhole": (10.0, 200.0), "fisheye": (10.0, 360.0)}
+"""Accepted horizontal field of view (degrees) of a K and its image width, per projection:
+pinhole 2 atan(W / 2 fx) (under 180 by construction, so only the lower bound bites: fx = 1e9 at
+800 px wide is 0.00005 deg), fisheye (equidistant, r = f theta) W / fx radians, up to a full turn."""
+PIXEL_ASPECT_RANGE = (0.25, 4.0)
+"""Accepted fy / fx (square pixels are 1; anamorphic optics stay well inside)."""
 
 
-def check_intrinsics(k, width: int = 0, height: int = 0, what: str = "intrinsics") -> np.ndarray:
+def horizontal_fov_deg(fx: float, width: int, projection: str = "pinhole") -> float:
+    """Horizontal field of view (degrees) of focal length ``fx`` over ``width`` pixels."""
+    if projection == "fisheye":
+        return math.degrees(width / fx)
+    return math.degrees(2.0 * math.atan(width / (2.0 * fx)))
+
+
+def check_intrinsics(
+    k, width: int = 0, height: int = 0, what: str = "intrinsics", projection: str = "pinhole"
+) -> np.ndarray:
     """Return ``k`` as a (3, 3) float64 array, or raise ValueError naming ``what``.
 
     Rejected: non-finite entries, a focal length <= 0, a last row other than (0, 0, 1), a
-    non-zero K[1, 0], and (when ``width`` and ``height`` are known, > 0) a principal point further
-    than :data:`PRINCIPAL_POINT_MARGIN` image sizes outside the image.
+    non-zero K[1, 0], fy / fx outside :data:`PIXEL_ASPECT_RANGE`, and (when ``width`` and
+    ``height`` are known, > 0) a principal point further than :data:`PRINCIPAL_POINT_MARGIN` image
+    sizes outside the image or a horizontal field of view outside :data:`FOV_RANGE_DEG` of the
+    ``projection`` (``pinhole``, or ``fisheye`` for an equidistant camera's K).
     """
     k = np.asarray(k, dtype=np.float64)
     if k.shape != (3, 3):
@@ -36,6 +54,19 @@ def check_intrinsics(k, width: int = 0, height: int = 0, what: str = "intrinsics
         raise ValueError(f"{what}: K has a focal length <= 0 (fx {k[0, 0]:g}, fy {k[1, 1]:g})")
     if not np.array_equal(k[2], [0.0, 0.0, 1.0]) or k[1, 0] != 0:
         raise ValueError(f"{what}: K is not a camera matrix (last row must be 0 0 1) {flat}")
+    if width and width > 0 and height and height > 0:
+        fov = horizontal_fov_deg(float(k[0, 0]), width, projection)
+        lo, hi = FOV_RANGE_DEG[projection]
+        if not lo <= fov <= hi:
+            raise ValueError(
+                f"{what}: focal length fx {k[0, 0]:g} gives a horizontal field of view of {fov:.3g} deg "
+                f"over {width} px ({projection}: {lo:g} to {hi:g} deg accepted)"
+            )
+    lo, hi = PIXEL_ASPECT_RANGE
+    if not lo <= k[1, 1] / k[0, 0] <= hi:
+        raise ValueError(
+            f"{what}: K's fy / fx = {k[1, 1] / k[0, 0]:g} is not a pixel aspect ratio (fx {k[0, 0]:g}, fy {k[1, 1]:g})"
+        )
     m = PRINCIPAL_POINT_MARGIN
     for value, size, axis in ((k[0, 2], width, "cx"), (k[1, 2], height, "cy")):
         if size and size > 0 and not -m * size <= value <= (1 + m) * size:

@@ -133,6 +133,8 @@ def _info_msg(k, width, height, frame="cam_front"):
         ((2, 0, 0.1), "last row must be 0 0 1"),
         ((2, 2, 2.0), "last row must be 0 0 1"),
         ((0, 0, np.nan), "NaN or inf"),
+        ((0, 0, 1e9), "horizontal field of view of 1.83e-05 deg over 320 px"),  # finite, absurd
+        ((1, 1, 1e9), "is not a pixel aspect ratio"),
     ],
 )
 def test_implausible_intrinsics_are_rejected_from_camera_info_and_rig(change, message, tmp_path):
@@ -257,3 +259,27 @@ def test_camera_info_is_waited_for_before_the_rig_stands_in():
     assert src2.missing(FRAMES, now_ns=100 * S + S // 4) == everything
     assert src2.missing(FRAMES, now_ns=100 * S + S // 2) == []
     assert CalibrationSource(CAMS, rig_tf(), rig=rig).missing(FRAMES) == []
+
+
+def test_field_of_view_bounds_pinhole_and_fisheye():
+    """fx bounded by the image width: a pinhole K between 10 and 200 deg of horizontal field of
+    view, an equidistant (fisheye) K by its own rule (W / fx radians, up to a full turn)."""
+    from maptr_ros.calibration import check_intrinsics, horizontal_fov_deg
+    from maptr_ros.ros.calibration import camera_info_from_msg
+
+    assert horizontal_fov_deg(400.0, 800) == pytest.approx(90.0)
+    assert horizontal_fov_deg(400.0, 800, "fisheye") == pytest.approx(np.degrees(2.0))
+    k = np.array([[4000.0, 0, 400], [0, 4000.0, 225], [0, 0, 1]])  # 11.4 deg: a long lens
+    assert check_intrinsics(k, 800, 450)[0, 0] == 4000.0
+    k[0, 0] = k[1, 1] = 5000.0  # 9.1 deg
+    with pytest.raises(ValueError, match=r"field of view of 9.15 deg over 800 px \(pinhole: 10 to 200"):
+        check_intrinsics(k, 800, 450, "cam")
+    assert check_intrinsics(k)[0, 0] == 5000.0  # no size known: no field of view to judge
+    wide = np.array([[200.0, 0, 400], [0, 200.0, 225], [0, 0, 1]])  # fisheye: 229 deg
+    msg = _info_msg(wide, 800, 450)
+    msg.distortion_model, msg.d = "equidistant", [0.0, 0.0, 0.0, 0.0]
+    assert camera_info_from_msg(msg).k[0, 0] == 200.0
+    wide[0, 0] = wide[1, 1] = 100.0  # 458 deg: more than a turn
+    msg.k = [float(v) for v in wide.ravel()]
+    with pytest.raises(ValueError, match=r"camera_info 'cam_front': .*fisheye: 10 to 360 deg"):
+        camera_info_from_msg(msg)

@@ -20,7 +20,6 @@ from maptr_ros.ros.node_params import (
     read_params,
     ros_defaults,
     spec,
-    unset_by_default,
 )
 
 pytestmark = pytest.mark.ros
@@ -51,9 +50,7 @@ def test_defaults_config_file_and_readme_agree():
             flat.update({f"{key}.{k}": v for k, v in value.items()})
         else:
             flat[key] = value
-    unset = {n for n, d in defaults.items() if unset_by_default(n, d)}
-    assert unset == {"lidar_pose"}
-    assert set(flat) == set(defaults) - unset  # the file lists every parameter (lidar_pose commented)
+    assert set(flat) == set(defaults)  # the file lists every parameter, each with a value
     table = readme_table()
     assert set(table) == set(defaults)
     for name, default in defaults.items():
@@ -127,12 +124,21 @@ def test_file_and_overrides_are_parsed_like_the_ros_path(tmp_path):
         ("image_qos:=fast", "parameter 'image_qos' must be one of sensor_data|reliable"),
         ("precision:=int8", "parameter 'precision' must be one of fp32|fp16|bf16|bf16all"),
         ("cameras:=[]", "parameter 'cameras' must list unique"),
-        ("image_topic:=/images", "parameter 'image_topic' must contain '{camera}'"),
+        ("image_topic:=/images", "parameter 'image_topic' must be a relative topic name"),
+        ("raw_image_topic:=image raw", "parameter 'raw_image_topic' must be a relative topic name"),
+        ("image_topic:=''", "parameter 'image_topic' must be a relative topic name"),
+        ("camera_info_topic:=~/info", "parameter 'camera_info_topic' must be a relative topic name"),
+        (
+            "raw_image_topic:='/{camera}/image'",
+            "parameter 'raw_image_topic' no longer takes a {camera} template ('/{camera}/image'): write "
+            "the name under each camera (e.g. raw_image_topic:=image_raw) and remap any other topic "
+            "(-r cam_front/image_raw:=/your/topic)",
+        ),
         ("output_frame:=''", "parameter 'output_frame' must name a frame"),
         ("fixed_frame:=''", "parameter 'fixed_frame' must name a frame"),
         ("camera_model:=fisheye", "parameter 'camera_model' must be one of rectified|raw"),
         ("fault_window_s:=0", "parameter 'fault_window_s' must be > 0.0"),
-        ("lidar_pose:=[1.0, 2.0]", "parameter 'lidar_pose' must be [] or 7 finite numbers"),
+        ("lidar_pose:=[1.0, 2.0]", "parameter 'lidar_pose' must be 7 finite numbers"),
         ("lidar_pose:=[a, b]", "parameter 'lidar_pose' must be a list of numbers"),
         (
             "lidar_pose:=[0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 2.0]",
@@ -162,7 +168,8 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
     descriptor per parameter with its name, type, description and range; an out-of-range override
     does not kill the node at construction but fails configure with the reason."""
     from rcl_interfaces.msg import ParameterType
-    from rcl_interfaces.srv import DescribeParameters
+    from rcl_interfaces.srv import DescribeParameters, GetParameters
+    from rclpy.parameter import parameter_value_to_python
 
     from maptr_ros.ros.map_node import MapNode
 
@@ -192,7 +199,7 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
                 str: ParameterType.PARAMETER_STRING,
                 list: ParameterType.PARAMETER_STRING_ARRAY,
             }[type(default)]
-            if unset_by_default(name, default):
+            if name == "lidar_pose":
                 expected_type = ParameterType.PARAMETER_DOUBLE_ARRAY
             assert d.type == expected_type, name
         (r,) = got["tf_cache_s"].floating_point_range
@@ -205,6 +212,21 @@ def test_describe_parameters_gives_each_parameter_its_own_descriptor():
         assert got["score_threshold.divider"].additional_constraints == ""  # live
         assert "refused while configured" in got["cameras"].additional_constraints
         assert not got["model_file"].floating_point_range and not got["model_file"].integer_range
+
+        # every parameter has a value: get_parameters of all of them (what ros2 param dump asks)
+        values = _call(
+            client_node,
+            client_exec,
+            client_node.create_client(GetParameters, "/map_node/get_parameters"),
+            GetParameters.Request(names=names),
+        ).values
+        assert len(values) == len(names)
+        got_values = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
+        assert all(v.type != ParameterType.PARAMETER_NOT_SET for v in values)
+        assert (
+            list(got_values["lidar_pose"]) == [0.0] * 7
+            and got_values["image_topic"] == "image_raw/compressed"
+        )
 
         # the refused override: the parameter shows its default, configure fails with the reason
         assert node.get_parameter("tf_cache_s").value == 10.0
@@ -252,5 +274,50 @@ def test_lidar_pose_and_live_parameters():
         "fault_window_s",
         "log_throttle_s",
     }
-    assert NodeParams().topic("{camera}/image_raw", "cam_front") == "/cam_front/image_raw"  # bag tools
-    assert NodeParams().node_topic("{camera}/image_raw", "cam_front") == "cam_front/image_raw"  # relative
+    assert NodeParams().lidar_pose_matrix() is None  # all 0: the model file's
+    assert NodeParams().with_overrides(["lidar_pose:=[]"]).lidar_pose_matrix() is None
+
+
+def test_topics_are_relative_names_under_each_camera(tmp_path):
+    p = NodeParams()
+    assert p.node_topic(p.image_topic, "cam_front") == "cam_front/image_raw/compressed"  # relative
+    assert p.topic(p.raw_image_topic, "cam_front") == "/cam_front/image_raw"  # bag tools: root namespace
+    assert p.node_topic(p.camera_info_topic, "CAM_BACK") == "CAM_BACK/camera_info"
+    assert p.node_topic("{camera}/image_raw", "cam_front") == "cam_front/image_raw"  # old recordings
+    assert p.with_overrides(["image_topic:=image_rect/compressed"]).image_topic == "image_rect/compressed"
+
+
+def test_old_camera_templates_load_with_a_deprecation_note(tmp_path):
+    """A params file of the template era (``{camera}/image_rect/compressed``) still loads, with one
+    note per parameter saying what to write; through the node's path the note is collected too."""
+    path = tmp_path / "old.yaml"
+    path.write_text(
+        '/**:\n  ros__parameters:\n    image_topic: "{camera}/image_rect/compressed"\n'
+        '    camera_info_topic: "{camera}/camera_info"\n'
+    )
+    notes = []
+    p = NodeParams.from_yaml(path, notes)
+    assert (p.image_topic, p.camera_info_topic) == ("image_rect/compressed", "camera_info")
+    assert notes == [
+        f"{path}: parameter 'image_topic': the template '{{camera}}/image_rect/compressed' is deprecated, "
+        "write image_topic: image_rect/compressed (each camera's topic is <camera>/image_rect/compressed)",
+        f"{path}: parameter 'camera_info_topic': the template '{{camera}}/camera_info' is deprecated, "
+        "write camera_info_topic: camera_info (each camera's topic is <camera>/camera_info)",
+    ]
+    with pytest.warns(FutureWarning) as caught:
+        assert NodeParams.from_yaml(path) == p
+    assert [str(w.message) for w in caught] == notes  # without a list: one warning per note
+    ctx = rclpy.Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=ctx)
+    try:
+        node = rclpy.create_node("params_probe", context=ctx)
+        declare_params(node)
+        node_notes = []
+        assert read_params(node, notes=node_notes) == p
+        assert [n.split(": ", 1)[0] for n in node_notes] == [
+            "parameter 'image_topic'",
+            "parameter 'camera_info_topic'",
+        ]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

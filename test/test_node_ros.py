@@ -216,10 +216,10 @@ def test_no_inference_without_subscribers(procs, model_file):
         ),
         (["max_elements:=-1"], "parameter 'max_elements' must be >= 0, got -1"),
         (["diagnostics_period_s:=0.0"], "parameter 'diagnostics_period_s' must be > 0.0, got 0.0"),
-        # a failed activate names its cause (it used to say only "error in state 'inactive'")
+        # a topic name that ROS would refuse at activate is refused at configure with the reason
         (
-            ["compressed:=false", "raw_image_topic:=/{camera}/image raw"],
-            "activate failed: InvalidTopicNameException",
+            ["compressed:=false", "raw_image_topic:=image raw"],
+            "configure failed: ValueError: parameter 'raw_image_topic' must be a relative topic name",
         ),
     ],
 )
@@ -239,7 +239,7 @@ def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_t
         *map_node_params(
             model_file,
             f"rig_file:={rig_file}",
-            "camera_info_topic:=/{camera}/no_camera_info",  # nobody publishes these
+            "camera_info_topic:=no_camera_info",  # nobody publishes these
             "camera_info_wait_s:=1.5",
             "lidar_frame:=lidar_not_on_tf",
             "output_frame:=map",
@@ -265,8 +265,8 @@ def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_t
 @pytest.mark.timeout(180)
 def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
     """autostart:=false: nothing until configure (diagnostics) and activate (images, outputs);
-    deactivate stops the outputs, cleanup + configure + activate runs again, shutdown finalizes;
-    SIGINT still ends the process with 0."""
+    deactivate stops the outputs, cleanup + configure + activate runs again, shutdown finalizes
+    and ends the process with 0."""
     procs.start_node(*map_node_params(model_file, "autostart:=false"))
     procs.start_listener()
     procs.start_publisher("--frames", "100000")  # waits for image subscribers
@@ -305,8 +305,7 @@ def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
     )
 
     assert lifecycle(ros_env, "shutdown")[0] == {"step": "shutdown", "success": True, "state": "finalized"}
-    assert procs.procs["node"].poll() is None
-    assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
+    assert procs.procs["node"].wait(timeout=30) == 0, procs.log("node")
 
 
 @pytest.mark.timeout(90)

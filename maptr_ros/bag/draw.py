@@ -66,9 +66,12 @@ def _replay_params(custom: dict):
     if custom.get("maptr.sync_slop_s"):
         values["sync_slop_s"] = float(custom["maptr.sync_slop_s"])
     template = custom.get("maptr.image_topic", "")
-    if "{camera}" in template:
+    if template:  # a name under each camera ('{camera}/...' in older recordings)
+        from maptr_ros.ros.node_params import legacy_camera_topic
+
         values["compressed"] = template.endswith("/compressed")
-        values["image_topic" if values["compressed"] else "raw_image_topic"] = template
+        key = "image_topic" if values["compressed"] else "raw_image_topic"
+        values[key] = legacy_camera_topic(key, template)[0]
     return T.node_params().with_values(values)
 
 

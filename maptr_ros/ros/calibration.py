@@ -91,7 +91,8 @@ def camera_info_from_msg(msg) -> CameraInfo:
     non-finite D or an R that is not a rotation."""
     w, h = int(msg.width), int(msg.height)
     what = f"camera_info '{msg.header.frame_id}'"
-    k = check_intrinsics(np.asarray(msg.k, dtype=np.float64).reshape(3, 3), w, h, what)
+    projection = "fisheye" if msg.distortion_model == "equidistant" else "pinhole"
+    k = check_intrinsics(np.asarray(msg.k, dtype=np.float64).reshape(3, 3), w, h, what, projection)
     p = np.asarray(msg.p, dtype=np.float64).reshape(3, 4)[:, :3] if len(msg.p) == 12 else np.zeros((3, 3))
     p = None if not np.any(p) else check_intrinsics(np.array(p), w, h, f"{what} P")
     d = tuple(float(v) for v in msg.d)

@@ -18,11 +18,12 @@ runs it; a failed automatic configure ends the process with code 1 and the reaso
 unconfigured, ready for another try. Under a nav2-style lifecycle manager (``autostart:=false``,
 transitions by ``change_state``) the node has no bond: set the manager's ``bond_timeout`` to 0.
 
-Topic names are relative (``{camera}/image_raw/compressed``, ``map/elements``...): ``-r
-__ns:=/perception`` moves every input and output; ``/tf``, ``/tf_static`` and ``/diagnostics``
+Topic names are relative (``<camera>/image_raw/compressed`` for each camera name,
+``map/elements``...): ``-r __ns:=/perception`` moves every input and output; ``/tf``, ``/tf_static`` and ``/diagnostics``
 stay global. Parameters marked live (:func:`~.node_params.is_live`: score thresholds,
 ``max_elements``, marker lifetime and width, ...) apply at once when set; a change of any other
 parameter while the node is configured is refused with the reason (it is read at ``configure``).
+``shutdown`` (from any state) finalizes the node and ends the process with code 0.
 
 Callbacks only store messages: images go into :class:`CameraSync`; a completed set starts decoding
 in the processor's thread pool (so decoding overlaps the inference of the set before) and replaces
@@ -67,10 +68,13 @@ from .convert import time_to_ns
 from .diagnostics import NodeStats, hardware_id, stats_to_msg
 from .frame_processor import FrameSetProcessor
 from .node_params import (
+    TOPIC_PARAMS,
+    check_camera_topic,
     coerce_param,
     declare_params,
     follow_model_cameras,
     is_live,
+    legacy_camera_topic,
     read_params,
     ros_defaults,
     spec,
@@ -104,6 +108,7 @@ class MapNode(LifecycleNode):
         self._frames: dict = {}  # camera -> last image header frame id
         self._ready = False
         self._last_log: dict = {}  # fault kind -> monotonic time of its last log line
+        self.autostarting = False  # a failed configure / activate then ends the process
         self._guard_change_state()
 
     def _configured(self) -> bool:
@@ -126,6 +131,8 @@ class MapNode(LifecycleNode):
                     )
                 value = coerce_param(name, param.value, defaults.get(name, 0.0))
                 spec(name).check(name, value)
+                if name in TOPIC_PARAMS:
+                    check_camera_topic(name, legacy_camera_topic(name, value)[0])
                 changes[name] = value
             if configured:
                 self.params.with_values(changes)  # the combination stays valid
@@ -159,7 +166,7 @@ class MapNode(LifecycleNode):
         try:
             self._configure()
         except Exception as exc:
-            self.get_logger().error(f"configure failed: {type(exc).__name__}: {exc}")
+            self.get_logger().error(f"configure failed: {type(exc).__name__}: {exc}{self._exiting()}")
             self._release()
             return FAILURE
         return SUCCESS
@@ -171,7 +178,7 @@ class MapNode(LifecycleNode):
         try:
             self._activate()
         except Exception as exc:
-            self.get_logger().error(f"activate failed: {type(exc).__name__}: {exc}")
+            self.get_logger().error(f"activate failed: {type(exc).__name__}: {exc}{self._exiting()}")
             self._deactivate()
             super().on_deactivate(state)  # back to inactive: disable the publishers again
             return FAILURE
@@ -187,7 +194,16 @@ class MapNode(LifecycleNode):
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         self.release()
+        self.get_logger().info(f"shutdown from '{state.label}': finalized, exiting")
         return SUCCESS
+
+    def _exiting(self) -> str:
+        return "; autostart: exiting" if self.autostarting else ""
+
+    @property
+    def finalized(self) -> bool:
+        """The node reached ``finalized`` (``shutdown``): the process ends."""
+        return self._state_machine.current_state[1] == "finalized"
 
     def on_error(self, state) -> TransitionCallbackReturn:
         self.get_logger().error(f"error in state '{state.label}': releasing everything")
@@ -210,16 +226,19 @@ class MapNode(LifecycleNode):
         return entity
 
     def _configure(self) -> None:
-        p = read_params(self, self._refused_params)
+        notes: list = []
+        p = read_params(self, self._refused_params, notes)
         self._ready, self._frames, self._last_log, self._said = False, {}, {}, set()
         log = self.get_logger()
+        for note in notes:
+            log.warning(note)
         self.pipeline = self._torch.submit(build_pipeline, p).result()  # on the torch thread
         cfg = self.pipeline.cfg
         self.params = p = follow_model_cameras(p, cfg.cam_names)  # cameras left at the default
         self.stats = NodeStats(p.cameras, fault_window_s=p.fault_window_s)
         log.info(
             f"model '{self.pipeline.model_name}' ({cfg.name}, classes "
-            f"{', '.join(cfg.class_names)}) on {p.device}/{p.precision}"
+            f"{', '.join(cfg.class_names)}) on {p.backend} {p.device}/{p.precision}"
         )
         rig = build_rig(p)
         if rig is not None:
@@ -536,13 +555,38 @@ def _check_params_files(argv) -> None:
             raise ValueError(f"{path}: not a YAML params file ({' '.join(str(exc).split())})") from None
 
 
+def _check_topic_overrides(argv) -> None:
+    """Raise ValueError for a ``-p <topic parameter>:=`` holding a ``{camera}`` template: rcl
+    would die parsing it as YAML (``{`` opens a mapping) with two lines that do not say why."""
+    argv = list(argv)
+    for flag, item in zip(argv, argv[1:]):
+        name, sep, value = item.partition(":=")
+        if flag not in ("-p", "--param") or not sep or name not in TOPIC_PARAMS or "{" not in value:
+            continue
+        new, note = legacy_camera_topic(name, value)
+        if note:
+            raise ValueError(f"-p {item}: {{camera}} templates are gone: write -p {name}:={new}")
+        check_camera_topic(name, value)
+
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
+FINALIZED_LINGER_S = 1.0
+"""How long a finalized node still answers requests (the ``shutdown`` reply, a ``get_state``
+right after it) before the process ends."""
+
+
+def _linger(executor, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while rclpy.ok() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=min(0.1, max(0.0, end - time.monotonic())))
+
+
 def main(args=None) -> int:
     """Entry point of ``ros2 run maptr_ros map_node``; returns 0 on SIGINT / SIGTERM (also during
-    start-up), 1 when the automatic configure / activate fails or the command line is unusable
+    start-up) and once the node is finalized (``shutdown``), 1 when the automatic configure / activate fails or the command line is unusable
     (a missing or malformed params file: one line on stderr, no traceback)."""
     node = None
     executor = None
@@ -554,18 +598,22 @@ def main(args=None) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     try:
         _check_params_files(sys.argv if args is None else args)
+        _check_topic_overrides(sys.argv if args is None else args)
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         executor = SingleThreadedExecutor()
         node = MapNode()
         executor.add_node(node)
         if node.autostart:
-            for name, trigger in (("configure", node.trigger_configure), ("activate", node.trigger_activate)):
+            node.autostarting = True  # the transition's error line is the one line of a failed start
+            for trigger in (node.trigger_configure, node.trigger_activate):
                 if trigger() != SUCCESS:
-                    node.get_logger().fatal(f"map_node: autostart: {name} failed (see above); exiting")
                     raise SystemExit(1)
+            node.autostarting = False
         spinning = True
-        while rclpy.ok():  # a timeout, so that the signal handlers run (the wait is in C)
+        while rclpy.ok() and not node.finalized:  # a timeout: the signal handlers run (the wait is in C)
             executor.spin_once(timeout_sec=0.25)
+        if node.finalized:
+            _linger(executor, FINALIZED_LINGER_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         if not spinning:
             print("map_node: interrupted during start-up", file=sys.stderr)

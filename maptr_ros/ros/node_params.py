@@ -18,6 +18,8 @@ from __future__ import annotations
 import array
 import dataclasses
 import math
+import re
+import warnings
 from dataclasses import dataclass, field
 
 from maptr_ros.vocabulary import (
@@ -90,6 +92,14 @@ DEFAULT_THRESHOLD_SPEC = Spec(
 )
 CAMERA_MODELS = ("rectified", "raw")
 LIDAR_POSE_SIZE = 7  # x y z qx qy qz qw
+LIDAR_POSE_FROM_MODEL = (0.0,) * LIDAR_POSE_SIZE
+"""``lidar_pose`` meaning "the model file's pose" (a zero quaternion is no rotation): a value, so
+that ``ros2 param get`` / ``dump`` show it and a dumped file loads again (rcl refuses ``[]``)."""
+RCLPY_PARAMS = ("use_sim_time", "start_type_description_service")
+"""Parameters every rclpy node declares itself (``ros2 param dump`` writes them): ignored here."""
+TOPIC_PARAMS = ("image_topic", "raw_image_topic", "camera_info_topic")
+"""Per-camera topic names, each under its camera's name: ``<camera>/<name>``."""
+_TOPIC_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 @dataclass
@@ -104,10 +114,13 @@ class NodeParams:
     )
     compressed: bool = _param(True, "subscribe to CompressedImage (true) or raw Image (false)")
     image_topic: str = _param(
-        "{camera}/image_raw/compressed",
-        "compressed image topic ({camera} = name; relative: in the node's namespace)",
+        "image_raw/compressed",
+        "compressed image topic of each camera, under its name: <camera>/<image_topic> (relative: "
+        "in the node's namespace; -r remaps any other name)",
     )
-    raw_image_topic: str = _param("{camera}/image_raw", "raw image topic, used when compressed is false")
+    raw_image_topic: str = _param(
+        "image_raw", "raw image topic of each camera, under its name (<camera>/image_raw); compressed: false"
+    )
     camera_model: str = _param(
         "rectified",
         "rectified: images without distortion, K' = P (K where P is zero); raw: images undistorted "
@@ -117,7 +130,9 @@ class NodeParams:
     jpeg_reduced_decode: bool = _param(
         True, "decode JPEGs at 1/2, 1/4 or 1/8 size when the model input stays covered"
     )
-    camera_info_topic: str = _param("{camera}/camera_info", "CameraInfo topic ('' = none: rig_file only)")
+    camera_info_topic: str = _param(
+        "camera_info", "CameraInfo topic of each camera, under its name ('' = none: rig_file only)"
+    )
     camera_info_wait_s: float = _param(
         2.0, "how long camera_info is waited for before rig_file intrinsics stand in", lo=0.0
     )
@@ -143,8 +158,8 @@ class NodeParams:
         LIDAR_FRAME, "name of the model's own frame (x right, y forward): output_frame may name it"
     )
     lidar_pose: list = _param(
-        [],
-        "pose of the model's frame in base_frame, x y z qx qy qz qw ([] = the model file's, else "
+        list(LIDAR_POSE_FROM_MODEL),
+        "pose of the model's frame in base_frame, x y z qx qy qz qw (all 0 = the model file's, else "
         "the nuScenes lidar_top); a lidar frame on tf is only compared with it",
         item_type=float,
     )
@@ -211,10 +226,8 @@ class NodeParams:
             raise ValueError(
                 f"parameter 'anchor_camera' '{self.anchor_camera}' is not in 'cameras' {self.cameras}"
             )
-        for key in ("image_topic", "raw_image_topic", "camera_info_topic"):
-            value = getattr(self, key)
-            if "{camera}" not in value and not (key == "camera_info_topic" and value == ""):
-                raise ValueError(f"parameter '{key}' must contain '{{camera}}'")
+        for key in TOPIC_PARAMS:
+            check_camera_topic(key, getattr(self, key))
         for key in ("base_frame", "lidar_frame", "output_frame", "fixed_frame"):
             if not getattr(self, key):
                 raise ValueError(f"parameter '{key}' must name a frame")
@@ -234,10 +247,12 @@ class NodeParams:
         return out
 
     @classmethod
-    def from_ros_values(cls, values: dict, where: str = "") -> NodeParams:
+    def from_ros_values(cls, values: dict, where: str = "", notes: list | None = None) -> NodeParams:
         """Parameters from {ROS parameter name: value} (missing ones: defaults), coerced to the
         defaults' types and validated. Unknown names and bad values raise ValueError (prefixed by
-        ``where``, e.g. the file)."""
+        ``where``, e.g. the file). A deprecated value that still has a meaning (a topic template
+        ``{camera}/image_raw``, see :func:`legacy_camera_topic`) is taken with a warning: appended
+        to ``notes``, else issued as a ``FutureWarning``."""
         prefix = f"{where}: " if where else ""
         defaults = ros_defaults()
         fields = {}
@@ -248,6 +263,15 @@ class NodeParams:
                     thresholds[name[len(THRESHOLD_PREFIX) :]] = coerce_param(
                         name, value, DEFAULT_SCORE_THRESHOLD
                     )
+                elif name in RCLPY_PARAMS:
+                    continue
+                elif name in TOPIC_PARAMS:
+                    topic, note = legacy_camera_topic(name, coerce_param(name, value, defaults[name]))
+                    fields[name] = topic
+                    if note and notes is not None:
+                        notes.append(prefix + note)
+                    elif note:
+                        warnings.warn(prefix + note, FutureWarning, stacklevel=2)
                 elif name in defaults:
                     fields[_field_name(name)] = coerce_param(name, value, defaults[name])
                 else:
@@ -259,7 +283,7 @@ class NodeParams:
         return params
 
     @classmethod
-    def from_yaml(cls, path) -> NodeParams:
+    def from_yaml(cls, path, notes: list | None = None) -> NodeParams:
         """Parameters of a ROS parameter file (``<node or /**>: ros__parameters:``, nested names
         flattened with dots as ``--params-file`` does), on top of the defaults.
 
@@ -274,7 +298,7 @@ class NodeParams:
         except (OSError, RuntimeError, yaml.YAMLError, AttributeError, TypeError) as exc:
             raise ValueError(f"{path}: not a readable ROS parameter file ({exc})") from None
         values = {name: parameter_value_to_python(m.value) for name, m in msgs.items()}
-        return cls.from_ros_values(values, str(path))
+        return cls.from_ros_values(values, str(path), notes)
 
     def with_overrides(self, items) -> NodeParams:
         """A copy with ``["name:=value", ...]`` applied, each value parsed as ``-p name:=value``
@@ -300,12 +324,13 @@ class NodeParams:
         return {"default": self.score_threshold_default, **own}
 
     def lidar_pose_matrix(self):
-        """``lidar_pose`` as a (4, 4) model frame -> base_frame transform, None when empty.
+        """``lidar_pose`` as a (4, 4) model frame -> base_frame transform, None for "the model
+        file's" (:data:`LIDAR_POSE_FROM_MODEL`, or an empty list).
 
         Raises:
             ValueError: not 7 finite numbers, or a quaternion far from unit length.
         """
-        if not self.lidar_pose:
+        if not self.lidar_pose or tuple(self.lidar_pose) == LIDAR_POSE_FROM_MODEL:
             return None
         import numpy as np
 
@@ -314,26 +339,65 @@ class NodeParams:
         v = np.asarray(self.lidar_pose, dtype=np.float64)
         if v.shape != (LIDAR_POSE_SIZE,) or not np.all(np.isfinite(v)):
             raise ValueError(
-                f"parameter 'lidar_pose' must be [] or 7 finite numbers x y z qx qy qz qw, got {self.lidar_pose}"
+                f"parameter 'lidar_pose' must be 7 finite numbers x y z qx qy qz qw (all 0: the model file's), "
+                f"got {self.lidar_pose}"
             )
         if quat_norm_error(v[3:]) > 1e-3:
             raise ValueError(f"parameter 'lidar_pose': quaternion {v[3:].tolist()} is not of unit length")
         return transform_from_quat_xyzw(v[:3], v[3:] / np.linalg.norm(v[3:]))
 
-    def node_topic(self, template: str, camera: str) -> str:
-        """The topic of ``camera`` as the node names it: relative names are resolved by ROS in the
-        node's namespace (``-r __ns:=/perception``)."""
-        return template.replace("{camera}", camera)
+    def node_topic(self, name: str, camera: str) -> str:
+        """The topic of ``camera`` as the node names it, ``<camera>/<name>`` (``name``: the value
+        of a topic parameter, e.g. ``image_raw/compressed``; a legacy ``{camera}`` template is
+        filled in): relative, so ROS resolves it in the node's namespace."""
+        if "{camera}" in name:
+            return name.replace("{camera}", camera)
+        return f"{camera}/{name}"
 
-    def topic(self, template: str, camera: str) -> str:
-        """The topic of ``camera`` for a node in the root namespace (the bag tools: a relative
-        template ``{camera}/image_raw`` is ``/cam_front/image_raw``)."""
-        name = self.node_topic(template, camera)
-        return name if name.startswith("/") else "/" + name
+    def topic(self, name: str, camera: str) -> str:
+        """The topic of ``camera`` for a node in the root namespace (the bag tools: ``image_raw``
+        of ``cam_front`` is ``/cam_front/image_raw``)."""
+        full = self.node_topic(name, camera)
+        return full if full.startswith("/") else "/" + full
 
 
 def _field_name(ros_name: str) -> str:
     return "score_threshold_default" if ros_name == THRESHOLD_PREFIX + "default" else ros_name
+
+
+def check_camera_topic(name: str, value: str) -> None:
+    """Raise ValueError unless ``value`` is a relative topic name to put under each camera's name
+    (``image_rect/compressed``; ``''`` for ``camera_info_topic``), with what to write instead."""
+    if name == "camera_info_topic" and value == "":
+        return
+    if "{" in value or "}" in value:
+        raise ValueError(
+            f"parameter '{name}' no longer takes a {{camera}} template ('{value}'): write the name "
+            f"under each camera (e.g. {name}:={NodeParams().ros_values()[name]}) and remap any other "
+            f"topic (-r cam_front/{NodeParams().ros_values()[name]}:=/your/topic)"
+        )
+    if not _TOPIC_NAME.fullmatch(value):
+        hint = (
+            " (relative: it goes under each camera's name; remap absolute names)"
+            if value.startswith(("/", "~"))
+            else ""
+        )
+        raise ValueError(
+            f"parameter '{name}' must be a relative topic name such as "
+            f"'{NodeParams().ros_values()[name]}' (letters, digits, _ and /), got '{value}'{hint}"
+        )
+
+
+def legacy_camera_topic(name: str, value: str) -> tuple[str, str | None]:
+    """(value, deprecation note): an old ``{camera}/<name>`` template becomes ``<name>`` with a
+    note saying what to write; any other value is returned as it is (and validated later)."""
+    if value.startswith("{camera}/") and "{" not in value[len("{camera}/") :]:
+        new = value[len("{camera}/") :]
+        return new, (
+            f"parameter '{name}': the template '{value}' is deprecated, write {name}: {new} (each "
+            f"camera's topic is <camera>/{new})"
+        )
+    return value, None
 
 
 def ros_defaults() -> dict:
@@ -389,9 +453,8 @@ def descriptor(name: str, default):
 
     s = spec(name)
     text = s.doc + (f" ({' | '.join(s.choices)})" if s.choices and " | " not in s.doc else "")
-    unset = unset_by_default(name, default)
-    kind = Parameter.Type.DOUBLE_ARRAY if unset else Parameter.Type.from_parameter_value(default)
-    d = ParameterDescriptor(name=name, type=kind.value, description=text, dynamic_typing=not unset)
+    kind = Parameter.Type.from_parameter_value(default)
+    d = ParameterDescriptor(name=name, type=kind.value, description=text, dynamic_typing=True)
     if isinstance(default, float) and (s.lo is not None or s.hi is not None):
         d.floating_point_range = [
             FloatingPointRange(
@@ -417,13 +480,6 @@ def descriptor(name: str, default):
     return d
 
 
-def unset_by_default(name: str, default) -> bool:
-    """A list of numbers whose default is empty (``lidar_pose``): declared as a statically typed
-    double array without a value (``ros2 param get`` says "not set"; an empty list would be
-    declared as a byte array), and left out of the parameter file (rcl refuses empty lists)."""
-    return isinstance(default, list) and not default and spec(name).item_type is float
-
-
 def declare_params(node) -> dict:
     """Declare every parameter on ``node`` with its default and its own descriptor.
 
@@ -432,24 +488,23 @@ def declare_params(node) -> dict:
     :func:`read_params` fails the configure transition with the reason instead of the node
     dying in its constructor."""
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-    from rclpy.parameter import Parameter
 
     refused = {}
     for name, default in ros_defaults().items():
-        value = Parameter.Type.DOUBLE_ARRAY if unset_by_default(name, default) else default
         try:
-            node.declare_parameter(name, value, descriptor(name, default))
+            node.declare_parameter(name, default, descriptor(name, default))
         except (InvalidParameterValueException, InvalidParameterTypeException):
             # rclpy keeps the command-line / file overrides here (no public accessor)
             override = node._parameter_overrides.get(name)
             refused[name] = override.value if override is not None else None
-            node.declare_parameter(name, value, descriptor(name, default), ignore_override=True)
+            node.declare_parameter(name, default, descriptor(name, default), ignore_override=True)
     return refused
 
 
-def read_params(node, refused: dict | None = None) -> NodeParams:
+def read_params(node, refused: dict | None = None, notes: list | None = None) -> NodeParams:
     """The declared parameters' current values as a validated :class:`NodeParams`
-    (``refused``: values from :func:`declare_params` that rclpy did not accept).
+    (``refused``: values from :func:`declare_params` that rclpy did not accept; ``notes``: gets
+    the deprecation warnings, see :meth:`NodeParams.from_ros_values`).
 
     Raises:
         ValueError: a parameter of the wrong type, out of range or an inconsistent combination.
@@ -459,7 +514,7 @@ def read_params(node, refused: dict | None = None) -> NodeParams:
         value = node.get_parameter_or(name, None)
         values[name] = default if value is None or value.value is None else value.value
     values.update(refused or {})
-    return NodeParams.from_ros_values(values)
+    return NodeParams.from_ros_values(values, notes=notes)
 
 
 def follow_model_cameras(params: NodeParams, cam_names) -> NodeParams:

@@ -32,6 +32,7 @@ HOUR_NS = 3_600 * 1_000_000_000
 FAULTS = {
     "corrupt_jpeg": "cam_front_left's JPEG with 3 bytes inverted (damage libjpeg notices)",
     "future_image": "cam_back's image stamped one hour ahead",
+    "future_set": "every camera's image stamped one hour ahead (a whole frame set from a wrong clock)",
     "clock_back": "the stamps step back (a bag played again) to --step-back-s before the earliest one sent",
     "future_tf": "one extra map -> base_link on /tf stamped one hour ahead",
     "bad_quat": "this frame's map -> base_link has a quaternion of norm 0.58",
@@ -119,7 +120,7 @@ def main(argv=None):
             img_stamp = stamp
             if fault == "corrupt_jpeg" and c == "cam_front_left":
                 data = corrupt_jpeg(data)
-            if fault == "future_image" and c == "cam_back":
+            if (fault == "future_image" and c == "cam_back") or fault == "future_set":
                 img_stamp = ns_to_time(s_ns + HOUR_NS)
             msg = CompressedImage(format="jpeg", data=data)
             msg.header.stamp, msg.header.frame_id = img_stamp, c
