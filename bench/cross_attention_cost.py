@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 import torch
+from machine import print_machine
 
 from maptr_ros.testing.forked import run_forked
 
@@ -103,6 +104,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--train", action="store_true", help="a training step instead of inference")
     args = ap.parse_args(argv)
+    print_machine()
     what = "training step" if args.train else "inference frame"
     print(f"per {what}, batch 1, 6 cameras, fp32, {args.threads} threads, median of {args.repeats}")
     head = "" if args.train else " after the neck |"

@@ -15,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+from machine import print_machine
 
 from maptr_ros.eval.chamfer_ap import evaluate
 
@@ -90,6 +91,7 @@ def main(argv=None) -> None:
     ap.add_argument("--preds-per-class", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    print_machine()
     t0 = time.perf_counter()
     gts, preds = make_dataset(args.samples, args.preds_per_class, args.seed)
     t1, c1 = time.perf_counter(), time.process_time()

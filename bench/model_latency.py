@@ -27,24 +27,11 @@ import time
 from pathlib import Path
 
 import torch
+from machine import print_machine
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, get_config
 from maptr_ros.model.fuse import prepare_for_inference
-
-
-def matmul_gflops(dtype, n=1024, reps=10, trials=5) -> float:
-    """This machine's n^3 matmul throughput: the best of ``trials`` timings of ``reps`` products
-    (the best, because other processes on a shared machine only ever slow it down)."""
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    a @ b
-    best = float("inf")
-    for _ in range(trials):
-        t = time.perf_counter()
-        for _ in range(reps):
-            a @ b
-        best = min(best, time.perf_counter() - t)
-    return 2 * n**3 * reps / best / 1e9
 
 
 @torch.no_grad()
@@ -208,10 +195,7 @@ def main(argv=None):
         f"{'plain model' if args.no_prepare else 'prepare_for_inference'}; "
         "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model"
     )
-    peak = {}
-    for dt, name in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
-        peak[name] = matmul_gflops(dt)
-        print(f"matmul 1024^3 {name}: {peak[name]:.1f} GFLOP/s")
+    peak = print_machine()
     stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
     print(
         f"\n{'config':14s} {'prec':8s} "

@@ -33,6 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from machine import print_machine
 
 from maptr_ros.model.checkpoint import DEFAULT_MODEL_FILE
 from maptr_ros.pipeline import MapPipeline
@@ -90,6 +91,7 @@ def main(argv=None):
     )
     ap.add_argument("--json", default="", help="also write the numbers to this file")
     args = ap.parse_args(argv)
+    print_machine()
 
     tmp = Path(tempfile.mkdtemp(prefix="maptr_bench_"))
     model_file = args.model_file or (str(DEFAULT_MODEL_FILE) if Path(DEFAULT_MODEL_FILE).is_file() else "")

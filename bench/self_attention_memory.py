@@ -23,6 +23,7 @@ import statistics
 import time
 
 import torch
+from machine import print_machine
 
 from maptr_ros.testing.forked import run_forked
 
@@ -84,6 +85,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3, help="timed steps (median) after the first")
     ap.add_argument("--png", default=None, help="also draw memory and time vs N into this PNG")
     args = ap.parse_args(argv)
+    print_machine()
     print(
         f"decoder training step, r50_nusc dims, {args.layers} layers, 20 points, "
         f"{'explicit' if args.explicit else 'fused'} attention, {args.threads} threads"

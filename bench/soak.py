@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import print_machine
 
 from maptr_ros.model import get_config
 from maptr_ros.ros_process import clean_stale_shm, local_dds_env
@@ -102,6 +103,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workdir", default="", help="logs and records (default: a new temporary folder)")
     ap.add_argument("--json", default="", help="also write the numbers to this file")
     args = ap.parse_args(argv)
+    print_machine()
 
     work = Path(args.workdir or tempfile.mkdtemp(prefix="maptr_soak_"))
     work.mkdir(parents=True, exist_ok=True)

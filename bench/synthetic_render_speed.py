@@ -18,6 +18,7 @@ import argparse
 import time
 
 import numpy as np
+from machine import print_machine
 
 from maptr_ros.data.synthetic import WORLDS, SyntheticDataset
 from maptr_ros.data.synthetic.sensor import apply_sensor
@@ -52,6 +53,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.frames < 1 or a.scenes < 1:
         p.error("--frames and --scenes must be >= 1")
+    print_machine()
     for scale in (float(s) for s in a.scales.split(",")):
         per_frame = render_seconds(scale, a.frames, world=a.world, scenes=a.scenes)
         w, h = round(1600 * scale), round(900 * scale)

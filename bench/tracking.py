@@ -18,6 +18,8 @@ import shutil
 import time
 from pathlib import Path
 
+from machine import print_machine
+
 DRIVES = {
     # name: (frames, seed, kind); images at half size like maptr-demo
     "demo": (48, 0, "crossing"),
@@ -82,6 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--node-param", action="append", default=[], help="extra NAME:=VALUE for both runs")
     ap.add_argument("--jobs", type=int, default=1, help="replays at once (processes)")
     args = ap.parse_args(argv)
+    print_machine()
     runs = []
     for name in args.drives:
         frames, seed, kind = DRIVES[name]

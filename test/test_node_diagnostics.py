@@ -1,17 +1,43 @@
-"""NodeStats -> DiagnosticArray: levels, rates, stage latencies, faults, waiting list."""
+"""NodeStats -> DiagnosticArray: levels, rates, stage latencies, faults, waiting list.
 
-import time
+NodeStats reads ``time.monotonic``; the tests give it a clock of their own (``clock``), so rates
+and fault windows are exact whatever the machine's load."""
 
+import types
+
+import pytest
+
+import maptr_ros.ros.diagnostics as diagnostics
 from maptr_ros.ros.camera_sync import CameraSync
 from maptr_ros.ros.convert import ns_to_time
 from maptr_ros.ros.diagnostics import NodeStats, diagnostics_to_dict, stats_to_msg
 
 
-def test_snapshot_to_message_and_back():
+class Clock:
+    """A monotonic clock that moves only when told (``advance``)."""
+
+    def __init__(self):
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    c = Clock()
+    monkeypatch.setattr(diagnostics, "time", types.SimpleNamespace(monotonic=c.monotonic))
+    return c
+
+
+def test_snapshot_to_message_and_back(clock):
     stats = NodeStats(["a", "b"])
     for _ in range(5):
         stats.frame("a")
-        time.sleep(0.01)
+        clock.advance(0.01)
     stats.stage("pipeline_model", 0.1)
     stats.stage("pipeline_model", 0.3)
     stats.count("dropped", 2)
@@ -21,7 +47,7 @@ def test_snapshot_to_message_and_back():
     stats.set_sync(sync.stats)
     d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "map_node", ns_to_time(0)))
     inputs, inf, faults = d["map_node: inputs"], d["map_node: inference"], d["map_node: faults"]
-    assert float(inputs["rate_hz/a"]) > 10 and inputs["rate_hz/b"] == "0.00"
+    assert inputs["rate_hz/a"] == "80.00" and inputs["rate_hz/b"] == "0.00"  # 4 intervals in 0.05 s
     assert inputs["level"] == 1 and inputs["message"] == "no frames from b"
     assert inputs["sets_incomplete"] == "1" and inputs["missing/b"] == "1"
     assert inf["latency_ms/pipeline_model"] == "200.00"
@@ -55,7 +81,7 @@ def test_key_names_are_the_vocabulary_s():
     assert set(FAULT_KINDS) <= set(faults) and faults[DiagKey.last_fault("wrong_size")] == "a: 10x10"
 
 
-def test_idle_is_ok_faults_warn_only_within_their_window_and_notes_warn():
+def test_idle_is_ok_faults_warn_only_within_their_window_and_notes_warn(clock):
     stats = NodeStats(["a"], fault_window_s=0.3)
     stats.frame("a")
     stats.set_idle(True)
@@ -70,7 +96,9 @@ def test_idle_is_ok_faults_warn_only_within_their_window_and_notes_warn():
     d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
     assert d["n: faults"]["level"] == 1 and d["n: faults"]["message"] == "decode: 1 in the last 0.3 s"
     assert d["n: faults"]["recent/decode"] == "1" and d["n: faults"]["fault_window_s"] == "0.30"
-    time.sleep(0.35)
+    clock.advance(0.29)
+    assert diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))["n: faults"]["level"] == 1
+    clock.advance(0.06)
     d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))
     assert (
         d["n: faults"]["level"] == 0 and d["n: faults"]["message"] == "no faults in the last 0.3 s (1 before)"
@@ -79,7 +107,7 @@ def test_idle_is_ok_faults_warn_only_within_their_window_and_notes_warn():
 
     for _ in range(3):
         stats.frame("a")
-        time.sleep(0.01)
+        clock.advance(0.01)
     stats.set_value("motion_compensation", "off: no transform odom -> base_link on /tf")
     stats.set_note("lidar_pose", "tf has base_link -> lidar_top elsewhere")
     d = diagnostics_to_dict(stats_to_msg(stats.snapshot(), "n", ns_to_time(0)))

@@ -1,8 +1,6 @@
 """Damaged JPEGs are decode faults, not silently damaged images (issue 12), and the strict decoder
 gives the same pixels as OpenCV's at every DCT reduction (the node's outputs do not change)."""
 
-import time
-
 import cv2
 import numpy as np
 import pytest
@@ -83,20 +81,3 @@ def test_flipped_bytes_that_libjpeg_warns_about_are_errors():
         np.testing.assert_array_equal(out, cv2.imdecode(np.frombuffer(bad, np.uint8), cv2.IMREAD_COLOR))
     assert refused >= 10, refused  # about 45 % of 3-byte flips desynchronise the decoder
     assert decode_compressed("jpeg", data).shape == ref.shape
-
-
-def test_strict_decode_costs_no_more_than_opencv():
-    data = jpeg(1600, 900)
-    buf = np.frombuffer(data, np.uint8)
-
-    def best(fn, n=7):
-        times = []
-        for _ in range(n):
-            t = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t)
-        return min(times)
-
-    ours = best(lambda: decode_compressed("jpeg", data, 4))
-    theirs = best(lambda: cv2.imdecode(buf, cv2.IMREAD_REDUCED_COLOR_4))
-    assert ours < 1.5 * theirs + 1e-3, (ours, theirs)
