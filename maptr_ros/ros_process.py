@@ -7,9 +7,12 @@ No ros2cli exists on PyPI, so tests, benchmarks, the replay tool and the demo re
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import random
 import sys
+import tempfile
 from pathlib import Path
 
 _REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -37,16 +40,73 @@ def ament_prefix() -> str:
     return os.environ.get("AMENT_PREFIX_PATH") or sys.prefix
 
 
+DOMAIN_RANGE = (10, 233)  # ROS_DOMAIN_IDs handed out here (Fast DDS's ports allow up to 232)
+_DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "maptr_ros_domains"
+_held: dict = {}  # domain id -> open lock file of the domains this process holds
+
+
+def claim_domain() -> int:
+    """A ROS_DOMAIN_ID in ``DOMAIN_RANGE`` no other process on this machine holds, held by this
+    process until :func:`release_domain` or its end.
+
+    Each domain has a lock file under the temporary directory (``maptr_ros_domains/<id>.lock``);
+    holding the domain is holding an exclusive ``flock`` on it, so concurrent test runs, tools and
+    benchmarks never share a domain, and a crashed process frees its domains. The least recently
+    claimed free domain is taken (lock files are touched when claimed), so a domain just released
+    is not reused while others are free.
+
+    Raises:
+        RuntimeError: every domain of the range is held.
+    """
+    _DOMAIN_LOCKS.mkdir(parents=True, exist_ok=True)
+    with contextlib.suppress(OSError):
+        _DOMAIN_LOCKS.chmod(0o1777)  # shared by every user of the machine
+
+    def last_claimed(domain: int) -> float:
+        try:
+            return (_DOMAIN_LOCKS / f"{domain}.lock").stat().st_mtime
+        except OSError:
+            return 0.0
+
+    candidates = [d for d in range(*DOMAIN_RANGE) if d not in _held]
+    random.shuffle(candidates)  # ties (never claimed) in random order
+    for domain in sorted(candidates, key=last_claimed):
+        path = _DOMAIN_LOCKS / f"{domain}.lock"
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        os.utime(fd)
+        _held[domain] = fd
+        return domain
+    raise RuntimeError(
+        f"no free ROS domain in {DOMAIN_RANGE[0]}..{DOMAIN_RANGE[1] - 1} (locks in {_DOMAIN_LOCKS})"
+    )
+
+
+def release_domain(domain: int) -> None:
+    """Give back a domain of :func:`claim_domain` (its processes should have ended)."""
+    fd = _held.pop(int(domain), None)
+    if fd is not None:
+        os.close(fd)  # closing the file drops the lock
+
+
 def local_dds_env(domain_id: int | None = None, base: dict | None = None) -> dict:
     """Environment for a ROS process that talks over shared memory only, on its own domain.
 
     Args:
-        domain_id: ROS_DOMAIN_ID to use; a random one in [10, 200) when None.
+        domain_id: ROS_DOMAIN_ID to use; when None, one of :func:`claim_domain` (held by this
+            process until it ends or releases it).
         base: environment to start from (default: ``os.environ``).
     """
     env = dict(os.environ if base is None else base)
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(shm_profile_path())
-    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randrange(10, 200))
+    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else claim_domain())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("AMENT_PREFIX_PATH", ament_prefix())
     env.pop("RMW_IMPLEMENTATION", None)

@@ -84,11 +84,30 @@ def test_missing_or_malformed_params_file_is_one_line(ros_env, tmp_path):
     ), lines
 
 
+def wait_for_mapping(p: subprocess.Popen, needle: str, timeout_s: float = 60.0) -> None:
+    """Wait until the process ``p`` has mapped a file whose path holds ``needle`` (a shared
+    library it imports, a shared-memory segment it opens); fail if it ends or takes too long."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert p.poll() is None, f"ended with {p.returncode} before mapping {needle}"
+        try:
+            with open(f"/proc/{p.pid}/maps") as f:
+                if needle in f.read():
+                    return
+        except OSError:
+            pass
+        time.sleep(0.005)
+    raise AssertionError(f"no {needle} mapped within {timeout_s} s")
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(120)
-# Not earlier: the console-script wrapper itself (importlib.metadata) runs before any of our code.
-@pytest.mark.parametrize("delay_s", [0.8, 1.5])
-def test_ctrl_c_during_start_up_is_one_line(ros_env, model_file, delay_s):
+# The phase of the start-up is recognised by what the process has mapped: rclpy's extension (the
+# node module's imports are loading; our handler is installed by then, the console-script wrapper
+# runs before any of our code) or a Fast DDS shared-memory segment (rclpy is up; the node is being
+# made and configured, the model read).
+@pytest.mark.parametrize("phase, needle", [("imports", "_rclpy_pybind11"), ("dds", "/dev/shm/")])
+def test_ctrl_c_during_start_up_is_one_line(ros_env, model_file, phase, needle):
     """Ctrl-C while the node's modules load or its model is read: exit 0, one line, no traceback."""
     p = subprocess.Popen(
         ros2_run_argv("maptr_ros", "map_node", "--ros-args", "-p", f"model_file:={model_file}"),
@@ -98,7 +117,11 @@ def test_ctrl_c_during_start_up_is_one_line(ros_env, model_file, delay_s):
         text=True,
         start_new_session=True,
     )
-    time.sleep(delay_s)
+    try:
+        wait_for_mapping(p, needle)
+    except AssertionError:
+        p.kill()
+        raise
     os.kill(p.pid, signal.SIGINT)
     out, _ = p.communicate(timeout=60)
     lines = out.strip().splitlines()

@@ -4,7 +4,6 @@ shared-memory transport on a domain of its own. A tiny model with random weights
 0) makes every frame produce ``max_num`` elements."""
 
 import signal
-import time
 from pathlib import Path
 
 import cv2
@@ -288,10 +287,14 @@ def test_managed_lifecycle_without_autostart(procs, model_file, ros_env):
     assert lifecycle(ros_env, "deactivate")[0]["state"] == "inactive"
     n_pub, n_out = len(procs.records("publisher")), len(published_after(procs, 0))
     n_diag = sum(r["topic"] == "diagnostics" for r in procs.records("listener"))
-    time.sleep(2.5)
+    # wait until images kept coming (3 more sets) and diagnostics still run (2 more): none was used
+    procs.wait_for(lambda: len(procs.records("publisher")) >= n_pub + 3, 60, "images while inactive")
+    procs.wait_for(
+        lambda: sum(r["topic"] == "diagnostics" for r in procs.records("listener")) >= n_diag + 2,
+        60,
+        "diagnostics while inactive",
+    )
     assert len(published_after(procs, 0)) <= n_out + 1  # at most the set in flight
-    assert len(procs.records("publisher")) > n_pub  # images kept coming, were not used
-    assert sum(r["topic"] == "diagnostics" for r in procs.records("listener")) >= n_diag + 2
 
     steps = lifecycle(ros_env, "cleanup", "configure", "activate")
     assert [(s["step"], s["success"], s["state"]) for s in steps] == [
