@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import signal
 import statistics
 import sys
@@ -115,7 +114,7 @@ def main(argv=None):
     )
 
     clean_stale_shm()  # segments of hard-killed DDS processes of earlier runs
-    procs = RosProcesses(local_dds_env(random.randrange(10, 200)), tmp)
+    procs = RosProcesses(local_dds_env(), tmp)
     node_args = ["-p", f"model_file:={model_file}", "-p", f"torch_threads:={args.torch_threads}"]
     node_args += ["-p", f"backend:={args.backend}", "-p", f"precision:={args.precision}"]
     if thr is not None:

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import random
 import signal
 import sys
 import tempfile
@@ -124,7 +123,7 @@ def main(argv=None) -> int:
     )
 
     clean_stale_shm()
-    procs = RosProcesses(local_dds_env(random.randrange(10, 200)), work)
+    procs = RosProcesses(local_dds_env(), work)
     rss: list = []  # (seconds since the first frame, MB)
     failures: list = []
     try:
