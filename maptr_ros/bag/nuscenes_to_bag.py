@@ -24,13 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from maptr_ros.geometry import invert_rigid, output_from_lidar, transform_from_quat_wxyz
-from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME, ROS_CAMERA_NAMES
+from maptr_ros.geometry import transform_from_quat_wxyz
+from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, MAP_FRAME, ROS_CAMERA_NAMES
 
 from . import messages as M
 from . import topics as T
 from .demo_bag import gt_message, static_transforms
 from .io import BagWriter
+from .nuscenes_gt import sample_gt
 from .typestore import ELEMENT_ARRAY
 
 LIDAR = "LIDAR_TOP"
@@ -130,21 +131,7 @@ def scene_events(
         c = samples.calibration(token)
         i = [n.upper() for n in c["cam_names"]].index(anchor_channel)
         anchor_ns = int(c["cam_timestamps"][i]) * 1000
-        ego_at_anchor = c["cam_ego2global"][i]
-        lidar2global = c["lidar2global"]
-        ego_at_lidar = c["ego2global"]
-        if output_frame == MAP_FRAME:
-            out_from_ego = ego_at_lidar
-        elif output_frame in (BASE_FRAME, LIDAR_FRAME):
-            out_from_ego = invert_rigid(ego_at_anchor) @ ego_at_lidar  # base_link at the anchor image
-            if output_frame == LIDAR_FRAME:
-                out_from_ego = invert_rigid(c["lidar2ego"]) @ out_from_ego
-        else:
-            raise ValueError(f"output frame must be {BASE_FRAME}, {LIDAR_FRAME} or {MAP_FRAME}")
-        vectors = identities.assign(
-            samples.map_gt(c["location"]).vectors(lidar2global, samples.class_ids), lidar2global
-        )
-        out_from_lidar = output_from_lidar(c["lidar2ego"], out_from_ego)
+        vectors, out_from_lidar = sample_gt(samples, c, i, output_frame, identities)
         events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar, "token": token}))
         token = nusc.get("sample", token)["next"]
     events.sort(key=lambda e: (e.stamp_ns, e.order))

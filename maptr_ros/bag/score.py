@@ -209,7 +209,7 @@ def _image_topics(rec: Recording) -> tuple[list, str | None]:
         cams = []
     template = rec.custom.get("maptr.image_topic", "")
     anchor = rec.custom.get("maptr.anchor_camera")
-    if cams and template:  # a name under each camera ('{camera}/...' in older recordings)
+    if cams and "{camera}" in template:
         from maptr_ros.ros.node_params import NodeParams
 
         topic = NodeParams().topic  # the replay's rule: relative templates in the root namespace
@@ -298,8 +298,10 @@ def input_problems(custom: dict) -> list[str]:
     return [str(v) for v in value] if isinstance(value, list) else [str(value)]
 
 
-def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
-    """Everything ``maptr-score-bag`` reports, as a JSON-able dict.
+def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5), gt_source=None) -> dict:
+    """Everything ``maptr-score-bag`` reports, as a JSON-able dict. ``gt_source``: ground truth
+    built elsewhere instead of ``/map/gt``, a function of the :class:`Recording` returning (stamp ->
+    [MapElement], frame, class names, model name) (:mod:`maptr_ros.bag.nuscenes_gt`).
 
     Raises:
         NothingToScore: the recording holds no output (the node published nothing) or there is no
@@ -315,6 +317,8 @@ def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5)) -> dict:
             f"{path}: no {T.ELEMENTS} messages: the node published nothing, there is nothing to score"
             + (f" ({len(rec.gt)} ground-truth frames)" if rec.gt else "")
         )
+    if gt_source is not None:
+        rec.gt, rec.gt_frame, rec.gt_classes, rec.gt_model = gt_source(rec)
     if not rec.gt:
         raise NothingToScore(
             f"{gt_path or path}: no {T.GT} messages: no ground truth to score against (give --gt BAG)"

@@ -1,6 +1,8 @@
 """``maptr-score-bag OUT``: score a recorded replay (accuracy against ``/map/gt``, latency, drops).
 
-See :mod:`maptr_ros.bag.score`. Exit codes: :mod:`maptr_ros.cli_errors` (1: unreadable bag, a
+``--nuscenes DATAROOT --version V`` scores against the official MapTRv2 ground truth of the key
+frames built from a nuScenes dataroot instead (recordings of bags without ``/map/gt``, e.g. those
+of foxglove/nuscenes2mcap; :mod:`maptr_ros.bag.nuscenes_gt`). See :mod:`maptr_ros.bag.score`. Exit codes: :mod:`maptr_ros.cli_errors` (1: unreadable bag, a
 recording without outputs or without ground truth, a failed replay).
 """
 
@@ -17,7 +19,16 @@ PROG = "maptr-score-bag"
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("bag", help="output bag of maptr-replay")
-    p.add_argument("--gt", default=None, help="take /map/gt from this bag instead")
+    gt = p.add_mutually_exclusive_group()
+    gt.add_argument("--gt", default=None, help="take /map/gt from this bag instead")
+    gt.add_argument(
+        "--nuscenes",
+        default=None,
+        metavar="DATAROOT",
+        help="build the ground truth of each output's key frame from this nuScenes dataroot "
+        "(tables and maps/expansion) instead",
+    )
+    p.add_argument("--version", default="v1.0-trainval", help="nuScenes table version for --nuscenes")
     p.add_argument("--json", default=None, help="write the report as JSON here")
     p.add_argument("--thresholds", default="0.5,1.0,1.5", help="Chamfer thresholds in metres")
     return p
@@ -33,7 +44,12 @@ def main(argv=None) -> int:
         thresholds = tuple(float(t) for t in a.thresholds.split(","))
     except ValueError:
         p.error(f"--thresholds must be comma-separated numbers, got {a.thresholds!r}")
-    report = score_bag(a.bag, a.gt, thresholds)
+    source = None
+    if a.nuscenes:
+        from maptr_ros.bag.nuscenes_gt import nuscenes_gt_source
+
+        source = nuscenes_gt_source(a.nuscenes, a.version)
+    report = score_bag(a.bag, a.gt, thresholds, gt_source=source)
     print(format_report(report))
     if a.json:
         try:
