@@ -209,7 +209,7 @@ def _image_topics(rec: Recording) -> tuple[list, str | None]:
         cams = []
     template = rec.custom.get("maptr.image_topic", "")
     anchor = rec.custom.get("maptr.anchor_camera")
-    if cams and "{camera}" in template:
+    if cams and template:  # a name under each camera ('{camera}/...' in older recordings)
         from maptr_ros.ros.node_params import NodeParams
 
         topic = NodeParams().topic  # the replay's rule: relative templates in the root namespace
