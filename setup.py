@@ -46,10 +46,11 @@ setup(
     entry_points={
         "console_scripts": [
             "map_node = maptr_ros.ros.map_node:main",
-            "maptr-import-checkpoint = maptr_ros.model.import_official:main",
-            "maptr-eval = maptr_ros.eval.cli:main",
-            "maptr-train = maptr_ros.train.cli:main",
-            "maptr-eval-model = maptr_ros.train.eval_model:main",
+            "maptr-import-checkpoint = maptr_ros.tools.import_checkpoint:main",
+            "maptr-eval = maptr_ros.tools.eval:main",
+            "maptr-train = maptr_ros.tools.train:main",
+            "maptr-eval-model = maptr_ros.tools.eval_model:main",
+            "maptr-preview-world = maptr_ros.tools.preview_world:main",
             "maptr-make-demo-bag = maptr_ros.tools.make_demo_bag:main",
             "maptr-convert-nuscenes = maptr_ros.tools.convert_nuscenes:main",
             "maptr-convert-av2 = maptr_ros.tools.convert_av2:main",

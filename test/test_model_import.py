@@ -23,10 +23,10 @@ from maptr_ros.model.import_official import (
     detect_config,
     import_checkpoint,
     is_dropped,
-    main,
     official_to_ours,
     ours_to_official,
 )
+from maptr_ros.tools.import_checkpoint import main
 
 REF = Path(__file__).resolve().parent / "data"  # the official checkpoints' key names and shapes
 KEY_FILES = {

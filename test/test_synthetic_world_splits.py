@@ -177,7 +177,8 @@ def test_world_names_the_cache_and_the_source_only_when_randomised(tmp_path):
 def test_the_preview_writes_a_contact_sheet_of_the_randomised_world(tmp_path, capsys):
     import cv2
 
-    from maptr_ros.data.synthetic.__main__ import SHEET_CELL_HEIGHT, main
+    from maptr_ros.tools.preview_world import main
+    from maptr_ros.viz.sheet import SHEET_CELL_HEIGHT
 
     out = tmp_path / "sheet.png"
     args = [
@@ -235,7 +236,7 @@ def test_a_randomised_training_split_can_mix_in_fixed_world_scenes(tmp_path):
 
 
 def test_maptr_train_refuses_mixing_fixed_scenes_into_the_fixed_world(tmp_path, capsys):
-    from maptr_ros.train.cli import main
+    from maptr_ros.tools.train import main
 
     assert main(["--out", str(tmp_path / "run"), "--mix-fixed-scenes", "5"]) != 0
     assert "--mix-fixed-scenes" in capsys.readouterr().err

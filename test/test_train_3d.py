@@ -143,8 +143,8 @@ def test_3d_chamfer_ap_matches_a_per_pair_reference_on_random_scenes():
 def test_maptr_eval_code_size_3_reads_and_scores_heights(tmp_path, capsys):
     import json
 
-    from maptr_ros.eval import cli
     from maptr_ros.eval.formats import write_results_json
+    from maptr_ros.tools import eval as cli
 
     gt = [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0]]
     gt_file = tmp_path / "gt.json"

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from maptr_ros.model import load_model_file
-from maptr_ros.train import cli, eval_model
+from maptr_ros.tools import eval_model
+from maptr_ros.tools import train as cli
 from maptr_ros.train.losses import LossConfig, total_loss
 from maptr_ros.train.targets import set_targets
 

@@ -8,7 +8,7 @@ from nuscenes_fixture import make_nuscenes_fixture
 from test_train_cli import SMALL_SET
 
 from maptr_ros.model import get_config, load_model_file
-from maptr_ros.train import cli
+from maptr_ros.tools import train as cli
 from maptr_ros.train.sources import DataConfig, open_split
 from maptr_ros.train.targets import lidar_depth_maps
 

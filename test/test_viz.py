@@ -64,7 +64,7 @@ def test_camera_overlay_and_tiling(tmp_path):
 
 
 def test_sample_picture_and_preview_command(tmp_path):
-    from maptr_ros.data.synthetic.__main__ import main
+    from maptr_ros.tools.preview_world import main
     from maptr_ros.viz.sample import draw_sample
 
     out = tmp_path / "preview.png"

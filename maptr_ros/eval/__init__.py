@@ -1,4 +1,5 @@
-"""Official MapTR Chamfer-distance AP (``chamfer_ap``), its JSON files (``formats``) and ``maptr-eval``."""
+"""Official MapTR Chamfer-distance AP (``chamfer_ap``), its JSON files (``formats``), its table
+and metrics JSON (``cli``: what ``maptr-eval`` prints), temporal metrics (``temporal``)."""
 
 from .chamfer_ap import DEFAULT_THRESHOLDS, evaluate
 

@@ -1,6 +1,6 @@
-"""Convert an official MapTRv2 checkpoint (mmcv format) into a maptr_ros model file.
-
-    maptr-import-checkpoint maptrv2_nusc_r50_24e.pth out.pt [--config r50_nusc]
+"""Convert an official MapTRv2 checkpoint (mmcv format) into a maptr_ros model file
+(:func:`import_checkpoint`; the command ``maptr-import-checkpoint`` is
+:mod:`maptr_ros.tools.import_checkpoint`).
 
 Official nuScenes (``r50_nusc``, ``r50_nusc_centerline``) and Argoverse 2 3-D checkpoints
 (``r50_av2_3d``, ``r50_av2_3d_centerline``; detected from the class count and the point size)
@@ -15,14 +15,11 @@ is an error that names it. The converted weights are then loaded strictly.
 
 from __future__ import annotations
 
-import argparse
 import re
-import sys
 from pathlib import Path
 
 import torch
 
-from ..cli_errors import cli_main
 from ..vocabulary import AV2_CAM_NAMES, MODEL_LIDAR_POSE_KEY
 from .checkpoint import (
     ModelFileError,
@@ -31,7 +28,7 @@ from .checkpoint import (
     load_state_strict,
     save_model_file,
 )
-from .config import CONFIG_NAMES, ModelConfig, get_config
+from .config import ModelConfig, get_config
 from .maptrv2 import build_model
 
 HEAD = "pts_bbox_head."
@@ -208,27 +205,3 @@ def import_checkpoint(src, dst, config: str | None = None, trust_pickle: bool = 
     if tuple(cfg.cam_names) == AV2_CAM_NAMES:  # the official AV2 models work in the ego frame
         meta[MODEL_LIDAR_POSE_KEY] = [[float(i == j) for j in range(4)] for i in range(4)]
     return save_model_file(dst, model, cfg, meta=meta)
-
-
-@cli_main("maptr-import-checkpoint")
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="maptr-import-checkpoint", description=__doc__.split("\n\n")[0])
-    ap.add_argument("official", help="official MapTRv2 checkpoint (.pth, mmcv format)")
-    ap.add_argument("out", help="model file to write (.pt)")
-    ap.add_argument(
-        "--config",
-        choices=CONFIG_NAMES,
-        default=None,
-        help="model config (default: detected from the class count)",
-    )
-    ap.add_argument(
-        "--trust-pickle", action="store_true", help="allow full unpickling of the checkpoint's metadata"
-    )
-    args = ap.parse_args(argv)
-    out = import_checkpoint(args.official, args.out, args.config, args.trust_pickle)
-    print(f"wrote {out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,6 @@
-"""Preview of the synthetic world: ``python -m maptr_ros.data.synthetic --out preview.png``.
+"""``maptr-preview-world``: pictures of the synthetic world.
+
+    maptr-preview-world --out preview.png [--world randomised] [--split holdout] [--scene 3 --frames 2]
 
 Renders frames of one scene and writes one PNG per frame (cameras with the GT projected + BEV).
 ``--sheet N`` instead writes one contact sheet: the front cameras of the first frame of scenes
@@ -11,38 +13,13 @@ from __future__ import annotations
 import argparse
 import os
 
-import cv2
-import numpy as np
 from tqdm import tqdm
 
-from ...cli_errors import cli_main
-from .dataset import SPLITS, WORLDS
+from maptr_ros.cli_errors import cli_main
+from maptr_ros.data.synthetic.dataset import SPLITS, WORLDS
+from maptr_ros.viz.sheet import contact_sheet
 
-PROG = "python -m maptr_ros.data.synthetic"
-SHEET_CAMERAS = ("CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT")
-SHEET_CELL_HEIGHT = 144
-
-
-def contact_sheet(ds, num_scenes: int) -> np.ndarray:
-    """(H, W, 3) BGR: per scene (a row) the front-row cameras of its first frame, each scaled to
-    :data:`SHEET_CELL_HEIGHT` rows (aspect kept), the row labelled with scene name and image size."""
-    rows = []
-    for j in tqdm(range(num_scenes), desc="rendering", unit="scene"):
-        sample = ds[j * ds.frames_per_scene]
-        by_name = dict(zip(sample["cam_names"], sample["images"]))
-        ims = [by_name[n] for n in SHEET_CAMERAS if n in by_name] or list(sample["images"][:3])
-        h0, w0 = ims[0].shape[:2]
-        w = int(round(w0 * SHEET_CELL_HEIGHT / h0))
-        row = np.concatenate(
-            [cv2.resize(im, (w, SHEET_CELL_HEIGHT), interpolation=cv2.INTER_AREA) for im in ims], axis=1
-        )
-        text = f"{sample['scene']} {w0}x{h0}"
-        for color, thick in (((0, 0, 0), 3), ((255, 255, 255), 1)):
-            cv2.putText(row, text, (5, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, thick, cv2.LINE_AA)
-        rows.append(row)
-    width = max(r.shape[1] for r in rows)
-    rows = [np.pad(r, ((0, 4), (0, width - r.shape[1]), (0, 0)), constant_values=255) for r in rows]
-    return np.concatenate(rows, axis=0)
+PROG = "maptr-preview-world"
 
 
 @cli_main(PROG)
@@ -58,9 +35,9 @@ def main(argv=None) -> int:
     p.add_argument("--sheet", type=int, default=0, metavar="N", help="one contact sheet of scenes 0..N-1")
     p.add_argument("--out", default="synthetic_preview.png", help="PNG path; frame k > 0 gets a _k suffix")
     a = p.parse_args(argv)
-    from ...viz.sample import draw_sample
-    from ...viz.tile import save_png
-    from .dataset import SyntheticDataset
+    from maptr_ros.data.synthetic.dataset import SyntheticDataset
+    from maptr_ros.viz.sample import draw_sample
+    from maptr_ros.viz.tile import save_png
 
     ds = SyntheticDataset(
         a.split,

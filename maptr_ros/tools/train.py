@@ -1,7 +1,7 @@
 """``maptr-train``: train MapTRv2 on the synthetic world or nuScenes.
 
 Single process: ``maptr-train --out runs/x ...``; several processes / GPUs:
-``torchrun --nproc_per_node 2 -m maptr_ros.train.cli --out runs/x ...`` (gloo on CPU, nccl on
+``torchrun --nproc_per_node 2 -m maptr_ros.tools.train --out runs/x ...`` (gloo on CPU, nccl on
 CUDA). Re-running the same command with the same ``--out`` resumes from ``<out>/last.pt``
 (``--resume never`` starts over, ``--resume PATH`` resumes from a given checkpoint).
 """
@@ -14,12 +14,12 @@ import dataclasses
 import os
 import sys
 
-from ..cli_errors import ToolError, cli_main
-from ..model.checkpoint import read_model_file
-from ..model.config import ModelConfig
-from .losses import LossConfig
-from .sources import SOURCES, WORLDS, DataConfig
-from .trainer import OptimConfig, TrainConfig, Trainer
+from maptr_ros.cli_errors import ToolError, cli_main
+from maptr_ros.model.checkpoint import read_model_file
+from maptr_ros.model.config import ModelConfig
+from maptr_ros.train.losses import LossConfig
+from maptr_ros.train.sources import SOURCES, WORLDS, DataConfig
+from maptr_ros.train.trainer import OptimConfig, TrainConfig, Trainer
 
 MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(ModelConfig))
 
