@@ -10,7 +10,8 @@ libraries those converters use (nothing assembled by hand):
   with empty schema records (mcap writer);
 * :func:`write_rosbag1`: nuscenes2bag (ROS 1 ``.bag``, rosbags' ROS 1 writer):
   ``/CAM_FRONT/image_rect_compressed``, ``/CAM_FRONT/camera_info``, every transform on ``/tf``,
-  upper-case frames;
+  upper-case sensor frames; or clynamen/nuscenes2bag's ``cam_front/raw`` images without
+  camera_info and ``tf/tfMessage``;
 * :func:`write_ros1_mcap`: an MCAP file of ``ros1msg`` schemas (mcap-ros1-support's writer with
   genpy classes, as the first foxglove/nuscenes2mcap wrote), layout of nuscenes2bag.
 
@@ -283,24 +284,54 @@ def _ros1_messages(src, store):
     return out
 
 
+def _clynamen_messages(src, store):
+    """(log time, topic, ROS 1 type, message) of clynamen/nuscenes2bag's layout: relative topics
+    ``cam_front/raw`` (bgr8 ``sensor_msgs/Image``), no camera_info, ``tf/tfMessage`` on ``/tf``
+    with ``map -> odom`` (identity), ``odom -> base_link`` and the mounts, lower-case frames."""
+    t = store.types
+    out = []
+    for log_time, topic, msgtype, msg in _ros1_messages(src, store):
+        if msgtype == M.TF_MESSAGE:
+            for ts in msg.transforms:
+                ts.header.frame_id, ts.child_frame_id = ts.header.frame_id.lower(), ts.child_frame_id.lower()
+            out.append((log_time, T.TF, "tf/msg/tfMessage", t["tf/msg/tfMessage"](transforms=msg.transforms)))
+        elif msgtype == M.COMPRESSED_IMAGE:
+            bgr = _bgr(msg)
+            img = t[M.IMAGE](
+                header=t["std_msgs/msg/Header"](
+                    seq=0, stamp=msg.header.stamp, frame_id=msg.header.frame_id.lower()
+                ),
+                height=bgr.shape[0],
+                width=bgr.shape[1],
+                encoding="bgr8",
+                is_bigendian=0,
+                step=bgr.shape[1] * 3,
+                data=bgr.reshape(-1),
+            )
+            out.append((log_time, f"{_cam(topic).lower()}/raw", M.IMAGE, img))
+    return out
+
+
 def ros1_store():
     """A Noetic type store with ``tf2_msgs/TFMessage`` (Noetic's list lacks it)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC)
-    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms\n", M.TF_MESSAGE))
+    for name in (M.TF_MESSAGE, "tf/msg/tfMessage"):
+        store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms\n", name))
     return store
 
 
-def write_rosbag1(src, path) -> Path:
-    """Our bag ``src`` as nuscenes2bag writes it: a ROS 1 ``.bag`` (rosbags' ROS 1 writer)."""
+def write_rosbag1(src, path, clynamen: bool = False) -> Path:
+    """Our bag ``src`` as nuscenes2bag writes it: a ROS 1 ``.bag`` (rosbags' ROS 1 writer), in the
+    layout of foxglove's nuscenes2bag or, ``clynamen``, of clynamen/nuscenes2bag."""
     from rosbags.rosbag1 import Writer
 
     path = Path(path)
     store = ros1_store()
     with Writer(path) as w:
         conns = {}
-        for log_time, topic, msgtype, msg in _ros1_messages(src, store):
+        for log_time, topic, msgtype, msg in (_clynamen_messages if clynamen else _ros1_messages)(src, store):
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, msgtype, typestore=store)
             w.write(conns[topic], log_time, store.serialize_ros1(msg, msgtype))

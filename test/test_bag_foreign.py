@@ -21,7 +21,7 @@ from maptr_ros.bag.io import BagError, BagReader
 from maptr_ros.bag.nuscenes_gt import nuscenes_gt_source
 from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay_options import ReplayOptions
-from maptr_ros.bag.score import score_bag
+from maptr_ros.bag.score import read_recording, score_bag
 from maptr_ros.testing.replay_checks import (
     PER_FRAME_PARAMS,
     recorded_elements,
@@ -161,6 +161,16 @@ def test_score_against_nuscenes_ground_truth(dataset, flavours, reference, model
     source = nuscenes_gt_source(info["dataroot"], info["version"])
     got = score_bag(rec, gt_source=source)["accuracy"]
     ref = score_bag(reference["jpeg"])["accuracy"]
+    # the same ground truth as the converter's /map/gt of those frames
+    built = source(read_recording(rec))[0]
+    written = read_recording(reference["jpeg"]).gt
+    assert sorted(built) == sorted(written)
+    for stamp, elements in built.items():
+        assert [(e.class_id, e.instance_id) for e in elements] == [
+            (e.class_id, e.instance_id) for e in written[stamp]
+        ]
+        for a, b in zip(elements, written[stamp]):
+            np.testing.assert_allclose(a.points, b.points, atol=1e-9)
     assert got["frames"] == ref["frames"] == 3 and got["frames_with_output"] == 3
     assert got["all_frames"]["num_gts"] == ref["all_frames"]["num_gts"]
     assert sum(ref["all_frames"]["num_gts"].values()) > 0
@@ -236,3 +246,18 @@ def test_bad_files_are_one_line_naming_what_is_missing(dataset, model_file, tmp_
     assert run.returncode == 1 and "Traceback" not in run.stderr
     last = run.stderr.strip().splitlines()[-1]
     assert last.startswith("maptr-replay: ") and str(no_info) in last and "without calibration" in last
+
+
+def test_clynamen_bag_without_camera_info_plays_with_the_rig(dataset, reference, model_file, tmp_path):
+    """clynamen/nuscenes2bag: relative ``cam_front/raw`` topics, no camera_info, ``tf/tfMessage``:
+    refused in one line without a rig; with ``rig_file`` (the fixture's rig is nuScenes') the
+    outputs of our raw-image bag."""
+    _, _, ours, _ = dataset
+    bag = write_rosbag1(ours, tmp_path / "clynamen.bag", clynamen=True)
+    assert "/cam_front/raw" in BagReader(bag).topics
+    with pytest.raises(ValueError, match="without calibration"):
+        _offline(bag, tmp_path / "plain", model_file, *RAW_PARAMS)
+    rig = ["rig_file:=config/rig_nuscenes.yaml", "camera_info_wait_s:=0.0"]
+    summary = _offline(bag, tmp_path / "rec", model_file, *RAW_PARAMS, *rig)
+    assert summary["outputs"] == 3 and len(summary["rig_stands_in"]) == len(ROS_CAMERA_NAMES)
+    _assert_same(recorded_elements(tmp_path / "rec"), recorded_elements(reference["raw"]))
