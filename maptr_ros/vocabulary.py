@@ -1,5 +1,5 @@
 """The project's shared vocabulary: class names and ids, shapes of classes, colours, camera order,
-fault kinds, diagnostic key names and the default score threshold.
+frames, the perception range, fault kinds, diagnostic key names and the default score threshold.
 
 Every module takes these facts from here; nothing else defines them. Pure Python (no ROS, no torch).
 """
@@ -96,6 +96,16 @@ MODEL_LIDAR_POSE_KEY = "lidar2ego"
 """Key of a model file's meta holding the pose (4x4 nested lists) of the frame the model works in
 (its "lidar" frame) in the ego frame: nuScenes ``lidar_top`` when absent; the identity for
 Argoverse 2 models, whose frame is the ego frame."""
+
+# --------------------------------------------------------------------------------- space
+PC_RANGE = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
+"""The nuScenes perception range of MapTRv2 in the lidar frame, metres: (x_min, y_min, z_min,
+x_max, y_max, z_max), x right in [-15, 15], y forward in [-30, 30]. The default of every model
+config, of the dense GT masks, of the BEV pictures and (its x / y extent) of the nuScenes GT patch."""
+
+PV_GROUND_Z = -1.6
+"""Height of a 2-D map in the lidar frame (metres): where the PV mask draws it and PV cross-attention
+lifts its reference points (the official PV-mask value)."""
 
 # --------------------------------------------------------------------------------- faults
 FAULT_KINDS = (

@@ -204,7 +204,8 @@ def test_a_backend_that_is_not_installed_names_what_to_install(exported, monkeyp
 
     monkeypatch.setitem(sys.modules, "openvino", None)  # what Python does for a missing package
     with pytest.raises(
-        EngineUnavailableError, match=r"backend 'openvino' is not installed .*pip install openvino=="
+        EngineUnavailableError,
+        match=r"backend 'openvino' is not installed .*pip install openvino onnx \(at the versions pinned in requirements.txt\)",
     ):
         build_engine("openvino", exported["model"], exported["cfg"], engine_file=exported["onnx"])
 

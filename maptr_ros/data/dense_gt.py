@@ -9,8 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-DEFAULT_PC_RANGE = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
-PV_GROUND_Z = -1.6  # height of the map in the lidar frame used for the PV mask (official value)
+from ..vocabulary import PC_RANGE, PV_GROUND_Z
+
 PV_NUM_POINTS = 200
 
 
@@ -45,7 +45,7 @@ def resample_by_step(pts: np.ndarray, step: float) -> np.ndarray:
 
 
 def bev_mask(
-    vectors, bev_h: int = 200, bev_w: int = 100, pc_range=DEFAULT_PC_RANGE, thickness: int = 3
+    vectors, bev_h: int = 200, bev_w: int = 100, pc_range=PC_RANGE, thickness: int = 3
 ) -> np.ndarray:
     """(1, bev_h, bev_w) uint8 mask: every vector drawn as an open polyline of ``thickness`` px.
 

@@ -36,15 +36,15 @@ from shapely import affinity, ops
 from shapely.geometry import LinearRing, LineString, MultiLineString, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
-from ..vocabulary import CLASS_IDS
+from ..vocabulary import CLASS_IDS, PC_RANGE
 
 DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE = (
     CLASS_IDS[n] for n in ("divider", "ped_crossing", "boundary", "centerline")
 )
 ALL_CLASS_IDS = (DIVIDER, PED_CROSSING, BOUNDARY, CENTERLINE)
 
-PATCH_HEIGHT = 60.0  # along the local y axis (forward)
-PATCH_WIDTH = 30.0  # along the local x axis (right)
+PATCH_HEIGHT = PC_RANGE[4] - PC_RANGE[1]  # 60 m along the local y axis (forward)
+PATCH_WIDTH = PC_RANGE[3] - PC_RANGE[0]  # 30 m along the local x axis (right)
 PED_MARGIN = 0.2  # ped crossings are cut by a box 0.2 m *larger* than the patch
 BOUNDARY_MARGIN = -0.2  # boundaries by a box 0.2 m *smaller* (opens rings at the border)
 CENTERLINE_SIMPLIFY = 0.2

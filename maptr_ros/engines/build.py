@@ -17,10 +17,11 @@ from .layout import EngineFileError, EngineUnavailableError, file_sha256, state_
 
 BACKENDS = ("torch", "onnxruntime", "openvino", "tensorrt")
 INSTALL_HINTS = {
-    "onnxruntime": "pip install onnxruntime==1.31.1 onnx==1.23.2 (requirements.txt)",
-    "openvino": "pip install openvino==2026.4.1 onnx==1.23.2 (requirements.txt)",
+    "onnxruntime": "pip install onnxruntime onnx (at the versions pinned in requirements.txt)",
+    "openvino": "pip install openvino onnx (at the versions pinned in requirements.txt)",
     "tensorrt": "pip install tensorrt (NVIDIA GPU only, see README 'Inference engines')",
 }
+"""What to install per backend; the versions have one home, requirements.txt."""
 
 
 def require_module(backend: str, module: str):

@@ -56,11 +56,10 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from ..vocabulary import AV2_CAM_NAMES, CAM_NAMES, CLASS_NAMES
+from ..vocabulary import AV2_CAM_NAMES, CAM_NAMES, CLASS_NAMES, PC_RANGE, PV_GROUND_Z
 
 SELF_ATTN_MODES = ("decoupled", "inter", "vanilla")
 CROSS_ATTN_KINDS = ("bev", "pv", "hybrid")
-PV_GROUND_Z = -1.6  # ground height in the lidar frame for 2-D maps (the official PV-mask value)
 
 
 @dataclass(frozen=True)
@@ -79,7 +78,7 @@ class ModelConfig:
     img_std: tuple[float, float, float] = (58.395, 57.12, 57.375)
     to_rgb: bool = True  # incoming images are BGR
     # --- space --------------------------------------------------------------------------------
-    pc_range: tuple[float, ...] = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
+    pc_range: tuple[float, ...] = PC_RANGE
     voxel_size: tuple[float, float, float] = (0.15, 0.15, 20.0)  # LSS pooling grid
     dbound: tuple[float, float, float] = (1.0, 35.0, 0.5)  # depth bins (start, stop, step)
     lss_downsample: int = 2  # BEV downsample block stride (1 = none)

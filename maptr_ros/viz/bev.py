@@ -6,10 +6,9 @@ import cv2
 import numpy as np
 
 from ..elements import MapElement
-from ..vocabulary import CLASS_NAMES, class_color_bgr
+from ..vocabulary import CLASS_NAMES, PC_RANGE, class_color_bgr
 from .tile import save_png
 
-DEFAULT_PC_RANGE = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
 # ego car outline in the lidar frame [m]: rear axle 0.94 m behind the LiDAR, 4.6 x 1.9 m
 EGO_BOX = (-0.95, -1.95, 0.95, 2.65)
 
@@ -29,7 +28,7 @@ def _midpoint_direction(p: np.ndarray):
 class BevCanvas:
     """A white canvas over ``pc_range`` with ``margin`` metres around, ``px_per_m`` pixels per metre."""
 
-    def __init__(self, pc_range=DEFAULT_PC_RANGE, px_per_m: float = 10.0, margin: float = 2.0):
+    def __init__(self, pc_range=PC_RANGE, px_per_m: float = 10.0, margin: float = 2.0):
         self.x0, self.y0, _, self.x1, self.y1, _ = pc_range
         self.s, self.margin = px_per_m, margin
         self.w = int(round((self.x1 - self.x0 + 2 * margin) * px_per_m))
@@ -124,7 +123,7 @@ def _legend(img: np.ndarray, class_names) -> None:
 def draw_bev_panel(
     elements: list[MapElement],
     title: str = "",
-    pc_range=DEFAULT_PC_RANGE,
+    pc_range=PC_RANGE,
     px_per_m: float = 10.0,
     class_names=CLASS_NAMES,
     scores: bool = False,
@@ -146,7 +145,7 @@ def draw_bev(
     pred: list[MapElement] | None = None,
     score_threshold: float = 0.0,
     title: str = "",
-    pc_range=DEFAULT_PC_RANGE,
+    pc_range=PC_RANGE,
     px_per_m: float = 10.0,
     class_names=CLASS_NAMES,
 ) -> np.ndarray:
@@ -188,7 +187,7 @@ def save_bev_png(
     class_names=CLASS_NAMES,
     title: str = "",
     score_threshold: float = 0.0,
-    pc_range=DEFAULT_PC_RANGE,
+    pc_range=PC_RANGE,
     px_per_m: float = 10.0,
 ) -> str:
     """Write :func:`draw_bev` to ``path`` (PNG); returns the path."""
