@@ -3,6 +3,7 @@ offline replay, the live replay into map_node (real DDS) and the scoring against
 truth built from the dataroot: the same outputs as our own bag of the same frames."""
 
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -261,3 +262,14 @@ def test_clynamen_bag_without_camera_info_plays_with_the_rig(dataset, reference,
     summary = _offline(bag, tmp_path / "rec", model_file, *RAW_PARAMS, *rig)
     assert summary["outputs"] == 3 and len(summary["rig_stands_in"]) == len(ROS_CAMERA_NAMES)
     _assert_same(recorded_elements(tmp_path / "rec"), recorded_elements(reference["raw"]))
+
+
+def test_pictures_of_a_foxglove_recording(flavours, model_file, tmp_path):
+    """maptr-draw-bag reads the Foxglove input the recording names: camera pictures of every frame."""
+    from maptr_ros.bag.draw import draw_bag
+
+    rec = tmp_path / "rec"
+    _offline(flavours["foxglove"], rec, model_file)
+    info = draw_bag(rec, tmp_path / "pictures", every=1, video=False, progress=False)
+    names = sorted(Path(p).name for p in info["png"])
+    assert names == [f"{kind}_{i:04d}.png" for kind in ("bev", "cameras") for i in range(3)]
