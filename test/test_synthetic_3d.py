@@ -11,8 +11,8 @@ import torch
 from maptr_ros.data.synthetic import SyntheticDataset
 from maptr_ros.data.synthetic.ring_rig import ring_rig
 from maptr_ros.geometry import transform_points
-from maptr_ros.model import get_config
-from maptr_ros.train.evaluation import evaluate_model
+from maptr_ros.model import build_model, get_config
+from maptr_ros.train.evaluation import predict_frames
 from maptr_ros.train.sources import DataConfig
 from maptr_ros.train.trainer import OptimConfig, TrainConfig, Trainer
 from maptr_ros.vocabulary import AV2_CAM_NAMES
@@ -70,6 +70,29 @@ def test_tilted_ground_truth_has_height_and_matches_the_images(tilted):
     assert not np.array_equal(flat[5]["images"][0], s["images"][0])  # the horizon moved
 
 
+def _chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric mean nearest-point distance [m] of point sets (P,D) and (Q,D)."""
+    d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    return 0.5 * (d.min(1).mean() + d.min(0).mean())
+
+
+NO_PREDICTION_M = 20.0  # the error of a GT element without a prediction of its class
+
+
+def _median_gt_error(model, dataset, cfg) -> float:
+    """Median over the GT elements of the frames of the Chamfer distance [m] (3-D for 3-D maps) to the nearest
+    prediction of the same class among the 2 x (number of GT elements) best-scored ones
+    (``NO_PREDICTION_M`` where there is none)."""
+    preds, gts = predict_frames(model, dataset, cfg, progress=False)
+    errs = []
+    for tok, gt in gts.items():
+        best = sorted(preds[tok], key=lambda p: -p[1])[: 2 * len(gt)]
+        for c, pts in gt:
+            same = [_chamfer(p, pts) for pc, _, p in best if pc == c]
+            errs.append(min(min(same), NO_PREDICTION_M) if same else NO_PREDICTION_M)
+    return float(np.median(errs))
+
+
 SMALL = dict(
     num_vec_one2one=12,
     num_vec_one2many=24,
@@ -91,6 +114,12 @@ SMALL = dict(
     ],
 )
 def test_new_kinds_overfit_one_frame(tmp_path, name, sizes):
+    """The new model kinds learn from the 3-D synthetic data end to end: 120 iterations on one
+    frame at least halve the loss and bring the predictions to the frame's elements (3-D Chamfer,
+    heights included): the median GT element's nearest prediction is at most 0.4 of the distance
+    from an untrained model's (10 to 20 m). Measured for tiny_3d_hybrid over data seeds 1, 2, 3, 7
+    (and 7 with torch's SIMD kernels off): 0.03 to 0.16 of it, 0.55 to 1.95 m; tiny_bevfree 0.10.
+    mAP after 120 iterations is too noisy to assert (0.07 to 0.27 for one seed on two CPUs)."""
     torch.set_num_threads(1)
     data = DataConfig(
         train_scenes=1,
@@ -123,7 +152,8 @@ def test_new_kinds_overfit_one_frame(tmp_path, name, sizes):
     log = [json.loads(x) for x in open(os.path.join(tc.out_dir, "log.jsonl"))]
     losses = [r["loss"] for r in log if r["type"] == "train"]
     assert losses[-1] < 0.5 * losses[0]
-    metrics = evaluate_model(result["model"], tr.prepare_split("train"), cfg, progress=False)
-    # a fresh model scores ~0; 120 iterations on one frame: about 0.27 in 3-D (Chamfer with the
-    # height error), more in 2-D
-    assert metrics["mAP"] > (0.2 if cfg.code_size == 3 else 0.3), metrics["AP_class"]
+    frame = tr.prepare_split("train")
+    trained = _median_gt_error(result["model"], frame, cfg)
+    torch.manual_seed(0)
+    untrained = _median_gt_error(build_model(cfg), frame, cfg)
+    assert trained <= 0.4 * untrained, (trained, untrained)
