@@ -83,7 +83,7 @@ def main() -> None:
         lane_gts_all[tok] = [l.centerline for l in gt.lanes]
         lane_preds[tok] = [(l.confidence, l.centerline) for l in lanes]
         marked = [l for l in arm if l.id in gt.marked]
-        m = match_lanes([gt.marked[l.id] for l in marked], [l.centerline for l in lanes], MATCH_DISTANCE)
+        m = match_lanes([l.centerline for l in marked], [l.centerline for l in lanes], MATCH_DISTANCE)
         links = links + neighbour_links(marked, lanes, m, gt.connectors)
         gi, gu = drivable_counts(grid.data, polygon_grid(gt.drivable, grid.frame).data)
         inter, union = inter + gi, union + gu

@@ -97,6 +97,28 @@ def test_lane_limits_and_confidence():
     assert derive_lanes(short, LaneConfig(min_lane_length=4.0)) == []
 
 
+def test_lanes_continue_across_a_ped_crossing():
+    els = [
+        element(n, line(x, -30.0, 10.0))
+        for n, x in zip(("boundary", "divider", "boundary"), (-4.0, 0.0, 4.0))
+    ]
+    zebra = np.array([[-4.0, 12.0], [4.0, 12.0], [4.0, 16.0], [-4.0, 16.0], [-4.0, 12.0]])
+    far = zebra + np.array([0.0, 6.0])  # beyond crossing_gap: the lanes stop at their paint
+    for crossing, end in ((zebra, 16.0), (far, 10.0)):
+        lanes = derive_lanes([*els, element("ped_crossing", crossing)], LaneConfig(crossing_gap=3.0))
+        assert len(lanes) == 2
+        for lane in lanes:
+            assert lane.centerline[-1, 1] == pytest.approx(end, abs=1e-6)
+            assert lane.left_border[-1, 1] == pytest.approx(end, abs=1e-6)
+            assert lane.centerline[0, 1] == pytest.approx(-30.0)
+    assert (
+        derive_lanes([*els, element("ped_crossing", zebra)], LaneConfig(crossing_gap=0.0))[0].centerline[
+            -1, 1
+        ]
+        == 10.0
+    )
+
+
 def test_lane_ids_follow_tracked_borders():
     ids = LaneIds()
     first = {
@@ -246,6 +268,10 @@ def _frames():
                 yield kind, scene, k
 
 
+def _length(points):
+    return float(np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1).sum())
+
+
 @pytest.fixture(scope="module")
 def worlds():
     return {kind: SyntheticDataset("val", 4, 10, seed=0, with_depth=False, kind=kind) for kind in FRAMES}
@@ -265,14 +291,9 @@ def test_gt_elements_give_every_lane_and_the_road(worlds, kind, scene, k):
     assert drivable_iou(out.drivable.data, polygon_grid(gt.drivable, out.drivable.frame).data) >= 0.97
     # every arm lane with paint alongside for a lane length (and 2 m more) is found
     marked = [l for l in gt.lanes if l.id in gt.marked]
-    lines = [gt.marked[l.id] for l in marked]
-    matches = match_lanes(lines, [l.centerline for l in out.lanes], 1.0)
+    matches = match_lanes([l.centerline for l in marked], [l.centerline for l in out.lanes], 1.0)
     found = {g for g, _, _ in matches}
-    expected = [
-        g
-        for g, l in enumerate(lines)
-        if np.linalg.norm(np.diff(l[:, :2], axis=0), axis=1).sum() >= cfg.min_lane_length + 2
-    ]
+    expected = [g for g, l in enumerate(marked) if _length(gt.marked[l.id]) >= cfg.min_lane_length + 2]
     assert expected, "a frame without a lane to find checks nothing"
     missing = [gt.names[marked[g].id] for g in expected if g not in found]
     assert not missing, f"lanes not found: {missing}"

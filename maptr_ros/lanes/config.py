@@ -26,6 +26,8 @@ class LaneConfig:
         min_score: elements below this score take no part (the pipeline's thresholds apply first).
         link_distance: centerline end points this close link a lane to its successor [m].
         merge_distance: centerline samples this close (and parallel) are one stretch of lane [m].
+        crossing_gap: a lane between borders that ends this close before a ped crossing continues
+            straight across it (the paint stops there, the lane does not) [m]; 0 = never.
     """
 
     enable_lanes: bool = True
@@ -40,6 +42,7 @@ class LaneConfig:
     min_score: float = 0.0
     link_distance: float = 2.0
     merge_distance: float = 0.8
+    crossing_gap: float = 3.0
 
     def check(self) -> LaneConfig:
         """``self`` when every value is usable, else ValueError naming the first bad one."""
@@ -47,7 +50,7 @@ class LaneConfig:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"lanes: {name} must be > 0, got {getattr(self, name)}")
-        for name in ("min_lane_length", "link_distance", "merge_distance"):
+        for name in ("min_lane_length", "link_distance", "merge_distance", "crossing_gap"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"lanes: {name} must be >= 0, got {getattr(self, name)}")
         if self.min_lane_width >= self.max_lane_width:

@@ -7,7 +7,8 @@
 >>> out.drivable.data                      # (H, W) int8, nav_msgs/OccupancyGrid values
 
 With centerline elements among the inputs (4-class models) the lanes are the centerlines'
-(:mod:`.centerlines`), else the lanes between borders (:mod:`.borders`). Everything is computed in
+(:mod:`.centerlines`), else the lanes between borders (:mod:`.borders`), continued across ped
+crossings (:mod:`.crossings`). Everything is computed in
 the model frame (the elements' frame; ``forward`` is the vehicle's forward direction there) and
 moved into the output frame by ``output_from_model``.
 """
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from .borders import borders_from_elements, lanes_between_borders
 from .centerlines import centerlines_from_elements, lanes_from_centerlines
 from .config import LaneConfig
+from .crossings import crossing_polygons, extend_across_crossings
 from .drivable import OccupancyGrid, drivable_grid
 from .ids import LaneIds, renumber
 from .lane import Lane, moved_lane
@@ -56,7 +58,7 @@ def derive_lanes(
         keys = [("centerline", m) if m else None for m in found.members]
     else:
         found = lanes_between_borders(borders, cfg, forward)
-        lanes = found.lanes
+        lanes = extend_across_crossings(found.lanes, crossing_polygons(elements, cfg.min_score), cfg)
         keys = []
         for i, j in found.border_pairs:
             a, b = borders[i].instance_id, borders[j].instance_id
