@@ -1,4 +1,4 @@
-"""Dense GT (MAPTRV2_OFFICIAL.md §4.4) on hand-made cases."""
+"""Dense GT (the official BEV / PV mask targets, ``maptr_ros.data.dense_gt``) on hand-made cases."""
 
 import numpy as np
 import pytest

@@ -2,7 +2,8 @@
 
 The key lists ``test/data/official_av2_3d_r50*_state_dict_keys.txt`` are derived from the
 official configs ``maptrv2_av2_3d_r50_6ep.py`` / ``..._w_centerline.py`` and the module code
-(MAPTRV2_OFFICIAL.md §1.3, §2.8), not read from a downloaded checkpoint: they are the nuScenes
+(hustvl/MapTR, branch maptrv2, commit e03f097: ``projects/configs/maptrv2/`` and
+``projects/mmdet3d_plugin/maptr/``), not read from a downloaded checkpoint: they are the nuScenes
 R50 lists with what the AV2 config changes: ``transformer.cams_embeds`` (7, 256) (``num_cams=7``),
 ``transformer.reference_points`` (3, 256) / (3,) and every ``reg_branches.{l}.4`` (3, 256) / (3,)
 (``code_size=3``, ``z_cfg pred_z_flag``), the (unused) ``positional_encoding`` tables

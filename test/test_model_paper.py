@@ -1,4 +1,4 @@
-"""The rest of the paper (issue 16): PV-based and hybrid cross-attention, the BEV-free model, 3-D
+"""The rest of the MapTRv2 paper (arXiv 2308.05736): PV-based and hybrid cross-attention, the BEV-free model, 3-D
 points, the AV2 configs and square padding, config version 2."""
 
 import math

@@ -1,4 +1,6 @@
-"""Dense ground truth of the auxiliary losses (MAPTRV2_OFFICIAL.md §4.4): BEV and PV line masks.
+"""Dense ground truth of the auxiliary losses: BEV and PV line masks, as the official code draws
+them (github.com/hustvl/MapTR, branch maptrv2, commit e03f097:
+``projects/mmdet3d_plugin/datasets/nuscenes_offlinemap_dataset.py``, the BEV and PV mask targets).
 
 Both take the DESIGN.md ``vectors`` (list of dict(cls, pts (n,2)) in the lidar frame, metres;
 (cls, pts) tuples work too); all classes go into one channel.

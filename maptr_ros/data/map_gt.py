@@ -6,7 +6,8 @@ the sample ``vectors`` list of ``docs/DESIGN.md``: ``[{"cls": int, "pts": (n, 2)
 in the 2-D LiDAR-yaw frame (x right, y forward, metres), classes in the order
 divider (0), ped_crossing (1), boundary (2), centerline (3).
 
-Rules (MAPTRV2_OFFICIAL.md §4.1-4.2):
+Rules (the official converter, github.com/hustvl/MapTR, branch maptrv2, commit e03f097:
+``tools/maptrv2/custom_nusc_map_converter.py``):
 
 * patch: centre = lidar2global translation, angle = yaw of the LiDAR x axis, a 30 m (x) by 60 m (y)
   box rotated by that angle; every geometry is cut by the patch in global coordinates, then

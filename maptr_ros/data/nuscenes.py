@@ -5,7 +5,7 @@
     s = ds[0]                      # a DESIGN.md sample dict (+ per-camera extras, see below)
     ds.write_gt_json("nuscenes_map_anns_val.json", class_names)   # the official GT file
 
-The map GT follows MAPTRV2_OFFICIAL.md §4 (``maptr_ros.data.map_gt``): the patch of each sample
+The map GT follows the official converter (``maptr_ros.data.map_gt``): the patch of each sample
 is centred on its LiDAR (lidar2global = ego2global @ lidar2ego of the LIDAR_TOP key frame), map
 records come from ``NuScenesMap`` in the official order (road then lane dividers; ped
 crossings; road segments, lanes; lane connectors then lanes with 0.5 m ``discretize_lanes`` and

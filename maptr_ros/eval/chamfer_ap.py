@@ -1,4 +1,6 @@
-"""The official MapTR Chamfer-distance average precision (MAPTRV2_OFFICIAL.md §5), vectorised.
+"""The official MapTR Chamfer-distance average precision, vectorised (the official code:
+github.com/hustvl/MapTR, branch maptrv2, commit e03f097, ``projects/mmdet3d_plugin/datasets/
+map_utils/mean_ap.py``, ``tpfp.py``, ``tpfp_chamfer.py``).
 
 For every class and every sample, predictions of that class with at least 2 points are
 resampled to 100 points by arc length (unless they already have exactly 100), the GT always.
