@@ -179,11 +179,13 @@ def test_train_cli_export_then_eval_model(tmp_path):
     )
     from maptr_ros.eval.formats import read_gt_json, read_results_json
 
-    preds, _ = read_results_json(str(out / "results.json"))
+    preds, results_meta = read_results_json(str(out / "results.json"))
     gts, _ = read_gt_json(str(out / "gt.json"))
     assert set(preds) == set(gts) and len(gts) == 2
     assert all(len(v) == cfg.max_num for v in preds.values())
     metrics = json.load(open(out / "metrics.json"))
+    # no absolute machine path in the written files: outside the working directory, the file name
+    assert metrics["model_file"] == results_meta["model_file"] == model_file.name
     assert metrics["num_frames"] == 2 and metrics["mAP"] == pytest.approx(meta["val_mAP"], abs=1e-9)
     assert list(out.glob("bev_*.png"))
 

@@ -21,6 +21,7 @@ import torch
 from maptr_ros.cli_errors import ToolError, cli_main
 from maptr_ros.engines.build import BACKENDS
 from maptr_ros.engines.torch_engine import PRECISIONS
+from maptr_ros.portable_path import portable_path
 from maptr_ros.train.datasets import FrameDataset, build_cache
 from maptr_ros.train.eval_model import SPLITS, predict_frames_engine, save_pictures
 from maptr_ros.train.evaluation import format_table, predict_frames, score
@@ -127,7 +128,7 @@ def main(argv=None) -> int:
             "use_radar": False,
             "use_map": False,
             "use_external": False,
-            "model_file": os.path.abspath(path),
+            "model_file": portable_path(path),
             "model": cfg.name,
             "backend": a.backend,
             "precision": precision,
@@ -136,7 +137,7 @@ def main(argv=None) -> int:
     write_gt_json(os.path.join(a.out, "gt.json"), [(t, g) for t, g in gts.items()], names)
     metrics = score(preds, gts, cfg)
     metrics["num_frames"] = len(ds)
-    metrics["model_file"] = os.path.abspath(path)
+    metrics["model_file"] = portable_path(path)
     metrics["backend"], metrics["precision"] = a.backend, precision
     metrics["data"] = {**source, "world": a.world} if a.dataset == "synthetic" else source
     with open(os.path.join(a.out, "metrics.json"), "w") as f:
