@@ -14,6 +14,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from maptr_ros.bag.demo_bag import DEMO_FRAMES, DEMO_IMAGE_SCALE, DEMO_KIND, DEMO_SEED
+
+DEMO_RATE = 0.25
+"""Replay speed of the demo: 3 frame sets/s, which the node with the shipped weights keeps up with
+on 2 CPU cores (``maptr-replay``'s own default is real time)."""
+
 
 def _step(i: int, n: int, text: str) -> None:
     print(f"\n[{i}/{n}] {text}", flush=True)
@@ -21,15 +27,15 @@ def _step(i: int, n: int, text: str) -> None:
 
 def run_demo(
     out_dir: Path,
-    frames: int = 48,
-    image_scale: float = 0.5,
-    rate: float = 0.25,
+    frames: int = DEMO_FRAMES,
+    image_scale: float = DEMO_IMAGE_SCALE,
+    rate: float = DEMO_RATE,
     model_file: str | None = None,
-    seed: int = 0,
+    seed: int = DEMO_SEED,
     offline: bool = False,
     node_params=(),
     domain_id: int | None = None,
-    kind: str | None = "crossing",
+    kind: str | None = DEMO_KIND,
     namespace: str = "",
 ) -> dict:
     """Run the four steps into ``out_dir``; returns the score report."""

@@ -11,6 +11,7 @@ import contextlib
 import fcntl
 import os
 import random
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -139,6 +140,44 @@ def resolve_executable(package: str, executable: str) -> Path:
 def ros2_run_argv(package: str, executable: str, *args: str) -> list[str]:
     """argv that runs ``ros2 run <package> <executable> <args...>`` (exec'd directly, no wrapper)."""
     return [str(resolve_executable(package, executable)), *args]
+
+
+def start_logged(argv, env: dict | None, log_path, echo_command: bool = False, new_session: bool = False):
+    """Start ``argv`` (a ``subprocess.Popen``) with stdout and stderr into the file ``log_path``.
+
+    Args:
+        env: its environment (None: this process's).
+        echo_command: the log's first line is ``$ <argv>``.
+        new_session: in a session of its own (signals to this process group do not reach it).
+    """
+    import subprocess
+
+    with open(log_path, "w") as log:  # the child keeps its own descriptor of the file
+        if echo_command:
+            log.write("$ " + " ".join(map(str, argv)) + "\n")
+            log.flush()
+        return subprocess.Popen(
+            argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=new_session
+        )
+
+
+def stop_process(proc, sig: int = signal.SIGINT, timeout_s: float = 10.0, term_timeout_s: float = 5.0) -> int:
+    """Stop a started process: ``sig`` and ``timeout_s`` to exit, then SIGTERM (when ``sig`` was
+    another) and ``term_timeout_s``, then SIGKILL. Returns its exit code (negative: the signal
+    that ended it)."""
+    import subprocess
+
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        steps = [timeout_s] + ([term_timeout_s] if sig != signal.SIGTERM else [])
+        for i, wait_s in enumerate(steps):
+            try:
+                return proc.wait(wait_s)
+            except subprocess.TimeoutExpired:
+                if i + 1 < len(steps):
+                    proc.terminate()
+        proc.kill()
+    return proc.wait()
 
 
 def clean_stale_shm(timeout_s: float = 30.0) -> bool:

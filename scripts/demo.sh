@@ -5,6 +5,6 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 VENV="${MAPTR_VENV:-$ROOT/.venv}"
-export AMENT_PREFIX_PATH="$VENV"
+source "$ROOT/scripts/env.sh"   # AMENT_PREFIX_PATH and PATH of the venv
 cd "$ROOT"
 exec "$VENV/bin/maptr-demo" "$@"

@@ -6,7 +6,9 @@ Contents (docs/DESIGN.md "ROS topics"):
   for the six cameras at 12 Hz, every camera stamped with the frame's time;
 * ``/tf_static`` once at the start (transient local): ``base_link -> <cam>`` and
   ``base_link -> lidar_top``;
-* ``/tf``: ``map -> base_link`` at every image stamp;
+* ``/tf``: ``map -> odom`` (identity: the synthetic odometry does not drift) and
+  ``odom -> base_link`` (the ego pose) at every image stamp, as a car's localization and
+  odometry publish them (REP 105): the node's default ``fixed_frame`` is ``odom``;
 * ``/map/gt`` (maptr_msgs/MapElementArray): the frame's ground truth in the output frame
   (``base_link`` unless told otherwise), stamped like the images; ``instance_id`` is the element's
   GT identity, the same in every frame (:class:`maptr_ros.data.gt_identity.GtIdentities`).
@@ -21,7 +23,7 @@ import numpy as np
 from maptr_ros.elements import elements_from_vectors, transform_elements
 from maptr_ros.geometry import output_from_lidar
 from maptr_ros.ros.image_codec import encode_compressed
-from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME
+from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME, ODOM_FRAME
 
 from . import messages as M
 from . import topics as T
@@ -30,6 +32,15 @@ from .typestore import ELEMENT_ARRAY
 
 # Start of the bag's clock (2024-01-01T00:00:00Z): stamps never start at 0 (tf's "latest").
 DEFAULT_START_NS = 1_704_067_200_000_000_000
+
+DEMO_FRAMES = 48
+"""Frames of the demo's drive (4 s at 12 Hz): the defaults of ``maptr-demo`` and ``maptr-make-demo-bag``."""
+DEMO_IMAGE_SCALE = 0.5
+"""Image size of the demo's drive relative to 1600x900 (800x450)."""
+DEMO_KIND = "crossing"
+"""Road layout of the demo's drive."""
+DEMO_SEED = 0
+"""Synthetic world seed of the demo's drive."""
 
 
 def output_transform(frame: str, lidar2ego, ego2global) -> np.ndarray:
@@ -46,6 +57,16 @@ def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, c
     """/map/gt message: GT vectors (lidar frame, (n, 2)) moved into ``frame``; score 1."""
     elements = transform_elements(out_from_lidar, elements_from_vectors(vectors, class_names))
     return M.element_array(stamp_ns, frame, elements, class_names, model_name="ground_truth")
+
+
+def ego_transforms(stamp_ns: int, ego2global) -> object:
+    """TFMessage with ``map -> odom`` (identity) and ``odom -> base_link`` (``ego2global``, 4x4)."""
+    return M.tf_message(
+        [
+            M.transform_stamped(stamp_ns, MAP_FRAME, ODOM_FRAME, np.eye(4)),
+            M.transform_stamped(stamp_ns, ODOM_FRAME, BASE_FRAME, ego2global),
+        ]
+    )
 
 
 def static_transforms(stamp_ns: int, cam_frames, cam2ego, lidar2ego) -> object:
@@ -109,8 +130,7 @@ def write_demo_bag(
                 bag.write(
                     T.TF_STATIC, M.TF_MESSAGE, ns, static_transforms(ns, cams, s["cam2ego"], s["lidar2ego"])
                 )
-            ego = M.transform_stamped(ns, MAP_FRAME, BASE_FRAME, s["ego2global"])
-            bag.write(T.TF, M.TF_MESSAGE, ns, M.tf_message([ego]))
+            bag.write(T.TF, M.TF_MESSAGE, ns, ego_transforms(ns, s["ego2global"]))
             for cam, img, k in zip(cams, s["images"], s["intrinsics"]):
                 h, w = img.shape[:2]
                 size = (w, h)

@@ -25,6 +25,7 @@ taken from a bag.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -42,9 +43,12 @@ from .offline import replay_params
 from .remap import Adapter
 from .replay_options import (
     ReplayOptions,
+    camera_topics,
     copied_topics,
     custom_data,
+    dds_settings,
     in_namespace,
+    node_image_topic,
     outcome_data,
     played_window,
 )
@@ -131,6 +135,7 @@ class _RosSide:
         self.writer, self.lock = writer, lock
         self.received = dict.fromkeys(RECORDED, 0)
         self.last_output = None
+        self.last_diagnostics: bytes | None = None  # CDR of the latest /diagnostics
         self.stamps_out: list[int] = []
         record_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         for topic, msgtype in RECORDED.items():
@@ -160,6 +165,24 @@ class _RosSide:
             if topic == T.ELEMENTS:
                 self.last_output = time.monotonic()
                 self.stamps_out.append(M.cdr_header_stamp_ns(data))
+            elif topic == T.DIAGNOSTICS:
+                self.last_diagnostics = bytes(data)
+
+    def node_counters(self) -> dict:
+        """The latest ``/diagnostics`` of the node, flattened ({key: value}; empty before one came)."""
+        if self.last_diagnostics is None:
+            return {}
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+
+        from maptr_ros.ros.diagnostics import diagnostics_to_dict
+
+        out = {}
+        for values in diagnostics_to_dict(
+            deserialize_message(self.last_diagnostics, DiagnosticArray)
+        ).values():
+            out.update(values)
+        return out
 
     def publish(self, topic: str, data: bytes) -> None:
         self.pubs[topic].publish(data)
@@ -176,27 +199,10 @@ class _RosSide:
 
 
 def start_node_process(opt: ReplayOptions, log_path: Path, env: dict) -> subprocess.Popen:
-    """Start ``map_node`` (stdout and stderr to ``log_path``)."""
-    argv = node_argv(opt)
-    log = open(log_path, "w")
-    log.write("$ " + " ".join(argv) + "\n")
-    log.flush()
-    return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+    """Start ``map_node`` (stdout and stderr to ``log_path``, its command line first)."""
+    from maptr_ros.ros_process import start_logged
 
-
-def stop_node_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
-    """SIGINT, then SIGTERM, then SIGKILL; returns the exit code."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            try:
-                return proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-    return proc.wait()
+    return start_logged(node_argv(opt), env, log_path, echo_command=True)
 
 
 def _log_tail(path: Path, n: int = 30) -> str:
@@ -354,10 +360,65 @@ def _drain(ros: _RosSide, proc, anchors: int, drain_s: float, diagnostics_period
         time.sleep(0.05)
 
 
-def missing_cameras(params, images) -> list[str]:
-    """Cameras of the node (``params.cameras``) whose image topic is not among ``images``."""
-    template = params.image_topic if params.compressed else params.raw_image_topic
-    return [c for c in params.cameras if params.topic(template, c) not in set(images)]
+def replay_env(opt: ReplayOptions) -> dict:
+    """What a live replay changes in the DDS environment: with ``--start-node`` a private
+    local-only one for the node and the replay (:func:`~maptr_ros.ros_process.local_dds_env`);
+    with ``--domain-id`` alone only ``ROS_DOMAIN_ID`` (the caller's profile, discovery range and
+    RMW stay, so a node started in the caller's environment is seen); else nothing."""
+    from maptr_ros.ros_process import local_dds_env
+
+    if opt.start_node:
+        return local_dds_env(opt.domain_id)
+    return {} if opt.domain_id is None else {"ROS_DOMAIN_ID": str(opt.domain_id)}
+
+
+def _wait_diagnostics(ros: _RosSide, proc, timeout_s: float) -> None:
+    """Until the node's first ``/diagnostics`` arrived (its counters before the first image: the
+    recording's baseline, so that a long-running node's earlier replays are not counted)."""
+    deadline = time.monotonic() + timeout_s
+    while ros.received[T.DIAGNOSTICS] == 0 and time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            return
+        time.sleep(0.05)
+
+
+def rate_hint(counters: dict, sets: int, played_s: float, rate: float, outputs: int) -> dict:
+    """When the node did not keep up (``outputs`` < ``sets``): its time per frame set (its
+    ``/diagnostics``: mean ``end_to_end`` - ``queue_wait``), the time between sets the replay
+    gave it, and a ``--rate`` at which it keeps up with a 2x margin ({} when it kept up or its
+    diagnostics do not say)."""
+    if outputs >= sets or sets < 2 or played_s <= 0:
+        return {}
+
+    def ms(stage):
+        try:
+            return float(counters.get(f"latency_ms/{stage}", "nan"))
+        except ValueError:
+            return float("nan")
+
+    work = ms("end_to_end") - ms("queue_wait")
+    gap = 1000.0 * played_s / (sets - 1) / rate  # wall ms between frame sets as played
+    if not work > 0:
+        return {}
+    keep_up = rate * gap / work  # the rate at which one set arrives per set processed
+    suggested = float(f"{0.5 * keep_up:.2g}")
+    return {
+        "node_ms_per_set": round(work, 1),
+        "ms_between_sets": round(gap, 1),
+        "suggested_rate": suggested if suggested < rate else None,
+    }
+
+
+def _say_rate_hint(hint: dict, sets: int, outputs: int, rate: float) -> None:
+    if not hint:
+        return
+    line = (
+        f"NOTE: {outputs} of {sets} frame sets got an output at --rate {rate}: the node takes "
+        f"{hint['node_ms_per_set']:.0f} ms per set, the replay sent one every {hint['ms_between_sets']:.0f} ms"
+    )
+    if hint["suggested_rate"]:
+        line += f"; --rate {hint['suggested_rate']} lets it process every set (a latest-frame node drops the rest)"
+    print(line, file=sys.stderr)
 
 
 def replay_live(bag, out, opt: ReplayOptions) -> dict:
@@ -379,48 +440,49 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
     images = sorted(t for t, m in played.items() if m in IMAGE_TYPES)
     if not images:
         raise ValueError(f"{bag}: no image topics to play (topics: {sorted(reader.topics)})")
-    template = params.image_topic if params.compressed else params.raw_image_topic
-    expected = {params.topic(template, c) for c in params.cameras}
-    missing = missing_cameras(params, images)
-    if not expected & set(images):
+    cameras = camera_topics(params, adapter.remap, images)
+    missing = [c for c, t in cameras.items() if t is None]
+    if len(missing) == len(cameras):
         print(
-            f"WARNING: none of the node's image topics ({sorted(expected)}) is in the bag "
+            f"WARNING: none of the node's image topics "
+            f"({sorted(node_image_topic(params, c) for c in missing)}) is in the bag "
             f"(played: {images}); use --remap or --conventional-names",
             file=sys.stderr,
         )
     elif missing:
         print(
             f"WARNING: {bag}: no images for camera(s) {missing} (topics "
-            f"{sorted(params.topic(template, c) for c in missing)}): the node cannot complete a frame set",
+            f"{sorted(node_image_topic(params, c) for c in missing)}): the node cannot complete a frame set",
             file=sys.stderr,
         )
     _, start, stop = played_window(reader, opt)
-    pb = _Playback(
-        reader, adapter, sources, copied_topics(played), params.topic(template, params.anchor_camera)
-    )
+    pb = _Playback(reader, adapter, sources, copied_topics(played), cameras.get(params.anchor_camera) or "")
 
-    from maptr_ros.ros_process import clean_stale_shm, local_dds_env
+    from maptr_ros.ros_process import clean_stale_shm, stop_process
 
     clean_stale_shm()
-    env = None
-    if opt.start_node or opt.domain_id is not None:
-        env = local_dds_env(opt.domain_id)
-        os.environ.update(env)
+    env = replay_env(opt)
+    os.environ.update(env)
     out = Path(out)
-    writer = BagWriter(out, custom_data(bag, opt, "live", params))
+    custom = custom_data(bag, opt, "live", params, cameras)
+    custom["maptr.dds"] = json.dumps(dds_settings(os.environ))
+    writer = BagWriter(out, custom)
     lock = threading.Lock()
     log_path = out / "node.log"
-    proc = start_node_process(opt, log_path, env) if opt.start_node else None
+    proc = start_node_process(opt, log_path, dict(os.environ)) if opt.start_node else None
     ros, error, code = None, None, None
     try:
         ros = _RosSide(played, writer, lock, opt.namespace)
         print(f"waiting for the map node (domain {os.environ.get('ROS_DOMAIN_ID', '0')})...", file=sys.stderr)
-        _wait_ready(ros, [t for t in images if t in expected] or images, proc, log_path, opt.wait_s)
+        _wait_ready(ros, [t for t in cameras.values() if t] or images, proc, log_path, opt.wait_s)
+        _wait_diagnostics(ros, proc, params.diagnostics_period_s + 2.0)
         for topic, data in _preroll(reader, adapter, sources, start):
             ros.publish(topic, data)
         time.sleep(0.3)
         _play(pb, ros, writer, lock, start, stop, opt.rate, opt.progress)
         _drain(ros, proc, pb.anchors, opt.drain_s, params.diagnostics_period_s)
+        hint = rate_hint(ros.node_counters(), pb.anchors, pb.played_s, opt.rate, ros.received[T.ELEMENTS])
+        _say_rate_hint(hint, pb.anchors, ros.received[T.ELEMENTS], opt.rate)
         summary = {
             "mode": "live",
             "out": str(out),
@@ -431,7 +493,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
             "markers": ros.received[T.MARKERS],
             "diagnostics": ros.received[T.DIAGNOSTICS],
             "input_problems": list(reader.problems),
-        }
+        } | hint
         if summary["outputs"] == 0:
             why = f"cameras {missing} have no images in the bag" if missing else "see the node's log"
             why += f"; node log: {log_path}" if proc is not None else ""
@@ -446,7 +508,7 @@ def replay_live(bag, out, opt: ReplayOptions) -> dict:
         if ros is not None:
             ros.close()
         if proc is not None:
-            code = stop_node_process(proc)
+            code = stop_process(proc, signal.SIGINT, 10.0)
             print(f"map_node exited with code {code} (log: {log_path})", file=sys.stderr)
         if proc is not None and code != 0 and error is None:
             _show_log_tail(log_path)

@@ -65,9 +65,49 @@ def outcome_data(reader: BagReader, error: BaseException | None = None) -> dict:
     return {STATUS_KEY: status, INPUT_PROBLEMS_KEY: json.dumps(list(reader.problems))}
 
 
-def custom_data(bag, opt: ReplayOptions, mode: str, params) -> dict:
-    """``custom_data`` of a recording: the input bag and the replay's settings."""
-    return {
+def node_image_topic(params, camera: str) -> str:
+    """The image topic the node (``params``, root namespace) subscribes for ``camera``."""
+    template = params.image_topic if params.compressed else params.raw_image_topic
+    return params.topic(template, camera)
+
+
+def camera_topics(params, remap: dict, played) -> dict:
+    """{camera: the played image topic the node gets its images from, or None} for the node's
+    cameras: the node's own topic when it is played, else the topic a ``--remap`` renamed it to
+    (the node is remapped the same way, e.g. in a launch file's ``remaps``)."""
+    played = set(played)
+    out = {}
+    for cam in params.cameras:
+        topic = node_image_topic(params, cam)
+        renamed = remap.get(topic)
+        out[cam] = topic if topic in played else (renamed if renamed in played else None)
+    return out
+
+
+DDS_KEYS = (
+    "ROS_DOMAIN_ID",
+    "RMW_IMPLEMENTATION",
+    "FASTRTPS_DEFAULT_PROFILES_FILE",
+    "ROS_AUTOMATIC_DISCOVERY_RANGE",
+)
+"""Environment variables that decide whom a ROS process talks to (recorded with a live replay)."""
+
+
+def dds_settings(env) -> dict:
+    """{variable: value} of :data:`DDS_KEYS` set in ``env``."""
+    return {k: env[k] for k in DDS_KEYS if env.get(k)}
+
+
+def custom_data(bag, opt: ReplayOptions, mode: str, params, cameras: dict | None = None) -> dict:
+    """``custom_data`` of a recording: the input bag and the replay's settings; ``cameras``
+    (live): {camera: played image topic} of the node's cameras (:func:`camera_topics`)."""
+    extra = {}
+    if cameras is not None:
+        extra = {
+            "maptr.camera_topics": json.dumps({c: t for c, t in cameras.items() if t}),
+            "maptr.anchor_topic": cameras.get(params.anchor_camera) or "",
+        }
+    return extra | {
         "maptr.input_bag": str(Path(bag).resolve()),
         "maptr.mode": mode,
         "maptr.rate": opt.rate,

@@ -10,7 +10,9 @@
 * Latency (live replays): receive time of each output minus the time its frame set was complete
   on the wire (the last of its camera images sent by the replay, ``/replay/published``).
 * Drops: anchor frame sets sent vs outputs received, and how the node accounts for the rest
-  (its last ``/diagnostics``: dropped, waiting, incomplete, faults).
+  (its ``/diagnostics`` counters: dropped, waiting, incomplete, faults, counted from the last
+  message before the recording's first image, so a node that ran earlier replays is counted
+  for this one only).
 * Temporal figures (:mod:`maptr_ros.eval.temporal`): id switches and fragmentations per 100 frames
   against the GT instance ids, mean point jitter between consecutive frames (ego motion from the
   bag's ``odom`` / ``map`` -> GT frame transforms) and the consistency-aware mAP.
@@ -26,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maptr_ros.elements import MapElement, transform_elements
+from maptr_ros.eval.chamfer_ap import DEFAULT_THRESHOLDS
 from maptr_ros.vocabulary import CLASS_NAMES, MAP_FRAME, ODOM_FRAME, SET_FAULT_KINDS, DiagKey
 
 from . import messages as M
@@ -53,6 +56,7 @@ class Recording:
     duplicates: int = 0
     published: dict = field(default_factory=dict)  # image topic -> [(stamp, send time)]
     diagnostics: dict = field(default_factory=dict)  # the last /diagnostics, flattened
+    diagnostics_before: dict = field(default_factory=dict)  # the last one before the first image sent
     custom: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
 
@@ -64,6 +68,7 @@ def read_recording(path, gt_path=None) -> Recording:
     rec = Recording()
     reader = BagReader(path)
     rec.custom, rec.problems = reader.custom_data, reader.problems
+    diagnostics = []  # (log time, flattened values)
     for m in reader.messages([T.ELEMENTS, T.REPLAY_LOG, T.DIAGNOSTICS] + ([] if gt_path else [T.GT])):
         msg = m.decode()
         if m.topic == T.ELEMENTS:
@@ -78,9 +83,15 @@ def read_recording(path, gt_path=None) -> Recording:
         elif m.topic == T.REPLAY_LOG:
             rec.published.setdefault(msg.frame_id, []).append((M.stamp_ns(msg), m.log_time))
         else:
-            rec.diagnostics = {}
+            flat = {}
             for _name, values in diagnostics_to_dict(msg).items():
-                rec.diagnostics.update({k: v for k, v in values.items() if k not in ("level", "message")})
+                flat.update({k: v for k, v in values.items() if k not in ("level", "message")})
+            diagnostics.append((m.log_time, flat))
+    if diagnostics:
+        rec.diagnostics = diagnostics[-1][1]
+        first_sent = min((t for sent in rec.published.values() for _, t in sent), default=None)
+        before = [d for t, d in diagnostics if first_sent is not None and t < first_sent]
+        rec.diagnostics_before = before[-1] if before else {}
     if gt_path:
         gt_reader = BagReader(gt_path)
         rec.problems += gt_reader.problems
@@ -132,7 +143,7 @@ def _ego_poses(rec: Recording, tf) -> dict:
     return out
 
 
-def temporal(rec: Recording, mover, tf, class_names, thresholds=(0.5, 1.0, 1.5)) -> dict:
+def temporal(rec: Recording, mover, tf, class_names, thresholds=DEFAULT_THRESHOLDS) -> dict:
     """Temporal figures over all GT frames in stamp order (:func:`maptr_ros.eval.temporal.temporal_report`)."""
     from maptr_ros.eval.temporal import Frame, temporal_report
 
@@ -146,7 +157,7 @@ def temporal(rec: Recording, mover, tf, class_names, thresholds=(0.5, 1.0, 1.5))
     return temporal_report(frames, class_names, thresholds)
 
 
-def accuracy(rec: Recording, mover, thresholds=(0.5, 1.0, 1.5)) -> dict:
+def accuracy(rec: Recording, mover, thresholds=DEFAULT_THRESHOLDS) -> dict:
     """Official metric over all GT frames (missing outputs = empty) and over processed frames; 3-D
     (``code_size`` 3) for 3-D ground truth."""
     from maptr_ros.eval.chamfer_ap import evaluate
@@ -202,7 +213,16 @@ def _percentiles(values_ms) -> dict:
 
 
 def _image_topics(rec: Recording) -> tuple[list, str | None]:
-    """(image topics of the node's cameras, anchor topic) of a live replay."""
+    """(image topics of the node's cameras, anchor topic) of a live replay: as the replay recorded
+    them (``maptr.camera_topics``, ``maptr.anchor_topic``), else (older recordings) from the
+    node's topic template."""
+    try:
+        played = json.loads(rec.custom.get("maptr.camera_topics", "{}"))
+    except json.JSONDecodeError:
+        played = {}
+    if played:
+        topics = [t for t in played.values() if t in rec.published]
+        return topics, rec.custom.get("maptr.anchor_topic") or None
     try:
         cams = json.loads(rec.custom.get("maptr.cameras", "[]"))
     except json.JSONDecodeError:
@@ -239,13 +259,20 @@ def latency_and_drops(rec: Recording) -> dict:
         if complete is not None:
             latencies.append((recv - complete) / 1e6)
     matched = sum(s in anchors for s in rec.preds)
-    d = rec.diagnostics
+    d, base = rec.diagnostics, rec.diagnostics_before
 
-    def num(key):
+    def value(values, key):
         try:
-            return int(float(d.get(key, 0)))
+            return int(float(values.get(key, 0)))
         except ValueError:
             return 0
+
+    def num(key):
+        """The node's count during this recording: its cumulative counter at the end minus the
+        one before the first image was sent (a node that ran earlier replays; a counter that went
+        down means the node was restarted in between and counts from 0)."""
+        last, first = value(d, key), value(base, key)
+        return last - first if last >= first else last
 
     counters = (
         DiagKey.PUBLISHED,
@@ -298,7 +325,7 @@ def input_problems(custom: dict) -> list[str]:
     return [str(v) for v in value] if isinstance(value, list) else [str(value)]
 
 
-def score_bag(path, gt_path=None, thresholds=(0.5, 1.0, 1.5), gt_source=None) -> dict:
+def score_bag(path, gt_path=None, thresholds=DEFAULT_THRESHOLDS, gt_source=None) -> dict:
     """Everything ``maptr-score-bag`` reports, as a JSON-able dict. ``gt_source``: ground truth
     built elsewhere instead of ``/map/gt``, a function of the :class:`Recording` returning (stamp ->
     [MapElement], frame, class names, model name) (:mod:`maptr_ros.bag.nuscenes_gt`).

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from maptr_ros.ros_process import ros2_run_argv
+from maptr_ros.ros_process import ros2_run_argv, start_logged, stop_process
 
 HELPERS = "maptr_ros.testing"
 
@@ -48,13 +47,9 @@ class RosProcesses:
     def __init__(self, env: dict, workdir: Path):
         self.env, self.workdir = env, Path(workdir)
         self.procs: dict = {}
-        self._logs: dict = {}
 
     def _start(self, name, argv):
-        self._logs[name] = log = open(self.workdir / f"{name}.log", "w")
-        self.procs[name] = subprocess.Popen(
-            argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
+        self.procs[name] = start_logged(argv, self.env, self.workdir / f"{name}.log", new_session=True)
         return self.procs[name]
 
     def start_node(self, *ros_args: str):
@@ -106,23 +101,14 @@ class RosProcesses:
         )
 
     def stop(self, name: str, sig=signal.SIGTERM, timeout: float = 15.0) -> int:
-        """Send ``sig`` and return the exit code (the process is killed after ``timeout``)."""
-        p = self.procs[name]
-        if p.poll() is None:
-            os.kill(p.pid, sig)
-        try:
-            return p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-            return -9
+        """Send ``sig`` and return the exit code (SIGTERM after ``timeout`` when ``sig`` is another,
+        SIGKILL at last: :func:`~maptr_ros.ros_process.stop_process`)."""
+        return stop_process(self.procs[name], sig, timeout)
 
     def close(self) -> None:
         for name, p in self.procs.items():
             if p.poll() is None:
                 self.stop(name, signal.SIGTERM, timeout=5.0)
-        for log in self._logs.values():
-            log.close()
 
 
 def run_client(env: dict, helper: str, *args: str, timeout: float) -> list:

@@ -19,21 +19,32 @@ PROG = "maptr-demo"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from maptr_ros.bag.demo_bag import DEMO_FRAMES, DEMO_IMAGE_SCALE, DEMO_KIND, DEMO_SEED
+    from maptr_ros.demo import DEMO_RATE
+
     p = tool_parser(PROG, __doc__)
     p.add_argument("--out-dir", default=None, help="output folder (default: ./maptr_demo_<date>_<time>)")
-    p.add_argument("--frames", type=int, default=48, help="frames at 12 Hz (default 48 = 4 s)")
     p.add_argument(
-        "--image-scale", type=float, default=0.5, help="camera image size relative to 1600x900 (default 0.5)"
+        "--frames", type=int, default=DEMO_FRAMES, help=f"frames at 12 Hz (default {DEMO_FRAMES} = 4 s)"
     )
     p.add_argument(
-        "--rate", type=float, default=0.25, help="replay speed (default 0.25: 3 frame sets/s for a CPU)"
+        "--image-scale",
+        type=float,
+        default=DEMO_IMAGE_SCALE,
+        help=f"camera image size relative to 1600x900 (default {DEMO_IMAGE_SCALE})",
     )
-    p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=DEMO_RATE,
+        help=f"replay speed (default {DEMO_RATE}: 3 frame sets/s for a CPU)",
+    )
+    p.add_argument("--seed", type=int, default=DEMO_SEED, help="synthetic world seed")
     p.add_argument(
         "--kind",
-        default="crossing",
+        default=DEMO_KIND,
         choices=("road", "tjunction", "crossing"),
-        help="road layout of the drive (default: crossing)",
+        help=f"road layout of the drive (default: {DEMO_KIND})",
     )
     p.add_argument(
         "--offline", action="store_true", help="run the pipeline in-process instead of through the ROS node"

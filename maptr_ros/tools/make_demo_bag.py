@@ -13,12 +13,24 @@ PROG = "maptr-make-demo-bag"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    from maptr_ros.bag.demo_bag import DEMO_FRAMES, DEMO_IMAGE_SCALE, DEMO_KIND, DEMO_SEED
+
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__.split("\n\n")[0] + " The defaults make the drive of maptr-demo.",
+    )
     p.add_argument("out", help="bag folder to create (must not exist)")
-    p.add_argument("--frames", type=int, default=48, help="frames at 12 Hz (default 48 = 4 s)")
-    p.add_argument("--seed", type=int, default=0, help="synthetic world seed")
+    p.add_argument(
+        "--frames", type=int, default=DEMO_FRAMES, help=f"frames at 12 Hz (default {DEMO_FRAMES} = 4 s)"
+    )
+    p.add_argument("--seed", type=int, default=DEMO_SEED, help="synthetic world seed")
     p.add_argument("--split", default="val", choices=("train", "val"))
-    p.add_argument("--image-scale", type=float, default=1.0, help="render smaller images (1.0 = 1600x900)")
+    p.add_argument(
+        "--image-scale",
+        type=float,
+        default=DEMO_IMAGE_SCALE,
+        help=f"image size relative to 1600x900 (default {DEMO_IMAGE_SCALE})",
+    )
     p.add_argument(
         "--output-frame",
         default=None,
@@ -27,9 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jpeg-quality", type=int, default=90)
     p.add_argument(
         "--kind",
-        default=None,
-        choices=("road", "tjunction", "crossing"),
-        help="road layout (default: the synthetic world picks one)",
+        default=DEMO_KIND,
+        choices=("road", "tjunction", "crossing", "any"),
+        help=f"road layout (default {DEMO_KIND}; any: the synthetic world picks one)",
     )
     return p
 
@@ -39,8 +51,9 @@ def main(argv=None) -> int:
     from maptr_ros.bag.demo_bag import write_demo_bag
 
     a = build_parser().parse_args(argv)
+    kind = None if a.kind == "any" else a.kind
     info = write_demo_bag(
-        a.out, a.frames, a.seed, a.image_scale, a.split, a.output_frame, a.jpeg_quality, kind=a.kind
+        a.out, a.frames, a.seed, a.image_scale, a.split, a.output_frame, a.jpeg_quality, kind=kind
     )
     w, h = info["image_size"]
     print(

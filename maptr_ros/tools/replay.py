@@ -18,22 +18,29 @@ PROG = "maptr-replay"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    d = ReplayOptions()  # the defaults' one home
     p = tool_parser(PROG, __doc__)
     p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
     p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
-    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=d.rate,
+        help=f"playback speed factor (default {d.rate}: real time; a node slower than the bag "
+        "drops frame sets, and the replay then names a rate it keeps up with)",
+    )
     p.add_argument(
         "--start",
         dest="start_s",
         type=float,
-        default=None,
+        default=d.start_s,
         help="start this many seconds after the bag's first message",
     )
     p.add_argument(
         "--stop",
         dest="stop_s",
         type=float,
-        default=None,
+        default=d.stop_s,
         help="stop this many seconds after the bag's first message",
     )
     p.add_argument(
@@ -58,28 +65,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--start-node",
         action="store_true",
-        help="start map_node (ros2 run maptr_ros map_node) on a private DDS domain",
+        help="start map_node (ros2 run maptr_ros map_node) in a private local-only DDS set-up "
+        "(shared memory, a domain of its own or --domain-id)",
     )
-    p.add_argument("--params-file", default=None, help="node parameter YAML (default: config/map_node.yaml)")
+    p.add_argument(
+        "--params-file", default=d.params_file, help="node parameter YAML (default: config/map_node.yaml)"
+    )
     p.add_argument(
         "--namespace",
-        default="",
+        default=d.namespace,
         help="live: the node runs in this namespace (-r __ns:=NS); inputs are played and outputs "
         "recorded under it (/tf, /tf_static, /diagnostics stay global); the recording keeps the "
         "bag's names",
     )
-    add_node_args(p, domain_help="ROS_DOMAIN_ID to use")
+    add_node_args(
+        p,
+        domain_help="ROS_DOMAIN_ID to use; without --start-node only the domain changes (the "
+        "caller's DDS profile, discovery range and RMW stay)",
+    )
     p.add_argument(
-        "--wait", dest="wait_s", type=float, default=120.0, help="seconds to wait for the node to come up"
+        "--wait", dest="wait_s", type=float, default=d.wait_s, help="seconds to wait for the node to come up"
     )
     p.add_argument(
         "--drain",
         dest="drain_s",
         type=float,
-        default=5.0,
+        default=d.drain_s,
         help="seconds of silence after the last input before stopping",
     )
-    p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument("--no-progress", dest="progress", action="store_false", default=d.progress)
     return p
 
 
