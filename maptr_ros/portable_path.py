@@ -1,7 +1,7 @@
 """Paths as results record them: never an absolute path of the machine a tool ran on.
 
 A results file (metrics JSON, score report, training record) names its inputs so that a reader
-can find them again; an absolute path (``/home/<user>/...``) only says where the file was on one
+can find them again; an absolute path (into a home or scratch folder) only says where the file was on one
 machine. :func:`portable_path` gives the path relative to the working directory when the file
 lies under it (the repository root, for the commands of the README), else the file name alone.
 """
