@@ -24,7 +24,20 @@ import numpy as np
 
 from .config import LaneConfig
 from .lane import KIND_BOUNDARY, KIND_DIVIDER, STYLE_KINDS, Lane, change_across
-from .polylines import as_points3, cast_rays, left_normals, project_arc, resample, runs, segments, tangents
+from .polylines import (
+    as_points3,
+    cast_rays,
+    distance_to_polyline,
+    left_normals,
+    project_arc,
+    resample,
+    runs,
+    segments,
+    tangents,
+)
+
+DUPLICATE_DISTANCE = 0.8
+DUPLICATE_SHARE = 0.6
 
 
 @dataclass
@@ -57,6 +70,28 @@ def borders_from_elements(elements, styles=None, min_score: float = 0.0) -> list
             kind = STYLE_KINDS.get(style, KIND_DIVIDER)
         out.append(Border(as_points3(e.points), kind, float(e.score), int(e.instance_id)))
     return out
+
+
+def drop_duplicates(borders: list[Border], cfg: LaneConfig) -> list[Border]:
+    """``borders`` without those that mostly repeat a higher-scoring border of the same class (at
+    least :data:`DUPLICATE_SHARE` of their samples within :data:`DUPLICATE_DISTANCE` of it): a
+    model often predicts one line twice, and a ray would meet either."""
+    order = sorted(range(len(borders)), key=lambda k: -borders[k].score)
+    kept: list[int] = []
+    samples = {k: resample(borders[k].points, cfg.sample_step) for k in order}
+    for k in order:
+        pts = samples[k]
+        dup = False
+        for q in kept:
+            if borders[q].is_boundary != borders[k].is_boundary or len(samples[q]) < 2:
+                continue
+            near = distance_to_polyline(pts, samples[q]) <= DUPLICATE_DISTANCE
+            if near.mean() >= DUPLICATE_SHARE:
+                dup = True
+                break
+        if not dup:
+            kept.append(k)
+    return [borders[k] for k in sorted(kept)]
 
 
 def orient(lane: Lane, forward=(0.0, 1.0)) -> Lane:
@@ -157,16 +192,17 @@ def _centerline(divider_side: np.ndarray, kerb_side: np.ndarray, half: float) ->
 
 @dataclass
 class BorderLanes:
-    """Lanes between borders and, per lane, the indices of its two borders (sorted; for ids)."""
+    """Lanes between borders and, per lane, the track ids of its two borders (sorted; 0 = untracked)."""
 
     lanes: list
-    border_pairs: list
+    border_ids: list
 
 
 def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 1.0)) -> BorderLanes:
     """Lanes between ``borders`` (ids 1..n in output order; neighbours filled in, oriented by
     :func:`orient`)."""
     cfg.check()
+    borders = drop_duplicates(borders, cfg)
     runs_ = _runs(borders, cfg)
     half = _nominal_width(runs_, borders, cfg) / 2.0
     lanes, pairs = [], []
@@ -199,7 +235,9 @@ def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 
     _link_neighbours(lanes, pairs, borders, cfg)
     for lane in lanes:
         orient(lane, forward)
-    return BorderLanes(lanes, [tuple(sorted(p)) for p in pairs])
+    return BorderLanes(
+        lanes, [tuple(sorted((borders[i].instance_id, borders[j].instance_id))) for i, j in pairs]
+    )
 
 
 def _link_neighbours(lanes: list[Lane], pairs: list, borders, cfg: LaneConfig) -> None:

@@ -59,10 +59,7 @@ def derive_lanes(
     else:
         found = lanes_between_borders(borders, cfg, forward)
         lanes = extend_across_crossings(found.lanes, crossing_polygons(elements, cfg.min_score), cfg)
-        keys = []
-        for i, j in found.border_pairs:
-            a, b = borders[i].instance_id, borders[j].instance_id
-            keys.append(("border", min(a, b), max(a, b)) if a > 0 and b > 0 else None)
+        keys = [("border", a, b) if a > 0 else None for a, b in found.border_ids]
     if ids is not None:
         renumber(lanes, ids.assign(keys))
     return lanes

@@ -122,6 +122,16 @@ def runs(mask: np.ndarray, max_gap: int = 1) -> list:
     return out
 
 
+def distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """(P,) planar distance of each of ``points`` (P, >=2) to the polyline ``line`` (L >= 2, >=2)."""
+    a, b = line[:-1, :2], line[1:, :2]
+    ab = b - a
+    den = np.maximum((ab * ab).sum(axis=1), 1e-12)
+    rel = points[:, None, :2] - a[None]
+    t = np.clip((rel * ab[None]).sum(axis=2) / den[None], 0.0, 1.0)
+    return np.linalg.norm(a[None] + t[..., None] * ab[None] - points[:, None, :2], axis=2).min(axis=1)
+
+
 def project_arc(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     """(P,) planar arc length along ``line`` (L >= 2, 3) of the nearest point to each of ``points``."""
     a, b = line[:-1, :2], line[1:, :2]
