@@ -67,10 +67,12 @@ def _camera_info(msg):
 
 
 def _transform(ft):
+    """TransformStamped of a FrameTransform (an unset rotation, all zero, is the identity)."""
     t = typestore().types
     vec = t["geometry_msgs/msg/Vector3"](x=ft.translation.x, y=ft.translation.y, z=ft.translation.z)
     r = ft.rotation
-    quat = t["geometry_msgs/msg/Quaternion"](x=r.x, y=r.y, z=r.z, w=r.w)
+    w = 1.0 if not (r.x or r.y or r.z or r.w) else r.w
+    quat = t["geometry_msgs/msg/Quaternion"](x=r.x, y=r.y, z=r.z, w=w)
     return t["geometry_msgs/msg/TransformStamped"](
         header=M.header(_ns(ft.timestamp), ft.parent_frame_id),
         child_frame_id=ft.child_frame_id,
@@ -87,16 +89,31 @@ _BUILD = {
 }
 
 
+def _packaged_classes() -> dict:
+    """foxglove-schemas-protobuf's classes of the converted schemas (a fixed table)."""
+    from foxglove_schemas_protobuf import (
+        CameraCalibration_pb2,
+        CompressedImage_pb2,
+        FrameTransform_pb2,
+        FrameTransforms_pb2,
+        RawImage_pb2,
+    )
+
+    return {
+        "foxglove.CompressedImage": CompressedImage_pb2.CompressedImage,
+        "foxglove.RawImage": RawImage_pb2.RawImage,
+        "foxglove.CameraCalibration": CameraCalibration_pb2.CameraCalibration,
+        "foxglove.FrameTransform": FrameTransform_pb2.FrameTransform,
+        "foxglove.FrameTransforms": FrameTransforms_pb2.FrameTransforms,
+    }
+
+
 def _packaged_schema(schema):
     """``schema`` (one of :data:`CONVERTED`) with the ``FileDescriptorSet`` of foxglove-schemas-protobuf."""
-    import importlib
-
     from mcap.records import Schema
     from mcap_protobuf.schema import build_file_descriptor_set
 
-    short = schema.name.removeprefix("foxglove.")
-    module = importlib.import_module(f"foxglove_schemas_protobuf.{short}_pb2")  # a fixed table's names
-    fds = build_file_descriptor_set(getattr(module, short))
+    fds = build_file_descriptor_set(_packaged_classes()[schema.name])
     return Schema(id=schema.id, name=schema.name, encoding="protobuf", data=fds.SerializeToString())
 
 

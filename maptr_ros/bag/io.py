@@ -9,8 +9,9 @@ without ``metadata.yaml`` (an interrupted recording), a single ``.mcap`` file (i
 written with the ``mcap`` + ``mcap-ros2-support`` writer) or a ROS 1 ``.bag`` file. Payloads stay
 CDR bytes until :meth:`BagMessage.decode` is called. Other converters' messages become the ROS 2
 messages the node consumes as they are read: Foxglove protobuf (:mod:`maptr_ros.bag.foxglove`) and
-ROS 1 (``ros1msg`` MCAP channels and ``.bag`` files, :mod:`maptr_ros.bag.ros1`); their other topics
-(point clouds, annotations, ...) are listed in :attr:`BagReader.skipped` and not read. A truncated or corrupt file is reported in
+ROS 1 (``ros1msg`` MCAP channels and ``.bag`` files, :mod:`maptr_ros.bag.ros1`); their other
+topics (point clouds, annotations, ...) are listed in :attr:`BagReader.skipped` and not read. A
+truncated or corrupt file is reported in
 :attr:`BagReader.problems` (and raised as :class:`BagError` with ``strict=True``), naming the
 file; every message before the damage is still returned.
 """
@@ -151,9 +152,8 @@ class _McapFile:
         self.path, self.problems, self.strict = path, problems, strict
         self.topics: dict[str, str] = {}
         self.skipped: dict[str, str] = {}  # topic -> why it is not read
-        self._channels: dict[
-            int, tuple
-        ] = {}  # channel id -> (ROS 2 type, converter or None); absent: skipped
+        # channel id -> (ROS 2 type, payload converter or None); a skipped channel is absent
+        self._channels: dict[int, tuple] = {}
         self._scanned: list[BagMessage] | None = None
         self._counts: dict = {}
         self.time_range: tuple[int, int] | None = None  # first and last log time (ns)
@@ -184,13 +184,7 @@ class _McapFile:
                 self._counts[topic] = self._counts.get(topic, 0) + n
 
     def _problem(self, text: str, messages=None) -> None:
-        if self.strict:
-            err = BagError(text)
-            err.messages = messages or []
-            raise err
-        if text not in self.problems:
-            self.problems.append(text)
-            print(f"WARNING: {text}", file=sys.stderr)
+        _report(self.problems, self.strict, text, messages)
 
     def _register(self, cid: int, channel, schema) -> None:
         """What channel ``cid`` is read as: ROS 2 CDR as it is, Foxglove protobuf and ROS 1
@@ -292,6 +286,18 @@ class _McapFile:
                 )
 
 
+def _report(problems: list, strict: bool, text: str, messages=None) -> None:
+    """Record a problem of a file (warning once on stderr), or raise it as :class:`BagError`
+    (carrying the ``messages`` read before the damage) when ``strict``."""
+    if strict:
+        err = BagError(text)
+        err.messages = messages or []
+        raise err
+    if text not in problems:
+        problems.append(text)
+        print(f"WARNING: {text}", file=sys.stderr)
+
+
 def _converted(problem, path, topic, msgtype, log_time, convert, data) -> BagMessage | None:
     """A foreign payload converted to the CDR of ``msgtype``; one that does not convert is
     reported through ``problem`` (once per topic) and skipped."""
@@ -303,7 +309,8 @@ def _converted(problem, path, topic, msgtype, log_time, convert, data) -> BagMes
 
 
 class _Rosbag1Part:
-    """A ROS 1 ``.bag`` file as a part of a :class:`BagReader` (:class:`~maptr_ros.bag.ros1.Rosbag1File`)."""
+    """A ROS 1 ``.bag`` file as a part of a :class:`BagReader`
+    (:class:`~maptr_ros.bag.ros1.Rosbag1File`)."""
 
     def __init__(self, path: Path, problems: list, strict: bool):
         self.path, self.problems, self.strict = path, problems, strict
@@ -315,11 +322,7 @@ class _Rosbag1Part:
         )
 
     def _problem(self, text: str) -> None:
-        if self.strict:
-            raise BagError(text)
-        if text not in self.problems:
-            self.problems.append(text)
-            print(f"WARNING: {text}", file=sys.stderr)
+        _report(self.problems, self.strict, text)
 
     def messages(self, topics, start, stop) -> Iterator[BagMessage]:
         for topic, msgtype, t, convert, data in self._file.records(topics, start, stop):
@@ -386,11 +389,9 @@ class BagReader:
         if self.skipped:
             print(f"WARNING: {self.path}: not read: {self.describe_skipped()}", file=sys.stderr)
 
-    def describe_skipped(self, topics=None) -> str:
-        """``/topic (why), ...`` of the skipped topics (of ``topics``: all when None)."""
-        return ", ".join(
-            f"{t} ({w})" for t, w in sorted(self.skipped.items()) if topics is None or t in topics
-        )
+    def describe_skipped(self) -> str:
+        """``/topic (why), ...`` of the skipped topics."""
+        return ", ".join(f"{t} ({w})" for t, w in sorted(self.skipped.items()))
 
     def _open_parts(self) -> list:
         if self.path.is_file():
