@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One set-up command (idempotent): virtual environment, pinned dependencies (torch CPU), the ROS 2
-# Jazzy wheels, the wheels' CMake path fix, and a colcon build of the interfaces (maptr_msgs, and
-# tf2_msgs where none is installed) and of maptr_ros itself into the virtual environment.
+# Jazzy wheels, the wheels' CMake path fix, a colcon build of the interfaces (maptr_msgs, and
+# tf2_msgs where none is installed) and of maptr_ros itself into the virtual environment, and the
+# ros2 command-line tools from ../shared/ros2cli where that folder exists.
 #   bash scripts/setup.sh            # uses ./.venv (override with MAPTR_VENV=/path)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -67,6 +68,24 @@ echo "$ROOT/build/maptr_ros" > "$SITE/maptr_ros_develop.pth"
 for exe in "$VENV"/lib/maptr_ros/maptr-*; do
   [ -e "$exe" ] && ln -sf "$exe" "$VENV/bin/$(basename "$exe")"
 done
+
+# The real ros2 command-line tools (ros2 launch / param / lifecycle / topic / node / interface /
+# run), not on PyPI: installed from ../shared/ros2cli when it is there (test/test_ros2cli.py uses
+# them; without them those tests skip). Stamped with the hash of its wheels and install.sh.
+ROS2CLI="$ROOT/../shared/ros2cli"
+if [ -f "$ROS2CLI/install.sh" ]; then
+  CLI_HASH="$(cat "$ROS2CLI/install.sh" "$ROS2CLI"/wheels/*.whl | sha256sum | cut -d' ' -f1)"
+  CLI_STAMP="$VENV/.maptr_ros2cli.sha256"
+  if [ ! -f "$CLI_STAMP" ] || [ "$(cat "$CLI_STAMP")" != "$CLI_HASH" ] || [ ! -x "$VENV/bin/ros2" ]; then
+    log "installing the ros2 command-line tools from $ROS2CLI"
+    bash "$ROS2CLI/install.sh" "$VENV" > "$ROOT/log/ros2cli_install.txt" 2>&1 \
+      || { cat "$ROOT/log/ros2cli_install.txt"; log "ros2cli install failed"; exit 1; }
+    echo "$CLI_HASH" > "$CLI_STAMP"
+  else
+    log "ros2 command-line tools already installed"
+  fi
+fi
+
 (cd / && "$VPY" -c 'import rclpy, maptr_msgs.msg, tf2_msgs.msg, torch, maptr_ros, importlib.metadata as m; m.version("maptr_ros")') \
   || { log "import check failed"; exit 1; }
 log "ready: source nothing; run tools from $VENV/bin (export AMENT_PREFIX_PATH=$VENV for ament lookups)"
