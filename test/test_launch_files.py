@@ -1,8 +1,9 @@
 """The deployment kit: launch file, RViz2 config and Foxglove layout.
 
-``launch`` / ``launch_ros`` / ``rviz2`` are not on PyPI, so the launch file cannot run here; these
-tests check what can be checked without them: it imports ROS launch modules only inside its
-function, names the installed executable, its own helpers work, and every file it or the configs
+``launch`` / ``launch_ros`` / ``rviz2`` are not on PyPI; a real ``ros2 launch`` runs in
+``test/test_ros2cli.py`` where the tools are installed. These tests check what needs none of them:
+the launch file imports ROS launch modules only inside its function, names the installed
+executable, its own helpers work (remaps, the params file check), and every file it or the configs
 reference is installed into the package's share directory.
 """
 
@@ -58,6 +59,17 @@ def test_launch_remap_parsing():
     assert mod.parse_remaps("/a:=/b; /c/d:=e ;") == [("/a", "/b"), ("/c/d", "e")]
     with pytest.raises(ValueError, match="FROM:=TO"):
         mod.parse_remaps("/a=/b")
+
+
+def test_launch_params_file_check(tmp_path):
+    mod = _launch_module()
+    path = tmp_path / "p.yaml"
+    path.write_text("/**:\n  ros__parameters: {}\n")
+    assert mod.check_params_file(str(path)) == str(path)
+    with pytest.raises(ValueError, match=r"params_file '.*nope.yaml' is not a file"):
+        mod.check_params_file(str(tmp_path / "nope.yaml"))
+    with pytest.raises(ValueError, match="is not a file"):
+        mod.check_params_file(str(tmp_path))  # a folder
 
 
 def test_launch_and_configs_are_installed():
