@@ -53,9 +53,6 @@ ROS_FREE = tuple(p for p in RANK if RANK[p] < RANK["ros"] and p != "ros_process"
 # Import circles that exist today and are being removed; the modules of each circle. Nothing new
 # joins this list: test_no_import_cycles fails on any other circle.
 KNOWN_CYCLES = {
-    # appearance imports the renderer's _rings late while the renderer imports appearance: the
-    # shared paint geometry is moving into data/synthetic/paint.py
-    frozenset({"maptr_ros.data.synthetic.appearance", "maptr_ros.data.synthetic.renderer"}),
     # function-level both ways: layout uses remap.conventional_topic, remap calls layout.detect
     frozenset({"maptr_ros.bag.layout", "maptr_ros.bag.remap"}),
 }

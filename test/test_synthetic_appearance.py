@@ -16,11 +16,11 @@ from maptr_ros.data.synthetic.appearance import (
     is_cream,
     is_grey_gravel,
     is_holdout_style,
-    paint_color,
     sample_appearance,
 )
 from maptr_ros.data.synthetic.dataset import Scene, _vectorise, ego_pose_matrix
 from maptr_ros.data.synthetic.layout import generate_layout
+from maptr_ros.data.synthetic.paint import paint_color
 from maptr_ros.data.synthetic.renderer import Renderer
 from maptr_ros.data.synthetic.trajectory import place_vehicles
 
@@ -315,7 +315,7 @@ def test_gt_dividers_lie_on_their_paint_in_every_look():
     palettes, faded paint), the texture has the paint's colour, not the asphalt's."""
     from shapely.ops import unary_union
 
-    from maptr_ros.data.synthetic.layout import divider_paint
+    from maptr_ros.data.synthetic.paint import divider_paint
 
     renderer = Renderer(nuscenes_rig(), 0.16, supersample=1, noise=0.0)
     grid = renderer.near

@@ -8,7 +8,7 @@ from shapely.ops import unary_union
 from maptr_ros.data.rig import load_rig_yaml, nuscenes_rig
 from maptr_ros.data.synthetic import SyntheticDataset, make_scene
 from maptr_ros.data.synthetic.dataset import ego_pose_matrix
-from maptr_ros.data.synthetic.layout import divider_paint
+from maptr_ros.data.synthetic.paint import divider_paint
 from maptr_ros.data.synthetic.renderer import Renderer
 from maptr_ros.geometry import lidar2img
 from maptr_ros.vocabulary import CAM_NAMES

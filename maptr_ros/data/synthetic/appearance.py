@@ -42,6 +42,7 @@ from shapely.affinity import rotate
 from shapely.geometry import box
 
 from .layout import Layout
+from .paint import paint_color, rings
 
 FAMILIES = ("train", "holdout")
 EDGES = ("kerb", "none", "line", "wall")
@@ -75,15 +76,6 @@ def is_holdout_style(style: dict) -> bool:
     cream = any(is_cream(paint_color(style, k)) for k in ("white", "yellow"))
     gravel = style.get("edge", "kerb") in ("none", "line") and is_grey_gravel(style["shoulder"])
     return bool(cream or gravel)
-
-
-def paint_color(style: dict, key: str) -> np.ndarray:
-    """The BGR colour marking paint ``key`` ('white' | 'yellow') is drawn with: the palette colour,
-    faded towards the asphalt by ``paint_contrast`` (absent: unchanged)."""
-    c = style.get("paint_contrast")
-    if c is None:
-        return style[key]
-    return style["asphalt"] + float(c) * (np.asarray(style[key]) - style["asphalt"])
 
 
 # ---- one scene's appearance ---------------------------------------------------------------------
@@ -310,8 +302,6 @@ def sample_appearance(rng: np.random.Generator, family: str) -> Appearance:
 
 def _patches(layout: Layout, app: Appearance, rng) -> list:
     """Asphalt repair patches: list of (BGR colour, rings) inside the drivable area."""
-    from .renderer import _rings  # the renderer's ring format (late: the renderer imports us)
-
     out = []
     for arm in layout.arms:
         for _ in range(app.patches):
@@ -331,7 +321,7 @@ def _patches(layout: Layout, app: Appearance, rng) -> list:
             if patch.is_empty:
                 continue
             color = app.asphalt + rng.choice([-1.0, 1.0]) * rng.uniform(8.0, 22.0) + rng.uniform(-3, 3, 3)
-            out.append((np.clip(color, 0, 255), _rings(patch)))
+            out.append((np.clip(color, 0, 255), rings(patch)))
     return out
 
 
@@ -413,6 +403,5 @@ __all__ = [
     "is_cream",
     "is_grey_gravel",
     "is_holdout_style",
-    "paint_color",
     "sample_appearance",
 ]

@@ -19,13 +19,12 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from ..rig import Rig
-from .appearance import paint_color
 from .boxes import SHIFT, building_box, draw_boxes, edge_wall_boxes, footprint, vehicle_boxes
-from .layout import Layout, crossing_paint, divider_paint
+from .layout import Layout
+from .paint import crossing_paint, divider_paint, edge_line_paint, paint_color, rings
 
 NEAR_RANGE = 34.0  # half size of the fine ground texture [m]
 FAR_RANGE = 150.0  # half size of the coarse ground texture; beyond it the ground is haze [m]
@@ -131,17 +130,6 @@ def _periodic_noise(rng: np.random.Generator, size: int = 256) -> np.ndarray:
     return ((noise - noise.mean()) / noise.std()).astype(np.float32)
 
 
-def _rings(geom) -> list:
-    """All rings (exteriors and holes) of a polygonal geometry as (K,2) float arrays."""
-    polys = [geom] if isinstance(geom, Polygon) else list(getattr(geom, "geoms", []))
-    out = []
-    for p in polys:
-        if isinstance(p, Polygon) and not p.is_empty:
-            out.append(np.asarray(p.exterior.coords)[:, :2])
-            out += [np.asarray(r.coords)[:, :2] for r in p.interiors]
-    return out
-
-
 def _edge_band(st: dict) -> tuple:
     """(BGR colour, width [m]) of the band just outside the drivable edge: the kerb, the top of a
     wall or the shoulder (``style["edge"]``, absent: the kerb)."""
@@ -155,24 +143,15 @@ def _edge_band(st: dict) -> tuple:
     raise ValueError(f"unknown road edge {edge!r}")
 
 
-def edge_line_paint(drivable, inset: float, width: float) -> list:
-    """Polygons (list) of a painted edge line ``width`` wide, its centre ``inset`` inside the edge of
-    ``drivable``."""
-    outer = drivable.buffer(-(inset - width / 2), join_style="round")
-    inner = drivable.buffer(-(inset + width / 2), join_style="round")
-    line = outer.difference(inner)
-    return [] if line.is_empty else [line]
-
-
 def paint_layers(layout: Layout) -> list:
     """Colour layers of ``layout`` in paint order: list of (BGR colour, rings in the global frame)."""
     st = layout.style
     band_color, band_width = _edge_band(st)
     layers = []
     if st["sidewalk_width"] > 0:
-        layers.append((st["sidewalk"], _rings(layout.drivable.buffer(band_width + st["sidewalk_width"]))))
-    layers.append((band_color, _rings(layout.drivable.buffer(band_width))))
-    layers.append((st["asphalt"], _rings(layout.drivable)))
+        layers.append((st["sidewalk"], rings(layout.drivable.buffer(band_width + st["sidewalk_width"]))))
+    layers.append((band_color, rings(layout.drivable.buffer(band_width))))
+    layers.append((st["asphalt"], rings(layout.drivable)))
     layers += [(color, rings) for color, rings in st.get("asphalt_patches", ()) if rings]
     white, yellow = [], []
     if st.get("edge") == "line":
@@ -184,7 +163,7 @@ def paint_layers(layout: Layout) -> list:
         (yellow if c.color == "yellow" else white).extend(crossing_paint(c))
     for color, polys in ((paint_color(st, "white"), white), (paint_color(st, "yellow"), yellow)):
         if polys:
-            layers.append((color, _rings(unary_union(polys))))
+            layers.append((color, rings(unary_union(polys))))
     return layers
 
 
@@ -264,7 +243,7 @@ class Renderer:
         if not self._same(key, cached[0]):
             st = layout.style
             walls = edge_wall_boxes(
-                _rings(layout.drivable), layout.drivable, st["wall_width"], st["wall_height"], st["wall"]
+                rings(layout.drivable), layout.drivable, st["wall_width"], st["wall_height"], st["wall"]
             )
             self._wall_cache = cached = (key, walls)
         return cached[1]
@@ -298,10 +277,12 @@ class Renderer:
         scale = float(1 << SHIFT)
         offset = np.array([grid.col0, 0.0])
         layers = list(self._paint(layout)) + [(st["asphalt"] * st.get("shadow", 0.35), shadows)]
-        for color, rings in layers:
-            if not rings:
+        for color, layer_rings in layers:
+            if not layer_rings:
                 continue
-            pts = [np.round(((r @ M[:, :2].T + M[:, 2]) - offset) * scale).astype(np.int32) for r in rings]
+            pts = [
+                np.round(((r @ M[:, :2].T + M[:, 2]) - offset) * scale).astype(np.int32) for r in layer_rings
+            ]
             cv2.fillPoly(view, pts, tuple(float(c) for c in color), lineType=cv2.LINE_AA, shift=SHIFT)
         # world-fixed multiplicative texture noise (uint8, 128 = 1.0), warped at half resolution with
         # one noise pixel per two texture pixels
