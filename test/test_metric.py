@@ -8,8 +8,9 @@ import pytest
 from scipy.spatial import distance
 from shapely.geometry import LineString
 
-from maptr_ros.eval import chamfer_ap, cli, formats
+from maptr_ros.eval import chamfer_ap, formats
 from maptr_ros.eval.chamfer_ap import evaluate, resample_lines
+from maptr_ros.tools import eval as cli
 
 ONE = ("divider",)
 
