@@ -18,9 +18,11 @@ from nuscenes_fixture import make_nuscenes_fixture
 
 from maptr_ros.bag import messages as M
 from maptr_ros.bag import topics as T
+from maptr_ros.bag.inputs import load_transforms
 from maptr_ros.bag.io import BagError, BagReader
 from maptr_ros.bag.nuscenes_gt import nuscenes_gt_source
 from maptr_ros.bag.offline import replay_offline
+from maptr_ros.bag.remap import Adapter
 from maptr_ros.bag.replay_options import ReplayOptions
 from maptr_ros.bag.score import read_recording, score_bag
 from maptr_ros.testing.replay_checks import (
@@ -30,7 +32,7 @@ from maptr_ros.testing.replay_checks import (
     run_live_replay,
     tool,
 )
-from maptr_ros.vocabulary import ROS_CAMERA_NAMES
+from maptr_ros.vocabulary import BASE_FRAME, LIDAR_FRAME, MAP_FRAME, ROS_CAMERA_NAMES
 
 pytestmark = pytest.mark.slow
 
@@ -44,6 +46,8 @@ WRITERS = {
 }
 RAW = {"foxglove_raw"}
 RAW_PARAMS = ["compressed:=false"]
+NUSCENES_PARAMS = ["fixed_frame:=map"]
+"""nuScenes bags carry ``map -> base_link``: ego motion between the cameras is compensated through it."""
 
 
 @pytest.fixture(scope="module")
@@ -66,9 +70,8 @@ def flavours(dataset):
 
 
 def _offline(bag, out, model_file, *extra):
-    opt = ReplayOptions(
-        model_file=str(model_file), node_params=PER_FRAME_PARAMS + list(extra), progress=False
-    )
+    params = PER_FRAME_PARAMS + NUSCENES_PARAMS + list(extra)
+    opt = ReplayOptions(model_file=str(model_file), node_params=params, progress=False)
     return replay_offline(bag, out, opt)
 
 
@@ -103,6 +106,7 @@ def test_foreign_messages_read_as_ours(dataset, flavours):
         for m in ref.messages([T.image_topic("cam_front")])
     }
     k = M.intrinsics_of(next(ref.messages([T.info_topic("cam_front")])).decode())
+    ref_tf = load_transforms(ref)
     for name, path in flavours.items():
         reader = BagReader(path, strict=True)
         assert not reader.skipped and not reader.problems
@@ -118,6 +122,18 @@ def test_foreign_messages_read_as_ours(dataset, flavours):
         )
         np.testing.assert_allclose(M.intrinsics_of(next(reader.messages([info])).decode()), k)
         assert reader.topics[T.TF] == M.TF_MESSAGE and T.TF_STATIC not in reader.topics
+        # after the layout's adaptation: the same ego poses at every image and the same mounts
+        tf = load_transforms(reader, Adapter.for_bag(reader, params=T.node_params()))
+        for stamp in jpeg:
+            np.testing.assert_allclose(
+                tf.lookup(MAP_FRAME, BASE_FRAME, stamp),
+                ref_tf.lookup(MAP_FRAME, BASE_FRAME, stamp),
+                atol=1e-9,
+            )
+            for cam in (*ROS_CAMERA_NAMES, LIDAR_FRAME):
+                np.testing.assert_allclose(
+                    tf.lookup(BASE_FRAME, cam, stamp), ref_tf.lookup(BASE_FRAME, cam, stamp), atol=1e-9
+                )
 
 
 @pytest.mark.parametrize("flavour", sorted(WRITERS))
@@ -138,7 +154,8 @@ def test_live_replay_through_the_node_equals_our_bag(
 ):
     """Played into map_node over DDS as ROS 2 CompressedImage / Image, CameraInfo and TFMessage
     (constant mounts on /tf_static): every set is answered with our bag's outputs."""
-    extra = [x for p in RAW_PARAMS for x in ("--node-param", p)] if flavour in RAW else []
+    params = NUSCENES_PARAMS + (RAW_PARAMS if flavour in RAW else [])
+    extra = [x for p in params for x in ("--node-param", p)]
     out = tmp_path / "rec"
     run = run_live_replay(flavours[flavour], out, model_file, ros_env, "--drain", "2", *extra)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
