@@ -120,6 +120,19 @@ def test_one_frame_stamped_far_in_the_future_loses_only_its_set(cam):
     assert cam in sync.stats.last_jump and sync.pending() == 0
 
 
+@pytest.mark.parametrize("order", [CAMS, CAMS[::-1]])
+def test_a_whole_frame_set_stamped_far_in_the_future_costs_at_most_itself(order):
+    """Every camera's frame of one set an hour ahead (a wrong clock for one exposure): the set
+    itself may complete on its own clock (the node then judges it by tf), every later set
+    completes as if it had not been there, whichever camera comes first."""
+    sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
+    assert play(sync, [0, 100, 200], order) == [0, 100, 200]
+    assert play(sync, [300 + HOUR_MS], order) in ([300 + HOUR_MS], [])
+    assert play(sync, [400, 500, 600], order) == [400, 500, 600]
+    assert sync.stats.time_jumps == len(CAMS) and "dropped one frame" in sync.stats.last_jump
+    assert sync.stats.incomplete <= 1 and sync.pending() == 0
+
+
 def test_clock_step_back_resets_and_sets_resume():
     """A bag played in a loop: every camera steps back 10 s; the synchroniser resets once, and
     the frames still in flight from the old timeline do not trigger a second reset."""

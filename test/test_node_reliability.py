@@ -13,7 +13,15 @@ from maptr_ros.testing.launch import map_node_params
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 EVERY = 30  # frames between faults
-FAULT_ORDER = ["future_image", "future_tf", "bad_quat", "corrupt_jpeg", "nan_info", "clock_back"]
+FAULT_ORDER = [
+    "future_image",
+    "future_set",
+    "future_tf",
+    "bad_quat",
+    "corrupt_jpeg",
+    "nan_info",
+    "clock_back",
+]
 
 
 def output_frames(procs):
@@ -30,8 +38,9 @@ def last_diagnostics(procs):
 
 @pytest.mark.timeout(240)
 def test_outputs_resume_after_every_input_fault(procs, model_file):
-    """A far-future image and /tf, a clock step back, a non-unit quaternion, a corrupt JPEG and a
-    NaN camera_info: each costs at most a few sets, none stops the outputs; each is counted."""
+    """A far-future image, frame set and /tf, a clock step back, a non-unit quaternion, a corrupt
+    JPEG and a NaN camera_info: each costs at most a few sets, none stops the outputs; each is
+    counted."""
     schedule = {EVERY * (k + 1): kind for k, kind in enumerate(FAULT_ORDER)}
     frames = EVERY * (len(FAULT_ORDER) + 1) + 10
     sent = dict(schedule)
