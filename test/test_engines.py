@@ -199,6 +199,24 @@ def test_export_needs_no_batch_other_than_the_layout(exported, tmp_path):
     assert engine.path == path
 
 
+def test_the_install_hints_name_packages_requirements_txt_pins():
+    """The hints carry no versions (requirements.txt is their one home) and every package they name
+    for a CPU backend is pinned there."""
+    from pathlib import Path
+
+    from maptr_ros.engines.build import INSTALL_HINTS
+
+    req = (Path(__file__).resolve().parents[1] / "requirements.txt").read_text()
+    pins = dict(
+        line.split("#")[0].strip().split("==") for line in req.splitlines() if "==" in line.split("#")[0]
+    )
+    for backend in ("onnxruntime", "openvino"):
+        hint = INSTALL_HINTS[backend]
+        assert "==" not in hint and "requirements.txt" in hint
+        named = hint.split("(")[0].split()[2:]  # "pip install a b (...)"
+        assert named and all(pins.get(n) for n in named), (backend, named)
+
+
 def test_a_backend_that_is_not_installed_names_what_to_install(exported, monkeypatch):
     import sys
 
