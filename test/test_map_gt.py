@@ -1,4 +1,5 @@
-"""Official §4.1-4.2 map GT rules on hand-built geometries with hand-computed vectors."""
+"""The official map GT rules (``tools/maptrv2/custom_nusc_map_converter.py``) on hand-built
+geometries with hand-computed vectors."""
 
 import math
 

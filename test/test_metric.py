@@ -1,5 +1,6 @@
-"""Official Chamfer AP (§5): hand-worked example, §5.4 edge cases, ties, JSON files, CLI, and
-agreement with a direct per-sample transcription of the official algorithm."""
+"""Official Chamfer AP: hand-worked example, the official code's edge cases, ties, JSON files, CLI,
+and agreement with a direct per-sample transcription of the official algorithm (hustvl/MapTR,
+branch maptrv2, commit e03f097: ``projects/mmdet3d_plugin/datasets/map_utils/``)."""
 
 import json
 
@@ -20,7 +21,7 @@ def _line(*pts):
 
 
 # ------------------------------------------------------------------------------------------
-# a direct transcription of §5.2 (full matrices, shapely everywhere), the reference
+# a direct transcription of the official algorithm (full matrices, shapely everywhere), the reference
 
 
 def _ref_resample(pts, num=100):
@@ -127,7 +128,7 @@ def test_hand_worked_example():
 
 
 def test_flat_cap_buffer_is_binding():
-    # CD 0.6 but the 2 m flat-cap buffers do not touch -> never a TP (§5.4)
+    # CD 0.6 but the 2 m flat-cap buffers do not touch -> never a TP (as in the official code)
     gts = {"s": [(0, _line([1.1, 0], [2.1, 0]))]}
     preds = {"s": [(0, 0.9, _line([0, 0], [1, 0]))]}
     res = evaluate(gts, preds, ONE)
