@@ -20,7 +20,7 @@ from maptr_ros.bag.score import score_bag
 from maptr_ros.data.gt_identity import overlap
 from maptr_ros.geometry import transform_points
 from maptr_ros.ros_process import resolve_executable
-from maptr_ros.vocabulary import BASE_FRAME, MAP_FRAME
+from maptr_ros.vocabulary import BASE_FRAME, ODOM_FRAME
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -105,7 +105,7 @@ def replays(drive, tmp_path_factory):
 
 def test_offline_tracking_gives_stable_ids_hits_and_a_local_map(drive, replays):
     rec, summary, report = replays[True]
-    assert summary["tracking"] == f"on (ego motion through {MAP_FRAME})"  # the demo bag has map only
+    assert summary["tracking"] == f"on (ego motion through {ODOM_FRAME})"  # the demo bag's odom frame
     outputs = _arrays(rec, T.ELEMENTS)
     assert len(outputs) == FRAMES
     first = outputs[min(outputs)][1]
@@ -118,7 +118,7 @@ def test_offline_tracking_gives_stable_ids_hits_and_a_local_map(drive, replays):
     assert max(ids.values()) >= FRAMES - 2  # an element followed over the whole drive, one id
     assert _same_id_pieces_overlap(outputs, _poses(drive), min_overlap=0.5) > FRAMES
     local = _arrays(rec, LOCAL_MAP)
-    assert local and all(frame == MAP_FRAME for frame, _, _ in local.values())
+    assert local and all(frame == ODOM_FRAME for frame, _, _ in local.values())
     last = local[max(local)][1]
     assert 0 < len(last) <= 200 and all(e.instance_id > 0 for e in last)
     # per-frame outputs: no ids; tracking: ids that follow the GT and less jitter
