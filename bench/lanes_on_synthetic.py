@@ -7,7 +7,10 @@ predictions), neighbour-link accuracy.
 
 The network runs with every score kept (for the element AP); the lanes and the grid take the
 elements at or above ``--score-threshold`` (the node's default), as the node would publish them.
-Prints one JSON object.
+Lane GT sets (``lane_AP``): ``arm`` every road lane in view (lane connectors through junctions
+left out: a 3-class model sees no border there), ``arm_long`` those at least ``min_lane_length`` in
+view, ``arm_painted`` those with at least ``min_lane_length`` of painted divider alongside (what
+borders can show), ``all`` connectors included. Prints one JSON object.
 """
 
 from __future__ import annotations
@@ -37,6 +40,10 @@ from maptr_ros.pipeline import MapPipeline
 from maptr_ros.vocabulary import DEFAULT_SCORE_THRESHOLD
 
 
+def _length(points) -> float:
+    return float(np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1).sum())
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model-file", default=None, help="default: the shipped weights")
@@ -58,7 +65,8 @@ def main() -> None:
             a.split, a.scenes, a.frames_per_scene, 0, pipe.cfg.img_scale, with_depth=False, world=a.world
         )
     cfg = LaneConfig(min_score=a.score_threshold)
-    el_gts, el_preds, lane_gts, lane_gts_all, lane_preds = {}, {}, {}, {}, {}
+    el_gts, el_preds, lane_preds = {}, {}, {}
+    lane_gts = {"arm": {}, "arm_long": {}, "arm_painted": {}, "all": {}}
     links, inter, union, ious, t_lanes, t_grid = LinkScore(), 0, 0, [], [], []
     for i in range(len(ds)):
         s = ds[i]
@@ -79,8 +87,13 @@ def main() -> None:
         t_grid.append(t2 - t1)
         gt = lane_ground_truth(ds, i)
         arm = [l for l in gt.lanes if l.id not in gt.connectors]
-        lane_gts[tok] = [l.centerline for l in arm]
-        lane_gts_all[tok] = [l.centerline for l in gt.lanes]
+        long_enough = cfg.min_lane_length
+        lane_gts["arm"][tok] = [l.centerline for l in arm]
+        lane_gts["arm_long"][tok] = [l.centerline for l in arm if l.length >= long_enough]
+        lane_gts["arm_painted"][tok] = [
+            l.centerline for l in arm if l.id in gt.marked and _length(gt.marked[l.id]) >= long_enough
+        ]
+        lane_gts["all"][tok] = [l.centerline for l in gt.lanes]
         lane_preds[tok] = [(l.confidence, l.centerline) for l in lanes]
         marked = [l for l in arm if l.id in gt.marked]
         m = match_lanes([l.centerline for l in marked], [l.centerline for l in lanes], MATCH_DISTANCE)
@@ -95,8 +108,7 @@ def main() -> None:
         "score_threshold": a.score_threshold,
         "drivable_iou": inter / union if union else 1.0,
         "drivable_iou_mean_per_frame": float(np.mean(ious)),
-        "lane_AP_arm_lanes": lane_ap(lane_gts, lane_preds),
-        "lane_AP_all_lanes": lane_ap(lane_gts_all, lane_preds),
+        "lane_AP": {name: lane_ap(gts, lane_preds) for name, gts in lane_gts.items()},
         "element_AP": el["AP_class"],
         "neighbour_links": {"correct": links.correct, "total": links.total, "accuracy": links.accuracy},
         "lane_change": {"correct": links.change_correct, "total": links.change_total},

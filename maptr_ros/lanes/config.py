@@ -42,7 +42,7 @@ class LaneConfig:
     min_score: float = 0.0
     link_distance: float = 2.0
     merge_distance: float = 0.8
-    crossing_gap: float = 3.0
+    crossing_gap: float = 5.0
 
     def check(self) -> LaneConfig:
         """``self`` when every value is usable, else ValueError naming the first bad one."""
