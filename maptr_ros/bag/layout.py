@@ -58,11 +58,11 @@ def check_inputs(reader, adapter, params) -> None:
     """Raise ValueError (one line naming the bag) where the bag cannot give the node what it needs:
     camera_info for every camera whose image topic is there, and transforms, unless the node's
     ``rig_file`` stands in for them."""
-    played = adapter.topics(reader.topics)
-    unread = f"; not read: {reader.describe_skipped()}" if reader.skipped else ""
     if params.rig_file:
         return
+    played = adapter.topics(reader.topics)
     present = set(played)
+    unread = f"; not read: {reader.describe_skipped()}" if reader.skipped else ""
     if params.camera_info_topic:
         lacking = [
             c
