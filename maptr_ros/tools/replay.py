@@ -20,7 +20,9 @@ PROG = "maptr-replay"
 def build_parser() -> argparse.ArgumentParser:
     d = ReplayOptions()  # the defaults' one home
     p = tool_parser(PROG, __doc__)
-    p.add_argument("bag", help="input bag (rosbag2 folder or .mcap file)")
+    p.add_argument(
+        "bag", help="input bag: rosbag2 folder, .mcap file (ROS 2, Foxglove protobuf, ROS 1) or ROS 1 .bag"
+    )
     p.add_argument("--out", help="output bag folder (default: <bag>_replay, must not exist)")
     p.add_argument(
         "--rate",
