@@ -339,3 +339,43 @@ def test_folder_of_several_mcap_files_reads_in_time_order(demo, tmp_path):
         (m.log_time, m.topic, m.data) for m in full
     )
     assert [m.log_time for m in merged] == sorted(m.log_time for m in full)
+
+
+def test_foxglove_file_with_other_topics_and_a_damaged_payload(tmp_path):
+    """A protobuf MCAP (mcap-protobuf-support's writer): foxglove types the node does not consume
+    are named as not read, a payload that does not decode is a problem naming the file and the
+    topic, the messages around it are kept."""
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+    from mcap.writer import CompressionType
+    from mcap_protobuf.writer import Writer
+
+    path = tmp_path / "fox.mcap"  # uncompressed, no CRCs: a payload can be damaged below
+    with path.open("wb") as f, Writer(f, compression=CompressionType.NONE, enable_crcs=False) as w:
+        for i in range(3):
+            img = CompressedImage(frame_id="cam_front", format="jpeg", data=bytes([i]) * 4)
+            img.timestamp.FromNanoseconds(1_000 + i)
+            w.write_message(
+                "/cam_front/image_rect_compressed", img, log_time=1_000 + i, publish_time=1_000 + i
+            )
+            w.write_message(
+                "/LIDAR_TOP", PointCloud(frame_id="lidar_top"), log_time=1_000 + i, publish_time=1_000 + i
+            )
+    reader = BagReader(path)
+    assert reader.topics == {"/cam_front/image_rect_compressed": M.COMPRESSED_IMAGE}
+    assert list(reader.skipped) == ["/LIDAR_TOP"] and "foxglove.PointCloud" in reader.skipped["/LIDAR_TOP"]
+    msgs = [m.decode() for m in reader.read()]
+    assert [bytes(m.data) for m in msgs] == [bytes([i]) * 4 for i in range(3)]
+    assert [M.stamp_ns(m.header) for m in msgs] == [1_000, 1_001, 1_002] and msgs[0].format == "jpeg"
+    # the middle image's payload replaced by bytes that are no protobuf message
+    data = path.read_bytes()
+    good = CompressedImage(frame_id="cam_front", format="jpeg", data=bytes([1]) * 4)
+    good.timestamp.FromNanoseconds(1_001)
+    at = data.index(good.SerializeToString())
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(
+        data[:at] + b"\xff" * len(good.SerializeToString()) + data[at + len(good.SerializeToString()) :]
+    )
+    reader = BagReader(bad)
+    assert [bytes(m.decode().data) for m in reader.read()] == [bytes([0]) * 4, bytes([2]) * 4]
+    assert len(reader.problems) == 1 and f"{bad}: /cam_front/image_rect_compressed" in reader.problems[0]
