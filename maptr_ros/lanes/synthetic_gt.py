@@ -44,7 +44,7 @@ class LaneGroundTruth:
     """GT of one frame: ``lanes`` (ids 1..n), ``names`` (id -> the layout's lane id), ``connectors``
     (ids of lane connectors), ``marked`` (id -> (M, 3) part of an arm lane alongside paint; absent
     where none), ``drivable`` (shapely road surface in the local frame), ``patch`` (the local
-    patch polygon)."""
+    patch polygon), ``by_name`` (the layout's lane id -> id)."""
 
     lanes: list
     names: dict
