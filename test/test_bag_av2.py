@@ -172,7 +172,8 @@ def test_score_bag_uses_the_3d_chamfer_ap_and_the_gt_ids(converted, tmp_path):
 
 
 def test_node_cameras_follow_a_7_camera_model_file(av2_model_file, tmp_path):
-    from maptr_ros.ros.node_params import NodeParams, follow_model_cameras, with_model_cameras
+    from maptr_ros.ros.model_cameras import follow_model_cameras, with_model_cameras
+    from maptr_ros.ros.node_params import NodeParams
 
     p = NodeParams()
     q = follow_model_cameras(p, AV2_CAM_NAMES)

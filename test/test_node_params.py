@@ -13,14 +13,10 @@ import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
+from maptr_ros.engines import BACKENDS
 from maptr_ros.pipeline import PRECISIONS
-from maptr_ros.ros.node_params import (
-    NodeParams,
-    declare_params,
-    read_params,
-    ros_defaults,
-    spec,
-)
+from maptr_ros.ros.node_params import NodeParams, ros_defaults, spec
+from maptr_ros.ros.param_declaration import declare_params, read_params
 
 pytestmark = pytest.mark.ros
 
@@ -58,6 +54,7 @@ def test_defaults_config_file_and_readme_agree():
         assert spec(name).doc, name
     assert set(NodeParams().score_thresholds) >= {"divider", "ped_crossing", "boundary", "centerline"}
     assert set(spec("precision").choices) == set(PRECISIONS)
+    assert spec("backend").choices == BACKENDS
 
 
 def test_file_and_overrides_are_parsed_like_the_ros_path(tmp_path):

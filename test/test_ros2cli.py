@@ -14,7 +14,6 @@ from __future__ import annotations
 import importlib.util
 import itertools
 import os
-import random
 import re
 import shlex
 import shutil
@@ -28,7 +27,7 @@ import pytest
 import yaml
 
 from maptr_ros.ros.node_params import NodeParams, ros_defaults
-from maptr_ros.ros_process import local_dds_env
+from maptr_ros.ros_process import claim_domain, local_dds_env, release_domain
 from maptr_ros.testing.launch import TINY_CLASSES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -148,12 +147,14 @@ class Cli:
 @pytest.fixture(scope="module")
 def cli(tmp_path_factory):
     work = tmp_path_factory.mktemp("ros2cli")
-    env = local_dds_env(random.randrange(200, 230))  # a domain of its own (the daemon is per domain)
+    domain = claim_domain()  # a domain of its own (the ros2 daemon is per domain)
+    env = local_dds_env(domain)
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
     env["ROS_HOME"] = env["ROS_LOG_DIR"] = str(work / "ros_home")
     c = Cli(env, work)
     yield c
     c.close()
+    release_domain(domain)
 
 
 @pytest.fixture(scope="module")

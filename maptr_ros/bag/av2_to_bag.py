@@ -20,7 +20,7 @@ One bag per log (``OUT/<log id>/``), stamped with the log's own timestamps (nano
 A 7-camera model file (``r50_av2_3d``, ``tiny_3d`` or a model trained with the AV2 camera names)
 runs on these bags as they are: the node's ``cameras`` (and ``anchor_camera``), left at their
 defaults, follow the model file's camera names
-(:func:`maptr_ros.ros.node_params.follow_model_cameras`).
+(:func:`maptr_ros.ros.model_cameras.follow_model_cameras`).
 """
 
 from __future__ import annotations

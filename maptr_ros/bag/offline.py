@@ -33,8 +33,8 @@ def replay_params(opt: ReplayOptions):
     """The node's parameters of a replay (live and offline): the parameter file (default
     config/map_node.yaml), then ``opt.node_params`` (``name:=value``, parsed like ``-p``), then
     ``opt.model_file``; ``cameras`` left at the default follow the model file, as in the node
-    (:func:`~maptr_ros.ros.node_params.with_model_cameras`)."""
-    from maptr_ros.ros.node_params import with_model_cameras
+    (:func:`~maptr_ros.ros.model_cameras.with_model_cameras`)."""
+    from maptr_ros.ros.model_cameras import with_model_cameras
 
     params = T.node_params(opt.params_file).with_overrides(opt.node_params)
     if opt.model_file:

@@ -30,7 +30,7 @@ def build_pipeline(params):
     """
     from maptr_ros.pipeline import MapPipeline
 
-    from .node_params import follow_model_cameras
+    from .model_cameras import follow_model_cameras
 
     if params.torch_threads > 0:
         import torch

@@ -27,8 +27,8 @@ parameter while the node is configured is refused with the reason (it is read at
 
 Callbacks only store messages: images go into :class:`CameraSync`; a completed set starts decoding
 in the processor's thread pool (so decoding overlaps the inference of the set before) and replaces
-the one waiting in a one-slot mailbox (latest-frame policy: a replaced set counts as dropped and its
-pending decodes are cancelled); the worker thread waits for the decoded images, calibrates, runs
+the one waiting in a one-slot mailbox (:class:`.LatestSlot`, the latest-frame policy: a replaced
+set counts as dropped and its pending decodes are cancelled); the worker thread waits for the decoded images, calibrates, runs
 the pipeline and publishes. All torch work (loading the model at configure, inference while active)
 runs on that one thread: OpenMP keeps a thread team per calling thread, and a second team on a
 small machine makes every parallel region wait for sleeping threads (inference about 1.5x slower
@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import signal
 import sys
-import threading
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
@@ -67,18 +66,19 @@ from .camera_sync import FrameSet
 from .convert import time_to_ns
 from .diagnostics import NodeStats, hardware_id, stats_to_msg
 from .frame_processor import FrameSetProcessor
+from .latest_slot import LatestSlot
+from .lifecycle_guard import guard_change_state
+from .model_cameras import follow_model_cameras
 from .node_params import (
     TOPIC_PARAMS,
     check_camera_topic,
     coerce_param,
-    declare_params,
-    follow_model_cameras,
     is_live,
     legacy_camera_topic,
-    read_params,
     ros_defaults,
     spec,
 )
+from .param_declaration import declare_params, read_params
 
 ELEMENTS_TOPIC = "map/elements"
 MARKERS_TOPIC = "map/markers"
@@ -98,9 +98,7 @@ class MapNode(LifecycleNode):
         self.params = None
         self.pipeline = None
         self.processor = None
-        self._mailbox = None  # (FrameSet, decode futures, received time) or None
-        self._cond = threading.Condition()
-        self._stop = False
+        self._slot = LatestSlot()  # (FrameSet, decode futures, received time) for the worker
         self._worker = None  # Future of the worker loop on the torch thread
         self._torch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="map_node_torch")
         self._image_subs = []
@@ -109,7 +107,7 @@ class MapNode(LifecycleNode):
         self._ready = False
         self._last_log: dict = {}  # fault kind -> monotonic time of its last log line
         self.autostarting = False  # a failed configure / activate then ends the process
-        self._guard_change_state()
+        guard_change_state(self)  # invalid transition ids are refused, not fatal
 
     def _configured(self) -> bool:
         return self.params is not None and self._state_machine.current_state[1] in ("inactive", "active")
@@ -304,7 +302,7 @@ class MapNode(LifecycleNode):
             self._image_subs.append(
                 self.create_subscription(msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos)
             )
-        self._stop = False
+        self._slot.open()
         self._worker = self._torch.submit(self._work)
         self.get_logger().info(
             f"listening to {len(p.cameras)} cameras ({msg_type.__name__} on "
@@ -314,12 +312,9 @@ class MapNode(LifecycleNode):
         )
 
     def _deactivate(self) -> None:
-        with self._cond:
-            self._stop = True
-            if self._mailbox is not None:
-                self.processor.cancel(self._mailbox[1])
-                self._mailbox = None
-            self._cond.notify_all()
+        left = self._slot.close()
+        if left is not None and self.processor is not None:
+            self.processor.cancel(left[1])
         if self._worker is not None:
             try:
                 self._worker.result(timeout=10.0)
@@ -400,40 +395,6 @@ class MapNode(LifecycleNode):
             self._last_log[key] = now
             self.get_logger().warning(f"time jump in the {source}: {what}")
 
-    # ------------------------------------------------------------------ lifecycle service guard
-    def _guard_change_state(self) -> None:
-        """Workaround for rclpy 7.1.6: ``<node>/change_state`` with a transition id that is not
-        valid in the current state (activate before configure, deactivate twice, cleanup while
-        active; what launch's and nav2's lifecycle managers send) lets ``RCLError`` escape from
-        ``trigger_transition_by_id`` in the service callback, out of ``executor.spin()``: the
-        node died with code 1. Requests by label were answered ``success=false``. Here an invalid
-        id is refused the same way before rclpy sees it; the node keeps its state and runs on."""
-        from rclpy.impl.implementation_singleton import rclpy_implementation
-
-        service = self._service_change_state
-        handle = service.callback
-
-        def change_state(request, response):
-            t = request.transition
-            current = self._state_machine.current_state[1]
-            valid = {tid: label for tid, label, *_ in self._state_machine.available_transitions}
-            if not t.label and t.id not in valid:
-                self.get_logger().warning(
-                    f"refused lifecycle transition id {t.id} in state '{current}' (valid: "
-                    + ", ".join(f"{i} {label}" for i, label in sorted(valid.items()))
-                    + ")"
-                )
-                response.success = False
-                return response
-            try:
-                return handle(request, response)
-            except rclpy_implementation.RCLError as exc:
-                self.get_logger().warning(f"refused lifecycle transition in state '{current}': {exc}")
-                response.success = False
-                return response
-
-        service.callback = change_state
-
     def _offer(self, fs: FrameSet) -> None:
         if not self._ready:
             self.calib.start_camera_info_wait()
@@ -463,12 +424,10 @@ class MapNode(LifecycleNode):
         self.stats.set_idle(False)
         received = time.monotonic()
         decoding = self.processor.start_decode(fs.items)
-        with self._cond:
-            if self._mailbox is not None:
-                self.stats.count(DiagKey.DROPPED)
-                self.processor.cancel(self._mailbox[1])
-            self._mailbox = (fs, decoding, received)
-            self._cond.notify()
+        replaced = self._slot.put((fs, decoding, received))
+        if replaced is not None:
+            self.stats.count(DiagKey.DROPPED)
+            self.processor.cancel(replaced[1])
 
     def _on_local_map_timer(self) -> None:
         """Publish the local map (in fixed_frame, stamped like the last frame set it took in)."""
@@ -504,14 +463,8 @@ class MapNode(LifecycleNode):
 
     # ------------------------------------------------------------------ worker thread
     def _work(self) -> None:
-        while True:
-            with self._cond:
-                while self._mailbox is None and not self._stop:
-                    self._cond.wait(timeout=0.5)
-                if self._stop:
-                    return
-                fs, decoding, received = self._mailbox
-                self._mailbox = None
+        while (job := self._slot.take()) is not None:
+            fs, decoding, received = job
             try:
                 self._process(fs, decoding, received)
             except Exception as exc:

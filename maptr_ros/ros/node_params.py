@@ -6,11 +6,13 @@ every field under ``/**: ros__parameters:``; per-class thresholds are the nested
 ``score_threshold.<class name>`` (``score_threshold.default`` for any other class).
 
 Each field carries its description and, where one exists, its range (:class:`Spec`); the ROS
-declaration (:func:`declare_params`), :meth:`NodeParams.validate`, ``ros2 param describe`` and the
-README table all follow from them. Values from the node (:func:`read_params`), from a parameter
-file (:meth:`NodeParams.from_yaml`) and from ``name:=value`` overrides
-(:meth:`NodeParams.with_overrides`, parsed like ``-p name:=value``) go through the same
-:meth:`NodeParams.from_ros_values`: the same type coercion and the same validation.
+declaration (:mod:`.param_declaration`), :meth:`NodeParams.validate`, ``ros2 param describe`` and
+the README table all follow from them. Values from the node
+(:func:`~.param_declaration.read_params`), from a parameter file (:meth:`NodeParams.from_yaml`)
+and from ``name:=value`` overrides (:meth:`NodeParams.with_overrides`, parsed like ``-p
+name:=value``) go through the same :meth:`NodeParams.from_ros_values`: the same type coercion and
+the same validation. The topic parameters are relative names under each camera's name
+(:data:`TOPIC_PARAMS`); cameras left at their default follow the model (:mod:`.model_cameras`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import re
 import warnings
 from dataclasses import dataclass, field
 
+from maptr_ros.tracking.tracker import TrackerConfig
 from maptr_ros.vocabulary import (
     BASE_FRAME,
     CLASS_NAMES,
@@ -33,8 +36,12 @@ from maptr_ros.vocabulary import (
 
 THRESHOLD_PREFIX = "score_threshold."
 IMAGE_QOS = ("sensor_data", "reliable")
-PRECISION_NAMES = ("fp32", "fp16", "bf16", "bf16all")  # maptr_ros.pipeline.PRECISIONS (no torch here)
-BACKEND_NAMES = ("torch", "onnxruntime", "openvino", "tensorrt")  # maptr_ros.engines.BACKENDS
+# The names only: their homes (maptr_ros.engines.torch_engine.PRECISIONS, maptr_ros.engines.BACKENDS)
+# import torch, which tools reading parameters do not need; test_node_params checks they agree.
+PRECISION_NAMES = ("fp32", "fp16", "bf16", "bf16all")
+BACKEND_NAMES = ("torch", "onnxruntime", "openvino", "tensorrt")
+TRACKER = TrackerConfig()
+"""The tracker's defaults (its one home): the ``track_*`` parameters start from them."""
 
 
 @dataclass(frozen=True)
@@ -175,17 +182,27 @@ class NodeParams:
         "with hysteresis (false: every output as the model gives it)",
     )
     track_gate_m: float = _param(
-        1.5, "largest Chamfer distance of a track-detection match (m)", lo=0.0, lo_open=True
+        TRACKER.gate_m, "largest Chamfer distance of a track-detection match (m)", lo=0.0, lo_open=True
     )
-    track_min_hits: int = _param(2, "detections before a track is published", lo=1)
-    track_max_misses: int = _param(3, "frame sets a track survives without a detection", lo=0)
+    track_min_hits: int = _param(TRACKER.min_hits, "detections before a track is published", lo=1)
+    track_max_misses: int = _param(
+        TRACKER.max_misses, "frame sets a track survives without a detection", lo=0
+    )
     track_smoothing: float = _param(
-        0.25, "weight of the new detection per point (1 = no smoothing)", lo=0.0, hi=1.0, lo_open=True
+        TRACKER.smoothing,
+        "weight of the new detection per point (1 = no smoothing)",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
     )
     track_merge_m: float = _param(
-        1.0, "two tracks of a class closer than this are one element: the younger ends (m, 0 = never)", lo=0.0
+        TRACKER.merge_m,
+        "two tracks of a class closer than this are one element: the younger ends (m, 0 = never)",
+        lo=0.0,
     )
-    track_coast: bool = _param(True, "publish confirmed tracks while they coast (missed, within max_misses)")
+    track_coast: bool = _param(
+        TRACKER.coast, "publish confirmed tracks while they coast (missed, within max_misses)"
+    )
     local_map: bool = _param(
         True, "publish the accumulated local map (map/local) in fixed_frame; needs tracking"
     )
@@ -440,114 +457,3 @@ def coerce_param(name: str, value, default):
     if type(value) is not type(default):
         raise ValueError(f"parameter '{name}' must be a {type(default).__name__}, got {value!r}")
     return value
-
-
-# ---------------------------------------------------------------------------------- ROS side
-def descriptor(name: str, default):
-    """A ``ParameterDescriptor`` of its own for one parameter: description, type, range.
-
-    Dynamically typed, so that ``-p x:=1`` for a float arrives and :func:`coerce_param` decides
-    (rclpy writes the value's type into the descriptor at declaration)."""
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-    from rclpy.parameter import Parameter
-
-    s = spec(name)
-    text = s.doc + (f" ({' | '.join(s.choices)})" if s.choices and " | " not in s.doc else "")
-    kind = Parameter.Type.from_parameter_value(default)
-    d = ParameterDescriptor(name=name, type=kind.value, description=text, dynamic_typing=True)
-    if isinstance(default, float) and (s.lo is not None or s.hi is not None):
-        d.floating_point_range = [
-            FloatingPointRange(
-                from_value=float(s.lo if s.lo is not None else -math.inf),
-                to_value=float(s.hi if s.hi is not None else math.inf),
-                step=0.0,
-            )
-        ]
-    elif (
-        isinstance(default, int) and not isinstance(default, bool) and (s.lo is not None or s.hi is not None)
-    ):
-        d.integer_range = [
-            IntegerRange(
-                from_value=int(s.lo if s.lo is not None else -(2**63)),
-                to_value=int(s.hi if s.hi is not None else 2**63 - 1),
-                step=1,
-            )
-        ]
-    constraints = [f"> {s.lo}"] if s.lo_open else []
-    if not s.live:
-        constraints.append("read at configure: refused while configured (cleanup, set, configure)")
-    d.additional_constraints = "; ".join(constraints)
-    return d
-
-
-def declare_params(node) -> dict:
-    """Declare every parameter on ``node`` with its default and its own descriptor.
-
-    An override that rclpy refuses at declaration (out of its range) is not fatal here: the
-    parameter keeps its default and the refused value is returned ({name: value}), so that
-    :func:`read_params` fails the configure transition with the reason instead of the node
-    dying in its constructor."""
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-
-    refused = {}
-    for name, default in ros_defaults().items():
-        try:
-            node.declare_parameter(name, default, descriptor(name, default))
-        except (InvalidParameterValueException, InvalidParameterTypeException):
-            # rclpy keeps the command-line / file overrides here (no public accessor)
-            override = node._parameter_overrides.get(name)
-            refused[name] = override.value if override is not None else None
-            node.declare_parameter(name, default, descriptor(name, default), ignore_override=True)
-    return refused
-
-
-def read_params(node, refused: dict | None = None, notes: list | None = None) -> NodeParams:
-    """The declared parameters' current values as a validated :class:`NodeParams`
-    (``refused``: values from :func:`declare_params` that rclpy did not accept; ``notes``: gets
-    the deprecation warnings, see :meth:`NodeParams.from_ros_values`).
-
-    Raises:
-        ValueError: a parameter of the wrong type, out of range or an inconsistent combination.
-    """
-    values = {}
-    for name, default in ros_defaults().items():
-        value = node.get_parameter_or(name, None)
-        values[name] = default if value is None or value.value is None else value.value
-    values.update(refused or {})
-    return NodeParams.from_ros_values(values, notes=notes)
-
-
-def follow_model_cameras(params: NodeParams, cam_names) -> NodeParams:
-    """``params`` with ``cameras`` = a model's camera names (lower case) where ``cameras`` is left
-    at its default (the six nuScenes cameras) and the model names others (the seven AV2 ring
-    cameras); ``anchor_camera``, left at its default, follows to the model's first camera.
-    Otherwise ``params`` itself (an explicit ``cameras`` always wins).
-
-    Raises:
-        ValueError: an explicit ``anchor_camera`` that is not among the model's cameras.
-    """
-    default = NodeParams()
-    names = [str(c).lower() for c in cam_names]
-    if list(params.cameras) != default.cameras or not names or names == default.cameras:
-        return params
-    anchor = names[0] if params.anchor_camera == default.anchor_camera else params.anchor_camera
-    return params.with_values({"cameras": names, "anchor_camera": anchor})
-
-
-def with_model_cameras(params: NodeParams) -> NodeParams:
-    """:func:`follow_model_cameras` with the camera names of ``params.model_file``'s config, for
-    tools that do not load the model themselves (the live replay); the node follows the model its
-    pipeline loaded. Read only where ``cameras`` is at its default ('' = the shipped weights,
-    nuScenes cameras). A model file that cannot be read leaves ``params`` as they are: the
-    pipeline then reports the file."""
-    if not params.model_file or list(params.cameras) != NodeParams().cameras:
-        return params
-    from maptr_ros.model.checkpoint import read_model_file
-    from maptr_ros.model.config import ModelConfig
-
-    try:
-        blob = read_model_file(params.model_file)
-        cfg = ModelConfig.from_dict(blob["config"], source=params.model_file, version=blob["config_version"])
-    except (OSError, TypeError, ValueError):
-        return params
-    return follow_model_cameras(params, cfg.cam_names)
