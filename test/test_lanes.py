@@ -342,3 +342,13 @@ def test_gt_centerlines_give_lanes_and_links(worlds, kind, scene, k):
     else:
         assert links.total > 0 and links.correct >= 0.75 * links.total
         assert any(len(l.successors) > 1 for l in lanes)  # the paths part in the junction
+
+
+def test_a_repeated_boundary_does_not_flip_the_road():
+    """A kerb predicted twice (a lower-scoring copy 0.3 m off) would be crossed twice; the copy is
+    dropped, so the pavement behind it stays not drivable."""
+    els = [*straight_road(), element("boundary", line(-8.3), score=0.4)]
+    grid = drivable_grid(els, PC_RANGE, LaneConfig(resolution=0.5))
+    x, _ = grid.frame.centres_model()
+    assert np.all(grid.data[x < -8.5] == OCCUPIED) and np.all(grid.data[np.abs(x) < 8.0] == FREE)
+    assert len(derive_lanes(els)) == 4

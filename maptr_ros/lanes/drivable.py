@@ -9,8 +9,10 @@ boundary seen at all); ``data[row, col]``, row 0 at the origin's y, column 0 at 
 
 A cell is drivable when the straight segment from the vehicle (the model frame's origin, which
 stands on the road) to the cell's centre crosses the road boundaries an even number of times
-(crossing a kerb leaves the road, crossing another enters it again). Segment end points count on
-one side only (half-open rule), so a ray through a vertex shared by two segments counts once.
+(crossing a kerb leaves the road, crossing another enters it again). A boundary that mostly repeats
+a higher-scoring one is left out first (it would turn the cells behind both back to drivable).
+Segment end points count on one side only (half-open rule), so a ray through a vertex shared by
+two segments counts once.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import LineString
 
+from .borders import borders_from_elements, drop_duplicates
 from .config import LaneConfig
 from .polylines import as_points3, segments
 
@@ -126,12 +129,11 @@ def drivable_grid(
     output frame (see the module docstring); all :data:`UNKNOWN` when no boundary is in view."""
     cfg = (cfg or LaneConfig()).check()
     frame = grid_frame(pc_range, cfg.resolution, output_from_model)
+    boundaries = drop_duplicates(
+        [b for b in borders_from_elements(elements, None, cfg.min_score) if b.is_boundary], cfg
+    )
     tol = cfg.resolution / 4.0
-    lines = [
-        np.asarray(LineString(e.points[:, :2]).simplify(tol).coords)
-        for e in elements
-        if e.class_name == "boundary" and e.score >= cfg.min_score and len(e.points) > 1
-    ]
+    lines = [np.asarray(LineString(b.points[:, :2]).simplify(tol).coords) for b in boundaries]
     data = np.full((frame.height, frame.width), UNKNOWN, dtype=np.int8)
     if not lines:
         return OccupancyGrid(data, frame)
