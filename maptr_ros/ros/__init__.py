@@ -7,14 +7,18 @@ instead of a traceback. :func:`maptr_ros.ros.map_node.main` hands SIGINT back to
 before it starts the node. Imported by anything else, nothing happens.
 """
 
+import os as _os
 import signal as _signal
 import sys as _sys
 import threading as _threading
 
 
 def _interrupted_during_start_up(signum, frame):
-    print("map_node: interrupted during start-up", file=_sys.stderr)
-    raise SystemExit(0)
+    # Ends the process at once: an exception raised here can land inside a C extension's
+    # initialisation (rclpy's pybind11 module), which turns it into an ImportError and a traceback.
+    print("map_node: interrupted during start-up", file=_sys.stderr, flush=True)
+    _sys.stdout.flush()
+    _os._exit(0)
 
 
 if (
