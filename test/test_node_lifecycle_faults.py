@@ -102,11 +102,14 @@ def wait_for_mapping(p: subprocess.Popen, needle: str, timeout_s: float = 60.0) 
 
 @pytest.mark.slow
 @pytest.mark.timeout(120)
-# The phase of the start-up is recognised by what the process has mapped: rclpy's extension (the
-# node module's imports are loading; our handler is installed by then, the console-script wrapper
-# runs before any of our code) or a Fast DDS shared-memory segment (rclpy is up; the node is being
-# made and configured, the model read).
-@pytest.mark.parametrize("phase, needle", [("imports", "_rclpy_pybind11"), ("dds", "/dev/shm/")])
+# The phase of the start-up is recognised by what the process has mapped: rclpy's C extension or
+# torch's library (the node module's imports are loading; our handler is installed by then, the
+# console-script wrapper runs before any of our code) or a Fast DDS shared-memory segment (rclpy is
+# up; the node is being made and configured, the model read).
+@pytest.mark.parametrize(
+    "phase, needle",
+    [("rclpy", "_rclpy_pybind11"), ("torch", "libtorch_cpu"), ("dds", "/dev/shm/fastrtps_")],
+)
 def test_ctrl_c_during_start_up_is_one_line(ros_env, model_file, phase, needle):
     """Ctrl-C while the node's modules load or its model is read: exit 0, one line, no traceback."""
     p = subprocess.Popen(

@@ -39,7 +39,7 @@ def published_after(procs, frame):
     ]
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(240)
 def test_outputs_stamps_markers_match_pipeline_and_corrupt_jpeg(procs, model_file):
     procs.start_node(*map_node_params(model_file))
     procs.start_listener("--points")
@@ -52,7 +52,7 @@ def test_outputs_stamps_markers_match_pipeline_and_corrupt_jpeg(procs, model_fil
             and published_after(procs, 45)
             for r in procs.records("listener")
         ),
-        15,
+        60,  # the last sets wait for inference, slow where torch has no SIMD kernels or the cores are busy
         "a counted decode fault, then outputs again",
     )
     assert procs.stop("node", signal.SIGINT) == 0, procs.log("node")
@@ -152,7 +152,7 @@ def test_faults_are_counted_and_the_node_keeps_running(procs, model_file):
     procs.wait_for(lambda: len(procs.records("publisher")) >= 120, 60, "120 published frames")
     procs.wait_for(
         lambda: int(last_diagnostics(procs)["map_node: inputs"].get("missing/cam_back_right", 0)) > 0,
-        10,
+        60,
         "the stopped camera counted as missing",
     )
     assert procs.procs["node"].poll() is None, procs.log("node")

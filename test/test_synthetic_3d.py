@@ -152,6 +152,8 @@ def test_new_kinds_overfit_one_frame(tmp_path, name, sizes):
     log = [json.loads(x) for x in open(os.path.join(tc.out_dir, "log.jsonl"))]
     losses = [r["loss"] for r in log if r["type"] == "train"]
     assert losses[-1] < 0.5 * losses[0]
+    record = json.load(open(os.path.join(tc.out_dir, "train_config.json")))["train"]
+    assert (record["out_dir"], record["data"]["cache_root"]) == ("run", "cache")  # no machine paths
     frame = tr.prepare_split("train")
     trained = _median_gt_error(result["model"], frame, cfg)
     torch.manual_seed(0)

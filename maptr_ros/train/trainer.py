@@ -23,6 +23,7 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from ..model.config import ModelConfig
+from ..portable_path import portable_path
 from .checkpoint import read_checkpoint, restore_checkpoint, write_checkpoint
 from .datasets import ConcatFrames, FrameDataset, TrainCollate, build_cache, photometric_jitter, targets_to
 from .evaluation import evaluate_model, format_table
@@ -306,8 +307,17 @@ class Trainer:
         else:
             ddp = model
         if self.dist.main:
+            record = tc.to_dict()  # the record names paths without the machine's absolute ones
+            for d, key in (
+                (record, "out_dir"),
+                (record, "export"),
+                (record, "init"),
+                (record["data"], "cache_root"),
+                (record["data"], "dataroot"),
+            ):
+                d[key] = portable_path(d[key]) if d[key] else d[key]
             with open(os.path.join(tc.out_dir, "train_config.json"), "w") as f:
-                json.dump({"train": tc.to_dict(), "model": cfg.to_dict()}, f, indent=1)
+                json.dump({"train": record, "model": cfg.to_dict()}, f, indent=1)
 
         iters_per_epoch = -(
             -len(epoch_indices(len(train), 0, tc.seed, self.dist.rank, self.dist.world)) // tc.batch_size
