@@ -1,6 +1,7 @@
 """Lanes between consecutive borders (dividers and road boundaries): the 3-class model's lanes.
 
-Every border is sampled every ``sample_step`` metres; from each sample a ray goes to the left and
+Borders that mostly repeat a higher-scoring border of their class are dropped first
+(:func:`drop_duplicates`). Every border is sampled every ``sample_step`` metres; from each sample a ray goes to the left and
 one to the right (normal to the border). The first other border a ray meets, when it lies
 ``min_lane_width`` .. ``max_lane_width`` away and runs parallel (within ``max_angle_deg``), is the
 next border on that side. A stretch of consecutive samples of border i whose rays meet border j
@@ -265,7 +266,7 @@ def _link_neighbours(lanes: list[Lane], pairs: list, borders, cfg: LaneConfig) -
 
 
 def _side_of(line: np.ndarray, points: np.ndarray) -> int:
-    """+1 when ``points`` lie mostly to the left of ``line``'s order, else -1."""
+    """+1 when the middle one of ``points`` lies to the left of ``line``'s order, else -1."""
     a, b = line[:-1, :2], line[1:, :2]
     mid = points[len(points) // 2, :2]
     k = int(np.argmin(np.linalg.norm((a + b) / 2 - mid, axis=1)))
