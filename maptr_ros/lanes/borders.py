@@ -1,8 +1,8 @@
 """Lanes between consecutive borders (dividers and road boundaries): the 3-class model's lanes.
 
 Borders that mostly repeat a higher-scoring border of their class are dropped first
-(:func:`drop_duplicates`). Every border is sampled every ``sample_step`` metres; from each sample a ray goes to the left and
-one to the right (normal to the border). The first other border a ray meets, when it lies
+(:func:`drop_duplicates`). Every border is sampled every ``sample_step`` metres; from each sample
+a ray goes to the left and one to the right (normal to the border). The first other border a ray meets, when it lies
 ``min_lane_width`` .. ``max_lane_width`` away and runs parallel (within ``max_angle_deg``), is the
 next border on that side. A stretch of consecutive samples of border i whose rays meet border j
 (gaps of one sample bridged) that is at least ``min_lane_length`` long is a lane; a pair of borders
