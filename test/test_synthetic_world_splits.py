@@ -240,3 +240,45 @@ def test_maptr_train_refuses_mixing_fixed_scenes_into_the_fixed_world(tmp_path, 
 
     assert main(["--out", str(tmp_path / "run"), "--mix-fixed-scenes", "5"]) != 0
     assert "--mix-fixed-scenes" in capsys.readouterr().err
+
+
+GT_DIGESTS = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from test_synthetic_world_splits import _gt_digest
+from maptr_ros.data.synthetic import SyntheticDataset
+print(_gt_digest(SyntheticDataset("val", 2, 2, seed=5, image_scale=0.16)))
+print(_gt_digest(SyntheticDataset("train", 2, 2, seed=5, image_scale=0.16, world="randomised")))
+print(_gt_digest(SyntheticDataset("train", 1, 3, seed=5, image_scale=0.16, body_tilt_deg=2.0)))
+"""
+
+
+def test_ground_truth_bits_do_not_depend_on_the_cpu_kernels():
+    """The ground truth of the fixed world, the randomised world (varied rigs) and the tilted body
+    is the same bit for bit with numpy's AVX-512 kernels off and OpenBLAS's generic kernels, the
+    code paths other CPUs take (a sample of them: what this machine can switch)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from numpy.core._multiarray_umath import __cpu_features__
+
+    avx512 = [f for f, on in __cpu_features__.items() if on and f.startswith("AVX512")]
+    here = str(Path(__file__).parent)
+    runs = []
+    for extra in ({}, {"NPY_DISABLE_CPU_FEATURES": " ".join(avx512), "OPENBLAS_CORETYPE": "Prescott"}):
+        env = {
+            k: v for k, v in os.environ.items() if k not in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+        }
+        out = subprocess.run(
+            [sys.executable, "-c", GT_DIGESTS, here],
+            env={**env, **extra},
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs.append(out.stdout.split())
+    assert len(runs[0]) == 3 and runs[0] == runs[1], runs
+    assert runs[0][0] == FIXED_WORLD_GT_SHA256["val"]

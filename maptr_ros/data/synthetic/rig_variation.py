@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..rig import Rig
+from . import exact
 
 FAMILIES = ("train", "holdout")
 EXTRINSIC_JITTER_M = 0.03  # per camera, per axis, uniform +-
@@ -83,7 +84,7 @@ def apply_rig_params(rig: Rig, p: RigParams) -> Rig:
             [0.0, k[1, 1] * sx * p.focal_scale, cy],
             [0.0, 0.0, 1.0],
         ]
-        ts[i, :3, :3] = ts[i, :3, :3] @ Rotation.from_rotvec(rotvec[i]).as_matrix()
+        ts[i, :3, :3] = exact.matmul(ts[i, :3, :3], Rotation.from_rotvec(rotvec[i]).as_matrix())
         ts[i, :3, 3] += shift[i] + (0.0, 0.0, p.height_offset_m)
     return Rig(tuple(rig.cam_names), ks, ts, np.array(rig.lidar2ego, copy=True), int(p.width), int(p.height))
 

@@ -23,6 +23,7 @@ import numpy as np
 from ...geometry import transform_from_rotation
 from ...vocabulary import AV2_CAM_NAMES
 from ..rig import Rig, nuscenes_rig
+from . import exact
 
 WIDTH, HEIGHT = 2048, 1550
 HFOV_DEG = 64.0
@@ -54,7 +55,7 @@ def body_tilt(frame: int, phase: float, max_deg: float, period_frames: float = 4
     cp, sp, cr, sr = math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
     r_pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])  # about y (left): nose down
     r_roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])  # about x (forward)
-    return transform_from_rotation(r_pitch @ r_roll, (0.0, 0.0, 0.0))
+    return transform_from_rotation(exact.matmul(r_pitch, r_roll), (0.0, 0.0, 0.0))
 
 
 def lift_to_ground(vectors: list, lidar2global: np.ndarray) -> list:
@@ -66,10 +67,13 @@ def lift_to_ground(vectors: list, lidar2global: np.ndarray) -> list:
     patch2global = np.array(
         [[c, -s, 0.0, t[0, 3]], [s, c, 0.0, t[1, 3]], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]]
     )
-    to_lidar = np.linalg.inv(t) @ patch2global  # patch frame with z = 0 on the ground
+    global2lidar = np.eye(4)  # the rigid inverse, written out (no LAPACK / BLAS: CPU-independent bits)
+    global2lidar[:3, :3] = t[:3, :3].T
+    global2lidar[:3, 3] = -exact.matmul(t[:3, :3].T, t[:3, 3:4])[:, 0]
+    to_lidar = exact.matmul(global2lidar, patch2global)  # patch frame with z = 0 on the ground
     out = []
     for v in vectors:
         p = np.asarray(v["pts"], np.float64)[:, :2]
         p4 = np.c_[p, np.zeros(len(p)), np.ones(len(p))]
-        out.append({**v, "pts": (p4 @ to_lidar.T)[:, :3]})
+        out.append({**v, "pts": exact.matmul(p4, to_lidar.T)[:, :3]})
     return out
