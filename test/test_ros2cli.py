@@ -40,6 +40,7 @@ HAVE_TOOLS = ROS2 is not None and all(
 
 pytestmark = [
     pytest.mark.ros,
+    pytest.mark.slow,
     pytest.mark.skipif(
         not HAVE_TOOLS,
         reason="the ros2 command-line tools are not installed (a Jazzy install has them; here "
