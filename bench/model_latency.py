@@ -1,19 +1,25 @@
-"""Per-stage inference latency of MapTRv2 configs on this machine (6 cameras, batch 1).
+"""Whole-frame latency of MapTRv2 configs on this machine, per route, against the machine's own
+limit (6 cameras, batch 1).
 
-    .venv/bin/python bench/model_latency.py [--configs tiny r18_realtime r50_nusc] [--runs 5]
-        [--threads 2] [--precisions fp32 bf16 bf16all] [--backends torch onnxruntime openvino]
+    .venv/bin/python bench/model_latency.py [--configs tiny r18_realtime r50_nusc] [--runs 9]
+        [--threads 2] [--backends torch torch_compile onnxruntime openvino]
+        [--precisions fp32 bf16 bf16all bf16mixed] [--openvino-precisions fp32 bf16 bf16all int8]
+        [--stages]
 
-Stages: backbone+neck, PV-to-BEV (LSS), map decoder, decode (top-k + metres). Each number is the
-median over ``--runs`` after one warm-up. The machine's measured matmul throughput (fp32 and bf16)
-is printed in the same run so timings can be compared across machines. Models are prepared as
-``MapPipeline`` prepares them (``prepare_for_inference``: BatchNorm folded, channels-last
-convolutions, matrix weights stored in bf16 where autocast reaches) unless ``--no-prepare``.
-Then every backend of ``--backends`` side by side on the same batch (``maptr_ros.engines``: the
-exported ONNX graph in ONNX Runtime fp32 and OpenVINO fp32 / bf16 / bf16all): the whole network
-per frame, its ratio to torch fp32 and to the matmul peak, and its outputs against torch fp32
-(``maptr_ros.engines.check``: top-k ranking, score and point differences, within the fp32 or bf16
-tolerance). Numbers are printed, not asserted.
-Targets on 2 CPU cores: r18_realtime <= 50 ms, tiny <= 15 ms, r50_nusc <= 0.5 s per 6-camera frame.
+First the machine (``machine.describe_machine``: CPU, matrix extensions, load average) and its
+matmul peaks, measured on large products (``--peak-size``, default 4096^3), the best of
+``--peak-trials``: torch's fp32 / bf16 and OpenVINO's own fp32 / bf16 / int8
+(``engine_peaks.py``). Then per config: the counted GFLOP (convolutions, matmuls, attention), the
+eager model's ATen call count times the measured per-call dispatch floor (the per-op overhead
+fused kernels remove), and per route (``backend:precision``, :mod:`maptr_ros.engines.names`):
+the network time, the whole-frame time through ``MapPipeline.run`` (preprocess + network +
+decode on the demo frame, 6 images at 800x450), the limit (counted GFLOP / the best bf16 peak),
+the ratio frame / limit, and the outputs against torch fp32 on the same batch
+(``maptr_ros.engines.check``: top-k ranking, score and point differences within the route's
+stated tolerance). Random weights; the accuracy on real weights: ``route_accuracy.py``.
+Numbers are printed, not asserted: measure on a quiet machine (the load average is printed).
+Goals: on a CPU without AMX each config <= 1.0x its limit; with AMX r18_realtime <= 50 ms,
+tiny <= 12 ms, r50_nusc <= 0.5 s.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import time
 from pathlib import Path
 
 import torch
-from machine import print_machine
+from machine import describe_machine
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, get_config
@@ -63,7 +69,7 @@ def example_batch(cfg, n_cams=6):
 def time_stages(model, batch, precision: str):
     """One inference, split into stages; returns {stage: seconds}."""
     cfg = model.cfg
-    low = precision in ("bf16", "bf16all")
+    low = precision != "fp32"
     ctx = torch.autocast("cpu", dtype=torch.bfloat16) if low else contextlib.nullcontext()
     times = {}
     with ctx:
@@ -107,130 +113,224 @@ def time_engine(engine, batch, runs: int) -> list[float]:
     return out
 
 
-def engine_rows(name, base, cfg, batch, args, peak, gflop, tmp: Path) -> list[tuple]:
-    """(backend, precision, median s, min s, comparison, within tolerance) per engine."""
-    from maptr_ros.engines import EngineUnavailableError, build_engine
-    from maptr_ros.engines.check import TOLERANCES, compare_outputs
-    from maptr_ros.engines.export import export_onnx
+def demo_frame(n_cams: int = 6):
+    """The demo frame: the synthetic val split's first frame at half size (800 x 450 per camera),
+    -> (images [N uint8 BGR], calibration dict)."""
+    from maptr_ros.data.synthetic import SyntheticDataset
 
-    ref = build_engine("torch", copy.deepcopy(base), cfg, precision="fp32")(batch)
+    s = SyntheticDataset("val", num_scenes=1, frames_per_scene=1, seed=0, image_scale=0.5, with_depth=False)[
+        0
+    ]
+    return list(s["images"][:n_cams]), {k: s[k] for k in ("intrinsics", "cam2ego", "lidar2ego")}
+
+
+def time_frames(pipe, images, calib, runs: int) -> list[float]:
+    """Seconds per whole frame (``MapPipeline.run``: preprocess + network + decode) after one warm-up."""
+    pipe.run(images, calib)
+    return [pipe.run(images, calib).timings["total"] for _ in range(runs)]
+
+
+def route_plan(args) -> list[tuple[str, str]]:
+    """(backend, precision) of every route ``--backends`` / ``--precisions`` /
+    ``--openvino-precisions`` name, in that order."""
+    from maptr_ros.engines.names import ROUTES
+
+    plan = []
+    for backend in args.backends:
+        wanted = args.openvino_precisions if backend == "openvino" else args.precisions
+        plan += [(backend, p) for p in wanted if p in ROUTES[backend] and (p != "fp16")]
+    return plan
+
+
+def engine_rows(name, base, cfg, batch, frame, args, tmp: Path) -> list[dict]:
+    """One row per route: network and whole-frame times, the comparison with torch fp32 on
+    ``batch`` and whether it lies within the route's tolerance."""
+    from maptr_ros.engines import EngineUnavailableError
+    from maptr_ros.engines.check import compare_outputs, tolerance_for
+    from maptr_ros.engines.export import export_onnx
+    from maptr_ros.pipeline import MapPipeline
+
+    ref = None
     onnx_path = None
     rows = []
-    plan = [("torch", p) for p in args.precisions]
-    plan += [("onnxruntime", "fp32")] if "onnxruntime" in args.backends else []
-    plan += [("openvino", p) for p in args.openvino_precisions] if "openvino" in args.backends else []
-    for backend, precision in plan:
-        if backend == "torch" and "torch" not in args.backends:
-            continue
+    for backend, precision in route_plan(args):
         engine_file = None
-        if backend != "torch":
+        t_build = time.perf_counter()
+        if backend in ("onnxruntime", "openvino"):
             if onnx_path is None:
-                t = time.perf_counter()
                 onnx_path = export_onnx(base, cfg, tmp / f"{name}.onnx")
-                print(f"{name}: exported to ONNX in {time.perf_counter() - t:.1f} s", flush=True)
+                print(f"{name}: exported to ONNX in {time.perf_counter() - t_build:.1f} s", flush=True)
             engine_file = onnx_path
         try:
-            engine = build_engine(
-                backend, copy.deepcopy(base), cfg, precision=precision, engine_file=engine_file
+            pipe = MapPipeline.from_model(
+                base, cfg, precision=precision, backend=backend, engine_file=engine_file, name=name
             )
-        except EngineUnavailableError as e:
-            print(f"{name} {backend} {precision}: unavailable: {e}")
+            out = pipe.engine(batch)  # compiles / warms up
+        except (EngineUnavailableError, ValueError) as e:
+            print(f"{name} {backend} {precision}: unavailable: {e}", flush=True)
             continue
-        times = time_engine(engine, batch, args.runs)
-        tol = TOLERANCES["fp32" if precision == "fp32" else "bf16"]
-        comp = compare_outputs(ref, engine(batch), cfg, tie=tol.tie)
-        rows.append((backend, precision, statistics.median(times), min(times), comp, comp.within(tol)))
-        del engine
+        built = time.perf_counter() - t_build
+        if ref is None:
+            if (backend, precision) != ("torch", "fp32"):
+                ref = MapPipeline.from_model(base, cfg).engine(batch)
+            else:
+                ref = out
+        tol = tolerance_for(precision)
+        comp = compare_outputs(ref, out, cfg, tie=tol.tie)
+        rows.append(
+            dict(
+                backend=backend,
+                precision=precision,
+                network=statistics.median(time_engine(pipe.engine, batch, args.runs)),
+                frame=statistics.median(time_frames(pipe, *frame, args.runs)),
+                built=built,
+                comp=comp,
+                ok=comp.within(tol),
+                compiled=getattr(pipe.engine, "compiled", None),
+            )
+        )
+        del pipe
     return rows
 
 
-def print_engine_rows(name, rows, peak, gflop) -> None:
-    base = next((r[2] for r in rows if r[:2] == ("torch", "fp32")), None)
+def print_engine_rows(name, rows, gflop: float, limit_peak: float) -> None:
+    """The route table: network and frame ms (medians), the limit (counted GFLOP at the bf16
+    peak), frame / limit, and the accuracy against torch fp32."""
+    limit = gflop / limit_peak
     print(
-        f"\n{name}: all backends, whole network per frame (ms median [min]); x = speed-up over torch "
-        "fp32; peak = counted GFLOP / time vs the matmul peak of its precision; accuracy vs torch fp32"
+        f"\n{name}: {gflop:.1f} GFLOP; limit = {gflop:.1f} GFLOP / {limit_peak:.0f} GFLOP/s (bf16 peak) = "
+        f"{limit * 1e3:.1f} ms; ratio = frame / limit (goal <= 1.0 without AMX); accuracy vs torch fp32"
     )
-    for backend, precision, med, low, comp, ok in rows:
-        ref = peak["fp32" if precision == "fp32" else "bf16"]
-        speed = f"{base / med:5.2f}x" if base else "   - "
+    print(
+        f"  {'backend':14s} {'precision':10s} {'network':>9s} {'frame':>9s} {'limit':>8s} {'ratio':>6s}  accuracy"
+    )
+    for r in rows:
+        note = " (compilation failed: eager)" if r["compiled"] is False else ""
         print(
-            f"  {backend:12s} {precision:8s} {med * 1e3:8.1f} [{low * 1e3:7.1f}]  {speed}  "
-            f"{gflop / med / ref:4.0%} of peak   {'ok ' if ok else 'OUT'} {comp.summary()}",
+            f"  {r['backend']:14s} {r['precision']:10s} {r['network'] * 1e3:7.1f}ms {r['frame'] * 1e3:7.1f}ms "
+            f"{limit * 1e3:6.1f}ms {r['frame'] / limit:5.2f}x  {'ok ' if r['ok'] else 'OUT'} "
+            f"{r['comp'].summary()}; built in {r['built']:.0f} s{note}",
             flush=True,
         )
 
 
+def count_ops(model, batch) -> int:
+    """ATen operator calls of one eager inference (what each costs a dispatch)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Count(TorchDispatchMode):
+        n = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            Count.n += 1
+            return func(*args, **(kwargs or {}))
+
+    with torch.inference_mode(), Count():
+        model(**batch)
+    return Count.n
+
+
+def dispatch_floor_us(calls: int = 20000) -> float:
+    """Microseconds of one small ATen call (an in-place add on a 64-element tensor): the per-op
+    floor every eager operator pays whatever its size."""
+    x, y = torch.zeros(64), torch.ones(64)
+    for _ in range(1000):
+        x.add_(y)
+    t = time.perf_counter()
+    for _ in range(calls):
+        x.add_(y)
+    return (time.perf_counter() - t) / calls * 1e6
+
+
 def main(argv=None):
+    from maptr_ros.engines.names import BACKENDS, PRECISIONS
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", nargs="+", default=["tiny", "r18_realtime", "r50_nusc"])
     ap.add_argument(
         "--precisions",
         nargs="+",
-        default=["fp32", "bf16", "bf16all"],
-        help="fp32; bf16 = autocast on backbone+neck, head in float32 (the official "
-        "mixed-precision policy); bf16all = autocast everywhere",
+        default=["fp32", "bf16", "bf16all", "bf16mixed"],
+        choices=PRECISIONS,
+        help="of the torch backends (and the stage table): fp32; bf16 = autocast on backbone+neck; "
+        "bf16all = autocast everywhere; bf16mixed = bf16all with the decoder's point arithmetic in fp32",
     )
     ap.add_argument(
         "--backends",
         nargs="+",
-        default=["torch", "onnxruntime", "openvino"],
-        choices=["torch", "onnxruntime", "openvino"],
-        help="engines compared side by side (torch at --precisions, onnxruntime fp32, openvino at "
-        "--openvino-precisions)",
+        default=["torch", "torch_compile", "onnxruntime", "openvino"],
+        choices=[b for b in BACKENDS if b != "tensorrt"],
+        help="routes compared side by side: torch / torch_compile at --precisions, onnxruntime fp32, "
+        "openvino at --openvino-precisions",
     )
-    ap.add_argument("--openvino-precisions", nargs="+", default=["fp32", "bf16", "bf16all"])
-    ap.add_argument("--no-stages", action="store_true", help="skip the per-stage torch table")
-    ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=2)
     ap.add_argument(
-        "--no-prepare",
-        action="store_true",
-        help="time the plain model (default: BN folded, channels-last convs, "
-        "matrix weights stored in bf16 where autocast reaches)",
+        "--openvino-precisions", nargs="+", default=["fp32", "bf16", "bf16all", "int8"], choices=PRECISIONS
     )
+    ap.add_argument("--stages", action="store_true", help="also the per-stage torch table")
+    ap.add_argument("--runs", type=int, default=9)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--peak-size", type=int, default=4096, help="n of the n^3 matmuls the peaks come from")
+    ap.add_argument("--peak-trials", type=int, default=7, help="best of this many products")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    print(
-        f"torch {torch.__version__}, {args.threads} threads, "
-        f"{'plain model' if args.no_prepare else 'prepare_for_inference'}; "
-        "bf16: backbone+neck only (official force_fp32 head), bf16all: whole model"
+    print(f"torch {torch.__version__}, {args.threads} threads; {args.runs} runs per route, medians")
+    lines, peak = describe_machine(args.peak_size, args.peak_trials)
+    print("\n".join(lines), flush=True)
+    from engine_peaks import openvino_peaks
+
+    ov_peak = (
+        openvino_peaks(args.peak_size, args.peak_trials, args.threads) if "openvino" in args.backends else {}
     )
-    peak = print_machine()
-    stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
+    shown = ", ".join(f"{k} {v:.0f}" for k, v in ov_peak.items())
+    limit_peak = max([peak["bf16"], ov_peak.get("bf16", 0.0)])
     print(
-        f"\n{'config':14s} {'prec':8s} "
-        + " ".join(f"{s:>14s}" for s in stages)
-        + "   effective   (ms: median of runs, then [min] - the min shows the idle-machine "
-        "speed when other processes share the cores; effective = counted GFLOP / total time, "
-        "and its ratio to the matmul throughput above: fp32 matmul for fp32, bf16 otherwise)"
+        f"OpenVINO matmul {args.peak_size}^3 peak (best of {args.peak_trials}): {shown or 'not measured'} GFLOP/s; "
+        f"the limit below uses the best bf16 peak, {limit_peak:.0f} GFLOP/s",
+        flush=True,
     )
+    frame = demo_frame()
+    floor = dispatch_floor_us()
     for name in args.configs:
         cfg = get_config(name)
         base = build_model(cfg).eval()
         batch = example_batch(cfg)
         gflop = count_gflop(base, batch)
-        print(f"{name}: {gflop:.1f} GFLOP per 6-camera frame (convolutions, matmuls, attention)")
-        for precision in [] if args.no_stages else args.precisions:
-            model = copy.deepcopy(base)
-            model.head_autocast = precision == "bf16all"
-            if not args.no_prepare:
-                low = torch.bfloat16 if precision in ("bf16", "bf16all") else None
-                prepare_for_inference(model, autocast_dtype=low)
-            time_stages(model, batch, precision)  # warm-up
-            runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
-            med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}
-            low = {s: min(r[s] for r in runs) * 1e3 for s in stages}
-            rate = gflop / (med["total"] / 1e3)
-            ref = peak["fp32" if precision == "fp32" else "bf16"]
-            print(
-                f"{name:14s} {precision:8s} "
-                + " ".join(f"{med[s]:14.1f}" for s in stages)
-                + f"   {rate:6.0f} GFLOP/s = {rate / ref:4.0%}"
-            )
-            print(f"{'':14s} {'[min]':8s} " + " ".join(f"{low[s]:14.1f}" for s in stages), flush=True)
+        eager = prepare_for_inference(copy.deepcopy(base))
+        ops = count_ops(eager, batch)
+        print(
+            f"\n{name}: {gflop:.1f} GFLOP per 6-camera frame (convolutions, matmuls, attention); eager: "
+            f"{ops} ATen calls x {floor:.1f} us dispatch floor = {ops * floor / 1e3:.1f} ms of per-op overhead"
+        )
+        if args.stages:
+            print_stages(name, base, batch, args, peak, gflop)
         with tempfile.TemporaryDirectory(prefix="maptr_bench_") as tmp:
-            rows = engine_rows(name, base, cfg, batch, args, peak, gflop, Path(tmp))
-        print_engine_rows(name, rows, peak, gflop)
+            rows = engine_rows(name, base, cfg, batch, frame, args, Path(tmp))
+        print_engine_rows(name, rows, gflop, limit_peak)
+
+
+def print_stages(name, base, batch, args, peak, gflop) -> None:
+    """The per-stage torch table (backbone+neck, PV-to-BEV, decoder, decode) per precision."""
+    from maptr_ros.engines.torch_engine import prepare_model
+
+    stages = ("backbone+neck", "pv_to_bev", "decoder", "decode", "total")
+    print(
+        f"{'config':14s} {'prec':10s} " + " ".join(f"{s:>14s}" for s in stages) + "   effective (median ms)"
+    )
+    for precision in args.precisions:
+        if precision in ("fp16", "int8"):
+            continue
+        model = prepare_model(copy.deepcopy(base), torch.device("cpu"), precision)
+        time_stages(model, batch, precision)  # warm-up
+        runs = [time_stages(model, batch, precision) for _ in range(args.runs)]
+        med = {s: statistics.median(r[s] for r in runs) * 1e3 for s in stages}
+        rate = gflop / (med["total"] / 1e3)
+        ref = peak["fp32" if precision == "fp32" else "bf16"]
+        print(
+            f"{name:14s} {precision:10s} "
+            + " ".join(f"{med[s]:14.1f}" for s in stages)
+            + f"   {rate:6.0f} GFLOP/s = {rate / ref:4.0%}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

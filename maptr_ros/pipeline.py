@@ -21,8 +21,8 @@ import torch
 
 from .calibration import Calibration
 from .elements import MapElement, elements_from_prediction
-from .engines.build import BACKENDS, build_engine
-from .engines.torch_engine import PRECISIONS
+from .engines.build import build_engine
+from .engines.names import BACKENDS, PRECISIONS
 from .vocabulary import DEFAULT_SCORE_THRESHOLD
 
 __all__ = ["BACKENDS", "PRECISIONS", "MapPipeline", "MapResult", "NonFiniteOutputError", "resolve_thresholds"]
@@ -78,11 +78,13 @@ class MapPipeline:
         model_file: a model file written by ``save_model_file`` (None = the shipped weights
             ``maptr_ros.model.checkpoint.DEFAULT_MODEL_FILE``).
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
-        precision: ``"fp32"``, ``"fp16"`` (CUDA only), ``"bf16"`` or ``"bf16all"`` (autocast,
-            see :data:`PRECISIONS`); with backend ``openvino`` bf16 / bf16all = its bf16 hint.
-        backend: ``torch`` (default), ``onnxruntime``, ``openvino`` or ``tensorrt`` (see
-            :mod:`maptr_ros.engines`): what runs the network; the others run the model file's
-            exported graph (cached per model file, exported on first use, or ``engine_file``).
+        precision: ``"fp32"``, ``"fp16"`` (CUDA only), ``"bf16"``, ``"bf16all"``, ``"bf16mixed"``
+            (autocast) or ``"int8"`` (backend ``openvino``): :mod:`maptr_ros.engines.names`; with
+            backend ``openvino`` bf16 / bf16all = its bf16 hint.
+        backend: ``torch`` (default), ``torch_compile``, ``onnxruntime``, ``openvino`` or
+            ``tensorrt`` (see :mod:`maptr_ros.engines`): what runs the network; the last three run
+            the model file's exported graph (cached per model file, exported on first use, or
+            ``engine_file``).
         engine_file: an exported ``.onnx`` / OpenVINO ``.xml`` of this model file (None = cache).
 
     The model is prepared for inference once (BatchNorm folded, channels-last convolutions, matrix

@@ -14,11 +14,12 @@ if TYPE_CHECKING:
     from maptr_ros.model.config import ModelConfig
 
 from .layout import EngineFileError, EngineUnavailableError, file_sha256, state_sha256
+from .names import BACKENDS, PRECISIONS, ROUTES, check_route, unsupported
 
-BACKENDS = ("torch", "onnxruntime", "openvino", "tensorrt")
 INSTALL_HINTS = {
     "onnxruntime": "pip install onnxruntime onnx (at the versions pinned in requirements.txt)",
     "openvino": "pip install openvino onnx (at the versions pinned in requirements.txt)",
+    "nncf": "pip install nncf (at the version pinned in requirements.txt)",
     "tensorrt": "pip install tensorrt (NVIDIA GPU only, see README 'Inference engines')",
 }
 """What to install per backend; the versions have one home, requirements.txt."""
@@ -31,9 +32,8 @@ def require_module(backend: str, module: str):
     try:
         return importlib.import_module(module)
     except ImportError as e:
-        raise EngineUnavailableError(
-            f"backend '{backend}' is not installed ({module}: {e}); {INSTALL_HINTS[backend]}"
-        ) from e
+        hint = INSTALL_HINTS.get(module, INSTALL_HINTS[backend])
+        raise EngineUnavailableError(f"backend '{backend}' is not installed ({module}: {e}); {hint}") from e
 
 
 def cache_dir() -> Path:
@@ -87,6 +87,27 @@ def _stale_export(path: Path, cfg: ModelConfig, sha: str) -> str:
     return ""
 
 
+def int8_file_for(
+    onnx_path: Path, cfg: ModelConfig, sha: str, log: Callable[[str], None] | None = None
+) -> Path:
+    """The int8 IR of an ONNX file: ``<stem>.int8.xml`` next to it, quantised now (NNCF, the
+    default calibration set) when missing or made from other weights / calibration."""
+    require_module("openvino", "nncf")
+    from .quantize import int8_file_problem, quantize_openvino
+
+    path = onnx_path.with_name(f"{onnx_path.stem}.int8.xml")
+    problem = int8_file_problem(path, cfg, sha)
+    if problem and log:
+        log(f"quantising {onnx_path.name} to int8 ({path}; {problem}): once per model file")
+    if problem:
+        try:
+            quantize_openvino(onnx_path, cfg, path, model_sha256=sha)
+        except OSError:  # an unwritable folder: quantise into a temporary one for this run
+            path = Path(tempfile.mkdtemp(prefix="maptr_engine_")) / path.name
+            quantize_openvino(onnx_path, cfg, path, model_sha256=sha)
+    return path
+
+
 def build_engine(
     backend: str,
     model,
@@ -104,16 +125,25 @@ def build_engine(
     openvino, tensorrt) or ``.xml`` (openvino) to use instead of the cached export; it must have
     been exported from this model file. Raises :class:`EngineUnavailableError` (backend not
     installed or not usable here), :class:`~maptr_ros.engines.layout.EngineFileError` (an engine
-    file from another model) or ValueError (unknown backend or precision).
+    file from another model) or ValueError (unknown backend or precision
+    name). A precision the backend does not run (:data:`~maptr_ros.engines.names.ROUTES`):
+    :class:`EngineUnavailableError`.
+
+    ``openvino`` ``int8``: ``engine_file`` an int8 IR (made by
+    :func:`~maptr_ros.engines.quantize.quantize_openvino`), or else the IR quantised from the ONNX
+    file (given or cached) once and cached next to it as ``<onnx stem>.int8.xml``.
     """
     device = torch.device(device)
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-    if backend == "torch":
+    if backend in ROUTES and precision in PRECISIONS and precision not in ROUTES[backend]:
+        raise EngineUnavailableError(unsupported(backend, precision))
+    check_route(backend, precision)
+    if backend in ("torch", "torch_compile"):
         if engine_file:
-            raise ValueError("backend 'torch' runs the model file itself; engine_file is for the others")
-        from .torch_engine import TorchEngine
+            raise ValueError(f"backend '{backend}' runs the model file itself; engine_file is for the others")
+        from .torch_engine import CompiledTorchEngine, TorchEngine
 
+        if backend == "torch_compile":
+            return CompiledTorchEngine(model, device, precision, log)
         return TorchEngine(model, device, precision)
     if backend in ("onnxruntime", "openvino") and device.type != "cpu":
         raise EngineUnavailableError(f"backend '{backend}' runs on the CPU only (device '{device}')")
@@ -137,6 +167,8 @@ def build_engine(
                 raise FileNotFoundError(f"engine file not found: {path}")
         else:
             path, sha = onnx_file_for(model, cfg, model_file, engine_file, log)
+            if precision == "int8":
+                path = int8_file_for(path, cfg, sha, log)
         return OpenVinoEngine(path, cfg, sha, precision)
     from .tensorrt_engine import TensorRTEngine
 

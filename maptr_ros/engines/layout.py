@@ -23,6 +23,10 @@ EXPORT_VERSION = 1
 INPUT_NAMES = ("img", "intrinsics", "cam2ego", "lidar2ego", "img_aug")
 OUTPUT_NAMES = ("cls", "pts")
 METADATA_KEYS = ("format", "version", "config", "model_sha256", "inputs", "outputs")
+OPTIONAL_KEYS = ("precision", "calibration")
+"""Entries only some files carry: ``precision`` (``int8`` for a quantised IR; absent = float
+weights) and ``calibration`` (JSON: the calibration set and quantiser settings of an int8 IR,
+:mod:`maptr_ros.engines.quantize`)."""
 
 
 class EngineFileError(ValueError):
@@ -135,7 +139,7 @@ def read_openvino_metadata(ov_model) -> dict[str, str]:
     if not ov_model.has_rt_info(["maptr"]):
         return {}
     out = {}
-    for key in METADATA_KEYS:
+    for key in METADATA_KEYS + OPTIONAL_KEYS:
         if ov_model.has_rt_info(["maptr", key]):
             out[f"maptr.{key}"] = str(ov_model.get_rt_info(["maptr", key]).astype(str))
     return out

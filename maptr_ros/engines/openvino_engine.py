@@ -1,4 +1,5 @@
-"""OpenVINO on the CPU from an exported ONNX file or IR; bf16 through the inference precision hint."""
+"""OpenVINO on the CPU from an exported ONNX file or IR; bf16 through the inference precision hint,
+int8 from an NNCF-quantised IR (:mod:`maptr_ros.engines.quantize`)."""
 
 from __future__ import annotations
 
@@ -15,8 +16,9 @@ from .layout import (
     read_openvino_metadata,
 )
 
-HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16"}
-"""precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part."""
+HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16", "int8": "f32"}
+"""precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part (``int8``: the quantised
+layers run int8 whatever the hint; the rest in f32)."""
 
 BF16_PART = {"bf16": "/model/img_neck/", "bf16all": "/model/lss/depth_net/"}
 """precision -> the last block of the image part that runs in bf16 (ONNX node-name prefix).
@@ -98,11 +100,15 @@ class OpenVinoEngine:
         except RuntimeError as e:
             first = next((ln for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
             raise EngineFileError(f"{path}: OpenVINO cannot read it ({first.strip()[:200]})") from e
+        meta = read_onnx_metadata(path) if is_onnx else read_openvino_metadata(ov_model)
         if not is_onnx:
-            check_metadata(read_openvino_metadata(ov_model), cfg, model_sha256, path)
+            check_metadata(meta, cfg, model_sha256, path)
+        if (meta.get("maptr.precision") == "int8") != (precision == "int8"):
+            kind = "an int8 (quantised) file" if precision != "int8" else "a float file, not quantised"
+            raise EngineFileError(f"{path}: {kind}; precision '{precision}' needs the other kind")
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": torch.get_num_threads()}
         self.path, self.precision = path, precision
-        if precision == "fp32":
+        if precision in ("fp32", "int8"):
             parts = [ov_model]
         else:
             parts = list(split_model(ov_model, BF16_PART[precision]))
