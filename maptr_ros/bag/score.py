@@ -29,6 +29,7 @@ import numpy as np
 
 from maptr_ros.elements import MapElement, transform_elements
 from maptr_ros.eval.chamfer_ap import DEFAULT_THRESHOLDS
+from maptr_ros.portable_path import portable_path
 from maptr_ros.vocabulary import CLASS_NAMES, MAP_FRAME, ODOM_FRAME, SET_FAULT_KINDS, DiagKey
 
 from . import messages as M
@@ -351,9 +352,11 @@ def score_bag(path, gt_path=None, thresholds=DEFAULT_THRESHOLDS, gt_source=None)
             f"{gt_path or path}: no {T.GT} messages: no ground truth to score against (give --gt BAG)"
         )
     report = {
-        "bag": str(path),
+        "bag": portable_path(path),  # results name no absolute machine path
         "mode": rec.custom.get("maptr.mode", "unknown"),
-        "input_bag": rec.custom.get("maptr.input_bag"),
+        "input_bag": portable_path(rec.custom["maptr.input_bag"])
+        if rec.custom.get("maptr.input_bag")
+        else None,
         "input_problems": input_problems(rec.custom),
         "gt_frame": rec.gt_frame,
         "output_frame": rec.pred_frame,
