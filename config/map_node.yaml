@@ -33,8 +33,8 @@
     # --- model --------------------------------------------------------------------------------
     model_file: ""                                    # "" = shipped weights maptr_ros/weights/tiny_synthetic.pt
     device: cpu                                       # cpu | cuda | cuda:N
-    precision: fp32                                   # fp32 | fp16 (cuda only) | bf16 | bf16all
-    backend: torch                                    # torch | onnxruntime | openvino | tensorrt (cuda)
+    precision: fp32                                   # fp32 | fp16 (cuda only) | bf16 | bf16all | bf16mixed | int8
+    backend: torch                                    # torch | torch_compile | onnxruntime | openvino | tensorrt
     torch_threads: 0                                  # 0 = torch's default
     max_elements: 0                                   # top-k before thresholds (0 = model's max_num)
     score_threshold:                                  # per class; "default" for any other class

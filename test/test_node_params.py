@@ -119,7 +119,8 @@ def test_file_and_overrides_are_parsed_like_the_ros_path(tmp_path):
         ("score_threshold.divider:=1.5", "parameter 'score_threshold.divider' must be <= 1.0"),
         ("score_threshold.default:=-0.1", "parameter 'score_threshold.default' must be >= 0.0"),
         ("image_qos:=fast", "parameter 'image_qos' must be one of sensor_data|reliable"),
-        ("precision:=int8", "parameter 'precision' must be one of fp32|fp16|bf16|bf16all"),
+        ("precision:=int4", "parameter 'precision' must be one of fp32|fp16|bf16|bf16all|bf16mixed|int8"),
+        ("precision:=int8", "parameters 'backend' / 'precision': backend 'torch'"),  # openvino's
         ("cameras:=[]", "parameter 'cameras' must list unique"),
         ("image_topic:=/images", "parameter 'image_topic' must be a relative topic name"),
         ("raw_image_topic:=image raw", "parameter 'raw_image_topic' must be a relative topic name"),

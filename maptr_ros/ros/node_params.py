@@ -24,6 +24,7 @@ import re
 import warnings
 from dataclasses import dataclass, field
 
+from maptr_ros.engines.names import BACKENDS, PRECISIONS, check_route
 from maptr_ros.tracking.tracker import TrackerConfig
 from maptr_ros.vocabulary import (
     BASE_FRAME,
@@ -36,10 +37,6 @@ from maptr_ros.vocabulary import (
 
 THRESHOLD_PREFIX = "score_threshold."
 IMAGE_QOS = ("sensor_data", "reliable")
-# The names only: their homes (maptr_ros.engines.torch_engine.PRECISIONS, maptr_ros.engines.BACKENDS)
-# import torch, which tools reading parameters do not need; test_node_params checks they agree.
-PRECISION_NAMES = ("fp32", "fp16", "bf16", "bf16all")
-BACKEND_NAMES = ("torch", "onnxruntime", "openvino", "tensorrt")
 TRACKER = TrackerConfig()
 """The tracker's defaults (its one home): the ``track_*`` parameters start from them."""
 
@@ -145,11 +142,16 @@ class NodeParams:
     )
     model_file: str = _param("", "model file ('' = the shipped default weights)")
     device: str = _param("cpu", "torch device: cpu | cuda | cuda:N")
-    precision: str = _param("fp32", "fp32 | fp16 (cuda) | bf16 | bf16all", choices=PRECISION_NAMES)
+    precision: str = _param(
+        "fp32",
+        "numeric precision of the network (fp16: cuda only; which backend runs which: "
+        "maptr_ros.engines.names.ROUTES)",
+        choices=PRECISIONS,
+    )
     backend: str = _param(
         "torch",
-        "what runs the network: torch | onnxruntime | openvino | tensorrt (cuda)",
-        choices=BACKEND_NAMES,
+        "what runs the network (tensorrt: cuda only)",
+        choices=BACKENDS,
     )
     torch_threads: int = _param(0, "CPU threads for torch (0 = torch's default)", lo=0)
     score_threshold_default: float = _param(
@@ -249,6 +251,10 @@ class NodeParams:
             if not getattr(self, key):
                 raise ValueError(f"parameter '{key}' must name a frame")
         self.lidar_pose_matrix()  # raises for a malformed pose
+        try:
+            check_route(self.backend, self.precision)
+        except ValueError as exc:
+            raise ValueError(f"parameters 'backend' / 'precision': {exc}") from None
 
     # ------------------------------------------------------------------ values
     def ros_values(self) -> dict:

@@ -24,10 +24,10 @@ def add_node_args(p: argparse.ArgumentParser, domain_help: str) -> None:
     """``--model-file``, ``--node-param NAME:=VALUE`` (repeatable, into ``node_params``),
     ``--backend`` / ``--precision`` (shorthands for those node parameters) and ``--domain-id``
     (help: ``domain_help``): what the tools that run ``map_node`` pass on to it."""
-    from maptr_ros.ros.node_params import BACKEND_NAMES, PRECISION_NAMES
+    from maptr_ros.engines.names import BACKENDS, PRECISIONS
 
     p.add_argument("--model-file", default=None, help="model file (default: shipped weights)")
-    for name, choices in (("BACKEND", BACKEND_NAMES), ("PRECISION", PRECISION_NAMES)):
+    for name, choices in (("BACKEND", BACKENDS), ("PRECISION", PRECISIONS)):
         p.add_argument(
             f"--{name.lower()}",
             action=_NodeParamShorthand,
