@@ -4,6 +4,7 @@ answers, then the synthetic world's GT elements against its GT lanes and road su
 import numpy as np
 import pytest
 
+from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.data.synthetic import SyntheticDataset
 from maptr_ros.elements import MapElement, elements_from_vectors
 from maptr_ros.geometry import transform_from_rotation, yaw_matrix
@@ -20,7 +21,7 @@ from maptr_ros.lanes.lane import (
     KIND_DIVIDER_SOLID,
     Lane,
 )
-from maptr_ros.lanes.lane_map import build_lane_map, derive_lanes
+from maptr_ros.lanes.lane_map import build_lane_map, derive_lanes, vehicle_forward
 from maptr_ros.lanes.scoring import (
     chamfer_matrix,
     drivable_iou,
@@ -352,3 +353,14 @@ def test_a_repeated_boundary_does_not_flip_the_road():
     x, _ = grid.frame.centres_model()
     assert np.all(grid.data[x < -8.5] == OCCUPIED) and np.all(grid.data[np.abs(x) < 8.0] == FREE)
     assert len(derive_lanes(els)) == 4
+
+
+def test_vehicle_forward_in_the_model_frame():
+    np.testing.assert_allclose(vehicle_forward(nuscenes_rig().lidar2ego), (0.0, 1.0), atol=0.02)
+    np.testing.assert_allclose(vehicle_forward(np.eye(4)), (1.0, 0.0))  # AV2: the model frame is the ego's
+    # the lanes of a road along the model's x axis run along +x with that forward
+    els = [
+        element(n, line(x)[:, ::-1]) for n, x in zip(("boundary", "divider", "boundary"), (-4.0, 0.0, 4.0))
+    ]
+    for lane in derive_lanes(els, forward=vehicle_forward(np.eye(4))):
+        assert lane.centerline[-1, 0] > lane.centerline[0, 0]

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from .borders import borders_from_elements, lanes_between_borders
 from .centerlines import centerlines_from_elements, lanes_from_centerlines
 from .config import LaneConfig
@@ -26,7 +28,19 @@ from .ids import LaneIds, renumber
 from .lane import Lane, moved_lane
 
 NUSCENES_LIDAR_FORWARD = (0.0, 1.0)
-"""The vehicle's forward direction in the nuScenes LiDAR frame (x right, y forward)."""
+"""The vehicle's forward direction in the nuScenes LiDAR frame (x right, y forward); other model
+frames: :func:`vehicle_forward`."""
+
+
+def vehicle_forward(lidar2ego) -> tuple:
+    """The vehicle's forward direction (ego +x) in the model frame, planar unit (x, y), from the
+    model frame's pose ``lidar2ego`` (4x4) in the ego frame."""
+    r = np.asarray(lidar2ego, dtype=np.float64)[:3, :3]
+    f = r.T @ np.array([1.0, 0.0, 0.0])
+    n = float(np.linalg.norm(f[:2]))
+    if n < 1e-6:
+        raise ValueError("lidar2ego: the ego's forward axis is vertical in the model frame")
+    return float(f[0] / n), float(f[1] / n)
 
 
 @dataclass
