@@ -14,6 +14,7 @@ set: 50 scenes x 2 frames = 100 frames of the world the shipped weights were tra
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import tempfile
 import time
@@ -101,7 +102,8 @@ def main(argv=None) -> int:
 
         os.environ["MAPTR_ENGINE_CACHE"] = tmp  # exports and int8 files of this run only
         t = time.perf_counter()
-        ref = route_map(build_engine("torch", model, cfg, precision="fp32", model_file=path), dataset, cfg)
+        fp32 = build_engine("torch", copy.deepcopy(model), cfg, precision="fp32", model_file=path)
+        ref = route_map(fp32, dataset, cfg)
         print(
             f"  {'torch':14s} {'fp32':10s} mAP {ref:5.2f}  (reference, {time.perf_counter() - t:.0f} s)",
             flush=True,
@@ -109,7 +111,9 @@ def main(argv=None) -> int:
         for backend, precision in args.routes:
             t = time.perf_counter()
             try:
-                engine = build_engine(backend, model, cfg, precision=precision, model_file=path, log=print)
+                engine = build_engine(  # the torch engines prepare their model in place: a copy each
+                    backend, copy.deepcopy(model), cfg, precision=precision, model_file=path, log=print
+                )
             except EngineUnavailableError as e:
                 print(f"  {backend:14s} {precision:10s} unavailable: {e}")
                 continue

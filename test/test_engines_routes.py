@@ -84,8 +84,8 @@ def test_bf16mixed_agrees_with_torch_fp32_within_its_tolerance(shipped):
 def test_torch_compile_falls_back_to_eager_with_one_line(shipped, monkeypatch):
     s = shipped
 
-    def broken(model, **kwargs):
-        def run(**batch):
+    def broken(fn, **kwargs):
+        def run(batch):
             raise RuntimeError("inductor says no\nsecond line of the traceback")
 
         return run
@@ -119,7 +119,8 @@ def small_config():
 
 
 @pytest.mark.slow
-def test_torch_compile_builds_runs_and_agrees_with_eager_fp32():
+@pytest.mark.parametrize("precision", ["fp32", "bf16mixed"])
+def test_torch_compile_builds_runs_and_agrees_with_torch_fp32(precision):
     from maptr_ros.engines.export import example_inputs
     from maptr_ros.engines.layout import INPUT_NAMES
 
@@ -129,14 +130,17 @@ def test_torch_compile_builds_runs_and_agrees_with_eager_fp32():
     batch = dict(zip(INPUT_NAMES, example_inputs(cfg)))
     batch["img"] = torch.randn_like(batch["img"])
     messages = []
-    engine = build_engine("torch_compile", copy.deepcopy(model), cfg, log=messages.append)
-    comp, ok = check_engine(engine, model, cfg, batch, "fp32")
+    engine = build_engine(
+        "torch_compile", copy.deepcopy(model), cfg, precision=precision, log=messages.append
+    )
+    comp, ok = check_engine(engine, model, cfg, batch, precision)
     if shutil_which_cxx() is None:
         assert engine.compiled is False and messages, "no C++ compiler: the fallback must say so"
         return
     assert engine.compiled is True, messages
     assert ok, comp.summary()
-    assert comp.max_logit_diff < 1e-3 and comp.max_norm_point_diff < 1e-4, comp.summary()
+    if precision == "fp32":
+        assert comp.max_logit_diff < 1e-3 and comp.max_norm_point_diff < 1e-4, comp.summary()
 
 
 def shutil_which_cxx():
@@ -183,8 +187,8 @@ def test_openvino_int8_agrees_with_torch_fp32_within_its_tolerance(shipped, int8
     # quantised for real: int8 weights in the IR
     import openvino as ov
 
-    types = {str(op.get_output_element_type(0)) for op in ov.Core().read_model(str(engine.path)).get_ops()}
-    assert "i8" in types or "u8" in types, types
+    types = {op.get_output_element_type(0) for op in ov.Core().read_model(str(engine.path)).get_ops()}
+    assert ov.Type.i8 in types or ov.Type.u8 in types, types
 
 
 @pytest.mark.slow

@@ -96,18 +96,20 @@ class TorchEngine:
     def __init__(self, model, device: torch.device, precision: str):
         self.device, self.precision = torch.device(device), precision
         self.model = prepare_model(model, self.device, precision)
-        self.forward = self.model
+        self.forward = self.run
 
-    def _autocast(self):
+    def run(self, batch):
+        """The model's last-layer (cls, pts) under this precision's autocast (no inference mode:
+        the caller's)."""
         dtype = PRECISIONS[self.precision]
-        if dtype is None:
-            return contextlib.nullcontext()
-        return torch.autocast(device_type=self.device.type, dtype=dtype)
+        ctx = contextlib.nullcontext() if dtype is None else torch.autocast(self.device.type, dtype=dtype)
+        with ctx:
+            out = self.model(**batch)
+        return out["cls"][-1].float(), out["pts"][-1].float()
 
     def __call__(self, batch):
-        with torch.inference_mode(), self._autocast():
-            out = self.forward(**batch)
-        return out["cls"][-1].float(), out["pts"][-1].float()
+        with torch.inference_mode():
+            return self.forward(batch)
 
 
 class CompiledTorchEngine(TorchEngine):
@@ -123,7 +125,8 @@ class CompiledTorchEngine(TorchEngine):
         super().__init__(model, device, precision)
         self.log = log or logging.getLogger(__name__).warning
         self.compiled = None  # None: not tried yet
-        self.forward = torch.compile(self.model, backend="inductor", dynamic=False)
+        # the autocast inside the compiled function: traced with the model
+        self.forward = torch.compile(self.run, backend="inductor", dynamic=False)
 
     def __call__(self, batch):
         if self.compiled is None:
@@ -138,7 +141,7 @@ class CompiledTorchEngine(TorchEngine):
                     f"backend 'torch_compile': compilation failed ({type(e).__name__}: {first.strip()[:200]}); "
                     "running eager PyTorch"
                 )
-                self.forward, self.compiled = self.model, False
+                self.forward, self.compiled = self.run, False
                 return super().__call__(batch)
             self.compiled = True
             return out
