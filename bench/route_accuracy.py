@@ -27,6 +27,7 @@ DEFAULT_ROUTES = (
     "torch:bf16all",
     "torch:bf16mixed",
     "torch_compile:fp32",
+    "torch_compile:bf16mixed",
     "onnxruntime:fp32",
     "openvino:fp32",
     "openvino:bf16all",

@@ -1,13 +1,15 @@
 """Post-training int8 quantisation of an exported graph for OpenVINO (NNCF), calibrated on
 synthetic frames, and the int8 IR's metadata.
 
-What is quantised: the convolutions and the matrix products (backbone, neck, depth net, BEV
-convolutions, the decoder's attention, FFN, value and output projections, the class branches).
+What is quantised: the convolutions and the matrix products of the backbone, the neck, the BEV
+convolutions, the decoder's attention, FFN, value and output projections and the class branches.
 What stays float (:data:`IGNORED_PATTERNS`): every layer whose output is a position (the
 reference-point projection, the deformable attentions' sampling offsets and attention weights,
-the point regression branches), the frustum geometry and the depth net's camera-parameter MLPs.
-The sampling itself (GridSample), the BEV pooling and the refinement are not matrix products and
-run in float32 anyway.
+the point regression branches), and the whole LSS view transform before the BEV convolutions:
+the frustum geometry and the depth net (7-8 % of the FLOPs of ``tiny`` / ``r18_realtime``; its
+depth distribution places every image feature in the BEV: quantised, it cost the shipped
+``tiny`` weights 1.5 mAP on the val split, left in float 0.1). The sampling itself (GridSample),
+the BEV pooling and the refinement are not matrix products and run in float32 anyway.
 
 The calibration set (:class:`Calibration`): a fixed set of frames of the synthetic world's
 ``train`` split (never the ``val`` frames the accuracy is measured on), preprocessed as the
@@ -34,8 +36,7 @@ IGNORED_PATTERNS = (
     r".*/sampling_offsets/.*",
     r".*/attention_weights/.*",
     r".*/reg_branches\.\d+/.*",
-    r"/model/lss/(?!depth_net/|downsample/).*",
-    r".*/depth_net/(context|depth)_mlp/.*",
+    r"/model/lss/(?!downsample/).*",
 )
 """ONNX node names (regular expressions, full match) that NNCF leaves in float: see the module doc."""
 

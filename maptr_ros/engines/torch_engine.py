@@ -136,13 +136,15 @@ class CompiledTorchEngine(TorchEngine):
                 with inductor.patch(freezing=self.device.type == "cpu"):
                     out = super().__call__(batch)
             except Exception as e:  # inductor / dynamo errors have many types
+                with torch.inference_mode():
+                    out = self.run(batch)  # a bad batch raises here, and compilation is tried again
                 first = next((ln for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
                 self.log(
                     f"backend 'torch_compile': compilation failed ({type(e).__name__}: {first.strip()[:200]}); "
                     "running eager PyTorch"
                 )
                 self.forward, self.compiled = self.run, False
-                return super().__call__(batch)
+                return out
             self.compiled = True
             return out
         return super().__call__(batch)
