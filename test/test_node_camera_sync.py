@@ -122,15 +122,15 @@ def test_one_frame_stamped_far_in_the_future_loses_only_its_set(cam):
 
 @pytest.mark.parametrize("order", [CAMS, CAMS[::-1]])
 def test_a_whole_frame_set_stamped_far_in_the_future_costs_at_most_itself(order):
-    """Every camera's frame of one set an hour ahead (a wrong clock for one exposure): the set
-    itself may complete on its own clock (the node then judges it by tf), every later set
-    completes as if it had not been there, whichever camera comes first."""
+    """Every camera's frame of one set an hour ahead (a wrong clock for one exposure): that set
+    opens nothing (no output stamped an hour ahead), every later set completes as if it had not
+    been there, whichever camera comes first."""
     sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
     assert play(sync, [0, 100, 200], order) == [0, 100, 200]
-    assert play(sync, [300 + HOUR_MS], order) in ([300 + HOUR_MS], [])
+    assert play(sync, [300 + HOUR_MS], order) == []  # never an output stamped an hour ahead
     assert play(sync, [400, 500, 600], order) == [400, 500, 600]
     assert sync.stats.time_jumps == len(CAMS) and "dropped one frame" in sync.stats.last_jump
-    assert sync.stats.incomplete <= 1 and sync.pending() == 0
+    assert sync.stats.incomplete == 0 and sync.pending() == 0
 
 
 def test_clock_step_back_resets_and_sets_resume():
@@ -148,8 +148,9 @@ def test_clock_step_back_resets_and_sets_resume():
 def test_forward_step_of_every_camera_needs_no_reset():
     sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
     assert play(sync, [0, 100]) == [0, 100]
-    assert play(sync, [60_000, 60_100, 60_200]) == [60_000, 60_100, 60_200]
-    assert sync.stats.time_jumps == 0
+    # the first set after the step could be an outlier: not opened; the stream then goes on
+    assert play(sync, [60_000, 60_100, 60_200]) == [60_100, 60_200]
+    assert sync.stats.time_jumps == 0 and sync.pending() == 0
 
 
 def test_small_reordering_is_not_a_jump():

@@ -23,8 +23,13 @@ in the future drops every later frame as out of order. Two cases, both counted i
   the old timeline (more than ``jump_ns`` after the step) are dropped instead of triggering
   another reset.
 
-A forward step of every camera (the rig paused, then resumed) needs nothing: the old frames can
-no longer match and age out of the bounded buffers.
+An anchor frame far after the anchor's previous one (more than ``jump_ns`` and eight frame
+intervals; :data:`LEAP_NS` while the interval is not known yet) opens no set: it may be an
+outlier (a whole frame set stamped an hour ahead would otherwise come out as an output of that
+time), so a set is opened again from the next anchor frame that continues a timeline. An outlier
+set thus costs only itself; a real forward step of every camera (the rig paused, then resumed)
+costs its first set and needs nothing else: the old frames can no longer match and age out of the
+bounded buffers.
 """
 
 from __future__ import annotations
@@ -35,6 +40,11 @@ from dataclasses import dataclass, field
 TIME_JUMP_NS = 1_000_000_000
 """Default bound of a time jump (1 s): far above frame intervals and the sync slop (0.1 s), far
 below the jumps that silence a stream (a clock stepped by minutes, a bag loop)."""
+
+
+LEAP_NS = 10_000_000_000
+"""Forward gap of the anchor (10 s) beyond which its frame opens no set while its frame interval is
+not known yet (a sparse bag's frames may lie seconds apart)."""
 
 
 @dataclass
@@ -126,12 +136,18 @@ class CameraSync:
             if stamp_ns == frames[-1][0]:
                 frames[-1] = (stamp_ns, item)
             return []
+        leap = camera == self.anchor and bool(frames) and stamp_ns > frames[-1][0] + self._leap_ns()
         frames.append((stamp_ns, item))
-        if camera == self.anchor:
+        if camera == self.anchor and not leap:
             self._pending.append(stamp_ns)
             while len(self._pending) > self.max_pending:
                 self._give_up(self._pending.popleft())
         return self._resolve()
+
+    def _leap_ns(self) -> int:
+        """How far after the anchor's newest frame the next one opens no set (see the module)."""
+        period = self._period(self.anchor)
+        return max(self.jump_ns, 8 * period) if period else max(self.jump_ns, LEAP_NS)
 
     def _time_jump(self, camera: str, stamp_ns: int) -> None:
         """``stamp_ns`` lies far before ``camera``'s newest frame: drop an outlier, or reset all."""
