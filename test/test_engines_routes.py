@@ -220,14 +220,12 @@ def test_the_int8_file_records_its_calibration_and_is_bound_to_the_weights(shipp
             "openvino", model, s["cfg"], precision="fp32", model_file=DEFAULT_MODEL_FILE, engine_file=path
         )
     assert "\n" not in str(info.value)
-    with pytest.raises(EngineFileError, match="not quantised; precision 'int8'"):
+    from maptr_ros.engines.export import export_openvino
+
+    float_ir = export_openvino(int8["onnx"], tmp_path / "float.xml")
+    with pytest.raises(EngineFileError, match="a float file, not quantised; precision 'int8'"):
         build_engine(
-            "openvino",
-            model,
-            s["cfg"],
-            precision="int8",
-            engine_file=int8["onnx"],
-            model_file=DEFAULT_MODEL_FILE,
+            "openvino", model, s["cfg"], precision="int8", engine_file=float_ir, model_file=DEFAULT_MODEL_FILE
         )
     torch.manual_seed(1)
     other = build_model(s["cfg"])
