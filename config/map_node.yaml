@@ -77,6 +77,12 @@
     local_map_period_s: 1.0
     local_map_radius_m: 60.0                          # elements farther from the ego are dropped
     local_map_max_elements: 200                       # the farthest go beyond this
+    # --- planner-ready map (docs/lanes.md) ----------------------------------------------------
+    lanes: true                                       # map/lanes (maptr_msgs/LaneArray)
+    drivable: true                                    # map/drivable (nav_msgs/OccupancyGrid, transient local)
+    drivable_resolution: 0.2                          # cell size (m); the grid covers the model's range
+    lane_min_width: 2.2                               # borders closer than this bound no lane (m)
+    lane_max_width: 5.5                               # borders farther apart bound no lane (m)
     # --- outputs ------------------------------------------------------------------------------
     marker_lifetime_s: 0.25                           # about two frame periods at 12 Hz (0 = forever)
     marker_line_width: 0.15

@@ -117,13 +117,17 @@ FAULT_KINDS = (
     "nonfinite_output",
     "bad_input",
     "inference",
+    "lanes",
 )
 """Fault kinds the node counts (keys of ``NodeStats.faults`` and of the faults diagnostics)."""
 
 INPUT_FAULT_KINDS = ("bad_input",)
 """Faults of single input messages (a rejected camera_info or transform), not of a frame set."""
 
-SET_FAULT_KINDS = tuple(k for k in FAULT_KINDS if k not in INPUT_FAULT_KINDS)
+OUTPUT_FAULT_KINDS = ("lanes",)
+"""Faults of a derived output (lanes, drivable grid) of a set whose elements were published."""
+
+SET_FAULT_KINDS = tuple(k for k in FAULT_KINDS if k not in INPUT_FAULT_KINDS + OUTPUT_FAULT_KINDS)
 """Faults that end one frame set without output."""
 
 

@@ -271,6 +271,11 @@ def test_lidar_pose_and_live_parameters():
         "skip_without_subscribers",
         "fault_window_s",
         "log_throttle_s",
+        "lanes",
+        "drivable",
+        "drivable_resolution",
+        "lane_min_width",
+        "lane_max_width",
     }
     assert NodeParams().lidar_pose_matrix() is None  # all 0: the model file's
     assert NodeParams().with_overrides(["lidar_pose:=[]"]).lidar_pose_matrix() is None

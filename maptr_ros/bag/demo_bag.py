@@ -11,7 +11,11 @@ Contents (docs/DESIGN.md "ROS topics"):
   odometry publish them (REP 105): the node's default ``fixed_frame`` is ``odom``;
 * ``/map/gt`` (maptr_msgs/MapElementArray): the frame's ground truth in the output frame
   (``base_link`` unless told otherwise), stamped like the images; ``instance_id`` is the element's
-  GT identity, the same in every frame (:class:`maptr_ros.data.gt_identity.GtIdentities`).
+  GT identity, the same in every frame (:class:`maptr_ros.data.gt_identity.GtIdentities`);
+* ``/map/gt_lanes`` (maptr_msgs/LaneArray) and ``/map/gt_drivable`` (nav_msgs/OccupancyGrid,
+  0.2 m over the model's range): the layout's lanes and road surface in the same frame and stamp
+  (:func:`lane_gt_messages`; lane connectors through junctions are the lanes whose two border
+  kinds are both ``KIND_UNKNOWN``).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, LIDAR_FRAME, MAP_FRAME
 from . import messages as M
 from . import topics as T
 from .io import BagWriter
-from .typestore import ELEMENT_ARRAY
+from .typestore import ELEMENT_ARRAY, LANE_ARRAY, OCCUPANCY_GRID
 
 # Start of the bag's clock (2024-01-01T00:00:00Z): stamps never start at 0 (tf's "latest").
 DEFAULT_START_NS = 1_704_067_200_000_000_000
@@ -57,6 +61,28 @@ def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, c
     """/map/gt message: GT vectors (lidar frame, (n, 2)) moved into ``frame``; score 1."""
     elements = transform_elements(out_from_lidar, elements_from_vectors(vectors, class_names))
     return M.element_array(stamp_ns, frame, elements, class_names, model_name="ground_truth")
+
+
+def lane_gt_messages(stamp_ns: int, layout, lidar2global, out_from_lidar, frame: str, pc_range=None):
+    """(``/map/gt_lanes``, ``/map/gt_drivable``) rclpy messages of the layout around the frame whose
+    LiDAR pose is ``lidar2global``, moved into ``frame`` by ``out_from_lidar`` (4x4); the grid at
+    :class:`~maptr_ros.lanes.config.LaneConfig`'s resolution over ``pc_range`` (default: the
+    model config's)."""
+    from maptr_ros.lanes.config import LaneConfig
+    from maptr_ros.lanes.drivable import grid_frame, polygon_grid
+    from maptr_ros.lanes.lane import moved_lane
+    from maptr_ros.lanes.synthetic_gt import layout_lane_ground_truth
+    from maptr_ros.model.config import PC_RANGE
+    from maptr_ros.ros.convert import ns_to_time
+    from maptr_ros.ros.lane_messages import grid_to_msg, lanes_to_msg
+
+    gt = layout_lane_ground_truth(layout, lidar2global)
+    stamp = ns_to_time(stamp_ns)
+    lanes = [moved_lane(lane, out_from_lidar) for lane in gt.lanes]
+    grid = polygon_grid(
+        gt.drivable, grid_frame(pc_range or PC_RANGE, LaneConfig().resolution, out_from_lidar)
+    )
+    return lanes_to_msg(lanes, stamp, frame, T.GT_MODEL_NAME), grid_to_msg(grid, stamp, frame)
 
 
 def ego_transforms(stamp_ns: int, ego2global) -> object:
@@ -96,6 +122,7 @@ def write_demo_bag(
 
     from maptr_ros.data.gt_identity import GtIdentities
     from maptr_ros.data.synthetic import SyntheticDataset
+    from maptr_ros.lanes.synthetic_gt import frame_lidar2global
 
     frame = output_frame or T.node_params().output_frame
     data = SyntheticDataset(
@@ -118,6 +145,8 @@ def write_demo_bag(
         "maptr.image_scale": image_scale,
         "maptr.output_frame": frame,
     }
+    from rclpy.serialization import serialize_message
+
     stamps, t_first, size = [], None, None
     identities = GtIdentities()  # one GT instance id per element across the drive
     with BagWriter(out, custom) as bag:
@@ -149,6 +178,10 @@ def write_demo_bag(
                 ns,
                 gt_message(ns, s["vectors"], out_T, frame, CLASS_NAMES),
             )
+            scene, lidar2global = frame_lidar2global(data, i)
+            gt_lanes, gt_grid = lane_gt_messages(ns, scene.layout, lidar2global, out_T, frame)
+            bag.write_raw(T.GT_LANES, LANE_ARRAY, ns, serialize_message(gt_lanes))
+            bag.write_raw(T.GT_DRIVABLE, OCCUPANCY_GRID, ns, serialize_message(gt_grid))
             stamps.append(ns)
     return {
         "frames": frames,

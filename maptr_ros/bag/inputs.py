@@ -15,7 +15,7 @@ from . import topics as T
 from .io import BagReader
 from .remap import Adapter
 
-NOT_PLAYED = {T.GT, T.ELEMENTS, T.MARKERS, T.DIAGNOSTICS, T.REPLAY_LOG}
+NOT_PLAYED = {*T.GT_TOPICS, T.ELEMENTS, T.MARKERS, T.LANES, T.DRIVABLE, T.DIAGNOSTICS, T.REPLAY_LOG}
 IMAGE_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE)
 WHOLE_BAG_CACHE_S = 1e7
 """Transform history of a bag's buffer: every transform is loaded before the first frame set."""
@@ -111,7 +111,7 @@ class BagInputs:
         from maptr_ros.ros.calibration import camera_info_from_msg
 
         for m in self.reader.messages(topics, start=start, stop=stop):
-            if m.topic == T.GT:
+            if m.topic in T.GT_TOPICS:
                 yield "message", m
                 continue
             if m.topic not in self.sources:

@@ -24,6 +24,7 @@ from .inputs import BagInputs
 from .io import BagReader, BagWriter
 from .remap import Adapter
 from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
+from .typestore import LANE_ARRAY, OCCUPANCY_GRID
 
 LOCAL_MAP = "/map/local"
 """The node's local map topic in the root namespace (``map_node.LOCAL_MAP_TOPIC``)."""
@@ -83,7 +84,7 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
         for kind, item in inputs.stream(start, stop):
             if kind == "message":
                 last = item.log_time
-                if item.topic == T.GT or item.topic in copies:
+                if item.topic in T.GT_TOPICS or item.topic in copies:
                     writer.write_raw(item.topic, item.msgtype, item.log_time, item.data)
                 if item.topic in inputs.image_cam:
                     stats.frame(inputs.image_cam[item.topic])
@@ -103,6 +104,11 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
                 stats.published()
                 writer.write_raw(T.ELEMENTS, M.ELEMENT_ARRAY, item.stamp_ns, serialize_message(result[0]))
                 writer.write_raw(T.MARKERS, M.MARKER_ARRAY, item.stamp_ns, serialize_message(result[1]))
+                lanes, grid = process.lane_msgs()
+                if lanes is not None:
+                    writer.write_raw(T.LANES, LANE_ARRAY, item.stamp_ns, serialize_message(lanes))
+                if grid is not None:
+                    writer.write_raw(T.DRIVABLE, OCCUPANCY_GRID, item.stamp_ns, serialize_message(grid))
                 local = process.local_map_msg(item.stamp_ns)
                 if local is not None and (local_last is None or item.stamp_ns - local_last >= local_every_ns):
                     local_last = item.stamp_ns  # at the node's lower rate, on the sets' clock

@@ -52,9 +52,15 @@ from .replay_options import (
     outcome_data,
     played_window,
 )
-from .typestore import ELEMENT_ARRAY
+from .typestore import ELEMENT_ARRAY, LANE_ARRAY, OCCUPANCY_GRID
 
-RECORDED = {T.ELEMENTS: ELEMENT_ARRAY, T.MARKERS: M.MARKER_ARRAY, T.DIAGNOSTICS: M.DIAGNOSTIC_ARRAY}
+RECORDED = {
+    T.ELEMENTS: ELEMENT_ARRAY,
+    T.MARKERS: M.MARKER_ARRAY,
+    T.LANES: LANE_ARRAY,
+    T.DRIVABLE: OCCUPANCY_GRID,
+    T.DIAGNOSTICS: M.DIAGNOSTIC_ARRAY,
+}
 PLAYED_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE, M.CAMERA_INFO, M.TF_MESSAGE)
 """Message types the replay publishes (what the node consumes)."""
 
@@ -80,7 +86,8 @@ def _msg_classes() -> dict:
     """rclpy message classes of the played and recorded types (a fixed table, nothing looked up by
     a name read from a bag)."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from maptr_msgs.msg import MapElementArray
+    from maptr_msgs.msg import LaneArray, MapElementArray
+    from nav_msgs.msg import OccupancyGrid
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
     from tf2_msgs.msg import TFMessage
     from visualization_msgs.msg import MarkerArray
@@ -92,6 +99,8 @@ def _msg_classes() -> dict:
         M.TF_MESSAGE: TFMessage,
         ELEMENT_ARRAY: MapElementArray,
         M.MARKER_ARRAY: MarkerArray,
+        LANE_ARRAY: LaneArray,
+        OCCUPANCY_GRID: OccupancyGrid,
         M.DIAGNOSTIC_ARRAY: DiagnosticArray,
     }
 
@@ -321,9 +330,9 @@ def _play(
         if progressed > shown:
             bar.update(progressed - shown)
             shown = progressed
-        if m.topic == T.GT:
+        if m.topic in T.GT_TOPICS:
             with lock:
-                writer.write_raw(T.GT, m.msgtype, wall_due, m.data)
+                writer.write_raw(m.topic, m.msgtype, wall_due, m.data)
             continue
         a = pb.adapter.apply(m) if m.topic in pb.sources else None
         if a is None:

@@ -19,6 +19,14 @@ TF_STATIC = "/tf_static"
 GT = "/map/gt"
 ELEMENTS = "/map/elements"
 MARKERS = "/map/markers"
+LANES = "/map/lanes"
+DRIVABLE = "/map/drivable"
+GT_LANES = "/map/gt_lanes"
+"""Lane ground truth (``maptr_msgs/LaneArray`` in the GT's frame, the stamp of its set)."""
+GT_DRIVABLE = "/map/gt_drivable"
+"""Drivable-area ground truth (``nav_msgs/OccupancyGrid``: 0 road, 100 off the road, -1 unknown)."""
+GT_TOPICS = (GT, GT_LANES, GT_DRIVABLE)
+"""Ground truth topics: never played, copied into replay outputs as they are."""
 DIAGNOSTICS = "/diagnostics"
 REPLAY_LOG = "/replay/published"  # std_msgs/Header per replayed image: stamp + topic, log time = send time
 

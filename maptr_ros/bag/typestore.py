@@ -19,6 +19,10 @@ _SOURCE_MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "maptr_msgs
 
 ELEMENT_ARRAY = "maptr_msgs/msg/MapElementArray"
 ELEMENT = "maptr_msgs/msg/MapElement"
+LANE_ARRAY = "maptr_msgs/msg/LaneArray"
+LANE = "maptr_msgs/msg/Lane"
+OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
+"""A ROS 2 Jazzy type (in the store already); named here with the ``maptr_msgs`` lane types."""
 
 
 def maptr_msg_dir() -> Path:

@@ -30,6 +30,7 @@ from .assembly import build_local_map, build_tracker
 from .calibration import MissingCameraInfoError, WrongImageSizeError
 from .convert import element_points, elements_to_markers, elements_to_msg, ns_to_time
 from .image_codec import ImageDecodeError, decode_image_msg, reduction_for
+from .lane_output import LaneOutput
 from .tf_buffer import MissingTransformError, StaleTransformError
 from .undistort import Undistorter
 
@@ -84,6 +85,8 @@ class FrameSetProcessor:
         self._last_pose = None  # (stamp_ns, fixed frame, T_fixed_base) of the last tracked set
         self.local_frame = None  # the fixed frame of the tracks' ego motion and the local map
         self.tracking_state = "off (tracking is false)" if self.tracker is None else "waiting"
+        self.lanes = LaneOutput(pipeline.cfg.pc_range, calib.lidar2ego, pipeline.model_name)
+        self._last_set = None  # (stamp_ns, model-frame elements, lidar2out) of the last output
 
     def close(self) -> None:
         self._pool.shutdown(wait=False)
@@ -127,6 +130,7 @@ class FrameSetProcessor:
             image_msgs: camera -> ``sensor_msgs/Image`` or ``CompressedImage``.
             decoding: futures from :meth:`start_decode` for these messages (None: decode now).
         """
+        self._last_set = None
         try:
             return self._process(stamp_ns, stamps_ns, image_msgs, decoding)
         except Exception as exc:
@@ -155,6 +159,7 @@ class FrameSetProcessor:
         last, l2e = self._last_pose, self.calib.lidar2ego
         if last is not None and (stamp_ns <= last[0] or frame != last[1]):
             self.tracker.reset()  # a time jump, or the fixed frame changed
+            self.lanes.reset()
             last = None
         motion = None
         if pose is not None and last is not None:
@@ -172,6 +177,23 @@ class FrameSetProcessor:
         if self.local_map is not None and pose is not None:
             to_fixed = output_from_lidar(l2e, pose, False, self.calib.ground_plane)
             self.local_map.update(transform_elements(to_fixed, out), pose[:2, 3])
+        return out
+
+    def lane_msgs(self) -> tuple:
+        """(``LaneArray`` or None, ``OccupancyGrid`` or None) of the last set :meth:`__call__`
+        returned messages for, with the ``lanes`` / ``drivable`` parameters (off: None, no work);
+        a failure is reported as fault ``lanes`` and gives (None, None)."""
+        cfg, last = self.p.lane_config(), self._last_set
+        if last is None or not (cfg.enable_lanes or cfg.enable_drivable):
+            return None, None
+        stamp_ns, elements, lidar2out = last
+        t0 = time.perf_counter()
+        try:
+            out = self.lanes(cfg, elements, lidar2out, stamp_ns, self.p.output_frame)
+        except Exception as exc:
+            self.on_fault("lanes", f"{type(exc).__name__}: {exc}")
+            return None, None
+        self.stats.stage("lanes", time.perf_counter() - t0)
         return out
 
     def local_map_msg(self, stamp_ns: int):
@@ -211,6 +233,7 @@ class FrameSetProcessor:
         elements = result.elements
         if self.tracker is not None:
             elements = self._track(stamp_ns, elements)
+        self._last_set = (stamp_ns, elements, lidar2out)
         elements = transform_elements(lidar2out, elements)
         stamp = ns_to_time(stamp_ns)
         points = element_points(elements)

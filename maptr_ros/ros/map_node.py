@@ -5,7 +5,8 @@ A thin managed (lifecycle) rclpy node around :class:`maptr_ros.pipeline.MapPipel
 * ``configure`` (unconfigured -> inactive): read the parameters, load the model, subscribe to
   CameraInfo, ``/tf`` and ``/tf_static``, create the publishers and the diagnostics timer;
 * ``activate`` (inactive -> active): subscribe to the images, start the inference worker and
-  enable the ``map/elements`` and ``map/markers`` lifecycle publishers (and ``map/local``, the
+  enable the ``map/elements``, ``map/markers``, ``map/lanes`` and ``map/drivable`` lifecycle
+  publishers (and ``map/local``, the
   tracker's local map, published by a timer every ``local_map_period_s``; tracking itself runs
   in the processor, :mod:`maptr_ros.tracking`);
 * ``deactivate`` undoes ``activate``; ``cleanup`` undoes ``configure`` (parameters are read again
@@ -47,7 +48,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from maptr_msgs.msg import MapElementArray
+from maptr_msgs.msg import LaneArray, MapElementArray
+from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
@@ -83,6 +85,8 @@ from .param_declaration import declare_params, read_params
 ELEMENTS_TOPIC = "map/elements"
 MARKERS_TOPIC = "map/markers"
 LOCAL_MAP_TOPIC = "map/local"
+LANES_TOPIC = "map/lanes"
+DRIVABLE_TOPIC = "map/drivable"
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 
@@ -273,6 +277,15 @@ class MapNode(LifecycleNode):
         self.pub_markers = self._keep(
             lifecycle_pub, self.create_lifecycle_publisher(MarkerArray, MARKERS_TOPIC, out_qos)
         )
+        self.pub_lanes = self._keep(
+            lifecycle_pub, self.create_lifecycle_publisher(LaneArray, LANES_TOPIC, out_qos)
+        )
+        grid_qos = QoSProfile(  # transient local: nav2's static layer (and late joiners) get the last grid
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
+        self.pub_drivable = self._keep(
+            lifecycle_pub, self.create_lifecycle_publisher(OccupancyGrid, DRIVABLE_TOPIC, grid_qos)
+        )
         self.pub_diag = self._keep(
             self.destroy_publisher, self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         )
@@ -417,6 +430,8 @@ class MapNode(LifecycleNode):
             self.params.skip_without_subscribers
             and self.pub_elements.get_subscription_count() == 0
             and self.pub_markers.get_subscription_count() == 0
+            and self.pub_lanes.get_subscription_count() == 0
+            and self.pub_drivable.get_subscription_count() == 0
         ):
             self.stats.count(DiagKey.NO_SUBSCRIBERS)
             self.stats.set_idle(True)
@@ -481,6 +496,11 @@ class MapNode(LifecycleNode):
         self.pub_elements.publish(out[0])
         self.pub_markers.publish(out[1])
         t2 = time.perf_counter()
+        lanes, grid = self.processor.lane_msgs()  # after the elements: they are not delayed
+        if lanes is not None:
+            self.pub_lanes.publish(lanes)
+        if grid is not None:
+            self.pub_drivable.publish(grid)
         self.stats.published()
         self._local_stamp_ns = fs.stamp_ns
         self.stats.stage("publish", t2 - t1)

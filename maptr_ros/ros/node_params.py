@@ -25,6 +25,7 @@ import warnings
 from dataclasses import dataclass, field
 
 from maptr_ros.engines.names import BACKENDS, PRECISIONS, check_route
+from maptr_ros.lanes.config import LaneConfig
 from maptr_ros.tracking.tracker import TrackerConfig
 from maptr_ros.vocabulary import (
     BASE_FRAME,
@@ -39,6 +40,9 @@ THRESHOLD_PREFIX = "score_threshold."
 IMAGE_QOS = ("sensor_data", "reliable")
 TRACKER = TrackerConfig()
 """The tracker's defaults (its one home): the ``track_*`` parameters start from them."""
+LANES = LaneConfig()
+"""The lanes' defaults (their one home): ``lanes``, ``drivable``, ``drivable_resolution`` and
+``lane_*_width`` start from them."""
 
 
 @dataclass(frozen=True)
@@ -213,6 +217,33 @@ class NodeParams:
         60.0, "local map elements farther than this from the ego are dropped (m)", lo=0.0, lo_open=True
     )
     local_map_max_elements: int = _param(200, "most elements of the local map (the farthest go)", lo=1)
+    lanes: bool = _param(
+        LANES.enable_lanes,
+        "publish map/lanes (maptr_msgs/LaneArray): lanes between the borders, neighbours, lane graph",
+        live=True,
+    )
+    drivable: bool = _param(
+        LANES.enable_drivable,
+        "publish map/drivable (nav_msgs/OccupancyGrid, transient local): the drivable area",
+        live=True,
+    )
+    drivable_resolution: float = _param(
+        LANES.resolution, "cell size of map/drivable (m)", lo=0.01, hi=5.0, live=True
+    )
+    lane_min_width: float = _param(
+        LANES.min_lane_width,
+        "narrowest lane: borders closer than this bound none (m)",
+        lo=0.0,
+        lo_open=True,
+        live=True,
+    )
+    lane_max_width: float = _param(
+        LANES.max_lane_width,
+        "widest lane: borders farther apart bound none (m)",
+        lo=0.0,
+        lo_open=True,
+        live=True,
+    )
     marker_lifetime_s: float = _param(0.25, "marker lifetime (s, 0 = forever)", lo=0.0, live=True)
     marker_line_width: float = _param(0.15, "marker line width (m)", lo=0.0, lo_open=True, live=True)
     image_qos: str = _param("sensor_data", "sensor_data (best effort) | reliable", choices=IMAGE_QOS)
@@ -250,6 +281,11 @@ class NodeParams:
         for key in ("base_frame", "lidar_frame", "output_frame", "fixed_frame"):
             if not getattr(self, key):
                 raise ValueError(f"parameter '{key}' must name a frame")
+        if self.lane_min_width >= self.lane_max_width:
+            raise ValueError(
+                f"parameter 'lane_min_width' {self.lane_min_width} must be below 'lane_max_width' "
+                f"{self.lane_max_width}"
+            )
         self.lidar_pose_matrix()  # raises for a malformed pose
         try:
             check_route(self.backend, self.precision)
@@ -345,6 +381,17 @@ class NodeParams:
         the model does not have (centerline for a 3-class model) are left out."""
         own = {c: v for c, v in self.score_thresholds.items() if c in class_names}
         return {"default": self.score_threshold_default, **own}
+
+    def lane_config(self) -> LaneConfig:
+        """The :class:`LaneConfig` of the ``lanes`` / ``drivable`` / ``lane_*`` parameters."""
+        return dataclasses.replace(
+            LANES,
+            enable_lanes=self.lanes,
+            enable_drivable=self.drivable,
+            resolution=self.drivable_resolution,
+            min_lane_width=self.lane_min_width,
+            max_lane_width=self.lane_max_width,
+        ).check()
 
     def lidar_pose_matrix(self):
         """``lidar_pose`` as a (4, 4) model frame -> base_frame transform, None for "the model
