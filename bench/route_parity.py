@@ -1,7 +1,10 @@
 """Every route on the official parity fixture: the official R18 weights through our importer and
 the fixture's six images through our ``preprocess`` (the ``r50_nusc`` layout), each route's
 outputs against torch fp32 on the same batch, held to the route's stated tolerance
-(``maptr_ros.engines.check.tolerance_for``: top-k ranking, scores, points, confident points).
+(``maptr_ros.engines.check.tolerance_for``: top-k ranking, scores, points). The limit on the
+confident detections is printed but not applied: the fixture's weights are random (the official
+init, perturbed), so every detection scores as confident and the limit, stated for trained
+weights, does not fit it.
 
     .venv/bin/python bench/route_parity.py [--parity ../shared/reference/parity]
         [--routes torch:bf16mixed openvino:int8 ...] [--threads 2]
@@ -15,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
+import math
 import os
 import sys
 import tempfile
@@ -70,13 +75,13 @@ def main(argv=None) -> int:
             except EngineUnavailableError as e:
                 print(f"  {backend:14s} {precision:10s} unavailable: {e}")
                 continue
-            tol = tolerance_for(precision)
+            tol = dataclasses.replace(tolerance_for(precision), confident_m=math.inf)
             comp = compare_outputs(ref, out, cfg, tie=tol.tie)
             ok = comp.within(tol)
             failed += not ok
             print(
                 f"  {backend:14s} {precision:10s} {'ok ' if ok else 'OUT'} {comp.summary()} "
-                f"(tolerance: scores {tol.score:g}, points {tol.points_m:g} m, confident {tol.confident_m:g} m; "
+                f"(tolerance: scores {tol.score:g}, points {tol.points_m:g} m; "
                 f"{time.perf_counter() - t:.0f} s)",
                 flush=True,
             )
