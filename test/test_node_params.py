@@ -1,6 +1,7 @@
-"""NodeParams: one parser for the node, parameter files and ``name:=value`` overrides; defaults,
-config/map_node.yaml and the README table agree; every range is validated; each ROS parameter
-has a descriptor of its own (through the node's describe_parameters service, real DDS)."""
+"""NodeParams: one parser for the node, parameter files and ``name:=value`` overrides; defaults and
+config/map_node.yaml agree (docs/node.md's table is generated from the same schema:
+test/test_docs.py); every range is validated; each ROS parameter has a descriptor of its own
+(through the node's describe_parameters service, real DDS)."""
 
 import math
 import re
@@ -23,19 +24,7 @@ pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def readme_table() -> dict:
-    """{parameter: default} of the README's "Parameters" table (defaults as YAML literals)."""
-    text = (ROOT / "README.md").read_text()
-    section = text.split("### Parameters", 1)[1].split("\n### ", 1)[0]
-    rows = {}
-    for line in section.splitlines():
-        m = re.match(r"^\| `([^`]+)` \| `([^`]*)` \|", line)
-        if m:
-            rows[m.group(1)] = yaml.safe_load(m.group(2)) if m.group(2) != '""' else ""
-    return rows
-
-
-def test_defaults_config_file_and_readme_agree():
+def test_defaults_and_config_file_agree():
     defaults = ros_defaults()
     assert NodeParams.from_yaml(ROOT / "config" / "map_node.yaml") == NodeParams()
     flat = {}
@@ -47,10 +36,8 @@ def test_defaults_config_file_and_readme_agree():
         else:
             flat[key] = value
     assert set(flat) == set(defaults)  # the file lists every parameter, each with a value
-    table = readme_table()
-    assert set(table) == set(defaults)
     for name, default in defaults.items():
-        assert table[name] == default, name
+        assert flat[name] == default, name
         assert spec(name).doc, name
     assert set(NodeParams().score_thresholds) >= {"divider", "ped_crossing", "boundary", "centerline"}
     assert set(spec("precision").choices) == set(PRECISIONS)

@@ -369,11 +369,12 @@ README_SECTIONS = ("On a normal ROS 2 Jazzy install", "The node: ")
 
 def readme_commands() -> list[str]:
     """The ``ros2 run maptr_ros map_node`` / ``ros2 launch maptr_ros`` lines of the code blocks in
-    the README's Jazzy and node sections (comments and a trailing ``&`` cut), and the venv route's
+    the README's Jazzy and node sections and of docs/node.md (comments and a trailing ``&`` cut), and the venv route's
     direct executable."""
     text = (ROOT / "README.md").read_text()
     sections = [s for s in re.split(r"\n## ", text) if s.startswith(README_SECTIONS)]
     assert len(sections) == len(README_SECTIONS), "README sections renamed"
+    sections.append((ROOT / "docs" / "node.md").read_text())  # the node's own page
     out = []
     for block in re.findall(r"```bash\n(.*?)```", "\n".join(sections), re.S):
         for line in block.splitlines():
