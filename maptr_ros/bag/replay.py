@@ -171,8 +171,9 @@ class _RosSide:
         with self.lock:
             self.writer.write_raw(topic, msgtype, now, data)
             self.received[topic] += 1
+            if topic in (T.ELEMENTS, T.LANES, T.DRIVABLE):
+                self.last_output = time.monotonic()  # the node still works: the drain waits
             if topic == T.ELEMENTS:
-                self.last_output = time.monotonic()
                 self.stamps_out.append(M.cdr_header_stamp_ns(data))
             elif topic == T.DIAGNOSTICS:
                 self.last_diagnostics = bytes(data)

@@ -16,6 +16,9 @@
 * Temporal figures (:mod:`maptr_ros.eval.temporal`): id switches and fragmentations per 100 frames
   against the GT instance ids, mean point jitter between consecutive frames (ego motion from the
   bag's ``odom`` / ``map`` -> GT frame transforms) and the consistency-aware mAP.
+* Lanes and the drivable grid (:mod:`.lane_score`), where the bag (or ``--gt BAG``) carries lane
+  ground truth (``/map/gt_lanes``, ``/map/gt_drivable``): lane centerline AP, neighbour links,
+  drivable IoU.
 
 Prints a class x threshold table and a summary; ``--json`` writes everything.
 """
@@ -367,6 +370,11 @@ def score_bag(path, gt_path=None, thresholds=DEFAULT_THRESHOLDS, gt_source=None)
     report["accuracy"] = accuracy(rec, mover, thresholds)
     report["temporal"] = temporal(rec, mover, tf, report["accuracy"]["classes"], thresholds)
     report["timing"] = latency_and_drops(rec)
+    from .lane_score import score_lanes
+
+    lanes = score_lanes(path, gt_path)
+    if lanes is not None:
+        report["lanes"] = lanes
     return report
 
 
@@ -443,6 +451,11 @@ def format_report(report: dict) -> str:
             )
     else:
         lines.append(f"offline recording: {tim['outputs']} outputs, no latency measured")
+    if "lanes" in report:
+        from .lane_score import format_lane_report
+
+        divider = acc.get("all_frames", {}).get("AP_class", {}).get("divider")
+        lines += format_lane_report(report["lanes"], divider)
     for problem in report.get("input_problems", []):
         lines.append(f"WARNING: damaged input bag: {problem}")
     for problem in report["problems"]:
