@@ -8,7 +8,9 @@ For the frames of the recording (every ground-truth or output stamp):
   calibration from the input bag named in the recording, or ``--input``);
 * ``replay.mp4`` (``.avi`` where no MP4 encoder exists): every frame, cameras and BEV side by side.
 
-Frames without an output (dropped by the node) show the ground truth and say so.
+Frames without an output (dropped by the node) show the ground truth and say so. Where the
+recording holds ``/map/lanes`` / ``/map/drivable`` (and the GT ``/map/gt_lanes`` /
+``/map/gt_drivable``), the BEV panels show the lanes and the drivable grid beneath the elements.
 """
 
 from __future__ import annotations
@@ -81,6 +83,31 @@ def _replay_adapter(custom: dict) -> dict:
         conventional=custom.get("maptr.conventional_names") == "True",
         static_from_tf=custom.get("maptr.static_from_tf") == "True",
     )
+
+
+def lane_layers(out_bag: Path, mover) -> tuple:
+    """({stamp: LaneLayer} of the outputs, {stamp: LaneLayer} of the GT) in the lidar frame
+    (``mover(frame, stamp)`` -> T_lidar_frame); empty without lane topics."""
+    from maptr_ros.lanes.lane import moved_lane
+    from maptr_ros.viz.bev import LaneLayer
+
+    from .lane_score import read_lane_topics
+
+    def layers(lanes_topic, grid_topic):
+        lanes, grids, lane_frame, grid_frame = read_lane_topics(out_bag, lanes_topic, grid_topic)
+        out = {}
+        for s in set(lanes) | set(grids):
+            try:
+                moved = [moved_lane(lane, mover(lane_frame, s)) for lane in lanes.get(s, [])]
+                grid = grids.get(s)
+                grid = None if grid is None else (*grid, mover(grid_frame, s))
+            except LookupError as exc:
+                print(f"WARNING: lanes of frame {s}: {exc}", file=sys.stderr)
+                continue
+            out[s] = LaneLayer(moved, grid)
+        return out
+
+    return layers(T.LANES, T.DRIVABLE), layers(T.GT_LANES, T.GT_DRIVABLE)
 
 
 def camera_pictures(input_bag, custom: dict, stamps: set, preds_lidar: dict, gt_lidar: dict):
@@ -160,6 +187,7 @@ def draw_bag(
         for s, items in rec.gt.items()
     }
     preds_lidar = {s: transform_elements(mover(rec.pred_frame, s), items) for s, items in rec.preds.items()}
+    pred_layers, gt_layers = lane_layers(out_bag, mover)
     thr = 0.0 if score_threshold is None else score_threshold
     selected = set(stamps[:: max(1, every)]) | {stamps[-1]}
     input_bag = input_bag or rec.custom.get("maptr.input_bag")
@@ -181,6 +209,8 @@ def draw_bag(
             thr,
             f"frame {i}  t = {(s - t0) / 1e9:.2f} s{status}",
             class_names=names,
+            gt_layer=gt_layers.get(s),
+            pred_layer=pred_layers.get(s),
         )
         if s in selected:
             pngs.append(save_png(str(out_dir / f"bev_{i:04d}.png"), bev))

@@ -1,4 +1,9 @@
-"""Bird's-eye-view pictures of map elements in the lidar frame (x right, y forward: up in the picture)."""
+"""Bird's-eye-view pictures of map elements in the lidar frame (x right, y forward: up in the picture).
+
+Optionally with the planner-ready map beneath the elements (:class:`LaneLayer`): the drivable grid
+(drivable cells tinted green, the rest of the known cells grey) and the lanes (centerlines in
+purple with an arrow where directed, borders by kind: kerbs dark red, dividers dark grey, dashed
+dividers light grey, unknown none)."""
 
 from __future__ import annotations
 
@@ -8,6 +13,22 @@ import numpy as np
 from ..elements import MapElement
 from ..vocabulary import CLASS_NAMES, PC_RANGE, class_color_bgr
 from .tile import save_png
+
+# border colours (BGR) by maptr_msgs/Lane KIND_* (0 = no border: not drawn)
+BORDER_COLORS = {1: (80, 80, 80), 2: (150, 150, 150), 3: (40, 40, 40), 4: (0, 120, 200), 5: (30, 30, 150)}
+CENTERLINE_COLOR = (170, 60, 170)
+DRIVABLE_TINT = np.array([200, 240, 200], np.uint8)
+OFF_ROAD_TINT = np.array([225, 225, 225], np.uint8)
+
+
+class LaneLayer:
+    """What :meth:`BevCanvas.lane_layer` draws: ``lanes`` (:class:`maptr_ros.lanes.lane.Lane`,
+    lidar frame) and a ``grid`` (cells (H, W) int8 OccupancyGrid values, origin x, origin y,
+    resolution, ``lidar_from_grid`` (4, 4) from the grid's frame into the lidar frame), either None."""
+
+    def __init__(self, lanes=None, grid=None):
+        self.lanes, self.grid = lanes or [], grid
+
 
 # ego car outline in the lidar frame [m]: rear axle 0.94 m behind the LiDAR, 4.6 x 1.9 m
 EGO_BOX = (-0.95, -1.95, 0.95, 2.65)
@@ -107,6 +128,56 @@ class BevCanvas:
                     cv2.LINE_AA,
                 )
 
+    def pixel_centres(self) -> tuple:
+        """(x, y) lidar coordinates of every pixel centre, each (h, w)."""
+        cols, rows = np.arange(self.w) + 0.5, np.arange(self.h) + 0.5
+        gx, gy = np.meshgrid(cols / self.s + self.x0 - self.margin, self.y1 + self.margin - rows / self.s)
+        return gx, gy
+
+    def drivable(self, cells: np.ndarray, ox: float, oy: float, res: float, lidar_from_grid) -> None:
+        """Tint the pixels over known cells of an occupancy grid (drivable green, else grey)."""
+        m = np.linalg.inv(np.asarray(lidar_from_grid, np.float64))  # grid_from_lidar
+        x, y = self.pixel_centres()
+        gx, gy = m[0, 0] * x + m[0, 1] * y + m[0, 3], m[1, 0] * x + m[1, 1] * y + m[1, 3]
+        col, row = np.floor((gx - ox) / res).astype(int), np.floor((gy - oy) / res).astype(int)
+        inside = (col >= 0) & (col < cells.shape[1]) & (row >= 0) & (row < cells.shape[0])
+        values = np.full(x.shape, -1, np.int16)
+        values[inside] = cells[row[inside], col[inside]]
+        self.img[values == 0] = DRIVABLE_TINT
+        self.img[values > 0] = OFF_ROAD_TINT
+
+    def lanes(self, lanes) -> None:
+        """Lane borders by kind, then centerlines (an arrow at the middle where directed)."""
+        for lane in lanes:
+            for border, kind in ((lane.left_border, lane.left_kind), (lane.right_border, lane.right_kind)):
+                if len(border) >= 2 and int(kind) in BORDER_COLORS:
+                    self.polyline(border, BORDER_COLORS[int(kind)], 1)
+        for lane in lanes:
+            if len(lane.centerline) < 2:
+                continue
+            self.polyline(lane.centerline, CENTERLINE_COLOR, 1)
+            if lane.directed:
+                mid, d = _midpoint_direction(self.px(lane.centerline))
+                if d is not None:
+                    a, b = mid - d * 0.6 * self.s, mid + d * 0.6 * self.s
+                    cv2.arrowedLine(
+                        self.img,
+                        tuple(int(v) for v in np.round(a)),
+                        tuple(int(v) for v in np.round(b)),
+                        CENTERLINE_COLOR,
+                        1,
+                        cv2.LINE_AA,
+                        tipLength=0.6,
+                    )
+
+    def lane_layer(self, layer: LaneLayer | None) -> None:
+        """The drivable grid, then the lanes, of a :class:`LaneLayer` (None: nothing)."""
+        if layer is None:
+            return
+        if layer.grid is not None:
+            self.drivable(*layer.grid)
+        self.lanes(layer.lanes)
+
     def label(self, text: str, row: int = 0) -> None:
         cv2.putText(
             self.img, text, (4, 14 + 14 * row), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA
@@ -127,10 +198,12 @@ def draw_bev_panel(
     px_per_m: float = 10.0,
     class_names=CLASS_NAMES,
     scores: bool = False,
+    lane_layer: LaneLayer | None = None,
 ) -> np.ndarray:
     """One BEV panel (H, W, 3) uint8 BGR: range box, ego car, the elements (lidar frame) in class
-    colours."""
+    colours, over the ``lane_layer`` (drivable grid and lanes) when given."""
     c = BevCanvas(pc_range, px_per_m)
+    c.lane_layer(lane_layer)
     c.range_box()
     c.ego()
     c.elements(elements, with_points=scores, with_scores=scores)
@@ -148,15 +221,19 @@ def draw_bev(
     pc_range=PC_RANGE,
     px_per_m: float = 10.0,
     class_names=CLASS_NAMES,
+    gt_layer: LaneLayer | None = None,
+    pred_layer: LaneLayer | None = None,
 ) -> np.ndarray:
     """GT and prediction panels side by side (or one of them) as one BGR picture.
 
     ``gt`` and ``pred`` are elements in the lidar frame (see :mod:`maptr_ros.elements` for the
     converters from GT vectors and decoded predictions); predictions below ``score_threshold`` are
-    not drawn."""
+    not drawn. ``gt_layer`` / ``pred_layer``: lanes and drivable grid beneath each panel."""
     panels = []
     if gt is not None:
-        panels.append(draw_bev_panel(gt, "ground truth", pc_range, px_per_m, class_names))
+        panels.append(
+            draw_bev_panel(gt, "ground truth", pc_range, px_per_m, class_names, lane_layer=gt_layer)
+        )
     if pred is not None:
         kept = [e for e in pred if e.score >= score_threshold]
         panels.append(
@@ -167,6 +244,7 @@ def draw_bev(
                 px_per_m,
                 class_names,
                 scores=True,
+                lane_layer=pred_layer,
             )
         )
     if not panels:
