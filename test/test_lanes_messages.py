@@ -129,3 +129,20 @@ def test_grid_message_of_the_wrong_size_is_refused():
     msg.data = [0, 0, 0]
     with pytest.raises(ValueError, match="holds 3 cells, its info says 3 x 2"):
         grid_from_msg(msg)
+
+
+def test_viewer_configs_show_the_drivable_grid_and_lanes():
+    import json
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    rviz = yaml.safe_load((root / "config" / "map_node.rviz").read_text())
+    grid = [d for d in rviz["Visualization Manager"]["Displays"] if d["Class"] == "rviz_default_plugins/Map"]
+    assert len(grid) == 1 and grid[0]["Topic"]["Value"] == "/map/drivable"
+    assert grid[0]["Topic"]["Durability Policy"] == "Transient Local"  # as the node publishes it
+    fox = json.loads((root / "config" / "foxglove_layout.json").read_text())
+    assert "/map/drivable" in fox["configById"]["3D!map"]["topics"]
+    assert fox["configById"]["RawMessages!lanes"]["topicPath"] == "/map/lanes"
+    assert "RawMessages!lanes" in json.dumps(fox["layout"])
