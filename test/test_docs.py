@@ -89,7 +89,7 @@ def test_named_paths_modules_and_commands_exist(page):
     modules = set(re.findall(r"-m (maptr_ros(?:\.\w+)+)", text))
     gone = [m for m in sorted(modules) if importlib.util.find_spec(m) is None]
     assert not gone, f"{page.name} runs modules that do not exist: {gone}"
-    commands = set(re.findall(r"(?<![\w/.-])(maptr-[a-z0-9]+(?:-[a-z0-9]+)*)", text)) - {"maptr-param-table"}
+    commands = set(re.findall(r"(?<![\w/.-])(maptr-[a-z0-9]+(?:-[a-z0-9]+)*)", text))
     unknown = sorted(c for c in commands if c not in scripts)
     assert not unknown, f"{page.name} names commands setup.py does not install: {unknown}"
 
