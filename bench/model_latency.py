@@ -9,7 +9,8 @@ limit (6 cameras, batch 1).
 First the machine (``machine.describe_machine``: CPU, matrix extensions, load average) and its
 matmul peaks, measured on large products (``--peak-size``, default 4096^3), the best of
 ``--peak-trials``: torch's fp32 / bf16 and OpenVINO's own fp32 / bf16 / int8
-(``engine_peaks.py``). Then per config: the counted GFLOP (convolutions, matmuls, attention), the
+(``engine_peaks.py``); torch's bf16 peak again after each config's routes (the best so far
+counts: other processes only ever slow a product down). Then per config: the counted GFLOP (convolutions, matmuls, attention), the
 eager model's ATen call count times the measured per-call dispatch floor (the per-op overhead
 fused kernels remove), and per route (``backend:precision``, :mod:`maptr_ros.engines.names`):
 the network time, the whole-frame time through ``MapPipeline.run`` (preprocess + network +
@@ -33,7 +34,7 @@ import time
 from pathlib import Path
 
 import torch
-from machine import describe_machine
+from machine import describe_machine, matmul_peaks
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.model import build_model, decode, get_config
@@ -305,6 +306,12 @@ def main(argv=None):
             print_stages(name, base, batch, args, peak, gflop)
         with tempfile.TemporaryDirectory(prefix="maptr_bench_") as tmp:
             rows = engine_rows(name, base, cfg, batch, frame, args, Path(tmp))
+        again = matmul_peaks(args.peak_size, args.peak_trials)["bf16"]  # other processes only slow it
+        if again > limit_peak:
+            print(
+                f"{name}: torch bf16 peak measured again after the routes: {again:.0f} GFLOP/s (the limit uses it)"
+            )
+            limit_peak = again
         print_engine_rows(name, rows, gflop, limit_peak)
 
 
