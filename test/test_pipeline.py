@@ -79,7 +79,7 @@ def test_bad_inputs_and_arguments(setup, tmp_path):
     with pytest.raises(ValueError, match="fp16 needs a CUDA"):
         MapPipeline.from_model(model, cfg, precision="fp16")
     with pytest.raises(ValueError, match="precision must be one of"):
-        MapPipeline.from_model(model, cfg, precision="int8")
+        MapPipeline.from_model(model, cfg, precision="int4")
     with pytest.raises(ValueError, match="unknown class 'centerline'"):
         resolve_thresholds({"centerline": 0.5}, cfg.class_names)
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
