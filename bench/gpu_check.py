@@ -215,7 +215,6 @@ def random_targets(cfg, rng: np.random.Generator, count: int = 6) -> dict:
 def training_rate(device, seconds: float, shrink) -> dict:
     """Step 3: ``tiny`` training steps per second, fp32 and bf16 autocast."""
     from maptr_ros.model import build_model, get_config
-    from maptr_ros.train.datasets import targets_to
     from maptr_ros.train.losses import LossConfig, total_loss
 
     cfg = shrink(get_config("tiny"))
@@ -225,7 +224,9 @@ def training_rate(device, seconds: float, shrink) -> dict:
         model = build_model(cfg).to(device).train()
         opt = torch.optim.AdamW(model.parameters(), lr=2e-4)
         batch = random_batch(cfg, device)
-        targets = targets_to(random_targets(cfg, np.random.default_rng(0)), device)
+        targets = random_targets(cfg, np.random.default_rng(0))
+        targets = {k: v.to(device) if torch.is_tensor(v) else v for k, v in targets.items()}
+        targets["per_sample"] = [{k: v.to(device) for k, v in t.items()} for t in targets["per_sample"]]
         steps, t0, loss = 0, time.perf_counter(), None
         while True:
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=low):
