@@ -268,6 +268,9 @@ def main(argv=None):
         "--openvino-precisions", nargs="+", default=["fp32", "bf16", "bf16all", "int8"], choices=PRECISIONS
     )
     ap.add_argument("--stages", action="store_true", help="also the per-stage torch table")
+    ap.add_argument(
+        "--no-stages", action="store_true", help="no per-stage table (the default; old command lines)"
+    )
     ap.add_argument("--runs", type=int, default=9)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--peak-size", type=int, default=4096, help="n of the n^3 matmuls the peaks come from")
@@ -302,7 +305,7 @@ def main(argv=None):
             f"\n{name}: {gflop:.1f} GFLOP per 6-camera frame (convolutions, matmuls, attention); eager: "
             f"{ops} ATen calls x {floor:.1f} us dispatch floor = {ops * floor / 1e3:.1f} ms of per-op overhead"
         )
-        if args.stages:
+        if args.stages and not args.no_stages:
             print_stages(name, base, batch, args, peak, gflop)
         with tempfile.TemporaryDirectory(prefix="maptr_bench_") as tmp:
             rows = engine_rows(name, base, cfg, batch, frame, args, Path(tmp))
