@@ -123,7 +123,18 @@ def test_node_publishes_lanes_and_grid_recorded_scored_and_drawn(bag, node, tmp_
     env, procs = node
     with _Client(env) as client:
         assert client.drivable_durability() == DurabilityPolicy.TRANSIENT_LOCAL
+    # the example subscriber consumes both (started before the replay: its lanes come live)
+    ex = subprocess.Popen(
+        [sys.executable, str(ROOT / "examples" / "lane_subscriber.py"), "--count", "1"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     summary = _replay(bag, tmp_path / "rec", env)
+    out, _ = ex.communicate(timeout=60)
+    assert ex.returncode == 0, out
+    assert "lanes: " in out and "drivable: " in out and "% drivable" in out
     assert summary["outputs"] >= 1
     got = _topics(tmp_path / "rec")
     lanes, grids = got.get(T.LANES, []), got.get(T.DRIVABLE, [])
@@ -148,19 +159,6 @@ def test_node_publishes_lanes_and_grid_recorded_scored_and_drawn(bag, node, tmp_
     )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert sorted(pics.glob("bev_*.png"))
-    # the example subscriber consumes both (the grid arrives at once: transient local)
-    ex = subprocess.Popen(
-        [sys.executable, str(ROOT / "examples" / "lane_subscriber.py"), "--count", "1"],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    time.sleep(1.0)  # discovery before the lanes come (the grid would come anyway)
-    _replay(bag, tmp_path / "rec_example", env)
-    out, _ = ex.communicate(timeout=60)
-    assert ex.returncode == 0, out
-    assert "lanes: " in out and "drivable: " in out and "% drivable" in out
 
 
 def test_parameters_switch_lanes_and_grid_live(bag, node, tmp_path):
