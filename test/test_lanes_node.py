@@ -125,7 +125,7 @@ def test_node_publishes_lanes_and_grid_recorded_scored_and_drawn(bag, node, tmp_
         assert client.drivable_durability() == DurabilityPolicy.TRANSIENT_LOCAL
     # the example subscriber consumes both (started before the replay: its lanes come live)
     ex = subprocess.Popen(
-        [sys.executable, str(ROOT / "examples" / "lane_subscriber.py"), "--count", "1"],
+        [sys.executable, str(ROOT / "examples" / "lane_subscriber.py"), "--count", "1", "--frame", "odom"],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -135,6 +135,7 @@ def test_node_publishes_lanes_and_grid_recorded_scored_and_drawn(bag, node, tmp_
     out, _ = ex.communicate(timeout=60)
     assert ex.returncode == 0, out
     assert "lanes: " in out and "drivable: " in out and "% drivable" in out
+    assert "in 'odom'" in out  # moved with /tf at the messages' stamps
     assert summary["outputs"] >= 1
     got = _topics(tmp_path / "rec")
     lanes, grids = got.get(T.LANES, []), got.get(T.DRIVABLE, [])
