@@ -34,6 +34,7 @@ FRAMES = 14  # > 1 s: a second replay into the node steps back beyond its time-j
 OFFLINE_S, OFFLINE_FRAMES = 0.45, 6  # the offline replays run the first 6 sets only
 FEW = "max_elements:=12"
 """A random model's top 12 queries: every query of it (score threshold 0) makes lanes slow."""
+ON = [FEW, "lanes:=true", "drivable:=true"]  # the test helpers' parameters turn them off
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -50,7 +51,7 @@ def node(tmp_path_factory, model_file):
     domain = claim_domain()
     env = local_dds_env(domain)
     procs = RosProcesses(env, tmp_path_factory.mktemp("node"))
-    procs.start_node(*map_node_params(model_file, "image_qos:=reliable", FEW))
+    procs.start_node(*map_node_params(model_file, "image_qos:=reliable", FEW, lanes=True))
     procs.wait_for(lambda: "publishing /map/elements" in procs.log("node"), 120, "the node to come up")
     yield env, procs
     procs.close()
@@ -181,7 +182,7 @@ def test_parameters_switch_lanes_and_grid_live(bag, node, tmp_path):
 
 def test_offline_replay_writes_lanes_and_grid(bag, model_file, tmp_path):
     opt = ReplayOptions(
-        model_file=str(model_file), node_params=[*PER_FRAME_PARAMS, FEW], stop_s=OFFLINE_S, progress=False
+        model_file=str(model_file), node_params=[*PER_FRAME_PARAMS, *ON], stop_s=OFFLINE_S, progress=False
     )
     summary = replay_offline(bag, tmp_path / "off", opt)
     got = _topics(tmp_path / "off")
@@ -190,7 +191,7 @@ def test_offline_replay_writes_lanes_and_grid(bag, model_file, tmp_path):
     assert score_bag(tmp_path / "off")["lanes"]["frames_with_lanes"] == OFFLINE_FRAMES
     off = ReplayOptions(
         model_file=str(model_file),
-        node_params=[*PER_FRAME_PARAMS, FEW, "lanes:=false", "drivable:=false"],
+        node_params=[*PER_FRAME_PARAMS, *ON, "lanes:=false", "drivable:=false"],
         stop_s=OFFLINE_S,
         progress=False,
     )

@@ -19,12 +19,18 @@ TINY_CLASSES = ("divider", "ped_crossing", "boundary")
 
 
 def map_node_params(
-    model_file, *extra: str, log_throttle_s: float = 0.5, tracking: bool = False, classes=TINY_CLASSES
+    model_file,
+    *extra: str,
+    log_throttle_s: float = 0.5,
+    tracking: bool = False,
+    classes=TINY_CLASSES,
+    lanes: bool = False,
 ) -> list[str]:
     """``--ros-args`` of map_node on a test model: 1 torch thread, log lines throttled to
     ``log_throttle_s``, ``tracking`` off by default (per-frame outputs, comparable with the
-    pipeline's), every score threshold 0 (a random model then outputs every query), then ``-p`` per
-    ``extra`` item (``NAME:=VALUE``; a later item wins)."""
+    pipeline's), every score threshold 0 (a random model then outputs every query), ``lanes`` and
+    ``drivable`` off unless ``lanes`` (lanes between every query of a random model cost seconds a
+    set), then ``-p`` per ``extra`` item (``NAME:=VALUE``; a later item wins)."""
     args = [
         "-p",
         f"model_file:={model_file}",
@@ -34,6 +40,7 @@ def map_node_params(
         f"log_throttle_s:={log_throttle_s}",
     ]
     args += ["-p", f"tracking:={str(tracking).lower()}"]
+    args += ["-p", f"lanes:={str(lanes).lower()}", "-p", f"drivable:={str(lanes).lower()}"]
     for c in ["default", *classes]:
         args += ["-p", f"score_threshold.{c}:=0.0"]
     for e in extra:

@@ -19,8 +19,11 @@ PER_FRAME_PARAMS = [
     "score_threshold.divider:=0.0",
     "score_threshold.ped_crossing:=0.0",
     "score_threshold.boundary:=0.0",
+    "lanes:=false",  # lanes between every query of a random model cost seconds a set
+    "drivable:=false",
 ]
-"""Node parameters of a random-weight model: per-frame outputs, every element published."""
+"""Node parameters of a random-weight model: per-frame outputs, every element published, no
+lanes or drivable grid (the lane tests turn them on)."""
 
 LIVE_PARAMS = PER_FRAME_PARAMS + ["image_qos:=reliable"]
 """... and reliable image transport: every set the replay sends reaches the node (exact accounting)."""
