@@ -1,5 +1,5 @@
 """Tracking on vs off, from one run: per-frame mAP, consistency-aware mAP, id switches and
-fragmentations per 100 frames, mean point jitter (README "Tracking").
+fragmentations per 100 frames, mean point jitter (docs/tracking.md).
 
 For each drive (the default demo drive: 48 frames, seed 0, half-size images, a crossing; a
 longer synthetic drive; and a long drive through a crossing) a demo bag is made once, replayed offline (``maptr-replay --offline``'s

@@ -108,7 +108,7 @@ def play(sync, frames_ms, cams=CAMS):
 
 @pytest.mark.parametrize("cam", CAMS)
 def test_one_frame_stamped_far_in_the_future_loses_only_its_set(cam):
-    """Regression (issue 12): one image stamped +1 h made every later frame of that camera 'out of
+    """Regression: one image stamped +1 h made every later frame of that camera 'out of
     order', so no set ever completed again."""
     sync = CameraSync(CAMS, "front", slop_ns=20 * MS)
     assert play(sync, [0, 100, 200]) == [0, 100, 200]

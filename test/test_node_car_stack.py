@@ -1,4 +1,4 @@
-"""Issue 11: the node on a real car's ROS 2 stack, end to end through real DDS (node started through
+"""The node on a real car's ROS 2 stack, end to end through real DDS (node started through
 the ament index like ``ros2 run``; camera driver, map listener and parameter client processes):
 
 * ``-r __ns:=/perception`` moves every input and output; a nuScenes-converted stream (P = [K|0],

@@ -1,4 +1,4 @@
-"""Damaged JPEGs are decode faults, not silently damaged images (issue 12), and the strict decoder
+"""Damaged JPEGs are decode faults, not silently damaged images, and the strict decoder
 gives the same pixels as OpenCV's at every DCT reduction (the node's outputs do not change)."""
 
 import cv2
@@ -64,7 +64,7 @@ def test_damaged_jpeg_is_an_error(damage, match):
 
 
 def test_flipped_bytes_that_libjpeg_warns_about_are_errors():
-    """Regression (issue 12): libjpeg printed 'Corrupt JPEG data: premature end of data segment'
+    """Regression: libjpeg printed 'Corrupt JPEG data: premature end of data segment'
     and OpenCV returned the damaged image. Every damage libjpeg notices is an error now."""
     data = jpeg()
     ref = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)

@@ -1,4 +1,4 @@
-"""Issue 12 regressions of the node's process: refused lifecycle transitions keep it running
+"""Regressions of the node's process: refused lifecycle transitions keep it running
 (rclpy 7.1.6 let an exception escape from the change_state service: the node exited 1), and
 start-up problems end with one line instead of a traceback."""
 

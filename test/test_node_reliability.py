@@ -1,4 +1,4 @@
-"""Issue 12 regressions through real DDS: input faults that used to silence the node or slip into
+"""Regressions through real DDS: input faults that used to silence the node or slip into
 its outputs. The node is started like ``ros2 run`` (ament index), a fault publisher process
 (:mod:`maptr_ros.testing.fault_publisher`) sends 6 JPEG cameras at 12 Hz with one fault every
 2.5 s, a listener records the outputs; after every fault the outputs must resume."""

@@ -207,7 +207,7 @@ def test_no_inference_without_subscribers(procs, model_file):
             "names 2 cameras but model 'tiny_random' expects 6",
         ),
         (["sync_slop_s:=fast"], "parameter 'sync_slop_s' must be a float, got 'fast'"),
-        # issue 12: values that used to break the node (refused by the descriptor's range at
+        # values that used to break the node (refused by the descriptor's range at
         # declaration, or by NodeParams.validate) fail configure with the reason
         (
             ["tf_cache_s:=-1.0"],
@@ -230,7 +230,7 @@ def test_bad_configuration_exits_1_with_a_clear_message(procs, model_file, args,
 
 @pytest.mark.timeout(120)
 def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_tf(procs, model_file):
-    """Issue 12: with a rig file, CameraInfo is waited for (camera_info_wait_s), then the rig stands
+    """With a rig file, CameraInfo is waited for (camera_info_wait_s), then the rig stands
     in, said once in the log; the model's frame (no such frame on tf) is at the model's pose and an
     output frame other than base_link (map) is ready with map -> base_link alone."""
     rig_file = Path(__file__).resolve().parents[1] / "config" / "rig_nuscenes.yaml"
@@ -258,7 +258,7 @@ def test_rig_stands_in_after_the_camera_info_wait_and_for_a_lidar_frame_not_on_t
     stand_in = [line for line in log.splitlines() if "the rig file stands in for" in line]
     assert len(stand_in) == 1, log
     cams = ", ".join(f"camera_info of {c}" for c in make_rig()[1])
-    assert stand_in[0].endswith(f"stands in for {cams}")  # the model's frame needs no tf (issue 11)
+    assert stand_in[0].endswith(f"stands in for {cams}")  # the model's frame needs no tf
 
 
 @pytest.mark.timeout(180)

@@ -118,7 +118,7 @@ def drive(buf, t0_s, t1_s, rate=10):
 
 
 def test_one_far_future_transform_does_not_evict_the_history():
-    """Regression (issue 12): one /tf stamped an hour ahead pruned every transform older than
+    """Regression: one /tf stamped an hour ahead pruned every transform older than
     'newest - cache', so every later lookup was stale."""
     buf = TransformBuffer(cache_s=10.0, tolerance_s=0.1)
     drive(buf, 100.0, 101.0)
@@ -161,7 +161,7 @@ def test_late_transforms_within_the_jump_bound_are_inserted():
 
 @pytest.mark.parametrize("norm", [0.58, 0.98, 1.02, 2.0, float("nan")])
 def test_non_unit_quaternion_is_rejected_not_normalised(norm):
-    """Regression (issue 12): |q| = 0.58 was normalised silently (outputs 7 m off)."""
+    """Regression: |q| = 0.58 was normalised silently (outputs 7 m off)."""
     buf = TransformBuffer()
     q = np.array([0.0, 0.0, np.sin(0.2), np.cos(0.2)]) * norm
     with pytest.raises(ValueError, match="non-unit quaternion"):

@@ -1,4 +1,4 @@
-"""Randomised appearance of the synthetic world (issue 13): every knob changes the image and never the
+"""Randomised appearance of the synthetic world: every knob changes the image and never the
 ground truth, the style holdout is never drawn by the train family, the fixed world is unchanged."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The fixed and the randomised synthetic world, and the style-holdout split (issue 13)."""
+"""The fixed and the randomised synthetic world, and the style-holdout split."""
 
 import hashlib
 

@@ -7,7 +7,7 @@ every field under ``/**: ros__parameters:``; per-class thresholds are the nested
 
 Each field carries its description and, where one exists, its range (:class:`Spec`); the ROS
 declaration (:mod:`.param_declaration`), :meth:`NodeParams.validate`, ``ros2 param describe`` and
-the README table all follow from them. Values from the node
+the parameter table of docs/node.md all follow from them. Values from the node
 (:func:`~.param_declaration.read_params`), from a parameter file (:meth:`NodeParams.from_yaml`)
 and from ``name:=value`` overrides (:meth:`NodeParams.with_overrides`, parsed like ``-p
 name:=value``) go through the same :meth:`NodeParams.from_ros_values`: the same type coercion and

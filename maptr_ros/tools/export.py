@@ -7,7 +7,7 @@ The graph takes what ``maptr_ros.model.preprocess`` produces (normalised images 
 parameters, batch 1, static shapes) and returns the last decoder layer's class logits and points;
 the decode stays in Python (``maptr_ros.engines``). After writing, the file is run (ONNX Runtime
 for ONNX, OpenVINO fp32 for an IR) on a real frame of the synthetic world next to the fp32
-PyTorch model; outside the fp32 tolerances (README "Inference engines") the tool exits 1.
+PyTorch model; outside the fp32 tolerances (docs/model.md, "Inference engines") the tool exits 1.
 ``--no-check`` skips that.
 """
 
