@@ -128,13 +128,17 @@ class CompiledTorchEngine(TorchEngine):
         # the autocast inside the compiled function: traced with the model
         self.forward = torch.compile(self.run, backend="inductor", dynamic=False)
 
+    def _compiled_call(self, batch):
+        """One call of the compiled forward; every (re)compilation it triggers freezes weights."""
+        import torch._inductor.config as inductor
+
+        with inductor.patch(freezing=self.device.type == "cpu"):
+            return super().__call__(batch)
+
     def __call__(self, batch):
         if self.compiled is None:
-            import torch._inductor.config as inductor
-
             try:
-                with inductor.patch(freezing=self.device.type == "cpu"):
-                    out = super().__call__(batch)
+                out = self._compiled_call(batch)
             except Exception as e:  # inductor / dynamo errors have many types
                 with torch.inference_mode():
                     out = self.run(batch)  # a bad batch raises here, and compilation is tried again
@@ -147,4 +151,4 @@ class CompiledTorchEngine(TorchEngine):
                 return out
             self.compiled = True
             return out
-        return super().__call__(batch)
+        return self._compiled_call(batch) if self.compiled else super().__call__(batch)
