@@ -19,8 +19,7 @@ import sys
 import torch
 
 from maptr_ros.cli_errors import ToolError, cli_main
-from maptr_ros.engines.build import BACKENDS
-from maptr_ros.engines.torch_engine import PRECISIONS
+from maptr_ros.engines.names import BACKENDS, PRECISIONS
 from maptr_ros.portable_path import portable_path
 from maptr_ros.train.datasets import FrameDataset, build_cache
 from maptr_ros.train.eval_model import SPLITS, predict_frames_engine, save_pictures
@@ -58,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="torch",
         help="what runs the network: torch (the model file in PyTorch, batched) or the node's engine",
     )
-    p.add_argument("--precision", choices=tuple(PRECISIONS), default="fp32", help="as the node's parameter")
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32", help="as the node's parameter")
     p.add_argument("--bf16", action="store_true", help="short for --precision bf16all (bf16 autocast)")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--pictures", type=int, default=4, help="BEV PNGs of this many samples")
