@@ -299,7 +299,8 @@ def test_sqlite3_rosbag2_and_topic_adaptation(demo, tmp_path):
     """rosbag2 sqlite3 storage is read too; camera topics of other converters map to ours."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from maptr_ros.bag.remap import conventional_topic, parse_remaps
+    from maptr_ros.bag.remap import parse_remaps
+    from maptr_ros.bag.topics import conventional_topic
 
     path, _ = demo
     src = list(BagReader(path).messages([T.GT, T.TF]))

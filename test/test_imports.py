@@ -52,10 +52,8 @@ ROS_FREE = tuple(p for p in RANK if RANK[p] < RANK["ros"] and p != "ros_process"
 
 # Import circles that exist today and are being removed; the modules of each circle. Nothing new
 # joins this list: test_no_import_cycles fails on any other circle.
-KNOWN_CYCLES = {
-    # function-level both ways: layout uses remap.conventional_topic, remap calls layout.detect
-    frozenset({"maptr_ros.bag.layout", "maptr_ros.bag.remap"}),
-}
+KNOWN_CYCLES: set[frozenset] = set()
+"""Import circles known to exist while they are being removed (each a strict xfail below); none today."""
 
 
 def _modules() -> dict:

@@ -25,11 +25,9 @@ def node_image_topics(params) -> list[str]:
 
 
 def _renamed(bag_topics: dict, remap: dict, conventional: bool) -> set:
-    from .remap import conventional_topic
-
     out = set()
     for topic, msgtype in bag_topics.items():
-        name = conventional_topic(topic, msgtype) if conventional else topic
+        name = T.conventional_topic(topic, msgtype) if conventional else topic
         out.add(remap.get(name, name))
     return out
 

@@ -25,8 +25,6 @@ from . import messages as M
 from . import topics as T
 from .io import BagMessage, BagReader
 
-_IMAGE_TYPES = (M.COMPRESSED_IMAGE, M.IMAGE)
-
 
 def parse_remaps(items) -> dict:
     """``["OLD:=NEW", ...]`` -> {OLD: NEW}; a malformed item raises ValueError."""
@@ -37,16 +35,6 @@ def parse_remaps(items) -> dict:
             raise ValueError(f"remap '{item}' must look like OLD:=NEW")
         out[old] = new
     return out
-
-
-def conventional_topic(topic: str, msgtype: str) -> str:
-    """The project's name for a camera topic (others unchanged)."""
-    cam = topic.strip("/").split("/")[0].lower()
-    if msgtype in _IMAGE_TYPES:
-        return T.image_topic(cam, compressed=msgtype == M.COMPRESSED_IMAGE)
-    if msgtype == M.CAMERA_INFO:
-        return T.info_topic(cam)
-    return topic
 
 
 def _edge_key(ts) -> tuple:
@@ -105,7 +93,7 @@ class Adapter:
 
     def topic(self, topic: str, msgtype: str) -> str:
         if self.conventional:
-            topic = conventional_topic(topic, msgtype)
+            topic = T.conventional_topic(topic, msgtype)
         return self.remap.get(topic, topic)
 
     def topics(self, bag_topics: dict) -> dict:

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from . import messages as M
+
 TF = "/tf"
 TF_STATIC = "/tf_static"
 GT = "/map/gt"
@@ -48,6 +50,17 @@ def image_topic(cam: str, compressed: bool = True) -> str:
 
 def info_topic(cam: str) -> str:
     return f"/{cam.lower()}/camera_info"
+
+
+def conventional_topic(topic: str, msgtype: str) -> str:
+    """The project's name for a camera topic of another converter's layout (``/CAM_FRONT/raw`` ->
+    ``/cam_front/image_raw``); other topics unchanged."""
+    cam = topic.strip("/").split("/")[0].lower()
+    if msgtype in (M.COMPRESSED_IMAGE, M.IMAGE):
+        return image_topic(cam, compressed=msgtype == M.COMPRESSED_IMAGE)
+    if msgtype == M.CAMERA_INFO:
+        return info_topic(cam)
+    return topic
 
 
 @dataclass(frozen=True)
