@@ -42,7 +42,7 @@ def ros_env():
 def model_file(tmp_path_factory):
     """A real tiny model file with seeded random weights (node, replay and benchmark plumbing
     does not need the trained weights)."""
-    from ros_procs.model_file import write_random_model
+    from maptr_ros.testing.model_file import write_random_model
 
     path = tmp_path_factory.mktemp("model") / "tiny_random.pt"
     write_random_model(path)

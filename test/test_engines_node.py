@@ -5,9 +5,9 @@ machine fails the start with one clear line and exit code 1."""
 import signal
 
 import pytest
-from ros_procs.launch import RosProcesses
 
 from maptr_ros.model import get_config
+from maptr_ros.testing.launch import RosProcesses
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

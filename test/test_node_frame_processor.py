@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import torch
-from ros_procs.frames import frame_image, make_rig
 from sensor_msgs.msg import CompressedImage
 
 from maptr_ros.model import build_model, get_config
@@ -15,6 +14,7 @@ from maptr_ros.ros.frame_processor import FrameSetProcessor
 from maptr_ros.ros.image_codec import encode_compressed
 from maptr_ros.ros.node_params import NodeParams
 from maptr_ros.ros.tf_buffer import TransformBuffer
+from maptr_ros.testing.frames import frame_image, make_rig
 
 STAMP = 1_700_000_000_500_000_000
 

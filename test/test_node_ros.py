@@ -1,5 +1,5 @@
 """The map node end to end through real DDS: ``maptr_ros``/``map_node`` resolved through the ament
-index like ``ros2 run``, a camera publisher process and a map listener process (test/ros_procs/),
+index like ``ros2 run``, a camera publisher process and a map listener process (maptr_ros/testing/),
 shared-memory transport on a domain of its own. A tiny model with random weights (score thresholds
 0) makes every frame produce ``max_num`` elements."""
 
@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from ros_procs.frames import frame_image, make_rig, stamp_ns
 
 from maptr_ros.geometry import transform_points
 from maptr_ros.model import get_config
 from maptr_ros.pipeline import MapPipeline
+from maptr_ros.testing.frames import frame_image, make_rig, stamp_ns
 from maptr_ros.testing.launch import TINY_CLASSES, lifecycle, map_node_params
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 import torch
-from ros_procs.model_file import write_random_model
 
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.elements import MapElement, transform_elements
 from maptr_ros.geometry import transform_points
 from maptr_ros.model import build_model, decode, preprocess
 from maptr_ros.pipeline import MapPipeline, NonFiniteOutputError, resolve_thresholds
+from maptr_ros.testing.model_file import write_random_model
 
 
 @pytest.fixture(scope="module")
