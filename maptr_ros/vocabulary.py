@@ -97,6 +97,15 @@ MODEL_LIDAR_POSE_KEY = "lidar2ego"
 (its "lidar" frame) in the ego frame: nuScenes ``lidar_top`` when absent; the identity for
 Argoverse 2 models, whose frame is the ego frame."""
 
+# --------------------------------------------------------------------------------- topics
+ELEMENTS_TOPIC = "map/elements"
+MARKERS_TOPIC = "map/markers"
+LOCAL_MAP_TOPIC = "map/local"
+LANES_TOPIC = "map/lanes"
+DRIVABLE_TOPIC = "map/drivable"
+"""The node's output topics, relative names (a namespace moves them); bags and listeners name
+them in the root namespace with a leading ``/``."""
+
 # --------------------------------------------------------------------------------- space
 PC_RANGE = (-15.0, -30.0, -10.0, 15.0, 30.0, 10.0)
 """The nuScenes perception range of MapTRv2 in the lidar frame, metres: (x_min, y_min, z_min,

@@ -14,9 +14,10 @@ from maptr_ros.bag import messages as M
 from maptr_ros.bag import topics as T
 from maptr_ros.bag.demo_bag import write_demo_bag
 from maptr_ros.bag.io import BagReader
-from maptr_ros.bag.offline import LOCAL_MAP, replay_offline
+from maptr_ros.bag.offline import replay_offline
 from maptr_ros.bag.replay_options import ReplayOptions
 from maptr_ros.bag.score import score_bag
+from maptr_ros.bag.topics import LOCAL_MAP
 from maptr_ros.data.gt_identity import overlap
 from maptr_ros.geometry import transform_points
 from maptr_ros.ros_process import resolve_executable

@@ -26,9 +26,6 @@ from .remap import Adapter
 from .replay_options import ReplayOptions, copied_topics, custom_data, played_window
 from .typestore import LANE_ARRAY, OCCUPANCY_GRID
 
-LOCAL_MAP = "/map/local"
-"""The node's local map topic in the root namespace (``map_node.LOCAL_MAP_TOPIC``)."""
-
 
 def replay_params(opt: ReplayOptions):
     """The node's parameters of a replay (live and offline): the parameter file (default
@@ -112,7 +109,7 @@ def replay_offline(bag, out, opt: ReplayOptions) -> dict:
                 local = process.local_map_msg(item.stamp_ns)
                 if local is not None and (local_last is None or item.stamp_ns - local_last >= local_every_ns):
                     local_last = item.stamp_ns  # at the node's lower rate, on the sets' clock
-                    writer.write_raw(LOCAL_MAP, M.ELEMENT_ARRAY, item.stamp_ns, serialize_message(local))
+                    writer.write_raw(T.LOCAL_MAP, M.ELEMENT_ARRAY, item.stamp_ns, serialize_message(local))
         bar.close()
         for text in inputs.bad_camera_info:
             stats.fault("bad_input", text)

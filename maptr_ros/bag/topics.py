@@ -14,15 +14,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from maptr_ros.vocabulary import DRIVABLE_TOPIC, ELEMENTS_TOPIC, LANES_TOPIC, LOCAL_MAP_TOPIC, MARKERS_TOPIC
+
 from . import messages as M
 
 TF = "/tf"
 TF_STATIC = "/tf_static"
 GT = "/map/gt"
-ELEMENTS = "/map/elements"
-MARKERS = "/map/markers"
-LANES = "/map/lanes"
-DRIVABLE = "/map/drivable"
+ELEMENTS = "/" + ELEMENTS_TOPIC
+MARKERS = "/" + MARKERS_TOPIC
+LANES = "/" + LANES_TOPIC
+DRIVABLE = "/" + DRIVABLE_TOPIC
+LOCAL_MAP = "/" + LOCAL_MAP_TOPIC
 GT_LANES = "/map/gt_lanes"
 """Lane ground truth (``maptr_msgs/LaneArray`` in the GT's frame, the stamp of its set)."""
 GT_DRIVABLE = "/map/gt_drivable"

@@ -60,7 +60,14 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from maptr_ros.vocabulary import DiagKey
+from maptr_ros.vocabulary import (
+    DRIVABLE_TOPIC,
+    ELEMENTS_TOPIC,
+    LANES_TOPIC,
+    LOCAL_MAP_TOPIC,
+    MARKERS_TOPIC,
+    DiagKey,
+)
 
 from .assembly import build_calibration, build_camera_sync, build_pipeline, build_rig, build_transform_buffer
 from .calibration import camera_info_from_msg
@@ -81,12 +88,6 @@ from .node_params import (
     spec,
 )
 from .param_declaration import declare_params, read_params
-
-ELEMENTS_TOPIC = "map/elements"
-MARKERS_TOPIC = "map/markers"
-LOCAL_MAP_TOPIC = "map/local"
-LANES_TOPIC = "map/lanes"
-DRIVABLE_TOPIC = "map/drivable"
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 

@@ -20,6 +20,7 @@ from visualization_msgs.msg import MarkerArray
 from maptr_ros.ros.convert import time_to_ns
 from maptr_ros.ros.diagnostics import diagnostics_to_dict
 from maptr_ros.testing.helper_node import helper_node
+from maptr_ros.vocabulary import ELEMENTS_TOPIC, MARKERS_TOPIC
 
 
 def main(argv=None):
@@ -76,8 +77,8 @@ def main(argv=None):
             write({"topic": "diagnostics", "status": diagnostics_to_dict(m)})
 
         if not args.diagnostics_only:
-            node.create_subscription(MapElementArray, f"{args.ns}/map/elements", on_elements, 10)
-            node.create_subscription(MarkerArray, f"{args.ns}/map/markers", on_markers, 10)
+            node.create_subscription(MapElementArray, f"{args.ns}/{ELEMENTS_TOPIC}", on_elements, 10)
+            node.create_subscription(MarkerArray, f"{args.ns}/{MARKERS_TOPIC}", on_markers, 10)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
         end = time.monotonic() + args.duration
         while time.monotonic() < end:
