@@ -332,7 +332,29 @@ def _zombie_segments(env) -> set:
     time.sleep(0.5)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    return {f for f in set(os.listdir(shm)) - before if f.startswith("fastrtps_") and "port" not in f}
+    # Other DDS processes on the machine (a concurrent test run) create segments meanwhile: only
+    # those no live process maps any more are the killed participant's.
+    live = _mapped_shm_segments()
+    return {
+        f
+        for f in set(os.listdir(shm)) - before
+        if f.startswith("fastrtps_") and "port" not in f and f.removesuffix("_el") not in live
+    }
+
+
+def _mapped_shm_segments() -> set:
+    """Names of the /dev/shm files that a live process has mapped (from /proc/*/maps)."""
+    names = set()
+    for maps in Path("/proc").glob("[0-9]*/maps"):
+        try:
+            text = maps.read_text()
+        except OSError:
+            continue
+        for line in text.splitlines():
+            at = line.find("/dev/shm/")
+            if at >= 0:
+                names.add(line[at + len("/dev/shm/") :].split(" ")[0])
+    return names
 
 
 def test_replay_start_cleans_segments_of_hard_killed_processes(demo_bag, tmp_path, ros_env):
