@@ -10,10 +10,10 @@ from shapely.geometry import LineString, Polygon
 
 from maptr_ros.data import map_gt
 from maptr_ros.data.nuscenes import NuScenesSamples, official_patch
-from maptr_ros.data.nuscenes import main as nuscenes_main
 from maptr_ros.data.rig import nuscenes_rig
 from maptr_ros.eval import formats
 from maptr_ros.tools import eval as cli
+from maptr_ros.tools.nuscenes_gt import main as nuscenes_main
 
 
 @pytest.fixture(scope="module")

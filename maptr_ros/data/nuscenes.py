@@ -24,14 +24,12 @@ key frame through the two ego poses (the official ``sensor2lidar``), ``image_pat
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ..cli_errors import cli_main
 from ..geometry import transform_from_quat_wxyz
 from ..vocabulary import CAM_NAMES, CLASS_NAMES
 from . import map_gt
@@ -371,33 +369,3 @@ def _read_image(path: str) -> np.ndarray:
     if img is None:
         raise ValueError(f"{path}: cannot read the image (missing or not an image)")
     return img
-
-
-@cli_main("python -m maptr_ros.data.nuscenes")
-def main(argv=None) -> int:
-    """``python -m maptr_ros.data.nuscenes``: write the official GT JSON (and calibration) of a split."""
-    ap = argparse.ArgumentParser(prog="python -m maptr_ros.data.nuscenes", description=main.__doc__)
-    ap.add_argument("--dataroot", required=True)
-    ap.add_argument("--version", default="v1.0-trainval")
-    ap.add_argument("--split", default="val", choices=SPLITS)
-    ap.add_argument("--out", required=True, help="GT JSON to write")
-    ap.add_argument("--centerline", action="store_true", help="include the centerline class (4 classes)")
-    ap.add_argument("--calib-out", help="also write the per-sample calibration JSON here")
-    args = ap.parse_args(argv)
-    names = CLASS_NAMES if args.centerline else CLASS_NAMES[:3]
-    ds = NuScenesSamples(
-        args.dataroot,
-        args.version,
-        split=args.split,
-        load_images=False,
-        class_ids=tuple(range(len(names))),
-    )
-    ds.write_gt_json(args.out, names)
-    if args.calib_out:
-        ds.write_calibration_json(args.calib_out)
-    print(f"{len(ds)} samples -> {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
