@@ -20,6 +20,7 @@ import json
 import time
 
 import numpy as np
+from machine import describe_machine
 
 from maptr_ros.bag.demo_bag import DEMO_FRAMES, DEMO_IMAGE_SCALE, DEMO_KIND, DEMO_SEED
 from maptr_ros.data.synthetic import SyntheticDataset
@@ -115,6 +116,7 @@ def main() -> None:
         "ms_lanes_median": 1e3 * float(np.median(t_lanes)),
         "ms_grid_median": 1e3 * float(np.median(t_grid)),
     }
+    out["machine"], out["matmul_peaks_gflops"] = describe_machine()  # CPU, peaks, load average
     print(json.dumps(out, indent=1))
 
 
