@@ -36,7 +36,7 @@ def procs(ros_env, tmp_path):
 def test_onnxruntime_backend_publishes(procs, model_file, tmp_path):
     procs.start_node(*node_args(model_file, "backend:=onnxruntime"))
     procs.start_listener()
-    procs.start_publisher("--frames", "48")
+    procs.start_publisher()  # frames until the outputs are there, however slow the machine
     procs.wait_for(
         lambda: sum(r["topic"] == "elements" for r in procs.records("listener")) >= 3,
         180,
