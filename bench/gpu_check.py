@@ -227,7 +227,7 @@ def training_rate(device, seconds: float, shrink) -> dict:
         targets = random_targets(cfg, np.random.default_rng(0))
         targets = {k: v.to(device) if torch.is_tensor(v) else v for k, v in targets.items()}
         targets["per_sample"] = [{k: v.to(device) for k, v in t.items()} for t in targets["per_sample"]]
-        steps, t0, loss = 0, time.perf_counter(), None
+        warm_up, steps, t0, loss = 2, 0, time.perf_counter(), None
         while True:
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=low):
                 pred = model(**batch)
@@ -236,11 +236,13 @@ def training_rate(device, seconds: float, shrink) -> dict:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            steps += 1
             sync(device)
-            if steps == 2:  # the first steps warm up (allocator, kernels)
-                t0, steps = time.perf_counter(), 0
-            elif steps and time.perf_counter() - t0 >= seconds:
+            if warm_up:  # the first steps warm up (allocator, kernels) and are not counted
+                warm_up -= 1
+                t0 = time.perf_counter()
+                continue
+            steps += 1
+            if time.perf_counter() - t0 >= seconds:
                 break
         rate = steps / (time.perf_counter() - t0)
         finite = bool(torch.isfinite(loss.detach()))

@@ -280,7 +280,7 @@ def test_gpu_check_dry_run_runs_on_the_cpu(tmp_path):
         "--out",
         str(out),
     ]
-    run = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    run = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     result = json.loads(out.read_text())
     assert result["dry_run"] and result["parity"]["ok"]
