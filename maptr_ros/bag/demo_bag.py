@@ -63,26 +63,43 @@ def gt_message(stamp_ns: int, vectors, out_from_lidar: np.ndarray, frame: str, c
     return M.element_array(stamp_ns, frame, elements, class_names, model_name="ground_truth")
 
 
-def lane_gt_messages(stamp_ns: int, layout, lidar2global, out_from_lidar, frame: str, pc_range=None):
-    """(``/map/gt_lanes``, ``/map/gt_drivable``) rclpy messages of the layout around the frame whose
-    LiDAR pose is ``lidar2global``, moved into ``frame`` by ``out_from_lidar`` (4x4); the grid at
+def lane_gt_to_messages(stamp_ns: int, gt, out_from_lidar, frame: str, pc_range=None) -> tuple:
+    """(``/map/gt_lanes``, ``/map/gt_drivable``) rclpy messages of lane ground truth ``gt`` (a
+    :class:`~maptr_ros.lanes.synthetic_gt.LaneGroundTruth` in the LiDAR frame of the GT vectors),
+    moved into ``frame`` by ``out_from_lidar`` (4x4); the grid at
     :class:`~maptr_ros.lanes.config.LaneConfig`'s resolution over ``pc_range`` (default: the
-    model config's)."""
+    model config's), unknown outside it. The demo bag and the nuScenes converter write these."""
     from maptr_ros.lanes.config import LaneConfig
     from maptr_ros.lanes.drivable import grid_frame, polygon_grid
     from maptr_ros.lanes.lane import moved_lane
-    from maptr_ros.lanes.synthetic_gt import layout_lane_ground_truth
     from maptr_ros.model.config import PC_RANGE
     from maptr_ros.ros.convert import ns_to_time
     from maptr_ros.ros.lane_messages import grid_to_msg, lanes_to_msg
 
-    gt = layout_lane_ground_truth(layout, lidar2global)
     stamp = ns_to_time(stamp_ns)
     lanes = [moved_lane(lane, out_from_lidar) for lane in gt.lanes]
     grid = polygon_grid(
         gt.drivable, grid_frame(pc_range or PC_RANGE, LaneConfig().resolution, out_from_lidar)
     )
     return lanes_to_msg(lanes, stamp, frame, T.GT_MODEL_NAME), grid_to_msg(grid, stamp, frame)
+
+
+def lane_gt_messages(stamp_ns: int, layout, lidar2global, out_from_lidar, frame: str, pc_range=None):
+    """(``/map/gt_lanes``, ``/map/gt_drivable``) rclpy messages of the layout around the frame whose
+    LiDAR pose is ``lidar2global`` (:func:`lane_gt_to_messages`)."""
+    from maptr_ros.lanes.synthetic_gt import layout_lane_ground_truth
+
+    gt = layout_lane_ground_truth(layout, lidar2global)
+    return lane_gt_to_messages(stamp_ns, gt, out_from_lidar, frame, pc_range)
+
+
+def write_lane_gt(bag: BagWriter, stamp_ns: int, messages: tuple) -> None:
+    """Write the (``/map/gt_lanes``, ``/map/gt_drivable``) rclpy messages at ``stamp_ns``."""
+    from rclpy.serialization import serialize_message
+
+    lanes, grid = messages
+    bag.write_raw(T.GT_LANES, LANE_ARRAY, stamp_ns, serialize_message(lanes))
+    bag.write_raw(T.GT_DRIVABLE, OCCUPANCY_GRID, stamp_ns, serialize_message(grid))
 
 
 def ego_transforms(stamp_ns: int, ego2global) -> object:
@@ -145,8 +162,6 @@ def write_demo_bag(
         "maptr.image_scale": image_scale,
         "maptr.output_frame": frame,
     }
-    from rclpy.serialization import serialize_message
-
     stamps, t_first, size = [], None, None
     identities = GtIdentities()  # one GT instance id per element across the drive
     with BagWriter(out, custom) as bag:
@@ -179,9 +194,7 @@ def write_demo_bag(
                 gt_message(ns, s["vectors"], out_T, frame, CLASS_NAMES),
             )
             scene, lidar2global = frame_lidar2global(data, i)
-            gt_lanes, gt_grid = lane_gt_messages(ns, scene.layout, lidar2global, out_T, frame)
-            bag.write_raw(T.GT_LANES, LANE_ARRAY, ns, serialize_message(gt_lanes))
-            bag.write_raw(T.GT_DRIVABLE, OCCUPANCY_GRID, ns, serialize_message(gt_grid))
+            write_lane_gt(bag, ns, lane_gt_messages(ns, scene.layout, lidar2global, out_T, frame))
             stamps.append(ns)
     return {
         "frames": frames,
