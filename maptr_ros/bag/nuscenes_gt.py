@@ -3,7 +3,8 @@
 
 The ground truth is the official MapTRv2 one (:class:`maptr_ros.data.nuscenes.NuScenesSamples`,
 nuscenes-devkit tables and the map expansion, LiDAR-centred patch), the code
-``maptr-convert-nuscenes`` writes ``/map/gt`` with. A key frame is found from an output stamp:
+``maptr-convert-nuscenes`` writes ``/map/gt`` with (and the lane ground truth of the map's lanes
+and lane connectors, ``/map/gt_lanes`` / ``/map/gt_drivable``: :func:`sample_lane_gt`). A key frame is found from an output stamp:
 the stamp is one camera's key-frame ``sample_data`` timestamp (the frame set's anchor image), and
 the ground truth is expressed in the output frame at that image's time (``base_link`` or
 ``lidar_top`` at the camera's ego pose, or ``map`` = the nuScenes global frame), on the ground
@@ -44,6 +45,14 @@ def sample_gt(samples, calib: dict, cam_index: int, output_frame: str, identitie
     if identities is not None:
         vectors = identities.assign(vectors, lidar2global)
     return vectors, output_from_lidar(calib["lidar2ego"], output_from_ego(calib, cam_index, output_frame))
+
+
+def sample_lane_gt(samples, calib: dict, lane_ids=None):
+    """Lane ground truth of a sample (:class:`~maptr_ros.lanes.synthetic_gt.LaneGroundTruth` in the
+    LiDAR frame of :func:`sample_gt`'s vectors, the same patch; lane ids from ``lane_ids``, a
+    :class:`~maptr_ros.data.nuscenes_lanes.LaneIds`, where given): move it into the output frame
+    with :func:`sample_gt`'s T_output_lidar (:func:`maptr_ros.bag.demo_bag.lane_gt_to_messages`)."""
+    return samples.map_gt(calib["location"]).lane_ground_truth(calib["lidar2global"], lane_ids)
 
 
 def keyframe_cameras(nusc) -> dict:

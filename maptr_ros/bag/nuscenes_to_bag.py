@@ -13,7 +13,12 @@ One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own
   (:mod:`maptr_ros.data.nuscenes`, LiDAR-centred patch), stamped like the key frame's anchor camera
   image and expressed in the output frame at that time (``base_link`` at the anchor camera's ego
   pose, the frame of the node's outputs, on the ground plane like the node's outputs), so
-  outputs and ground truth pair by stamp.
+  outputs and ground truth pair by stamp;
+* ``/map/gt_lanes`` (maptr_msgs/LaneArray) and ``/map/gt_drivable`` (nav_msgs/OccupancyGrid, 0.2 m
+  over the model's range, unknown outside it) with every ``/map/gt``, same frame and stamp: the
+  map expansion's lanes and lane connectors in the patch (:mod:`maptr_ros.data.nuscenes_lanes`;
+  lane ids stable per lane token within the bag; connectors are the lanes whose two border kinds
+  are both ``KIND_UNKNOWN``, as in the demo bag) and the road surface (road segments ∪ lanes).
 """
 
 from __future__ import annotations
@@ -29,9 +34,9 @@ from maptr_ros.vocabulary import BASE_FRAME, CLASS_NAMES, MAP_FRAME, ROS_CAMERA_
 
 from . import messages as M
 from . import topics as T
-from .demo_bag import gt_message, static_transforms
+from .demo_bag import gt_message, lane_gt_to_messages, static_transforms, write_lane_gt
 from .io import BagWriter
-from .nuscenes_gt import sample_gt
+from .nuscenes_gt import sample_gt, sample_lane_gt
 from .typestore import ELEMENT_ARRAY
 
 LIDAR = "LIDAR_TOP"
@@ -124,15 +129,25 @@ def scene_events(
             )
         )
     from maptr_ros.data.gt_identity import GtIdentities
+    from maptr_ros.data.nuscenes_lanes import LaneIds
 
     identities = GtIdentities()  # one GT instance id per element across the scene
+    lane_ids = LaneIds()  # one lane id per lane token across the scene
     token = scene["first_sample_token"]
     while token:
         c = samples.calibration(token)
         i = [n.upper() for n in c["cam_names"]].index(anchor_channel)
         anchor_ns = int(c["cam_timestamps"][i]) * 1000
         vectors, out_from_lidar = sample_gt(samples, c, i, output_frame, identities)
-        events.append(_Event(anchor_ns, 3, "gt", {"vectors": vectors, "T": out_from_lidar, "token": token}))
+        lanes = sample_lane_gt(samples, c, lane_ids)
+        events.append(
+            _Event(
+                anchor_ns,
+                3,
+                "gt",
+                {"vectors": vectors, "lanes": lanes, "T": out_from_lidar, "token": token},
+            )
+        )
         token = nusc.get("sample", token)["next"]
     events.sort(key=lambda e: (e.stamp_ns, e.order))
     return events, calib
@@ -158,7 +173,7 @@ def write_scene_bag(
         "maptr.output_frame": output_frame,
         "maptr.anchor_camera": anchor_channel.lower(),
     }
-    counts = {"images": 0, "gt": 0, "skipped_images": 0}
+    counts = {"images": 0, "gt": 0, "gt_lanes": 0, "skipped_images": 0}
     last_tf = None
     with BagWriter(out, custom) as bag:
         t0 = events[0].stamp_ns
@@ -207,7 +222,11 @@ def write_scene_bag(
                     e.stamp_ns,
                     gt_message(e.stamp_ns, d["vectors"], d["T"], output_frame, CLASS_NAMES),
                 )
+                write_lane_gt(
+                    bag, e.stamp_ns, lane_gt_to_messages(e.stamp_ns, d["lanes"], d["T"], output_frame)
+                )
                 counts["gt"] += 1
+                counts["gt_lanes"] += len(d["lanes"].lanes)
     if counts["skipped_images"]:
         print(
             f"WARNING: {scene['name']}: {counts['skipped_images']} sweep images are not in "
@@ -253,6 +272,6 @@ def convert(
         )
         print(
             f"wrote {out_dir / name}: {results[name]['images']} images, {results[name]['gt']} "
-            f"ground-truth frames"
+            f"ground-truth frames ({results[name]['gt_lanes']} lanes in all)"
         )
     return results

@@ -304,3 +304,26 @@ def vectorize_local_map(
         for line in builders[cid]():
             vectors.append({"cls": int(cid), "pts": np.asarray(line.coords, dtype=np.float64)[:, :2]})
     return vectors
+
+
+# ------------------------------------------------------------------------------------------
+# the same rules for the lane ground truth (maptr_ros.data.nuscenes_lanes)
+
+
+def clip_centerlines(
+    lanes: Iterable[LaneRecord], patch: Patch
+) -> dict[str, tuple[list[np.ndarray], LaneRecord]]:
+    """token -> (local parts (n, 2) of the centre line inside the patch, record) of the lanes the
+    patch meets: the centerline GT's cut (valid polygon meeting the patch, xy rounded to 3
+    decimals), before the lane graph joins them."""
+    return _clip_centerlines(lanes, patch)
+
+
+def road_surface(
+    road_polygons: Iterable[Polygon], lane_polygons: Iterable[Polygon], patch: Patch
+) -> BaseGeometry:
+    """The road surface of the boundary GT in the local frame: union of the valid road segments
+    and lanes ∩ patch (its edges inside the patch are the boundaries of
+    :func:`boundary_instances`); an empty polygon where none."""
+    parts = _clip_polygons(road_polygons, patch) + _clip_polygons(lane_polygons, patch)
+    return ops.unary_union(parts) if parts else Polygon()

@@ -11,6 +11,9 @@ records come from ``NuScenesMap`` in the official order (road then lane dividers
 crossings; road segments, lanes; lane connectors then lanes with 0.5 m ``discretize_lanes`` and
 the connectivity graph). Records are preselected with an STR tree on their bounds (the
 official code intersects every record of the map; the result is the same, only faster).
+The lane ground truth of a sample (lanes, lane connectors, lane graph and drivable area, the
+``/map/gt_lanes`` / ``/map/gt_drivable`` of the converted bags) comes from the same records
+(:meth:`NuScenesMapGT.lane_ground_truth`, :mod:`maptr_ros.data.nuscenes_lanes`).
 
 Each sample dict holds the DESIGN.md keys (``token``, ``scene``, ``timestamp``, ``cam_names``,
 ``images``, ``intrinsics``, ``cam2ego``, ``lidar2ego``, ``ego2global``, ``vectors``) and, because
@@ -152,24 +155,54 @@ class NuScenesMapGT:
             self._discrete[token] = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
         return self._discrete[token]
 
-    def _lane_records(self, patch_polygon) -> list:
-        lanes = []
+    def _links(self, token: str) -> tuple[list, list]:
+        """(incoming, outgoing) lane tokens of a lane / lane connector (``NuScenesMap``'s
+        connectivity; none for a token the graph does not know)."""
+        try:
+            return list(self.map.get_incoming_lane_ids(token)), list(self.map.get_outgoing_lane_ids(token))
+        except ValueError:  # not in the connectivity graph
+            return [], []
+
+    def lane_records(self, patch_polygon) -> list[tuple[str, dict, map_gt.LaneRecord]]:
+        """(layer, map record, :class:`~maptr_ros.data.map_gt.LaneRecord`) of every lane connector
+        then lane whose polygon's bounds meet ``patch_polygon`` (global), record order."""
+        out = []
         for layer in CENTERLINE_LAYERS:
             idx = self._center[layer]
             for i in idx.query(patch_polygon):
                 rec = idx.records[i]
                 tok = rec["token"]
-                conn = self.map.connectivity.get(tok, {"incoming": [], "outgoing": []})
-                lanes.append(
-                    map_gt.LaneRecord(
-                        tok,
-                        self._centerline(tok),
-                        polygon=idx.geoms[i],
-                        incoming=list(conn["incoming"]),
-                        outgoing=list(conn["outgoing"]),
-                    )
+                incoming, outgoing = self._links(tok)
+                lane = map_gt.LaneRecord(
+                    tok, self._centerline(tok), polygon=idx.geoms[i], incoming=incoming, outgoing=outgoing
                 )
-        return lanes
+                out.append((layer, rec, lane))
+        return out
+
+    def _lane_records(self, patch_polygon) -> list:
+        return [lane for _, _, lane in self.lane_records(patch_polygon)]
+
+    def divider_lines(self, patch_polygon) -> list:
+        """Road then lane divider lines (global shapely) whose bounds meet ``patch_polygon``."""
+        return [
+            self._lines[name].geoms[i] for name in LINE_LAYERS for i in self._lines[name].query(patch_polygon)
+        ]
+
+    def surface_polygons(self, patch_polygon) -> tuple[list, list]:
+        """(road segment polygons, lane polygons) whose bounds meet ``patch_polygon`` (global): the
+        road surface of the boundary GT."""
+        return tuple(
+            [self._polys[name].geoms[i] for i in self._polys[name].query(patch_polygon)]
+            for name in ("road_segment", "lane")
+        )
+
+    def lane_ground_truth(self, lidar2global: np.ndarray, ids=None):
+        """GT lanes and drivable area around a LiDAR pose (lidar2global (4, 4)) in the patch's
+        local frame (:func:`maptr_ros.data.nuscenes_lanes.lane_ground_truth`; ``ids``: a
+        :class:`~maptr_ros.data.nuscenes_lanes.LaneIds` keeping ids per token across frames)."""
+        from .nuscenes_lanes import lane_ground_truth
+
+        return lane_ground_truth(self, official_patch(lidar2global), ids)
 
     def vectors(
         self, lidar2global: np.ndarray, class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS

@@ -24,7 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--output-frame",
         default=None,
-        help="frame of /map/gt (default: output_frame of config/map_node.yaml)",
+        help="frame of /map/gt, /map/gt_lanes and /map/gt_drivable (default: output_frame of "
+        "config/map_node.yaml)",
     )
     p.add_argument("--keyframes-only", action="store_true", help="only the 2 Hz key frames")
     p.add_argument("out", nargs="?", help="folder for the bags (one sub-folder per scene)")
