@@ -14,7 +14,10 @@ The map, in global metres (all on the ``singapore-onenorth`` map):
   (eastbound, y = 515, x 513 -> 560), lane S (southbound, x = 497, y 600 -> 400);
 * side road x in [506, 560], y in [511, 519];
 * lane divider x = 500 (y 400 -> 600), road divider y = 517 (x 506 -> 560);
-* ped crossings [494, 506] x [522, 526] and [494, 506] x [527, 533].
+* ped crossings [494, 506] x [522, 526] and [494, 506] x [527, 533];
+* lane N's record lists its left divider (x = 500) as painted segments (``DOUBLE_DASHED_WHITE``),
+  lane S's record lists its left one as unpainted (``NIL``); the other lanes list none;
+* connectivity N -> CS -> N2 and N -> CR -> E; a drivable_area of the two road rectangles.
 
 Sample 0 of scene-0061 has its LiDAR exactly at (500, 500) with the LiDAR x axis along global +x
 (ego heading north, LiDAR yaw -90 deg in the ego frame), so its local map frame is the global
@@ -147,6 +150,13 @@ class _MapBuilder:
         self.connectivity[t] = {"incoming": [], "outgoing": []}
         return t
 
+    def divider_segments(self, lane: str, side: str, pts, segment_type: str) -> None:
+        """The lane record's ``<side>_lane_divider_segments``: nodes at ``pts``, one paint type."""
+        rec = next(r for r in self.layers["lane"] if r["token"] == lane)
+        rec[f"{side}_lane_divider_segments"] = [
+            {"node_token": t, "segment_type": segment_type} for t in self._nodes(pts)
+        ]
+
     def link(self, a: str, b: str) -> None:
         self.connectivity[a]["outgoing"].append(b)
         self.connectivity[b]["incoming"].append(a)
@@ -225,7 +235,26 @@ def build_map() -> dict:
                 "road_segment_token": _tok("road_segment", "main"),
             }
         )
+    # the lane records' own divider segments (added last: the other records' tokens stay as they were)
+    m.divider_segments(n, "left", [(500, 450), (500, 505)], "DOUBLE_DASHED_WHITE")
+    m.divider_segments(_tok("lane", "S"), "left", [(500, 600), (500, 400)], "NIL")
     return m.json()
+
+
+LANE_LAYERS = {
+    "N": "lane",
+    "N2": "lane",
+    "S": "lane",
+    "E": "lane",
+    "CS": "lane_connector",
+    "CR": "lane_connector",
+}
+"""The fixture's lanes and lane connectors by name -> their map layer."""
+
+
+def lane_tokens() -> dict:
+    """Lane / lane connector name -> record token."""
+    return {name: _tok(layer, name) for name, layer in LANE_LAYERS.items()}
 
 
 def expected_sample0() -> list:
@@ -272,7 +301,8 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sampl
     frames, poses and times interpolated (their ``sample_token`` is the next key frame's).
 
     Returns dict(version, dataroot, location, scene_names, sample_tokens {scene: [tokens]},
-    lidar_poses {token: (x, y, ego heading deg)}, cam_names, image_size (w, h), expected_sample0).
+    lidar_poses {token: (x, y, ego heading deg)}, cam_names, image_size (w, h), expected_sample0,
+    lane_tokens {lane name: token}).
     """
     root = Path(root)
     tables = {
@@ -457,4 +487,5 @@ def make_nuscenes_fixture(root: Path, image_scale: float = 0.1, sweeps_per_sampl
         "cam_names": list(CAM_NAMES),
         "image_size": (w, h),
         "expected_sample0": expected_sample0(),
+        "lane_tokens": lane_tokens(),
     }

@@ -241,3 +241,116 @@ def test_fixture_sweeps_chain_in_time_order(tmp_path):
     s = ds[1]
     assert s["images"][0].shape == (45, 80, 3)
     np.testing.assert_allclose(s["lidar2global"][:2, 3], info["lidar_poses"][s["token"]][:2], atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# lane ground truth (the converter's /map/gt_lanes, /map/gt_drivable)
+
+
+def _lane_gt(fx, ds, scene, idx, ids=None):
+    from maptr_ros.bag.nuscenes_gt import sample_lane_gt
+
+    return sample_lane_gt(ds, ds.calibration(fx["sample_tokens"][scene][idx]), ids)
+
+
+def test_sample0_lanes_match_the_map(fx, ds):
+    """Sample 0 (local = global - (500, 500)): the six lanes and connectors of the fixture with
+    their centre lines (driving direction), polygon edges, kinds, neighbours and links."""
+    from maptr_ros.lanes.lane import (
+        CHANGE_FORBIDDEN,
+        CHANGE_UNKNOWN,
+        KIND_BOUNDARY,
+        KIND_DIVIDER,
+        KIND_UNKNOWN,
+    )
+
+    gt = _lane_gt(fx, ds, "scene-0061", 0)
+    tok = fx["lane_tokens"]
+    by = {name: next(g for g in gt.lanes if gt.names[g.id] == t) for name, t in tok.items()}
+    assert len(gt.lanes) == 6 and sorted(gt.by_name) == sorted(tok.values())
+    assert gt.connectors == {by["CS"].id, by["CR"].id}
+    assert sorted(g.id for g in gt.lanes) == list(range(1, 7))
+    # centre lines cut by the patch (|y| <= 30), in driving direction, ~0.5 m apart
+    straight = {
+        "N": ((3, -30), (3, 5)),
+        "CS": ((3, 5), (3, 15)),
+        "N2": ((3, 15), (3, 30)),
+        "S": ((-3, 30), (-3, -30)),
+    }
+    for name, (a, b) in straight.items():
+        c = by[name].centerline
+        np.testing.assert_allclose(c[[0, -1], :2], [a, b], atol=1e-6)
+        np.testing.assert_allclose(c[:, 0], a[0], atol=1e-6)
+        np.testing.assert_allclose(c[:, 2], 0.0)
+        assert np.all(np.abs(np.diff(c[:, 1])) <= 0.5 + 1e-9) and np.ptp(np.sign(np.diff(c[:, 1]))) == 0
+    arc = by["CR"].centerline  # quarter circle of radius 10 about (13, 5); 0.5 m chords: sagitta 3 mm
+    np.testing.assert_allclose(arc[[0, -1], :2], [[3, 5], [13, 15]], atol=1e-6)
+    np.testing.assert_allclose(np.hypot(arc[:, 0] - 13, arc[:, 1] - 5), 10.0, atol=5e-3)
+    np.testing.assert_allclose(by["E"].centerline[[0, -1], :2], [[13, 15], [15, 15]], atol=1e-6)
+    # borders: the polygons' edges; N [0, 6] x, S [-6, 0] x (left = +x driving south)
+    for name, left_x, right_x in (("N", 0, 6), ("CS", 0, 6), ("N2", 0, 6), ("S", 0, -6)):
+        lane = by[name]
+        np.testing.assert_allclose(lane.left_border[:, 0], left_x, atol=1e-6)
+        np.testing.assert_allclose(lane.right_border[:, 0], right_x, atol=1e-6)
+        np.testing.assert_allclose(lane.left_border[:, 1], lane.centerline[:, 1], atol=1e-6)
+        assert lane.width == pytest.approx(6.0, abs=1e-6)
+    np.testing.assert_allclose(by["E"].left_border[:, 1], 19.0, atol=1e-6)
+    np.testing.assert_allclose(by["E"].right_border[:, 1], 11.0, atol=1e-6)
+    # kinds: the divider x = 500 (N: its record's painted segments; S: only NIL segments, the
+    # divider layer's line), the kerbs; connectors none (the scorer's connector rule)
+    for name in ("N", "N2", "S"):
+        assert (by[name].left_kind, by[name].right_kind) == (KIND_DIVIDER, KIND_BOUNDARY), name
+        assert (by[name].left_change, by[name].right_change) == (CHANGE_UNKNOWN, CHANGE_FORBIDDEN)
+    assert (by["E"].left_kind, by["E"].right_kind) == (KIND_BOUNDARY, KIND_BOUNDARY)
+    for name in ("CS", "CR"):
+        assert (by[name].left_kind, by[name].right_kind) == (KIND_UNKNOWN, KIND_UNKNOWN)
+        assert by[name].left_neighbor == by[name].right_neighbor == 0
+    # neighbours across the divider (S: N holds 35 of its 60 m, more than half); none across kerbs
+    assert by["N"].left_neighbor == by["S"].id and by["N2"].left_neighbor == by["S"].id
+    assert by["S"].left_neighbor == by["N"].id
+    assert all(by[n].right_neighbor == 0 for n in ("N", "N2", "S", "E"))
+    # lane graph: N -> CS -> N2, N -> CR -> E
+    assert sorted(by["N"].successors) == sorted([by["CS"].id, by["CR"].id])
+    assert by["CS"].successors == [by["N2"].id] and by["CR"].successors == [by["E"].id]
+    assert by["N2"].predecessors == [by["CS"].id] and by["E"].predecessors == [by["CR"].id]
+    assert by["N"].predecessors == [] and by["S"].successors == by["S"].predecessors == []
+    assert all(g.directed and g.confidence == 1.0 for g in gt.lanes)
+    # drivable: main road |x| <= 6 over the 60 m, side road x 6..15, y 11..19 (patch-cut)
+    assert gt.drivable.area == pytest.approx(12 * 60 + 9 * 8, abs=1e-6)
+    from shapely.geometry import Point
+
+    assert gt.drivable.contains(Point(10, 15)) and not gt.drivable.contains(Point(10, 0))
+
+
+def test_lane_ids_stable_across_frames_and_empty_frame(fx, ds):
+    from maptr_ros.data.nuscenes_lanes import LaneIds
+
+    ids = LaneIds()
+    frames = [_lane_gt(fx, ds, "scene-0061", i, ids) for i in range(3)]
+    for gt in frames:
+        for lane in gt.lanes:
+            assert gt.by_name[gt.names[lane.id]] == lane.id
+            assert ids(gt.names[lane.id]) == lane.id  # the registry gives the same id again
+    tokens = [set(gt.by_name) for gt in frames]
+    common = set.intersection(*tokens)
+    assert common and all(len({gt.by_name[t] for gt in frames}) == 1 for t in common)
+    far = _lane_gt(fx, ds, "scene-0103", 0)
+    assert far.lanes == [] and far.drivable.is_empty
+
+
+def test_border_kind_rules():
+    """A painted segment of the record makes a divider even away from the divider layer's lines;
+    NIL segments do not; the road's edge makes a kerb; anything else is unknown."""
+    from maptr_ros.data.nuscenes_lanes import border_kind
+    from maptr_ros.lanes.lane import KIND_BOUNDARY, KIND_DIVIDER, KIND_UNKNOWN
+
+    border = np.stack([np.zeros(11), np.linspace(0, 10, 11), np.zeros(11)], 1)
+    divider, edge = LineString([(0.3, -5), (0.3, 15)]), LineString([(-0.4, 0), (-0.4, 6)])
+    far = LineString([(5, 0), (5, 10)])
+    painted = {"left_lane_divider_segments": [{"node_token": "a", "segment_type": "SINGLE_SOLID_WHITE"}]}
+    nil = {"left_lane_divider_segments": [{"node_token": "a", "segment_type": "NIL"}]}
+    assert border_kind(painted, "left", border, far, far) == KIND_DIVIDER
+    assert border_kind(painted, "right", border, far, far) == KIND_UNKNOWN
+    assert border_kind(nil, "left", border, divider, far) == KIND_DIVIDER
+    assert border_kind(nil, "left", border, far, edge) == KIND_BOUNDARY  # 7 of 11 points within 0.5 m
+    assert border_kind({}, "left", border, far, LineString([(-0.4, 0), (-0.4, 4)])) == KIND_UNKNOWN
