@@ -120,6 +120,28 @@ def test_lanes_continue_across_a_ped_crossing():
     )
 
 
+def test_a_lane_crosses_along_its_heading_not_along_a_hooked_end():
+    """The predicted divider's last 1.5 m hooks 0.8 m aside (a line's end is its least sure part):
+    the lanes still cross the zebra straight on, along their heading over the last metres (along
+    the last segment they would drift 0.3 m per metre across it)."""
+    hooked = np.concatenate([line(0.0, -30.0, 8.5, 20), [[0.8, 10.0]]])
+    zebra = np.array([[-4.0, 12.0], [4.0, 12.0], [4.0, 16.0], [-4.0, 16.0], [-4.0, 12.0]])
+    els = [
+        element("boundary", line(-4.0, -30.0, 10.0)),
+        element("divider", hooked),
+        element("boundary", line(4.0, -30.0, 10.0)),
+        element("ped_crossing", zebra),
+    ]
+    lanes = derive_lanes(els, LaneConfig())
+    assert len(lanes) == 2
+    for lane in lanes:
+        c = lane.centerline
+        assert c[-1, 1] == pytest.approx(16.0)
+        across = c[c[:, 1] >= 12.0]
+        drift = abs(across[-1, 0] - across[0, 0]) / (across[-1, 1] - across[0, 1])
+        assert drift < 0.05  # tolerance: 3 degrees off +y
+
+
 def test_lane_ids_follow_tracked_borders():
     ids = LaneIds()
     first = {

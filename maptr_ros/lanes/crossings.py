@@ -2,9 +2,11 @@
 lane does not.
 
 A lane end (start or end of its centerline) whose straight continuation meets a ped crossing
-within ``crossing_gap`` metres is extended straight along its end direction to where that line
-leaves the crossing; the borders move along by the same offsets. Crossings are the closed
-``ped_crossing`` element polygons.
+within ``crossing_gap`` metres is extended straight along its end heading to where that line
+leaves the crossing; the borders move along by the same offsets. The end heading is the mean
+direction of the lane's last :data:`HEADING_WINDOW` metres (:func:`end_heading`), not of its
+last segment: a predicted line's end is its least certain part and often hooks aside. Crossings
+are the closed ``ped_crossing`` element polygons.
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ from shapely.geometry import LineString, Point, Polygon
 
 from .config import LaneConfig
 from .lane import Lane
-from .polylines import tangents
+from .polylines import arc_lengths
 
 _REACH = 15.0  # longest continuation looked along [m]
+HEADING_WINDOW = 8.0
+"""Length of a lane's end [m] whose mean direction is the heading it continues in."""
 
 
 def crossing_polygons(elements, min_score: float = 0.0) -> list[Polygon]:
@@ -52,6 +56,22 @@ def _exit_distance(start: np.ndarray, direction: np.ndarray, crossings, gap: flo
     return best
 
 
+def end_heading(points: np.ndarray, at_end: bool, window: float = HEADING_WINDOW) -> np.ndarray:
+    """(2,) unit planar direction out of the end (``at_end``) or the start of ``points`` (N >= 2,
+    3): the principal direction of the points within ``window`` metres (arc length) of that end,
+    pointing out of the line."""
+    p = points if at_end else points[::-1]
+    cum = arc_lengths(p)
+    near = p[cum >= cum[-1] - window, :2]
+    if len(near) < 2:
+        near = p[-2:, :2]
+    centred = near - near.mean(axis=0)
+    direction = np.linalg.svd(centred, full_matrices=False)[2][0]
+    if float(direction @ (near[-1] - near[0])) < 0:
+        direction = -direction
+    return direction / max(float(np.linalg.norm(direction)), 1e-12)
+
+
 def _extend(points: np.ndarray, step_vectors: np.ndarray, at_end: bool) -> np.ndarray:
     if not len(points):
         return points
@@ -68,11 +88,10 @@ def extend_across_crossings(lanes: list[Lane], crossings, cfg: LaneConfig) -> li
         c = lane.centerline
         if len(c) < 2:
             continue
-        t = tangents(c)
         for at_end in (True, False):
             c = lane.centerline
             start = c[-1, :2] if at_end else c[0, :2]
-            direction = t[-1] if at_end else -t[0]
+            direction = end_heading(c, at_end)
             reach = _exit_distance(start, direction, crossings, cfg.crossing_gap)
             if reach <= 0:
                 continue
