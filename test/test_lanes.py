@@ -19,6 +19,7 @@ from maptr_ros.lanes.lane import (
     KIND_DIVIDER,
     KIND_DIVIDER_DASHED,
     KIND_DIVIDER_SOLID,
+    KIND_UNKNOWN,
     Lane,
 )
 from maptr_ros.lanes.lane_map import build_lane_map, derive_lanes, vehicle_forward
@@ -92,10 +93,59 @@ def test_lane_limits_and_confidence():
     els[2] = element("divider", line(0.0), score=0.4)  # the centre divider, less sure
     lanes = by_x(derive_lanes(els, LaneConfig()))
     assert [round(l.confidence, 3) for l in lanes] == [1.0, 0.4, 0.4, 1.0]
-    assert len(derive_lanes(els, LaneConfig(min_score=0.5))) == 2  # without it: 7 m, too wide a lane
-    assert len(derive_lanes(els, LaneConfig(max_lane_width=4.0))) == 2  # the outer lanes are wider
+    # the outer lanes are 4.5 m wide: too wide for a lane, too narrow for two of 2.3 m
+    assert len(derive_lanes(els, LaneConfig(min_lane_width=2.3, max_lane_width=4.0))) == 2
     short = [element("divider", line(0.0, 0.0, 3.0, 4)), element("divider", line(3.5, 0.0, 3.0, 4))]
     assert derive_lanes(short, LaneConfig(min_lane_length=4.0)) == []
+
+
+def test_a_missed_divider_leaves_two_lanes_in_a_gap():
+    """Without the centre divider the dividers at -3.5 and +3.5 leave a 7 m gap: too wide for one
+    lane, so two whose divider was missed, half-way between, each other's neighbours; no border
+    found between them (kind and lane change unknown, width 0) and half the confidence."""
+    els = straight_road()
+    del els[2]
+    lanes = by_x(derive_lanes(els, LaneConfig()))
+    assert len(lanes) == 4
+    a, b, c, d = lanes
+    np.testing.assert_allclose([np.mean(l.centerline[:, 0]) for l in (b, c)], [-1.75, 1.75], atol=0.05)
+    assert (b.left_neighbor, b.right_neighbor, c.left_neighbor, c.right_neighbor) == (a.id, c.id, b.id, d.id)
+    assert a.right_neighbor == b.id and d.left_neighbor == c.id
+    assert (b.left_kind, b.right_kind, c.left_kind, c.right_kind) == (
+        KIND_DIVIDER,
+        KIND_UNKNOWN,
+        KIND_UNKNOWN,
+        KIND_DIVIDER,
+    )
+    assert b.right_change == CHANGE_UNKNOWN and len(b.right_border) == 0 and len(b.left_border) > 50
+    assert b.width == 0.0 and b.confidence == pytest.approx(0.5) and a.confidence == 1.0
+    assert b.length > 55.0
+
+
+def test_gap_lanes_keep_the_frame_lane_width_beside_a_divider():
+    """Divider to kerb 8.5 m: the missed divider lies one lane width (3.5 m, the divider-to-divider
+    lane) from the divider and the kerb-side lane keeps half that width from it (a shoulder
+    beyond). Kerb to kerb 8 m without paint: the missed divider half-way, each lane 1.75 m from it.
+    Borders 11.5 m apart (more than two lanes of 5.5 m) bound no lane."""
+    names = ("boundary", "divider", "divider", "boundary")
+    els = [element(n, line(x)) for n, x in zip(names, (-8.0, -3.5, 0.0, 8.5))]
+    lanes = by_x(derive_lanes(els, LaneConfig()))
+    centres = [float(np.mean(l.centerline[:, 0])) for l in lanes]
+    np.testing.assert_allclose(centres, [-5.25, -1.75, 1.75, 5.25], atol=0.05)
+    kerbs = [element("boundary", line(x)) for x in (-4.0, 4.0)]
+    lanes = by_x(derive_lanes(kerbs, LaneConfig()))
+    np.testing.assert_allclose([np.mean(l.centerline[:, 0]) for l in lanes], [-1.75, 1.75], atol=0.05)
+    assert (lanes[0].right_neighbor, lanes[1].left_neighbor) == (lanes[1].id, lanes[0].id)
+    far = [element("boundary", line(x)) for x in (-5.75, 5.75)]
+    assert derive_lanes(far, LaneConfig()) == []
+
+
+def test_gap_lane_ids_follow_their_tracked_borders():
+    els = [element("boundary", line(-4.0), instance_id=7), element("boundary", line(4.0), instance_id=8)]
+    ids = LaneIds()
+    first = {round(float(l.centerline[0, 0])): l.id for l in derive_lanes(els, ids=ids)}
+    again = {round(float(l.centerline[0, 0])): l.id for l in derive_lanes(els, ids=ids)}
+    assert first == again and len(set(first.values())) == 2
 
 
 def test_lanes_continue_across_a_ped_crossing():

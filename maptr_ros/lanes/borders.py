@@ -13,18 +13,24 @@ keeps half that width from the divider. Lanes sharing a border, on opposite side
 overlapping along it, are neighbours; a lane change across a border follows its paint (dashed:
 allowed, solid / double / kerb: forbidden, paint not known: unknown).
 
+A gap too wide for one lane (``max_lane_width`` .. twice that, each half at least
+``min_lane_width``, no border between, found by the same rays) holds two lanes whose divider the
+model missed (:func:`_gap_lanes`): they are each other's neighbours, the missed divider is no
+border found (``KIND_UNKNOWN``, width 0) and their confidence is :data:`GAP_CONFIDENCE` of the
+lower of the gap's two border scores.
+
 The borders do not tell the driving direction: lanes are oriented by :func:`orient` (their
 centerline runs along ``forward`` where it can) and ``directed`` is false.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .config import LaneConfig
-from .lane import KIND_BOUNDARY, KIND_DIVIDER, STYLE_KINDS, Lane, change_across
+from .lane import KIND_BOUNDARY, KIND_DIVIDER, KIND_UNKNOWN, STYLE_KINDS, Lane, change_across
 from .polylines import (
     as_points3,
     cast_rays,
@@ -193,60 +199,125 @@ def _centerline(divider_side: np.ndarray, kerb_side: np.ndarray, half: float) ->
 
 @dataclass
 class BorderLanes:
-    """Lanes between borders and, per lane, the track ids of its two borders (sorted; 0 = untracked)."""
+    """Lanes between borders and, per lane, the key of what it is made of: the track ids of its
+    two borders (sorted; 0 = untracked), for one of two lanes in a gap (:func:`_gap_lanes`) also
+    the track id of the border it runs along."""
 
     lanes: list
     border_ids: list
 
 
+MISSED = -1
+"""Border index of the divider a model missed between two lanes of a gap (:func:`_gap_lanes`)."""
+GAP_CONFIDENCE = 0.5
+"""A lane of a gap has this share of the lower of its two borders' scores: the divider it needs
+was not seen, so it ranks below a lane seen between two borders of the same scores."""
+
+
+def _lane(left, right, lb: Border | None, rb: Border | None, half: float, lane_id: int, score: float) -> Lane:
+    """The lane between border samples ``left`` and ``right`` (K, 3) of borders ``lb`` / ``rb``
+    (None: a missed divider, no border found); its centerline half-way across, or ``half`` from
+    the divider side where the other side is a kerb (a shoulder beyond)."""
+    left_kerb, right_kerb = lb is not None and lb.is_boundary, rb is not None and rb.is_boundary
+    if left_kerb and not right_kerb:
+        center = _centerline(right, left, half)
+    elif right_kerb and not left_kerb:
+        center = _centerline(left, right, half)
+    else:
+        center = (left + right) / 2.0
+    missed = lb is None or rb is None
+    width = 0.0 if missed else float(np.median(np.linalg.norm((left - right)[:, :2], axis=1)))
+    lk, rk = (KIND_UNKNOWN if b is None else b.kind for b in (lb, rb))
+    return Lane(
+        id=lane_id,
+        centerline=center,
+        left_border=np.zeros((0, 3)) if lb is None else left.copy(),
+        right_border=np.zeros((0, 3)) if rb is None else right.copy(),
+        width=width,
+        left_kind=lk,
+        right_kind=rk,
+        confidence=float(score),
+        directed=False,
+        left_change=change_across(lk),
+        right_change=change_across(rk),
+    )
+
+
+def _gap_config(cfg: LaneConfig) -> LaneConfig:
+    """Ray limits of gaps that hold two lanes: wider than one lane may be, at most two such."""
+    return replace(
+        cfg,
+        min_lane_width=max(cfg.max_lane_width, 2.0 * cfg.min_lane_width),
+        max_lane_width=2.0 * cfg.max_lane_width,
+    )
+
+
+def _track_ids(borders, li: int, ri: int) -> tuple:
+    return tuple(sorted((borders[li].instance_id, borders[ri].instance_id)))
+
+
+def _gap_lanes(r: _Run, borders, half: float, first_id: int) -> list:
+    """[(lane, (left border index, right border index), key)] of the two lanes side by side in
+    the gap of run ``r``: the model missed the divider between them (:data:`MISSED`). It lies
+    half-way between two dividers or two kerbs; from a divider to a kerb, one lane width
+    (``2 * half``, at most half-way) from the divider. The two lanes are each other's neighbours;
+    their keys: the gap's two track ids and the one of the border the lane runs along."""
+    left, right = (r.hits, r.own) if r.side > 0 else (r.own, r.hits)
+    li, ri = (r.other, r.line) if r.side > 0 else (r.line, r.other)
+    lb, rb = borders[li], borders[ri]
+    v = right - left
+    w = np.maximum(np.linalg.norm(v[:, :2], axis=1, keepdims=True), 1e-9)
+    frac = np.full_like(w, 0.5)
+    if lb.is_boundary and not rb.is_boundary:
+        frac = 1.0 - np.minimum(0.5, 2.0 * half / w)
+    elif rb.is_boundary and not lb.is_boundary:
+        frac = np.minimum(0.5, 2.0 * half / w)
+    middle = left + frac * v
+    score = GAP_CONFIDENCE * min(lb.score, rb.score)
+    a = _lane(left, middle, lb, None, half, first_id, score)
+    b = _lane(middle, right, None, rb, half, first_id + 1, score)
+    a.right_neighbor, b.left_neighbor = b.id, a.id
+    ids = _track_ids(borders, li, ri)
+    return [
+        (a, (li, MISSED), (*ids, lb.instance_id)),
+        (b, (MISSED, ri), (*ids, rb.instance_id)),
+    ]
+
+
 def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 1.0)) -> BorderLanes:
     """Lanes between ``borders`` (ids 1..n in output order; neighbours filled in, oriented by
-    :func:`orient`)."""
+    :func:`orient`), and two lanes in each gap where a divider was missed (:func:`_gap_lanes`)."""
     cfg.check()
     borders = drop_duplicates(borders, cfg)
     runs_ = _runs(borders, cfg)
     half = _nominal_width(runs_, borders, cfg) / 2.0
-    lanes, pairs = [], []
+    lanes, pairs, keys = [], [], []
     for r in runs_:
-        left, right = (r.hits, r.own) if r.side > 0 else (r.own, r.hits)
         li, ri = (r.other, r.line) if r.side > 0 else (r.line, r.other)
-        lb, rb = borders[li], borders[ri]
-        if lb.is_boundary and not rb.is_boundary:
-            center = _centerline(right, left, half)
-        elif rb.is_boundary and not lb.is_boundary:
-            center = _centerline(left, right, half)
-        else:
-            center = (left + right) / 2.0
-        width = float(np.median(np.linalg.norm((left - right)[:, :2], axis=1)))
-        lane = Lane(
-            id=len(lanes) + 1,
-            centerline=center,
-            left_border=left.copy(),
-            right_border=right.copy(),
-            width=width,
-            left_kind=lb.kind,
-            right_kind=rb.kind,
-            confidence=float(min(lb.score, rb.score)),
-            directed=False,
-            left_change=change_across(lb.kind),
-            right_change=change_across(rb.kind),
-        )
-        lanes.append(lane)
+        left, right = (r.hits, r.own) if r.side > 0 else (r.own, r.hits)
+        score = min(borders[li].score, borders[ri].score)
+        lanes.append(_lane(left, right, borders[li], borders[ri], half, len(lanes) + 1, score))
         pairs.append((li, ri))
+        keys.append(_track_ids(borders, li, ri))
+    for r in _runs(borders, _gap_config(cfg)):
+        for lane, pair, key in _gap_lanes(r, borders, half, len(lanes) + 1):
+            lanes.append(lane)
+            pairs.append(pair)
+            keys.append(key)
     _link_neighbours(lanes, pairs, borders, cfg)
     for lane in lanes:
         orient(lane, forward)
-    return BorderLanes(
-        lanes, [tuple(sorted((borders[i].instance_id, borders[j].instance_id))) for i, j in pairs]
-    )
+    return BorderLanes(lanes, keys)
 
 
 def _link_neighbours(lanes: list[Lane], pairs: list, borders, cfg: LaneConfig) -> None:
     """Left / right neighbours: the lane across the shared border that overlaps this one most
-    along it (at least ``min_lane_length`` / 2)."""
+    along it (at least ``min_lane_length`` / 2); across a missed divider: as set already."""
     min_overlap = cfg.min_lane_length / 2.0
     for a, lane in enumerate(lanes):
         for side, shared in (("left", pairs[a][0]), ("right", pairs[a][1])):
+            if shared == MISSED:  # the gap's other lane, set by _gap_lanes
+                continue
             line = resample(borders[shared].points, cfg.sample_step)
             if len(line) < 2:
                 continue

@@ -73,7 +73,7 @@ def derive_lanes(
     else:
         found = lanes_between_borders(borders, cfg, forward)
         lanes = extend_across_crossings(found.lanes, crossing_polygons(elements, cfg.min_score), cfg)
-        keys = [("border", a, b) if a > 0 else None for a, b in found.border_ids]
+        keys = [("border", *k) if min(k) > 0 else None for k in found.border_ids]
     if ids is not None:
         renumber(lanes, ids.assign(keys))
     return lanes
