@@ -25,7 +25,7 @@ centerline runs along ``forward`` where it can) and ``directed`` is false.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -133,8 +133,9 @@ class _Run:
     count: int
 
 
-def _side_hits(samples, normals, tangent_list, seg, cfg: LaneConfig, side: int) -> list:
-    """Per border: (other border (K,), hit points (K, 3)) of its rays to ``side``; -1 = no valid hit."""
+def _side_hits(samples, normals, tangent_list, seg, cfg: LaneConfig, side: int, reach: float) -> list:
+    """Per border: (other border (K,), hit points (K, 3), distances (K,)) of its rays to ``side``
+    (their first hit within ``reach``); other = -1 where none or not parallel."""
     seg_a, seg_b, owner = seg
     seg_dir = (seg_b - seg_a)[:, :2]
     seg_dir /= np.maximum(np.linalg.norm(seg_dir, axis=1, keepdims=True), 1e-12)
@@ -142,32 +143,48 @@ def _side_hits(samples, normals, tangent_list, seg, cfg: LaneConfig, side: int) 
     out = []
     for i, (p, n, t) in enumerate(zip(samples, normals, tangent_list)):
         skip = np.broadcast_to(owner[None, :] == i, (len(p), len(owner)))
-        dist, index, hit = cast_rays(p, side * n, seg_a, seg_b, cfg.max_lane_width, skip)
+        dist, index, hit = cast_rays(p, side * n, seg_a, seg_b, reach, skip)
         other = np.where(index >= 0, owner[np.maximum(index, 0)], -1)
         parallel = np.abs((t * seg_dir[np.maximum(index, 0)]).sum(axis=1)) >= cos_max
-        ok = (index >= 0) & (dist >= cfg.min_lane_width) & parallel
-        out.append((np.where(ok, other, -1), hit))
+        out.append((np.where((index >= 0) & parallel, other, -1), hit, dist))
     return out
 
 
-def _runs(borders, cfg: LaneConfig) -> list[_Run]:
+@dataclass
+class _Rays:
+    """Every border's samples (K, 3) and, per side (+1 left, -1 right), its rays' hits
+    (:func:`_side_hits`)."""
+
+    samples: list
+    keep: list  # the border has >= 2 samples
+    hits: dict
+
+
+def _cast(borders, cfg: LaneConfig, reach: float) -> _Rays:
     samples = [resample(b.points, cfg.sample_step) for b in borders]
     keep = [len(s) >= 2 for s in samples]
     tangent_list = [tangents(s) if k else np.zeros((len(s), 2)) for s, k in zip(samples, keep)]
     normals = [left_normals(t) for t in tangent_list]
     seg = segments([s if k else s[:0] for s, k in zip(samples, keep)])
+    hits = {side: _side_hits(samples, normals, tangent_list, seg, cfg, side, reach) for side in (1, -1)}
+    return _Rays(samples, keep, hits)
+
+
+def _runs(rays: _Rays, cfg: LaneConfig, near: float, far: float) -> list[_Run]:
+    """Stretches of samples whose rays first meet the same border ``near`` .. ``far`` away."""
     found = []
     for side in (1, -1):
-        for i, (other, hit) in enumerate(_side_hits(samples, normals, tangent_list, seg, cfg, side)):
-            if not keep[i]:
+        for i, (other, hit, dist) in enumerate(rays.hits[side]):
+            if not rays.keep[i]:
                 continue
+            other = np.where((dist >= near) & (dist <= far), other, -1)
             for j in np.unique(other[other >= 0]):
                 for k0, k1 in runs(other == j, max_gap=1):
                     if (k1 - k0) * cfg.sample_step < cfg.min_lane_length:
                         continue
                     ks = np.arange(k0, k1 + 1)
                     ks = ks[other[ks] == j]
-                    found.append(_Run(i, int(j), side, samples[i][ks], hit[ks], len(ks)))
+                    found.append(_Run(i, int(j), side, rays.samples[i][ks], hit[ks], len(ks)))
     # one pair of borders seen from both of them: keep the border with more hits
     total: dict = {}
     for r in found:
@@ -243,13 +260,10 @@ def _lane(left, right, lb: Border | None, rb: Border | None, half: float, lane_i
     )
 
 
-def _gap_config(cfg: LaneConfig) -> LaneConfig:
-    """Ray limits of gaps that hold two lanes: wider than one lane may be, at most two such."""
-    return replace(
-        cfg,
-        min_lane_width=max(cfg.max_lane_width, 2.0 * cfg.min_lane_width),
-        max_lane_width=2.0 * cfg.max_lane_width,
-    )
+def _gap_limits(cfg: LaneConfig) -> tuple:
+    """(near, far) of gaps that hold two lanes: wider than one lane may be, each half at least
+    ``min_lane_width``, at most two lanes of ``max_lane_width``."""
+    return max(cfg.max_lane_width, 2.0 * cfg.min_lane_width), 2.0 * cfg.max_lane_width
 
 
 def _track_ids(borders, li: int, ri: int) -> tuple:
@@ -289,7 +303,9 @@ def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 
     :func:`orient`), and two lanes in each gap where a divider was missed (:func:`_gap_lanes`)."""
     cfg.check()
     borders = drop_duplicates(borders, cfg)
-    runs_ = _runs(borders, cfg)
+    near, far = _gap_limits(cfg)
+    rays = _cast(borders, cfg, far)
+    runs_ = _runs(rays, cfg, cfg.min_lane_width, cfg.max_lane_width)
     half = _nominal_width(runs_, borders, cfg) / 2.0
     lanes, pairs, keys = [], [], []
     for r in runs_:
@@ -299,7 +315,7 @@ def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 
         lanes.append(_lane(left, right, borders[li], borders[ri], half, len(lanes) + 1, score))
         pairs.append((li, ri))
         keys.append(_track_ids(borders, li, ri))
-    for r in _runs(borders, _gap_config(cfg)):
+    for r in _runs(rays, cfg, near, far):
         for lane, pair, key in _gap_lanes(r, borders, half, len(lanes) + 1):
             lanes.append(lane)
             pairs.append(pair)
