@@ -148,6 +148,24 @@ def test_gap_lane_ids_follow_their_tracked_borders():
     assert first == again and len(set(first.values())) == 2
 
 
+def test_a_lane_found_twice_is_kept_once():
+    """The centre divider ends 2 m before a zebra; the kerbs go on to 8 m. The two lanes continue
+    across the zebra, and beyond the divider's end the kerbs alone leave a gap of two lanes on the
+    same lines: those repeat the continued lanes and go. Without the zebra they stay (the lanes go
+    on beyond the paint, in two pieces each)."""
+    kerbs = [element("boundary", line(x, -30.0, 8.0)) for x in (-4.25, 4.25)]
+    divider = element("divider", line(0.0, -30.0, 0.0))
+    zebra = np.array([[-4.25, 2.0], [4.25, 2.0], [4.25, 6.0], [-4.25, 6.0], [-4.25, 2.0]])
+    a, b = by_x(derive_lanes([*kerbs, divider, element("ped_crossing", zebra)], LaneConfig()))
+    assert (a.right_neighbor, b.left_neighbor) == (b.id, a.id)
+    for lane in (a, b):
+        assert lane.centerline[-1, 1] == pytest.approx(6.0) and lane.confidence == 1.0
+        assert KIND_UNKNOWN not in (lane.left_kind, lane.right_kind)
+    pieces = derive_lanes([*kerbs, divider], LaneConfig())
+    assert len(pieces) == 4
+    assert sorted(l.confidence for l in pieces) == [0.5, 0.5, 1.0, 1.0]
+
+
 def test_lanes_continue_across_a_ped_crossing():
     els = [
         element(n, line(x, -30.0, 10.0))

@@ -8,7 +8,7 @@
 
 With centerline elements among the inputs (4-class models) the lanes are the centerlines'
 (:mod:`.centerlines`), else the lanes between borders (:mod:`.borders`), continued across ped
-crossings (:mod:`.crossings`). Everything is computed in
+crossings (:mod:`.crossings`), without lanes found twice (:mod:`.repeats`). Everything is computed in
 the model frame (the elements' frame; ``forward`` is the vehicle's forward direction there) and
 moved into the output frame by ``output_from_model``.
 """
@@ -26,6 +26,7 @@ from .crossings import crossing_polygons, extend_across_crossings
 from .drivable import OccupancyGrid, drivable_grid
 from .ids import LaneIds, renumber
 from .lane import Lane, moved_lane
+from .repeats import drop_repeats
 
 NUSCENES_LIDAR_FORWARD = (0.0, 1.0)
 """The vehicle's forward direction in the nuScenes LiDAR frame (x right, y forward); other model
@@ -74,6 +75,7 @@ def derive_lanes(
         found = lanes_between_borders(borders, cfg, forward)
         lanes = extend_across_crossings(found.lanes, crossing_polygons(elements, cfg.min_score), cfg)
         keys = [("border", *k) if min(k) > 0 else None for k in found.border_ids]
+        lanes, keys = drop_repeats(lanes, keys, cfg)
     if ids is not None:
         renumber(lanes, ids.assign(keys))
     return lanes
