@@ -82,7 +82,7 @@
     drivable: true                                    # map/drivable (nav_msgs/OccupancyGrid, transient local)
     drivable_resolution: 0.2                          # cell size (m); the grid covers the model's range
     lane_min_width: 2.2                               # borders closer than this bound no lane (m)
-    lane_max_width: 5.5                               # borders farther apart bound no lane (m)
+    lane_max_width: 5.5                               # farther apart: two lanes (a missed divider), over twice none (m)
     # --- outputs ------------------------------------------------------------------------------
     marker_lifetime_s: 0.25                           # about two frame periods at 12 Hz (0 = forever)
     marker_line_width: 0.15

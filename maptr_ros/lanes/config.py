@@ -17,7 +17,8 @@ class LaneConfig:
         enable_lanes: derive lanes (off: no lane work at all).
         enable_drivable: compute the drivable-area grid (off: no grid work at all).
         resolution: grid cell size [m].
-        min_lane_width / max_lane_width: two borders this far apart [m] can bound a lane.
+        min_lane_width / max_lane_width: two borders this far apart [m] can bound a lane; up to
+            twice ``max_lane_width`` apart, two lanes whose divider was missed.
         nominal_lane_width: lane width assumed where a lane runs between a divider and a road
             boundary and no divider-to-divider lane of the frame tells the width [m].
         min_lane_length: shortest lane kept [m].

@@ -239,7 +239,7 @@ class NodeParams:
     )
     lane_max_width: float = _param(
         LANES.max_lane_width,
-        "widest lane: borders farther apart bound none (m)",
+        "widest lane: borders farther apart bound two (a missed divider), over twice none (m)",
         lo=0.0,
         lo_open=True,
         live=True,
