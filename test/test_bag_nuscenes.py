@@ -140,8 +140,8 @@ def test_lane_ground_truth_at_key_frames(converted):
     from maptr_ros.bag.lane_score import read_lane_topics
     from maptr_ros.bag.nuscenes_gt import sample_lane_gt
     from maptr_ros.data.nuscenes import NuScenesSamples, official_patch
-    from maptr_ros.data.nuscenes_lanes import LaneIds
     from maptr_ros.lanes.drivable import FREE, OCCUPIED, UNKNOWN
+    from maptr_ros.lanes.nuscenes_gt import LaneIds
 
     info, out = converted
     samples = NuScenesSamples(info["dataroot"], info["version"], scenes=["scene-0061"], load_images=False)

@@ -50,12 +50,6 @@ ROS_LIBRARIES = (
 ROS_FREE = tuple(p for p in RANK if RANK[p] < RANK["ros"] and p != "ros_process")
 
 
-# Import circles that exist today and are being removed; the modules of each circle. Nothing new
-# joins this list: test_no_import_cycles fails on any other circle.
-KNOWN_CYCLES: set[frozenset] = set()
-"""Import circles known to exist while they are being removed (each a strict xfail below); none today."""
-
-
 def _modules() -> dict:
     """module name -> source file of every module of the package."""
     out = {}
@@ -230,21 +224,9 @@ def test_every_part_of_the_package_has_a_layer():
     assert not missing, f"add these to LAYERS in {Path(__file__).name} (and docs/DESIGN.md): {missing}"
 
 
-def _known(cycle: list[str]) -> bool:
-    return frozenset(cycle) in KNOWN_CYCLES
-
-
 def test_no_import_cycles():
-    cycles = [c for c in import_cycles(import_graph()) if not _known(c)]
+    cycles = import_cycles(import_graph())
     assert not cycles, f"{len(cycles)} import circle(s):\n" + "\n".join(" -> ".join(c) for c in cycles)
-
-
-@pytest.mark.xfail(strict=True, reason="a known import circle, being removed (see KNOWN_CYCLES)")
-@pytest.mark.parametrize("known", sorted(sorted(k) for k in KNOWN_CYCLES), ids=" <-> ".join)
-def test_known_cycle_is_gone(known):
-    """Fails (as expected) while the circle exists; passes, and so fails the strict xfail, once it is
-    gone: then delete its KNOWN_CYCLES entry."""
-    assert frozenset(known) not in {frozenset(c) for c in import_cycles(import_graph())}
 
 
 def test_imports_follow_the_layers():

@@ -323,7 +323,7 @@ def test_sample0_lanes_match_the_map(fx, ds):
 
 
 def test_lane_ids_stable_across_frames_and_empty_frame(fx, ds):
-    from maptr_ros.data.nuscenes_lanes import LaneIds
+    from maptr_ros.lanes.nuscenes_gt import LaneIds
 
     ids = LaneIds()
     frames = [_lane_gt(fx, ds, "scene-0061", i, ids) for i in range(3)]
@@ -341,8 +341,8 @@ def test_lane_ids_stable_across_frames_and_empty_frame(fx, ds):
 def test_border_kind_rules():
     """A painted segment of the record makes a divider even away from the divider layer's lines;
     NIL segments do not; the road's edge makes a kerb; anything else is unknown."""
-    from maptr_ros.data.nuscenes_lanes import border_kind
     from maptr_ros.lanes.lane import KIND_BOUNDARY, KIND_DIVIDER, KIND_UNKNOWN
+    from maptr_ros.lanes.nuscenes_gt import border_kind
 
     border = np.stack([np.zeros(11), np.linspace(0, 10, 11), np.zeros(11)], 1)
     divider, edge = LineString([(0.3, -5), (0.3, 15)]), LineString([(-0.4, 0), (-0.4, 6)])

@@ -50,9 +50,14 @@ def sample_gt(samples, calib: dict, cam_index: int, output_frame: str, identitie
 def sample_lane_gt(samples, calib: dict, lane_ids=None):
     """Lane ground truth of a sample (:class:`~maptr_ros.lanes.synthetic_gt.LaneGroundTruth` in the
     LiDAR frame of :func:`sample_gt`'s vectors, the same patch; lane ids from ``lane_ids``, a
-    :class:`~maptr_ros.data.nuscenes_lanes.LaneIds`, where given): move it into the output frame
+    :class:`~maptr_ros.lanes.nuscenes_gt.LaneIds`, where given): move it into the output frame
     with :func:`sample_gt`'s T_output_lidar (:func:`maptr_ros.bag.demo_bag.lane_gt_to_messages`)."""
-    return samples.map_gt(calib["location"]).lane_ground_truth(calib["lidar2global"], lane_ids)
+    from maptr_ros.data.nuscenes import official_patch
+    from maptr_ros.lanes.nuscenes_gt import lane_ground_truth
+
+    return lane_ground_truth(
+        samples.map_gt(calib["location"]), official_patch(calib["lidar2global"]), lane_ids
+    )
 
 
 def keyframe_cameras(nusc) -> dict:

@@ -16,7 +16,7 @@ One bag per scene (``OUT/<scene name>/``), everything stamped with nuScenes' own
   outputs and ground truth pair by stamp;
 * ``/map/gt_lanes`` (maptr_msgs/LaneArray) and ``/map/gt_drivable`` (nav_msgs/OccupancyGrid, 0.2 m
   over the model's range, unknown outside it) with every ``/map/gt``, same frame and stamp: the
-  map expansion's lanes and lane connectors in the patch (:mod:`maptr_ros.data.nuscenes_lanes`;
+  map expansion's lanes and lane connectors in the patch (:mod:`maptr_ros.lanes.nuscenes_gt`;
   lane ids stable per lane token within the bag; connectors are the lanes whose two border kinds
   are both ``KIND_UNKNOWN``, as in the demo bag) and the road surface (road segments ∪ lanes).
 """
@@ -129,7 +129,7 @@ def scene_events(
             )
         )
     from maptr_ros.data.gt_identity import GtIdentities
-    from maptr_ros.data.nuscenes_lanes import LaneIds
+    from maptr_ros.lanes.nuscenes_gt import LaneIds
 
     identities = GtIdentities()  # one GT instance id per element across the scene
     lane_ids = LaneIds()  # one lane id per lane token across the scene

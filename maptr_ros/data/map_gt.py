@@ -307,7 +307,7 @@ def vectorize_local_map(
 
 
 # ------------------------------------------------------------------------------------------
-# the same rules for the lane ground truth (maptr_ros.data.nuscenes_lanes)
+# the same rules for the lane ground truth (maptr_ros.lanes.nuscenes_gt)
 
 
 def clip_centerlines(

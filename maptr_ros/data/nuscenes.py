@@ -13,7 +13,7 @@ the connectivity graph). Records are preselected with an STR tree on their bound
 official code intersects every record of the map; the result is the same, only faster).
 The lane ground truth of a sample (lanes, lane connectors, lane graph and drivable area, the
 ``/map/gt_lanes`` / ``/map/gt_drivable`` of the converted bags) comes from the same records
-(:meth:`NuScenesMapGT.lane_ground_truth`, :mod:`maptr_ros.data.nuscenes_lanes`).
+(:mod:`maptr_ros.lanes.nuscenes_gt`).
 
 Each sample dict holds the DESIGN.md keys (``token``, ``scene``, ``timestamp``, ``cam_names``,
 ``images``, ``intrinsics``, ``cam2ego``, ``lidar2ego``, ``ego2global``, ``vectors``) and, because
@@ -195,14 +195,6 @@ class NuScenesMapGT:
             [self._polys[name].geoms[i] for i in self._polys[name].query(patch_polygon)]
             for name in ("road_segment", "lane")
         )
-
-    def lane_ground_truth(self, lidar2global: np.ndarray, ids=None):
-        """GT lanes and drivable area around a LiDAR pose (lidar2global (4, 4)) in the patch's
-        local frame (:func:`maptr_ros.data.nuscenes_lanes.lane_ground_truth`; ``ids``: a
-        :class:`~maptr_ros.data.nuscenes_lanes.LaneIds` keeping ids per token across frames)."""
-        from .nuscenes_lanes import lane_ground_truth
-
-        return lane_ground_truth(self, official_patch(lidar2global), ids)
 
     def vectors(
         self, lidar2global: np.ndarray, class_ids: Sequence[int] = map_gt.ALL_CLASS_IDS

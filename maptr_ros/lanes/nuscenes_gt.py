@@ -35,7 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import map_gt
+from maptr_ros.data import map_gt
 
 BORDER_SEARCH = 8.0
 """Farthest a lane polygon's edge is looked for from the centerline [m]."""
@@ -68,7 +68,7 @@ class LaneIds:
 
 def _longest_piece(parts) -> np.ndarray | None:
     """The longest (n, 2) piece, None when shorter than the GT minimum."""
-    from maptr_ros.lanes.synthetic_gt import MIN_GT_LANE_LENGTH
+    from .synthetic_gt import MIN_GT_LANE_LENGTH
 
     def length(p):
         return float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
@@ -79,7 +79,7 @@ def _longest_piece(parts) -> np.ndarray | None:
 
 def _ring_segments(polygon) -> tuple:
     """(a (S, 3), b (S, 3)) edges of a polygon's rings (local frame)."""
-    from maptr_ros.lanes.polylines import segments
+    from .polylines import segments
 
     rings = [polygon.exterior, *polygon.interiors] if polygon.geom_type == "Polygon" else []
     if polygon.geom_type == "MultiPolygon":
@@ -101,7 +101,7 @@ def lane_borders(centerline: np.ndarray, polygon) -> tuple:
     """(left (N, 3) or (0, 3), right (N, 3) or (0, 3), width) of a centerline (N, 3) inside its lane
     polygon (local frame): the polygon's edges along the normals, the ray origins at the two ends
     moved a little inwards along the line so a ray does not run along the end edge."""
-    from maptr_ros.lanes.polylines import arc_lengths, cast_rays, left_normals, tangents
+    from .polylines import arc_lengths, cast_rays, left_normals, tangents
 
     empty = np.zeros((0, 3))
     if polygon is None or polygon.is_empty or len(centerline) < 2:
@@ -144,7 +144,7 @@ def _share_near(points: np.ndarray, geometry) -> float:
 def border_kind(record: dict, side: str, border: np.ndarray, dividers, road_edge) -> int:
     """``KIND_*`` of one side of a lane (see the module docstring): ``dividers`` / ``road_edge``
     shapely lines in the border's frame."""
-    from maptr_ros.lanes.lane import KIND_BOUNDARY, KIND_DIVIDER, KIND_UNKNOWN
+    from .lane import KIND_BOUNDARY, KIND_DIVIDER, KIND_UNKNOWN
 
     if _painted(record, side) or _share_near(border, dividers) >= KIND_SHARE:
         return KIND_DIVIDER
@@ -179,9 +179,9 @@ def lane_ground_truth(nusc_map, patch: map_gt.Patch, ids: LaneIds | None = None)
     from shapely import force_2d
     from shapely.ops import unary_union
 
-    from maptr_ros.lanes.lane import KIND_BOUNDARY, Lane, change_across
-    from maptr_ros.lanes.polylines import as_points3, left_normals, resample, tangents
-    from maptr_ros.lanes.synthetic_gt import GT_STEP, LaneGroundTruth
+    from .lane import KIND_BOUNDARY, Lane, change_across
+    from .polylines import as_points3, left_normals, resample, tangents
+    from .synthetic_gt import GT_STEP, LaneGroundTruth
 
     ids = ids if ids is not None else LaneIds()
     patch_poly = patch.polygon
