@@ -6,11 +6,13 @@ predictions), neighbour-link accuracy.
     .venv/bin/python bench/lanes_on_synthetic.py --scenes 10 --frames-per-scene 4 --world fixed
 
 The network runs with every score kept (for the element AP); the lanes and the grid take the
-elements at or above ``--score-threshold`` (the node's default), as the node would publish them.
+elements at or above ``--score-threshold`` (the node's default), as the node would publish them
+without tracking (per-frame elements; the node's path, ``maptr-demo --offline``, tracks them).
 Lane GT sets (``lane_AP``): ``arm`` every road lane in view (lane connectors through junctions
 left out: a 3-class model sees no border there), ``arm_long`` those at least ``min_lane_length`` in
-view, ``arm_painted`` those with at least ``min_lane_length`` of painted divider alongside (what
-borders can show), ``all`` connectors included. Prints one JSON object.
+view (the set ``maptr-score-bag`` scores as ``road``), ``arm_painted`` those with at least
+``min_lane_length`` of painted divider alongside (what borders can show), ``all`` connectors
+included. Prints one JSON object.
 """
 
 from __future__ import annotations
