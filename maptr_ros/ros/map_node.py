@@ -543,8 +543,20 @@ def _check_topic_overrides(argv) -> None:
         check_camera_topic(name, value)
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt
+class _Signals:
+    """SIGINT / SIGTERM: during start-up they raise KeyboardInterrupt (the start-up ends with one
+    line); once the node spins they only set ``stop``, which the spin loop checks after each wait.
+    An exception raised from a signal handler lands in whatever runs at that moment, and inside
+    an rclpy call pybind11 turns it into a RuntimeError (``Unable to convert call argument``)."""
+
+    def __init__(self):
+        self.spinning = False
+        self.stop = False
+
+    def __call__(self, signum, frame):
+        self.stop = True
+        if not self.spinning:
+            raise KeyboardInterrupt
 
 
 FINALIZED_LINGER_S = 1.0
@@ -565,11 +577,11 @@ def main(args=None) -> int:
     node = None
     executor = None
     code = 0
-    spinning = False
     # SIGINT / SIGTERM end the spin loop here, so the worker stops while the context is still valid
     # (rclpy's own handlers shut the context down first: the worker's last publish then failed).
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # see maptr_ros/ros/__init__.py
-    signal.signal(signal.SIGTERM, _terminate)
+    signals = _Signals()
+    signal.signal(signal.SIGINT, signals)  # see maptr_ros/ros/__init__.py
+    signal.signal(signal.SIGTERM, signals)
     try:
         _check_params_files(sys.argv if args is None else args)
         _check_topic_overrides(sys.argv if args is None else args)
@@ -583,34 +595,42 @@ def main(args=None) -> int:
                 if trigger() != SUCCESS:
                     raise SystemExit(1)
             node.autostarting = False
-        spinning = True
-        while rclpy.ok() and not node.finalized:  # a timeout: the signal handlers run (the wait is in C)
-            executor.spin_once(timeout_sec=0.25)
-        if node.finalized:
+        signals.spinning = True
+        while rclpy.ok() and not node.finalized and not signals.stop:
+            executor.spin_once(timeout_sec=0.25)  # a timeout: the signal handlers run (the wait is in C)
+        if node.finalized and not signals.stop:
             _linger(executor, FINALIZED_LINGER_S)
     except (KeyboardInterrupt, ExternalShutdownException):
-        if not spinning:
+        if not signals.spinning:
             print("map_node: interrupted during start-up", file=sys.stderr)
     except SystemExit as exc:
         code = int(exc.code or 0)
     except Exception as exc:
+        if signals.stop:  # a signal's KeyboardInterrupt, wrapped by the C call it landed in
+            if not signals.spinning:
+                print("map_node: interrupted during start-up", file=sys.stderr)
+            return _shut_down(node, executor, 0)
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         kind = "" if isinstance(exc, ValueError) else f"{type(exc).__name__}: "
         msg = f"map_node: {kind}{text}"
         (node.get_logger().fatal(msg) if node else print(msg, file=sys.stderr))
         code = 1
-    finally:
-        try:
-            if node is not None:
-                node.release()
-                if executor is not None:
-                    executor.remove_node(node)
-                node.destroy_node()
+    return _shut_down(node, executor, code)
+
+
+def _shut_down(node, executor, code: int) -> int:
+    """Release the node, the executor and the context; returns ``code``."""
+    try:
+        if node is not None:
+            node.release()
             if executor is not None:
-                executor.shutdown()
-            rclpy.try_shutdown()
-        except KeyboardInterrupt:  # a second Ctrl-C while shutting down
-            pass
+                executor.remove_node(node)
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+    except KeyboardInterrupt:  # a second Ctrl-C while shutting down
+        pass
     return code
 
 
