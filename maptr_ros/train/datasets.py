@@ -160,6 +160,11 @@ def build_cache(
 
     Reuses a complete cache whose ``info.json`` matches; rebuilds anything else (``workers``
     processes render / read frames in parallel). Returns cache_dir.
+
+    The worker processes are started fresh (``spawn``) and get ``samples`` pickled: a fork of a
+    process whose other threads (torch's, OpenCV's, a test runner's) hold a lock can hang in the
+    child. So a worker costs one interpreter start and a copy of ``samples`` (nuScenes: its
+    tables).
     """
     info = cache_info(source, cfg)
     info_path = os.path.join(cache_dir, "info.json")
@@ -178,7 +183,7 @@ def build_cache(
     if workers > 1:
         import multiprocessing as mp
 
-        pool = mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(samples, cfg))
+        pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(samples, cfg))
         rows = pool.imap(_prepare_frame, range(num), chunksize=4)
     else:
         pool = None
