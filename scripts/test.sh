@@ -13,4 +13,4 @@ cd "$ROOT"
 if [ "$#" -eq 0 ]; then
   set -- -n "${MAPTR_TEST_WORKERS:-2}" --dist loadfile test
 fi
-exec "$VENV/bin/python" -m pytest -q -p no:cacheprovider --timeout=600 "$@"
+exec "$VENV/bin/python" -m pytest -q -p no:cacheprovider --timeout=300 "$@"
