@@ -189,6 +189,9 @@ def test_openvino_int8_agrees_with_torch_fp32_within_its_tolerance(shipped, int8
 
     types = {op.get_output_element_type(0) for op in ov.Core().read_model(str(engine.path)).get_ops()}
     assert ov.Type.i8 in types or ov.Type.u8 in types, types
+    # the float image part (the depth net) runs in bf16 where the CPU has it: two compiled parts
+    bf16 = "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    assert len(engine.parts) == (2 if bf16 else 1)
 
 
 @pytest.mark.slow

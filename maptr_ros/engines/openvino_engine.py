@@ -16,11 +16,13 @@ from .layout import (
     read_openvino_metadata,
 )
 
-HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16", "int8": "f32"}
-"""precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part (``int8``: the quantised
-layers run int8 whatever the hint; the rest in f32)."""
+HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16", "int8": "bf16"}
+"""precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part. ``int8``: the quantised
+layers run int8 whatever the hint; the float layers of the image part (the LSS depth net, left
+out of the quantisation) run in bf16 where the CPU has it (as in ``bf16all``), else f32; the
+rest in f32."""
 
-BF16_PART = {"bf16": "/model/img_neck/", "bf16all": "/model/lss/depth_net/"}
+BF16_PART = {"bf16": "/model/img_neck/", "bf16all": "/model/lss/depth_net/", "int8": "/model/lss/depth_net/"}
 """precision -> the last block of the image part that runs in bf16 (ONNX node-name prefix).
 ``bf16``: backbone + neck (the official mixed-precision policy); ``bf16all``: the LSS depth net
 too. What follows (frustum geometry, BEV pooling, BEV convolutions, decoder) runs in f32: with the
@@ -86,8 +88,8 @@ class OpenVinoEngine:
                 f"backend 'openvino' runs {'/'.join(HINTS)} (precision '{precision}')"
             )
         core = ov.Core()
-        if HINTS[precision] == "bf16":
-            caps = core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+        caps = core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+        if HINTS[precision] == "bf16" and precision != "int8":
             if "BF16" not in caps:
                 raise EngineUnavailableError(
                     f"backend 'openvino' precision '{precision}': this CPU has no bf16 support ({caps})"
@@ -108,7 +110,7 @@ class OpenVinoEngine:
             raise EngineFileError(f"{path}: {kind}; precision '{precision}' needs the other kind")
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": torch.get_num_threads()}
         self.path, self.precision = path, precision
-        if precision in ("fp32", "int8"):
+        if precision == "fp32" or (precision == "int8" and "BF16" not in caps):
             parts = [ov_model]
         else:
             parts = list(split_model(ov_model, BF16_PART[precision]))
