@@ -216,10 +216,13 @@ class LaneRecord:
     outgoing: Sequence[str] = ()
 
 
-def _clip_centerlines(
+def clip_centerlines(
     lanes: Iterable[LaneRecord], patch: Patch
 ) -> dict[str, tuple[list[np.ndarray], LaneRecord]]:
-    """token -> (local parts as rounded point arrays, record) for the lanes the patch meets."""
+    """token -> (local parts (n, 2) of the centre line inside the patch, record) of the lanes the
+    patch meets: the centerline GT's cut (valid polygon meeting the patch, xy rounded to 3
+    decimals), before the lane graph joins them; the lane GT uses it too
+    (:mod:`maptr_ros.lanes.nuscenes_gt`)."""
     patch_poly = patch.polygon
     out: dict[str, tuple[list[np.ndarray], LaneRecord]] = {}
     for lane in lanes:
@@ -249,7 +252,7 @@ def centerline_instances(lanes: Iterable[LaneRecord], patch: Patch) -> list[Line
     linked lanes also in the patch). Paths: ``all_simple_paths`` from every node without
     incoming edges to the nodes without outgoing edges, each simplified by 0.2 m.
     """
-    clipped = _clip_centerlines(lanes, patch)
+    clipped = clip_centerlines(lanes, patch)
     graph = nx.DiGraph()
     for _token, (parts, lane) in clipped.items():
         start_pt, end_pt = tuple(parts[0][0]), tuple(parts[-1][-1])
@@ -307,16 +310,7 @@ def vectorize_local_map(
 
 
 # ------------------------------------------------------------------------------------------
-# the same rules for the lane ground truth (maptr_ros.lanes.nuscenes_gt)
-
-
-def clip_centerlines(
-    lanes: Iterable[LaneRecord], patch: Patch
-) -> dict[str, tuple[list[np.ndarray], LaneRecord]]:
-    """token -> (local parts (n, 2) of the centre line inside the patch, record) of the lanes the
-    patch meets: the centerline GT's cut (valid polygon meeting the patch, xy rounded to 3
-    decimals), before the lane graph joins them."""
-    return _clip_centerlines(lanes, patch)
+# the road surface of the lane ground truth (maptr_ros.lanes.nuscenes_gt)
 
 
 def road_surface(

@@ -89,11 +89,11 @@ class OpenVinoEngine:
             )
         core = ov.Core()
         caps = core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
-        if HINTS[precision] == "bf16" and precision != "int8":
-            if "BF16" not in caps:
-                raise EngineUnavailableError(
-                    f"backend 'openvino' precision '{precision}': this CPU has no bf16 support ({caps})"
-                )
+        bf16_part = HINTS[precision] == "bf16" and "BF16" in caps  # int8 without bf16: all of it f32
+        if HINTS[precision] == "bf16" and not bf16_part and precision != "int8":
+            raise EngineUnavailableError(
+                f"backend 'openvino' precision '{precision}': this CPU has no bf16 support ({caps})"
+            )
         is_onnx = str(path).endswith(".onnx")
         if is_onnx:  # refused before OpenVINO reads it (its errors run over many lines)
             check_metadata(read_onnx_metadata(path), cfg, model_sha256, path)
@@ -110,10 +110,7 @@ class OpenVinoEngine:
             raise EngineFileError(f"{path}: {kind}; precision '{precision}' needs the other kind")
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": torch.get_num_threads()}
         self.path, self.precision = path, precision
-        if precision == "fp32" or (precision == "int8" and "BF16" not in caps):
-            parts = [ov_model]
-        else:
-            parts = list(split_model(ov_model, BF16_PART[precision]))
+        parts = list(split_model(ov_model, BF16_PART[precision])) if bf16_part else [ov_model]
         hints = ["bf16", "f32"] if len(parts) == 2 else ["f32"]
         self.parts = []
         for part, hint in zip(parts, hints):

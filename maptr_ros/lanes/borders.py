@@ -170,6 +170,12 @@ def _cast(borders, cfg: LaneConfig, reach: float) -> _Rays:
     return _Rays(samples, keep, hits)
 
 
+def _sides(r: _Run) -> tuple:
+    """(left samples (K, 3), right samples (K, 3), left border index, right border index) of the
+    lane of run ``r``."""
+    return (r.hits, r.own, r.other, r.line) if r.side > 0 else (r.own, r.hits, r.line, r.other)
+
+
 def _runs(rays: _Rays, cfg: LaneConfig, near: float, far: float) -> list[_Run]:
     """Stretches of samples whose rays first meet the same border ``near`` .. ``far`` away."""
     found = []
@@ -276,8 +282,7 @@ def _gap_lanes(r: _Run, borders, half: float, first_id: int) -> list:
     half-way between two dividers or two kerbs; from a divider to a kerb, one lane width
     (``2 * half``, at most half-way) from the divider. The two lanes are each other's neighbours;
     their keys: the gap's two track ids and the one of the border the lane runs along."""
-    left, right = (r.hits, r.own) if r.side > 0 else (r.own, r.hits)
-    li, ri = (r.other, r.line) if r.side > 0 else (r.line, r.other)
+    left, right, li, ri = _sides(r)
     lb, rb = borders[li], borders[ri]
     v = right - left
     w = np.maximum(np.linalg.norm(v[:, :2], axis=1, keepdims=True), 1e-9)
@@ -309,8 +314,7 @@ def lanes_between_borders(borders: list[Border], cfg: LaneConfig, forward=(0.0, 
     half = _nominal_width(runs_, borders, cfg) / 2.0
     lanes, pairs, keys = [], [], []
     for r in runs_:
-        li, ri = (r.other, r.line) if r.side > 0 else (r.line, r.other)
-        left, right = (r.hits, r.own) if r.side > 0 else (r.own, r.hits)
+        left, right, li, ri = _sides(r)
         score = min(borders[li].score, borders[ri].score)
         lanes.append(_lane(left, right, borders[li], borders[ri], half, len(lanes) + 1, score))
         pairs.append((li, ri))

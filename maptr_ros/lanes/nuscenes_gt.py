@@ -68,10 +68,11 @@ class LaneIds:
 
 def _longest_piece(parts) -> np.ndarray | None:
     """The longest (n, 2) piece, None when shorter than the GT minimum."""
+    from .polylines import arc_lengths
     from .synthetic_gt import MIN_GT_LANE_LENGTH
 
     def length(p):
-        return float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+        return float(arc_lengths(p)[-1]) if len(p) > 1 else 0.0
 
     best = max(parts, key=length)
     return best if length(best) >= MIN_GT_LANE_LENGTH else None
@@ -79,13 +80,12 @@ def _longest_piece(parts) -> np.ndarray | None:
 
 def _ring_segments(polygon) -> tuple:
     """(a (S, 3), b (S, 3)) edges of a polygon's rings (local frame)."""
-    from .polylines import segments
+    from .polylines import as_points3, segments
 
     rings = [polygon.exterior, *polygon.interiors] if polygon.geom_type == "Polygon" else []
     if polygon.geom_type == "MultiPolygon":
         rings = [r for p in polygon.geoms for r in (p.exterior, *p.interiors)]
-    pts = [np.concatenate([np.asarray(r.coords)[:, :2], np.zeros((len(r.coords), 1))], axis=1) for r in rings]
-    a, b, _ = segments(pts)
+    a, b, _ = segments([as_points3(np.asarray(r.coords)[:, :2]) for r in rings])
     return a, b
 
 
@@ -184,7 +184,6 @@ def lane_ground_truth(nusc_map, patch: map_gt.Patch, ids: LaneIds | None = None)
     from .synthetic_gt import GT_STEP, LaneGroundTruth
 
     ids = ids if ids is not None else LaneIds()
-    patch_poly = patch.polygon
     wide = replace(patch, height=patch.height + 2 * SURFACE_MARGIN, width=patch.width + 2 * SURFACE_MARGIN)
     records = nusc_map.lane_records(wide.polygon)
     clipped = map_gt.clip_centerlines([lane for _, _, lane in records], patch)
@@ -235,6 +234,8 @@ def lane_ground_truth(nusc_map, patch: map_gt.Patch, ids: LaneIds | None = None)
                 gt.right_neighbor = _neighbour(right, -n, lane_polys, lane_id)
             gt.left_change, gt.right_change = change_across(gt.left_kind), change_across(gt.right_kind)
         lanes.append(gt)
-    drivable = map_gt.road_surface(*nusc_map.surface_polygons(patch_poly), patch)
+    drivable = map_gt.road_surface(roads, lane_areas, patch)  # the wider query holds the patch's
     names = {v: k for k, v in by_token.items()}
-    return LaneGroundTruth(lanes, names, connectors, {}, drivable, patch.to_local(patch_poly), dict(by_token))
+    return LaneGroundTruth(
+        lanes, names, connectors, {}, drivable, patch.to_local(patch.polygon), dict(by_token)
+    )
