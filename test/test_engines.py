@@ -100,6 +100,27 @@ def test_openvino_ir_keeps_the_metadata_and_the_outputs(exported, tmp_path):
         build_engine("openvino", e["model"], e["cfg"], model_file=other, engine_file=xml)
 
 
+def test_openvino_runs_the_geometry_again_when_the_calibration_changes(exported):
+    """The calibration-only part (the frustum's BEV cells) runs once per calibration: a moved
+    camera gives that camera's outputs, and going back gives the first ones again."""
+    e = exported
+    engine = build_engine(
+        "openvino", e["model"], e["cfg"], model_file=DEFAULT_MODEL_FILE, engine_file=e["onnx"]
+    )
+    static_inputs = {n for _, names, _ in engine.static for n in names}
+    assert engine.static and static_inputs <= {"intrinsics", "cam2ego", "lidar2ego", "img_aug"}
+    assert not any(set(names) & {"img", "feats"} for _, names, _ in engine.static)
+    moved = {k: v.clone() for k, v in e["batch"].items()}
+    moved["cam2ego"][0, :, 1, 3] += 2.0  # every camera 2 m to the left
+    ref = {}
+    for name, batch in (("first", e["batch"]), ("moved", moved), ("first again", e["batch"])):
+        comp, ok = check_engine(engine, e["model"], e["cfg"], batch)
+        assert ok, f"{name}: {comp.summary()}"
+        ref[name] = engine(batch)
+    np.testing.assert_array_equal(ref["first"][1].numpy(), ref["first again"][1].numpy())
+    assert (ref["first"][1] - ref["moved"][1]).abs().max() > 0.01  # the move shows
+
+
 def test_exported_file_of_another_model_is_refused(exported, tmp_path):
     e = exported
     cfg2 = e["cfg"].replace(num_vec_one2one=e["cfg"].num_vec_one2one // 2)

@@ -1,5 +1,6 @@
 """Model building blocks against straightforward references written here."""
 
+import itertools
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ from maptr_ros.geometry import lidar2img
 from maptr_ros.model import get_config
 from maptr_ros.model.attention import BEVDeformableAttention, deformable_sample
 from maptr_ros.model.decoder import DecoderLayer
-from maptr_ros.model.lss import bev_pool, frustum_to_lidar, make_frustum, voxel_indices
+from maptr_ros.model.lss import frustum_to_lidar, make_frustum, splat, voxel_indices
 
 torch.set_num_threads(1)  # robust when other processes share the cores
 
@@ -66,18 +67,22 @@ def test_deformable_attention_init_and_residual():
     torch.testing.assert_close(out0, q)
 
 
-def test_bev_pool_equals_naive_loop():
+def test_splat_equals_naive_loop():
     g = torch.Generator().manual_seed(1)
-    b, m, c, cells = 2, 300, 5, 17
-    feats = torch.randn(b, m, c, generator=g, dtype=torch.float64)
-    cell = torch.randint(0, cells, (b, m), generator=g)
-    valid = torch.rand(b, m, generator=g) > 0.3
-    got = bev_pool(feats, cell, valid, cells)
+    b, n, d, h, w, c, cells = 2, 3, 4, 2, 5, 6, 17
+    depth = torch.rand(b, n, d, h, w, generator=g, dtype=torch.float64)
+    ctx = torch.randn(b, n, h, w, c, generator=g, dtype=torch.float64)
+    cell = torch.randint(0, cells, (b, n, d, h, w), generator=g)
+    valid = torch.rand(b, n, d, h, w, generator=g) > 0.3
+    ctx[0, 0, 0, 0] = 1e6  # what an invalid point carries must not show
+    valid[0, 0, :, 0, 0] = False
+    got = splat(depth, ctx, cell, valid, cells)
     ref = torch.zeros(b, cells, c, dtype=torch.float64)
-    for bi in range(b):
-        for i in range(m):
-            if valid[bi, i]:
-                ref[bi, cell[bi, i]] += feats[bi, i]
+    for idx in itertools.product(*(range(k) for k in (b, n, d, h, w))):
+        bi, ni, di, hi, wi = idx
+        if valid[idx]:
+            ref[bi, cell[idx]] += depth[idx] * ctx[bi, ni, hi, wi]
+    assert got.dtype == torch.float32
     torch.testing.assert_close(got, ref.float(), rtol=1e-5, atol=1e-5)
 
 

@@ -19,8 +19,10 @@ if TYPE_CHECKING:
     from maptr_ros.model.config import ModelConfig
 
 EXPORT_FORMAT = "maptr_ros.export"
-EXPORT_VERSION = 1
+EXPORT_VERSION = 2
 INPUT_NAMES = ("img", "intrinsics", "cam2ego", "lidar2ego", "img_aug")
+CALIBRATION_INPUTS = INPUT_NAMES[1:]
+"""The inputs that describe the rig (the same frame after frame), not the images."""
 OUTPUT_NAMES = ("cls", "pts")
 METADATA_KEYS = ("format", "version", "config", "model_sha256", "inputs", "outputs")
 OPTIONAL_KEYS = ("precision", "calibration")

@@ -1,5 +1,10 @@
 """OpenVINO on the CPU from an exported ONNX file or IR; bf16 through the inference precision hint,
-int8 from an NNCF-quantised IR (:mod:`maptr_ros.engines.quantize`)."""
+int8 from an NNCF-quantised IR (:mod:`maptr_ros.engines.quantize`).
+
+The part of the graph that depends on the calibration alone (the LSS frustum geometry and its
+BEV cell of every frustum point, the depth net's camera-parameter input) is cut out as its own
+model (:func:`split_static`) and run only when the calibration changes: a car's rig does not
+change from frame to frame, and this is the precomputation BEVPoolv2 makes, here for any graph."""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ import numpy as np
 import torch
 
 from .layout import (
+    CALIBRATION_INPUTS,
     INPUT_NAMES,
     OUTPUT_NAMES,
     EngineFileError,
@@ -74,6 +80,61 @@ def split_model(ov_model, prefix: str):
     return image, head
 
 
+def _dependencies(ov_model) -> dict[str, set[str]]:
+    """Node name -> the names of the Parameters it depends on (empty for constants)."""
+    deps: dict[str, set[str]] = {}
+    for op in ov_model.get_ordered_ops():
+        if op.get_type_name() == "Parameter":
+            deps[op.get_friendly_name()] = {op.get_friendly_name()}
+        else:
+            deps[op.get_friendly_name()] = set().union(
+                *(deps[i.get_source_output().get_node().get_friendly_name()] for i in op.inputs())
+            )
+    return deps
+
+
+def split_static(ov_model, static_inputs, prefix: str = "static"):
+    """Cut out of ``ov_model`` the nodes that depend on ``static_inputs`` (Parameter names) alone
+    -> (static model or None, the rest, the names of the rest's new Parameters). The static
+    model's outputs are, in order, the values the rest reads from it as those Parameters
+    (``{prefix}_0``, ``{prefix}_1``, ...). None and ``ov_model`` itself where nothing depends on
+    the static inputs alone."""
+    from openvino import Model
+    from openvino import opset13 as ops
+
+    deps = _dependencies(ov_model)
+    static = {
+        op.get_friendly_name()
+        for op in ov_model.get_ordered_ops()
+        if op.get_type_name() != "Result"
+        and deps[op.get_friendly_name()]
+        and deps[op.get_friendly_name()] <= set(static_inputs)
+    }
+    results, names = [], []
+    for op in ov_model.get_ordered_ops():
+        if op.get_friendly_name() not in static or op.get_type_name() == "Parameter":
+            continue
+        for out in op.outputs():
+            readers = [t for t in out.get_target_inputs() if t.get_node().get_friendly_name() not in static]
+            if not readers:
+                continue
+            name = f"{prefix}_{len(names)}"
+            param = ops.parameter(out.get_partial_shape(), out.get_element_type(), name=name)
+            results.append(ops.result(out))
+            for t in readers:
+                t.replace_source_output(param.output(0))
+            names.append(name)
+    if not names:
+        return None, ov_model, []
+    static_model = Model(results, _upstream_parameters([r.output(0) for r in results]), prefix)
+    rest = list(ov_model.get_results())
+    return static_model, Model(rest, _upstream_parameters([r.output(0) for r in rest]), "rest"), names
+
+
+def _parameter_names(ov_model) -> list[str]:
+    return [p.get_friendly_name() for p in ov_model.get_parameters()]
+
+
 class OpenVinoEngine:
     """``engine(batch) -> (cls (1,V,C), pts (1,V,P,code))`` float32 CPU tensors; latency mode,
     torch's current thread count."""
@@ -112,20 +173,39 @@ class OpenVinoEngine:
         self.path, self.precision = path, precision
         parts = list(split_model(ov_model, BF16_PART[precision])) if bf16_part else [ov_model]
         hints = ["bf16", "f32"] if len(parts) == 2 else ["f32"]
-        self.parts = []
-        for part, hint in zip(parts, hints):
+        self.static, self.parts = [], []  # (request, input names, {value name: compiled output})
+        self._static_key, self._static_values = None, {}
+        for i, (part, hint) in enumerate(zip(parts, hints)):
+            static, part, static_names = split_static(part, CALIBRATION_INPUTS, f"static{i}")
+            if static is not None:  # geometry: f32 whatever the part's hint
+                compiled = core.compile_model(static, "CPU", {**config, "INFERENCE_PRECISION_HINT": "f32"})
+                outputs = {n: compiled.output(k) for k, n in enumerate(static_names)}
+                self.static.append((compiled.create_infer_request(), _parameter_names(static), outputs))
             compiled = core.compile_model(part, "CPU", {**config, "INFERENCE_PRECISION_HINT": hint})
-            names = [p.get_friendly_name() for p in part.get_parameters()]
-            if part is parts[-1]:
+            if i == len(parts) - 1:
                 outputs = {k: next(o for o in compiled.outputs if k in o.get_names()) for k in OUTPUT_NAMES}
             else:
                 outputs = {"feats": compiled.output(0)}
-            self.parts.append((compiled.create_infer_request(), names, outputs))
+            self.parts.append((compiled.create_infer_request(), _parameter_names(part), outputs))
+
+    def _static_inputs(self, values: dict) -> dict:
+        """The static models' outputs for this calibration: run again only when it changed."""
+        key = tuple(values[k].tobytes() for k in CALIBRATION_INPUTS)
+        if key != self._static_key:
+            self._static_values = {}
+            for request, names, outputs in self.static:
+                result = request.infer({n: values[n] for n in names})
+                self._static_values.update({k: np.array(result[o]) for k, o in outputs.items()})
+            self._static_key = key
+        return self._static_values
 
     def __call__(self, batch):
         values = {k: np.ascontiguousarray(batch[k].detach().cpu().numpy(), np.float32) for k in INPUT_NAMES}
+        values.update(self._static_inputs(values))
         for request, names, outputs in self.parts:
-            result = request.infer({n: values[n] for n in names})
+            # no copies: the inputs are read in place, and an output is read before its request
+            # runs again (the next part reads ``feats`` at once; ``cls`` / ``pts`` are copied below)
+            result = request.infer({n: values[n] for n in names}, share_inputs=True, share_outputs=True)
             values.update({k: result[o] for k, o in outputs.items()})
         cls, pts = (np.array(values[k], np.float32) for k in OUTPUT_NAMES)
         return torch.from_numpy(cls), torch.from_numpy(pts)

@@ -5,7 +5,9 @@ What is quantised: the convolutions and the matrix products of the backbone, the
 convolutions, the decoder's attention, FFN, value and output projections and the class branches.
 What stays float (:data:`IGNORED_PATTERNS`): every layer whose output is a position (the
 reference-point projection, the deformable attentions' sampling offsets and attention weights,
-the point regression branches), and the whole LSS view transform before the BEV convolutions:
+the last layer of each point regression branch; its hidden layers are quantised, which cost the
+shipped ``tiny`` weights 0.04 mAP on the val split and makes ``r18_realtime`` about 5 % faster),
+and the whole LSS view transform before the BEV convolutions:
 the frustum geometry and the depth net (7-8 % of the FLOPs of ``tiny`` / ``r18_realtime``; its
 depth distribution places every image feature in the BEV: quantised, it cost the shipped
 ``tiny`` weights 1.5 mAP on the val split, left in float 0.1). The sampling itself (GridSample),
@@ -35,7 +37,7 @@ IGNORED_PATTERNS = (
     r".*/reference_points/.*",
     r".*/sampling_offsets/.*",
     r".*/attention_weights/.*",
-    r".*/reg_branches\.\d+/.*",
+    r".*/reg_branches\.\d+/reg_branches\.\d+\.4/.*",
     r"/model/lss/(?!downsample/).*",
 )
 """ONNX node names (regular expressions, full match) that NNCF leaves in float: see the module doc."""

@@ -33,9 +33,12 @@ def deformable_sample(value, spatial_hw, sampling_locations, attention_weights):
             v, grid, mode="bilinear", padding_mode="zeros", align_corners=False
         )  # (B*h, d, P, Q)
         wts = attention_weights.to(dt).permute(0, 2, 3, 1).reshape(b * heads, 1, p, q)
-        out = sampled[:, :, 0] * wts[:, :, 0]
-        for i in range(1, p):
-            out.addcmul_(sampled[:, :, i], wts[:, :, i])  # (B*h, d, Q)
+        if torch.onnx.is_in_onnx_export():  # one Mul + ReduceSum, not a Gather per point
+            out = (sampled * wts).sum(2)
+        else:
+            out = sampled[:, :, 0] * wts[:, :, 0]
+            for i in range(1, p):
+                out.addcmul_(sampled[:, :, i], wts[:, :, i])  # (B*h, d, Q)
     return out.view(b, c, q).transpose(1, 2).to(value.dtype)
 
 

@@ -205,22 +205,28 @@ class ScatterAddRows(torch.autograd.Function):
         return g.op("ScatterND", out, rows, src, reduction_s="add")
 
 
-def bev_pool(feats, cell, valid, num_cells: int):
-    """Sum pooling: feats (B, M, C), cell (B, M) int64, valid (B, M) -> (B, num_cells, C) float32.
+def splat(depth, ctx, cell, valid, num_cells: int):
+    """Lift and sum-pool the frustum: depth (B, N, D, fH, fW) weights, ctx (B, N, fH, fW, C)
+    features, cell (B, N, D, fH, fW) int64, valid (B, N, D, fH, fW) -> (B, num_cells, C)
+    float32: for each cell the sum of ``depth * ctx`` over its valid frustum points.
 
-    One ``index_add_`` over all rays; invalid rays go to a spare cell that is cut off afterwards
-    (no masked copy of the (B*M, C) features). Accumulates in float32 whatever the feature dtype
-    (bf16 sums of many rays lose precision).
+    The mask goes into the depth weights (D values a pixel, not D x C): an invalid point adds an
+    exact zero to cell 0 of its sample, so one ``index_add_`` covers all points and its result
+    needs no cut (in ONNX a Slice copy of the whole BEV). Accumulates in float32 whatever the
+    feature dtype (bf16 sums of many rays lose precision).
     """
-    b, m, c = feats.shape
-    offset = torch.arange(b, device=feats.device).view(b, 1) * num_cells
-    flat = torch.where(valid, cell + offset, torch.full_like(cell, b * num_cells))
-    out = feats.new_zeros(b * num_cells + 1, c, dtype=torch.float32)
+    b, c = ctx.shape[0], ctx.shape[-1]
+    weight = depth * valid.to(depth.dtype)
+    feats = (weight.unsqueeze(-1) * ctx.unsqueeze(2)).reshape(-1, c).float()  # (B*M, C)
+    cell, valid = cell.reshape(b, -1), valid.reshape(b, -1)
+    offset = torch.arange(b, device=ctx.device).view(b, 1) * num_cells
+    flat = (torch.where(valid, cell, torch.zeros_like(cell)) + offset).reshape(-1)
+    out = ctx.new_zeros(b * num_cells, c, dtype=torch.float32)
     if torch.onnx.is_in_onnx_export():  # ONNX has no index_add: ScatterND with reduction "add"
-        out = ScatterAddRows.apply(out, flat.reshape(-1), feats.reshape(b * m, c).float())
+        out = ScatterAddRows.apply(out, flat, feats)
     else:
-        out.index_add_(0, flat.reshape(-1), feats.reshape(b * m, c).float())
-    return out[:-1].view(b, num_cells, c)
+        out.index_add_(0, flat, feats)
+    return out.view(b, num_cells, c)
 
 
 class LSSTransform(nn.Module):
@@ -284,10 +290,8 @@ class LSSTransform(nn.Module):
         mlp = mlp_input(intrinsics, cam2ego, img_aug).reshape(b * n, -1).to(feats.dtype)
         x = self.depth_net(feats.reshape(b * n, c, fh, fw), mlp)
         depth_logits = x[:, : self.D]
-        prob = depth_logits.softmax(dim=1)
-        ctx = x[:, self.D : self.D + self.C]
-        # (B*N, D, fH, fW, C) lifted features
-        lifted = prob.unsqueeze(-1) * ctx.permute(0, 2, 3, 1).unsqueeze(1)
+        prob = depth_logits.softmax(dim=1).view(b, n, self.D, fh, fw)
+        ctx = x[:, self.D : self.D + self.C].permute(0, 2, 3, 1).view(b, n, fh, fw, self.C)
         # geometry in float32 even under autocast (bf16 would move 35 m rays by ~0.1 m)
         with torch.no_grad(), torch.autocast(feats.device.type, enabled=False):
             geom = self.geometry(
@@ -300,7 +304,7 @@ class LSSTransform(nn.Module):
             )
             cell, valid = voxel_indices(geom, self.lower, self.dx, self.nx)
         nxy = self.nx[0] * self.nx[1]
-        pooled = bev_pool(lifted.reshape(b, -1, self.C), cell.view(b, -1), valid.view(b, -1), nxy)
+        pooled = splat(prob, ctx, cell, valid, nxy)
         bev = pooled.view(b, self.nx[1], self.nx[0], self.C).permute(0, 3, 1, 2)  # (B,C,Y,X)
         bev = bev.contiguous(
             memory_format=torch.channels_last if self.channels_last else torch.contiguous_format
