@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -228,5 +228,6 @@ class MapPipeline:
 
     def _to_elements(self, pred) -> list[MapElement]:
         """Decoded prediction -> the elements above their class's threshold, in decode order."""
-        elements = elements_from_prediction(pred, self.class_names)
-        return [e for e in elements if e.score >= self.thresholds[e.class_id]]
+        keep = np.asarray(pred.scores, np.float64) >= self.thresholds[np.asarray(pred.labels)]
+        kept = replace(pred, labels=pred.labels[keep], scores=pred.scores[keep], pts=pred.pts[keep])
+        return elements_from_prediction(kept, self.class_names)

@@ -100,3 +100,22 @@ def test_decode_topk_labels_and_metres():
     m = torch.rand(3, 20, 3)
     torch.testing.assert_close(normalize_points(denormalize_points(m, cfg.pc_range), cfg.pc_range), m)
     assert denormalize_points(torch.ones(3), cfg.pc_range).tolist() == [15.0, 30.0, 10.0]
+
+
+def test_preprocess_leaves_opencv_its_thread_count():
+    """The resizes run on one OpenCV thread; the process's own setting is back afterwards."""
+    import cv2
+
+    from maptr_ros.model.preprocess import opencv_single_threaded
+
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        preprocess_sample(_images(6, 800, 450), nuscenes_rig().calib(), get_config("tiny"))
+        assert cv2.getNumThreads() == 2
+        with pytest.raises(RuntimeError, match="inside"), opencv_single_threaded():
+            assert cv2.getNumThreads() == 1
+            raise RuntimeError("inside")
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
