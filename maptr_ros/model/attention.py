@@ -52,8 +52,9 @@ def project_channel_first(linears, x):
     """
     w = torch.cat([lin.weight for lin in linears]) if len(linears) > 1 else linears[0].weight
     b = torch.cat([lin.bias for lin in linears]) if len(linears) > 1 else linears[0].bias
-    out = [torch.addmm(b[:, None], w, xb.t()) for xb in x]
-    out = out[0][None] if len(out) == 1 else torch.stack(out)  # (B, sum C_out, L)
+    # batched, not per sample: in an exported graph the transpose then meets the one that made
+    # ``x`` from a channel-first map, and the two cancel
+    out = torch.matmul(w, x.transpose(1, 2)) + b[:, None]  # (B, sum C_out, L)
     return list(out.split([lin.out_features for lin in linears], dim=1))
 
 
