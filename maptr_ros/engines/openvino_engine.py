@@ -137,7 +137,9 @@ def _parameter_names(ov_model) -> list[str]:
 
 class OpenVinoEngine:
     """``engine(batch) -> (cls (1,V,C), pts (1,V,P,code))`` float32 CPU tensors; latency mode,
-    torch's current thread count."""
+    torch's current thread count. ``static``: the calibration-only models (run when the
+    calibration inputs change); ``parts``: the image part (bf16 where it runs in bf16) and the
+    rest, run every frame."""
 
     name = "openvino"
 
