@@ -50,11 +50,17 @@ def _upstream_parameters(outputs) -> list:
     return params
 
 
+def _model_of(results, name: str):
+    """A Model of the given Result nodes, with the Parameters they depend on."""
+    from openvino import Model
+
+    return Model(results, _upstream_parameters([r.output(0) for r in results]), name)
+
+
 def split_model(ov_model, prefix: str):
     """Cut ``ov_model`` after the block whose node names start with ``prefix`` -> (image model:
     its inputs -> ``feats``, head model: ``feats`` + the other inputs -> the outputs). The cut is
     the block's last node (topological order) whose consumers all lie outside it."""
-    from openvino import Model
     from openvino import opset13 as ops
 
     cuts = [
@@ -71,19 +77,17 @@ def split_model(ov_model, prefix: str):
         raise RuntimeError(f"cannot split the graph after {prefix!r}: no node of that name")
     cut = cuts[-1]  # the block's last node in topological order: its output (the rest are side exits)
     targets = list(cut.output(0).get_target_inputs())
-    image = Model([ops.result(cut.output(0))], _upstream_parameters([cut.output(0)]), "image")
+    image = _model_of([ops.result(cut.output(0))], "image")
     feats = ops.parameter(cut.get_output_partial_shape(0), cut.get_output_element_type(0), name="feats")
     for t in targets:
         t.replace_source_output(feats.output(0))
-    results = list(ov_model.get_results())
-    head = Model(results, _upstream_parameters([r.output(0) for r in results]), "head")
-    return image, head
+    return image, _model_of(list(ov_model.get_results()), "head")
 
 
-def _dependencies(ov_model) -> dict[str, set[str]]:
+def _dependencies(ordered_ops) -> dict[str, set[str]]:
     """Node name -> the names of the Parameters it depends on (empty for constants)."""
     deps: dict[str, set[str]] = {}
-    for op in ov_model.get_ordered_ops():
+    for op in ordered_ops:
         if op.get_type_name() == "Parameter":
             deps[op.get_friendly_name()] = {op.get_friendly_name()}
         else:
@@ -99,19 +103,14 @@ def split_static(ov_model, static_inputs, prefix: str = "static"):
     model's outputs are, in order, the values the rest reads from it as those Parameters
     (``{prefix}_0``, ``{prefix}_1``, ...). None and ``ov_model`` itself where nothing depends on
     the static inputs alone."""
-    from openvino import Model
     from openvino import opset13 as ops
 
-    deps = _dependencies(ov_model)
-    static = {
-        op.get_friendly_name()
-        for op in ov_model.get_ordered_ops()
-        if op.get_type_name() != "Result"
-        and deps[op.get_friendly_name()]
-        and deps[op.get_friendly_name()] <= set(static_inputs)
-    }
+    ordered = ov_model.get_ordered_ops()
+    deps, allowed = _dependencies(ordered), set(static_inputs)
+    nodes = [op.get_friendly_name() for op in ordered if op.get_type_name() != "Result"]
+    static = {n for n in nodes if deps[n] and deps[n] <= allowed}
     results, names = [], []
-    for op in ov_model.get_ordered_ops():
+    for op in ordered:
         if op.get_friendly_name() not in static or op.get_type_name() == "Parameter":
             continue
         for out in op.outputs():
@@ -126,9 +125,7 @@ def split_static(ov_model, static_inputs, prefix: str = "static"):
             names.append(name)
     if not names:
         return None, ov_model, []
-    static_model = Model(results, _upstream_parameters([r.output(0) for r in results]), prefix)
-    rest = list(ov_model.get_results())
-    return static_model, Model(rest, _upstream_parameters([r.output(0) for r in rest]), "rest"), names
+    return _model_of(results, prefix), _model_of(list(ov_model.get_results()), "rest"), names
 
 
 def _parameter_names(ov_model) -> list[str]:
@@ -153,7 +150,7 @@ class OpenVinoEngine:
         core = ov.Core()
         caps = core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
         bf16_part = HINTS[precision] == "bf16" and "BF16" in caps  # int8 without bf16: all of it f32
-        if HINTS[precision] == "bf16" and not bf16_part and precision != "int8":
+        if precision in ("bf16", "bf16all") and not bf16_part:
             raise EngineUnavailableError(
                 f"backend 'openvino' precision '{precision}': this CPU has no bf16 support ({caps})"
             )

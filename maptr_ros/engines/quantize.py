@@ -6,7 +6,7 @@ convolutions, the decoder's attention, FFN, value and output projections and the
 What stays float (:data:`IGNORED_PATTERNS`): every layer whose output is a position (the
 reference-point projection, the deformable attentions' sampling offsets and attention weights,
 the last layer of each point regression branch; its hidden layers are quantised, which cost the
-shipped ``tiny`` weights 0.04 mAP on the val split and makes ``r18_realtime`` about 5 % faster),
+shipped ``tiny`` weights 0.04 mAP on the val split and makes ``r18_realtime`` about 4 % faster),
 and the whole LSS view transform before the BEV convolutions:
 the frustum geometry and the depth net (7-8 % of the FLOPs of ``tiny`` / ``r18_realtime``; its
 depth distribution places every image feature in the BEV: quantised, it cost the shipped
