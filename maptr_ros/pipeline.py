@@ -23,6 +23,7 @@ from .calibration import Calibration
 from .elements import MapElement, elements_from_prediction
 from .engines.build import build_engine
 from .engines.names import BACKENDS, PRECISIONS
+from .model.preprocess import ImageBuffers
 from .vocabulary import DEFAULT_SCORE_THRESHOLD
 
 __all__ = ["BACKENDS", "PRECISIONS", "MapPipeline", "MapResult", "NonFiniteOutputError", "resolve_thresholds"]
@@ -60,6 +61,14 @@ def resolve_thresholds(score_threshold, class_names) -> np.ndarray:
     if np.any(out < 0) or np.any(out > 1) or not np.all(np.isfinite(out)):
         raise ValueError(f"score thresholds must lie in [0, 1], got {out.tolist()}")
     return out
+
+
+def _count_nonfinite(t: torch.Tensor) -> int:
+    """NaN / inf entries of an output (counted in numpy on the CPU: microseconds, not tens)."""
+    if t.device.type != "cpu":
+        return int((~torch.isfinite(t)).sum())
+    a = t.detach().float().numpy()
+    return 0 if np.isfinite(a).all() else int(a.size - np.isfinite(a).sum())
 
 
 def _check_images(images, num_cams: int) -> None:
@@ -157,6 +166,7 @@ class MapPipeline:
         self.class_names = tuple(cfg.class_names)
         self.thresholds = resolve_thresholds(score_threshold, self.class_names)
         self.max_elements = max_elements
+        self._buffers = ImageBuffers()  # the image arrays, reused frame to frame
 
     def _build_engine(self, model, backend, model_file, engine_file) -> None:
         """The engine that runs the network (:func:`maptr_ros.engines.build_engine`); ``model``
@@ -197,15 +207,15 @@ class MapPipeline:
             ValueError: malformed images or calibration (implausible intrinsics included).
             NonFiniteOutputError: the network output contains NaN or inf.
         """
-        from maptr_ros.model import decode, preprocess
+        from maptr_ros.model import collate, decode, preprocess_sample
 
         _check_images(images, self.num_cams)
         calib = Calibration.of(calib, self.num_cams)
         calib.check_image_sizes([img.shape[:2] for img in images])
         timings = {}
         t0 = time.perf_counter()
-        batch = preprocess([list(images)], [calib.as_dict()], self.cfg)
-        batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        sample = preprocess_sample(list(images), calib.as_dict(), self.cfg, "frame", self._buffers)
+        batch = collate([sample], self.device)
         self._sync()
         t1 = time.perf_counter()
         timings["preprocess"] = t1 - t0
@@ -213,11 +223,11 @@ class MapPipeline:
         self._sync()
         t2 = time.perf_counter()
         timings["model"] = t2 - t1
-        if not (torch.isfinite(cls_scores).all() and torch.isfinite(pts).all()):
+        bad_cls, bad_pts = _count_nonfinite(cls_scores), _count_nonfinite(pts)
+        if bad_cls or bad_pts:
             raise NonFiniteOutputError(
                 f"model '{self.model_name}' produced NaN/inf outputs "
-                f"({int((~torch.isfinite(cls_scores)).sum())} class logits, "
-                f"{int((~torch.isfinite(pts)).sum())} point coordinates)"
+                f"({bad_cls} class logits, {bad_pts} point coordinates)"
             )
         pred = decode(cls_scores, pts, self.cfg, max_num=self.max_elements)[0]
         elements = self._to_elements(pred)

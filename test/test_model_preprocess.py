@@ -119,3 +119,46 @@ def test_preprocess_leaves_opencv_its_thread_count():
         assert cv2.getNumThreads() == 2
     finally:
         cv2.setNumThreads(before)
+
+
+def _reference_image(im, cfg):
+    """The official steps one by one: float32 copy, bilinear resize, (x - mean) / std in RGB,
+    channels first, zero padding bottom/right."""
+    import cv2
+
+    wi, hi = cfg.input_size
+    wp, hp = cfg.padded_size
+    if cfg.pad_square:
+        side = max(im.shape[:2])
+        sq = np.zeros((side, side, 3), np.uint8)
+        sq[: im.shape[0], : im.shape[1]] = im
+        im = sq
+    x = cv2.resize(im.astype(np.float32), (wi, hi), interpolation=cv2.INTER_LINEAR)[..., ::-1]
+    x = (x - np.asarray(cfg.img_mean, np.float32)) / np.asarray(cfg.img_std, np.float32)
+    out = np.zeros((3, hp, wp), np.float32)
+    out[:, :hi, :wi] = x.transpose(2, 0, 1)
+    return out
+
+
+@pytest.mark.parametrize("name", ["tiny", "r50_av2_3d"])  # r50_av2_3d: square pad, 614 -> 640
+def test_reused_buffers_give_each_frame_afresh(name):
+    """With ``ImageBuffers`` (the pipeline's) every frame equals the step-by-step reference, also
+    when the incoming size changes between frames, and the batch array is the one kept."""
+    from maptr_ros.model.preprocess import ImageBuffers
+
+    cfg = get_config(name)
+    n = cfg.num_cams
+    rig_calib = {"intrinsics": np.tile(np.eye(3), (n, 1, 1)), "cam2ego": np.tile(np.eye(4), (n, 1, 1))}
+    rig_calib["lidar2ego"] = np.eye(4)
+    buffers = ImageBuffers()
+    kept = None
+    for seed, (w, h) in enumerate([(800, 450), (400, 225), (800, 450)]):
+        images = _images(n, w, h, seed)
+        s = preprocess_sample(images, rig_calib, cfg, buffers=buffers)
+        kept = s["img"] if kept is None else kept
+        assert s["img"] is kept
+        for i in range(n):
+            np.testing.assert_allclose(s["img"][i], _reference_image(images[i], cfg), rtol=1e-5, atol=1e-5)
+        fresh = preprocess_sample(images, rig_calib, cfg)["img"]
+        np.testing.assert_array_equal(s["img"], fresh)
+        assert fresh is not kept

@@ -23,15 +23,19 @@ class Prediction:
         return len(self.labels)
 
 
-def _range_lo_size(pc_range, code: int, like: torch.Tensor):
-    r = torch.as_tensor(pc_range, dtype=like.dtype, device=like.device)
+def _range_lo_size(pc_range, code: int, like):
     idx = [0, 1, 2][:code]
+    if isinstance(like, np.ndarray):
+        r = np.asarray(pc_range, like.dtype)
+    else:
+        r = torch.as_tensor(pc_range, dtype=like.dtype, device=like.device)
     lo = r[idx]
     return lo, r[[i + 3 for i in idx]] - lo
 
 
-def denormalize_points(pts: torch.Tensor, pc_range) -> torch.Tensor:
-    """Normalised (..., code) in [0,1] -> metres: ``x = x_n * (x_max - x_min) + x_min`` (same y, z)."""
+def denormalize_points(pts, pc_range):
+    """Normalised (..., code) in [0,1] -> metres: ``x = x_n * (x_max - x_min) + x_min`` (same y, z);
+    a torch tensor or a numpy array, returned as the same kind."""
     lo, size = _range_lo_size(pc_range, pts.shape[-1], pts)
     return pts * size + lo
 
@@ -60,15 +64,11 @@ def decode(
     b, v, c = cls.shape
     k = min(max_num or cfg.max_num, v * c)
     scores, idx = cls.float().sigmoid().flatten(1).topk(k, dim=1)
+    # the rest in numpy: a few microseconds an operation where torch takes tens
+    scores, idx = scores.cpu().numpy(), idx.cpu().numpy()
     labels, query = idx % c, idx // c
-    metres = denormalize_points(pts.float(), cfg.pc_range)
-    out = []
-    for i in range(b):
-        out.append(
-            Prediction(
-                labels=labels[i].cpu().numpy().astype(np.int64),
-                scores=scores[i].cpu().numpy().astype(np.float32),
-                pts=metres[i, query[i]].cpu().numpy().astype(np.float32),
-            )
-        )
-    return out
+    metres = denormalize_points(pts.detach().float().cpu().numpy(), cfg.pc_range)
+    return [
+        Prediction(labels=labels[i].astype(np.int64), scores=scores[i], pts=metres[i, query[i]])
+        for i in range(b)
+    ]

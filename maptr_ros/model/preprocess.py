@@ -73,13 +73,6 @@ def normalization_matrix(cfg: ModelConfig) -> np.ndarray:
     return m
 
 
-def normalize_image(img: np.ndarray, cfg: ModelConfig) -> np.ndarray:
-    """BGR (H,W,3) uint8 or float32 -> float32 (H,W,3), RGB if ``cfg.to_rgb``,
-    ``(x - mean) * (1 / std)``: one ``cv2.transform`` pass (the affine map of
-    :func:`normalization_matrix`), ten times faster than the same arithmetic in numpy."""
-    return cv2.transform(img.astype(np.float32, copy=False), normalization_matrix(cfg))
-
-
 def square_hw(image_hw) -> tuple[int, int]:
     """(H, W) -> the (S, S) square of the longer side (``cfg.pad_square``)."""
     side = max(int(image_hw[0]), int(image_hw[1]))
@@ -107,25 +100,68 @@ def image_geometry(image_hw, intrinsics: np.ndarray, cfg: ModelConfig):
     return k, aug
 
 
+class ImageBuffers:
+    """The arrays one image set passes through, kept from frame to frame: the float32 copy of
+    each incoming image (keyed by its shape), the resized and the normalised image, and the
+    batch itself. A fresh multi-megabyte array is fresh pages of memory, and touching them cost
+    more than the resize (at 320x180, 4 ms of a 5.5 ms preprocess). The batch is overwritten by
+    the next frame: one frame at a time."""
+
+    def __init__(self):
+        self._arrays: dict[tuple, np.ndarray] = {}
+
+    def get(self, key: str, shape: tuple, zero: bool = False) -> np.ndarray:
+        """A float32 array of ``shape`` under ``key`` (zeros when first made; ``zero`` = zeros now)."""
+        arr = self._arrays.get((key, shape))
+        if arr is None:
+            arr = self._arrays[(key, shape)] = np.zeros(shape, np.float32)
+        elif zero:
+            arr.fill(0.0)
+        return arr
+
+
+def write_image(
+    im: np.ndarray, cfg: ModelConfig, norm: np.ndarray, out: np.ndarray, buffers: ImageBuffers
+) -> None:
+    """One uint8 BGR image (H, W, 3) -> ``out`` (3, Hp, Wp): resized (bilinear on its float32
+    copy), normalised with ``norm`` (:func:`normalization_matrix`: one ``cv2.transform`` pass,
+    ten times faster than the same arithmetic in numpy), channels first. The padding of ``out``
+    is left as it is (zeros)."""
+    wi, hi = cfg.input_size
+    if cfg.pad_square:
+        im = pad_to_square(im)
+    src = buffers.get("float", im.shape)
+    np.copyto(src, im)
+    if src.shape[:2] != (hi, wi):
+        # the official pipeline resizes the float32 image (no uint8 rounding)
+        resized = buffers.get("resized", (hi, wi, 3))
+        src = cv2.resize(src, (wi, hi), dst=resized, interpolation=cv2.INTER_LINEAR)
+    normed = buffers.get("normalised", (hi, wi, 3))
+    cv2.transform(src, norm, dst=normed)
+    cv2.split(normed, [out[c, :hi, :wi] for c in range(3)])
+
+
 def preprocess_sample(
-    images: Sequence[np.ndarray], calib: dict, cfg: ModelConfig, where: str = "sample"
+    images: Sequence[np.ndarray],
+    calib: dict,
+    cfg: ModelConfig,
+    where: str = "sample",
+    buffers: ImageBuffers | None = None,
 ) -> dict[str, np.ndarray]:
     """One sample -> numpy dict: img (N,3,Hp,Wp) float32, intrinsics (N,3,3), cam2ego (N,4,4),
-    lidar2ego (4,4), img_aug (N,4,4) (float32)."""
+    lidar2ego (4,4), img_aug (N,4,4) (float32). With ``buffers`` the image arrays, ``img``
+    included, are the ones the buffers keep (overwritten by the next call)."""
     _check_sample(images, calib, where)
-    wi, hi = cfg.input_size
     wp, hp = cfg.padded_size
     n = len(images)
-    img = np.zeros((n, 3, hp, wp), np.float32)
+    owned = buffers is None
+    buffers = ImageBuffers() if owned else buffers
+    img = np.zeros((n, 3, hp, wp), np.float32) if owned else buffers.get("img", (n, 3, hp, wp))
     ks, augs = np.zeros((n, 3, 3)), np.zeros((n, 4, 4))
+    norm = normalization_matrix(cfg)
     with opencv_single_threaded():
         for i, im in enumerate(images):
-            if cfg.pad_square:
-                im = pad_to_square(im)
-            if im.shape[:2] != (hi, wi):
-                # the official pipeline resizes the float32 image (no uint8 rounding)
-                im = cv2.resize(im.astype(np.float32), (wi, hi), interpolation=cv2.INTER_LINEAR)
-            img[i, :, :hi, :wi] = normalize_image(im, cfg).transpose(2, 0, 1)
+            write_image(im, cfg, norm, img[i], buffers)
             ks[i], augs[i] = image_geometry(images[i].shape[:2], calib["intrinsics"][i], cfg)
     return {
         "img": img,
