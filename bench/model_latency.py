@@ -14,10 +14,11 @@ counts: other processes only ever slow a product down). Then per config: the cou
 eager model's ATen call count times the measured per-call dispatch floor (the per-op overhead
 fused kernels remove), and per route (``backend:precision``, :mod:`maptr_ros.engines.names`):
 the network time, the whole-frame time through ``MapPipeline.run`` (preprocess + network +
-decode on the demo frame, 6 images at 800x450), the limit (counted GFLOP / the best bf16 peak),
+decode on the demo frame, 6 images at 800x450; its preprocess and decode shown apart), the limit (counted GFLOP / the best bf16 peak),
 the ratio frame / limit, and the outputs against torch fp32 on the same batch
 (``maptr_ros.engines.check``: top-k ranking, score and point differences within the route's
-stated tolerance). Random weights; the accuracy on real weights: ``route_accuracy.py``.
+stated tolerance). Random weights (seed 0 per config, the same in every run); the accuracy on
+real weights: ``route_accuracy.py``.
 Numbers are printed, not asserted: measure on a quiet machine (the load average is printed).
 Goals: on a CPU without AMX each config <= 1.0x its limit; with AMX r18_realtime <= 50 ms,
 tiny <= 12 ms, r50_nusc <= 0.5 s.
@@ -125,10 +126,12 @@ def demo_frame(n_cams: int = 6):
     return list(s["images"][:n_cams]), {k: s[k] for k in ("intrinsics", "cam2ego", "lidar2ego")}
 
 
-def time_frames(pipe, images, calib, runs: int) -> list[float]:
-    """Seconds per whole frame (``MapPipeline.run``: preprocess + network + decode) after one warm-up."""
+def time_frames(pipe, images, calib, runs: int) -> dict[str, float]:
+    """Median seconds per whole frame (``MapPipeline.run``) after one warm-up, and of its stages:
+    {"total", "preprocess", "model", "decode"}."""
     pipe.run(images, calib)
-    return [pipe.run(images, calib).timings["total"] for _ in range(runs)]
+    timings = [pipe.run(images, calib).timings for _ in range(runs)]
+    return {k: statistics.median(t[k] for t in timings) for k in timings[0]}
 
 
 def route_plan(args) -> list[tuple[str, str]]:
@@ -183,7 +186,7 @@ def engine_rows(name, base, cfg, batch, frame, args, tmp: Path) -> list[dict]:
                 backend=backend,
                 precision=precision,
                 network=statistics.median(time_engine(pipe.engine, batch, args.runs)),
-                frame=statistics.median(time_frames(pipe, *frame, args.runs)),
+                frame=time_frames(pipe, *frame, args.runs),
                 built=built,
                 comp=comp,
                 ok=comp.within(tol),
@@ -203,13 +206,16 @@ def print_engine_rows(name, rows, gflop: float, limit_peak: float) -> None:
         f"{limit * 1e3:.1f} ms; ratio = frame / limit (goal <= 1.0 without AMX); accuracy vs torch fp32"
     )
     print(
-        f"  {'backend':14s} {'precision':10s} {'network':>9s} {'frame':>9s} {'limit':>8s} {'ratio':>6s}  accuracy"
+        f"  {'backend':14s} {'precision':10s} {'network':>9s} {'frame':>9s} {'limit':>8s} {'ratio':>6s} "
+        f"{'pre':>6s} {'post':>6s}  accuracy   (pre / post: the frame's preprocess and decode)"
     )
     for r in rows:
         note = " (compilation failed: eager)" if r["compiled"] is False else ""
+        f = r["frame"]
         print(
-            f"  {r['backend']:14s} {r['precision']:10s} {r['network'] * 1e3:7.1f}ms {r['frame'] * 1e3:7.1f}ms "
-            f"{limit * 1e3:6.1f}ms {r['frame'] / limit:5.2f}x  {'ok ' if r['ok'] else 'OUT'} "
+            f"  {r['backend']:14s} {r['precision']:10s} {r['network'] * 1e3:7.1f}ms {f['total'] * 1e3:7.1f}ms "
+            f"{limit * 1e3:6.1f}ms {f['total'] / limit:5.2f}x {f['preprocess'] * 1e3:4.1f}ms "
+            f"{f['decode'] * 1e3:4.1f}ms  {'ok ' if r['ok'] else 'OUT'} "
             f"{r['comp'].summary()}; built in {r['built']:.0f} s{note}",
             flush=True,
         )
@@ -296,6 +302,7 @@ def main(argv=None):
     floor = dispatch_floor_us()
     for name in args.configs:
         cfg = get_config(name)
+        torch.manual_seed(0)  # the same random weights and batch in every run
         base = build_model(cfg).eval()
         batch = example_batch(cfg)
         gflop = count_gflop(base, batch)
