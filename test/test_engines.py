@@ -107,6 +107,9 @@ def test_openvino_runs_the_geometry_again_when_the_calibration_changes(exported)
     engine = build_engine(
         "openvino", e["model"], e["cfg"], model_file=DEFAULT_MODEL_FILE, engine_file=e["onnx"]
     )
+    # the pooling as embedding bags, their sorted points made from the calibration-only part
+    assert engine.bags is not None and engine.bags.points == 6 * e["cfg"].num_depth_bins * 160
+    assert {"bag_order", "bag_pixel", "bag_first"} <= {n for _, names, _ in engine.parts for n in names}
     static_inputs = {n for _, names, _ in engine.static for n in names}
     assert engine.static and static_inputs <= {"intrinsics", "cam2ego", "lidar2ego", "img_aug"}
     assert not any(set(names) & {"img", "feats"} for _, names, _ in engine.static)
@@ -119,6 +122,63 @@ def test_openvino_runs_the_geometry_again_when_the_calibration_changes(exported)
         ref[name] = engine(batch)
     np.testing.assert_array_equal(ref["first"][1].numpy(), ref["first again"][1].numpy())
     assert (ref["first"][1] - ref["moved"][1]).abs().max() > 0.01  # the move shows
+
+
+def _lift_and_pool_graph(b, n, d, fh, fw, c, cells):
+    """An OpenVINO graph of the exported splat: weight (B,N,D,fH,fW), ctx (B,N,fH,fW,C), cell
+    (M,) -> ScatterND sum of (weight x ctx) rows into (cells, C) zeros."""
+    from openvino import Model, Type
+    from openvino import opset15 as ops
+
+    m = b * n * d * fh * fw
+    w = ops.parameter([b, n, d, fh, fw], Type.f32, name="w")
+    x = ops.parameter([b, n, fh, fw, c], Type.f32, name="x")
+    cell = ops.parameter([m], Type.i64, name="cell")
+    lifted = ops.multiply(
+        ops.unsqueeze(w, ops.constant(np.int64(5))), ops.unsqueeze(x, ops.constant(np.int64(2)))
+    )
+    rows = ops.reshape(lifted, ops.constant(np.array([m, c], np.int64)), False)
+    index = ops.unsqueeze(cell, ops.constant(np.int64(1)))
+    zeros = ops.constant(np.zeros((cells, c), np.float32))
+    pooled = ops.scatter_nd_update(zeros, index, rows, reduction="sum")
+    return Model([ops.result(pooled)], [w, x, cell], "splat")
+
+
+def test_openvino_pools_the_bev_as_embedding_bags():
+    """The lift-and-pool ScatterND becomes an embedding bag with the same sums, empty cells
+    (the last ones too) zero; its sorted points come from the cells the graph gives; a ScatterND
+    of another shape, or with cells that depend on more than the static inputs, is left alone."""
+    import openvino as ov
+
+    from maptr_ros.engines.openvino_bags import BAG_CELLS, pool_with_bags
+
+    b, n, d, fh, fw, c, cells = 1, 2, 5, 3, 4, 8, 50
+    m = b * n * d * fh * fw
+    rng = np.random.default_rng(0)
+    w = rng.random((b, n, d, fh, fw), dtype=np.float32)
+    x = rng.standard_normal((b, n, fh, fw, c)).astype(np.float32)
+    cell = rng.integers(0, cells - 10, m)  # the last 10 cells empty
+    ref = np.zeros((cells, c), np.float32)
+    lifted = (w[..., None] * x[:, :, None]).reshape(m, c)
+    np.add.at(ref, cell, lifted)
+    model = _lift_and_pool_graph(b, n, d, fh, fw, c, cells)
+    assert pool_with_bags(model, ("w",)) is None  # the cells are not static here
+    bags = pool_with_bags(model, ("cell",))
+    assert bags is not None and bags.points == m and bags.cells == cells
+    types = {op.get_type_name() for op in model.get_ops()}
+    assert "EmbeddingBagOffsets" in types and "Multiply" not in types and "ScatterNDUpdate" not in types
+    request = ov.Core().compile_model(model, "CPU").create_infer_request()
+    out = request.infer({"w": w, "x": x, "cell": cell, **bags.inputs(cell)})
+    got = next(v for k, v in out.items() if BAG_CELLS not in k.get_names())
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+    assert not got[-10:].any()
+    np.testing.assert_array_equal(out[BAG_CELLS], cell)
+    with pytest.raises(ValueError, match="bag cells: expected 120 cells in"):
+        bags.inputs(np.full(m, cells))
+    other = _lift_and_pool_graph(b, n, d, fh, fw, c, cells)
+    mul = next(op for op in other.get_ops() if op.get_type_name() == "Multiply")
+    mul.input(0).replace_source_output(mul.input_value(1))  # ctx x ctx: not a lift
+    assert pool_with_bags(other, ("cell",)) is None
 
 
 def test_exported_file_of_another_model_is_refused(exported, tmp_path):

@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from maptr_ros.model.config import ModelConfig
 
 EXPORT_FORMAT = "maptr_ros.export"
-EXPORT_VERSION = 2
+EXPORT_VERSION = 3
 INPUT_NAMES = ("img", "intrinsics", "cam2ego", "lidar2ego", "img_aug")
 CALIBRATION_INPUTS = INPUT_NAMES[1:]
 """The inputs that describe the rig (the same frame after frame), not the images."""

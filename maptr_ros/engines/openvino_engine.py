@@ -4,7 +4,10 @@ int8 from an NNCF-quantised IR (:mod:`maptr_ros.engines.quantize`).
 The part of the graph that depends on the calibration alone (the LSS frustum geometry and its
 BEV cell of every frustum point, the depth net's camera-parameter input) is cut out as its own
 model (:func:`split_static`) and run only when the calibration changes: a car's rig does not
-change from frame to frame, and this is the precomputation BEVPoolv2 makes, here for any graph."""
+change from frame to frame, and this is the precomputation BEVPoolv2 makes, here for any graph.
+Before that, the BEV pooling's ScatterND becomes an embedding bag per BEV cell
+(:mod:`maptr_ros.engines.openvino_bags`), whose sorted points are part of the calibration-only
+model."""
 
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from .layout import (
     read_onnx_metadata,
     read_openvino_metadata,
 )
+from .openvino_bags import BAG_CELLS, pool_with_bags
 
 HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16", "int8": "bf16"}
 """precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part. ``int8``: the quantised
@@ -128,6 +132,26 @@ def split_static(ov_model, static_inputs, prefix: str = "static"):
     return _model_of(results, prefix), _model_of(list(ov_model.get_results()), "rest"), names
 
 
+def _take_static_result(ov_model, name: str) -> str | None:
+    """Remove the Result ``name`` from ``ov_model`` where a static value (a Parameter made by
+    :func:`split_static`) feeds it -> that value's name (None where the model has no such
+    Result); the Parameter goes too where nothing else reads it."""
+    for result in ov_model.get_results():
+        if name not in result.output(0).get_names() and result.get_friendly_name() != name:
+            continue
+        source = result.input_value(0).get_node()
+        if source.get_type_name() != "Parameter":
+            raise RuntimeError(f"{name}: not a value of the calibration-only part")
+        ov_model.remove_result(result)
+        readers = [
+            t for t in source.output(0).get_target_inputs() if t.get_node().get_name() != result.get_name()
+        ]
+        if not readers:
+            ov_model.remove_parameter(source)
+        return source.get_friendly_name()
+    return None
+
+
 def _parameter_names(ov_model) -> list[str]:
     return [p.get_friendly_name() for p in ov_model.get_parameters()]
 
@@ -170,12 +194,16 @@ class OpenVinoEngine:
             raise EngineFileError(f"{path}: {kind}; precision '{precision}' needs the other kind")
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_NUM_THREADS": torch.get_num_threads()}
         self.path, self.precision = path, precision
+        self.bags = pool_with_bags(ov_model, CALIBRATION_INPUTS)  # the BEV pooling's ScatterND
+        self._bag_cells = None  # the static value that holds the bags' cells
         parts = list(split_model(ov_model, BF16_PART[precision])) if bf16_part else [ov_model]
         hints = ["bf16", "f32"] if len(parts) == 2 else ["f32"]
         self.static, self.parts = [], []  # (request, input names, {value name: compiled output})
         self._static_key, self._static_values = None, {}
         for i, (part, hint) in enumerate(zip(parts, hints)):
             static, part, static_names = split_static(part, CALIBRATION_INPUTS, f"static{i}")
+            if self.bags is not None and self._bag_cells is None:
+                self._bag_cells = _take_static_result(part, BAG_CELLS)
             if static is not None:  # geometry: f32 whatever the part's hint
                 compiled = core.compile_model(static, "CPU", {**config, "INFERENCE_PRECISION_HINT": "f32"})
                 outputs = {n: compiled.output(k) for k, n in enumerate(static_names)}
@@ -195,6 +223,8 @@ class OpenVinoEngine:
             for request, names, outputs in self.static:
                 result = request.infer({n: values[n] for n in names})
                 self._static_values.update({k: np.array(result[o]) for k, o in outputs.items()})
+            if self.bags is not None:
+                self._static_values.update(self.bags.inputs(self._static_values[self._bag_cells]))
             self._static_key = key
         return self._static_values
 

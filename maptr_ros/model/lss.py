@@ -211,16 +211,19 @@ def splat(depth, ctx, cell, valid, num_cells: int):
     float32: for each cell the sum of ``depth * ctx`` over its valid frustum points.
 
     The mask goes into the depth weights (D values a pixel, not D x C): an invalid point adds an
-    exact zero to cell 0 of its sample, so one ``index_add_`` covers all points and its result
-    needs no cut (in ONNX a Slice copy of the whole BEV). Accumulates in float32 whatever the
-    feature dtype (bf16 sums of many rays lose precision).
+    exact zero to a cell of its sample (point m to cell m mod num_cells, so that no one cell
+    collects them all: OpenVINO pools cell by cell, :mod:`maptr_ros.engines.openvino_bags`), and
+    one ``index_add_`` covers all points with a result that needs no cut (in ONNX a Slice copy
+    of the whole BEV). Accumulates in float32 whatever the feature dtype (bf16 sums of many rays
+    lose precision).
     """
     b, c = ctx.shape[0], ctx.shape[-1]
     weight = depth * valid.to(depth.dtype)
     feats = (weight.unsqueeze(-1) * ctx.unsqueeze(2)).reshape(-1, c).float()  # (B*M, C)
     cell, valid = cell.reshape(b, -1), valid.reshape(b, -1)
     offset = torch.arange(b, device=ctx.device).view(b, 1) * num_cells
-    flat = (torch.where(valid, cell, torch.zeros_like(cell)) + offset).reshape(-1)
+    spread = torch.arange(cell.shape[1], device=ctx.device) % num_cells
+    flat = (torch.where(valid, cell, spread) + offset).reshape(-1)
     out = ctx.new_zeros(b * num_cells, c, dtype=torch.float32)
     if torch.onnx.is_in_onnx_export():  # ONNX has no index_add: ScatterND with reduction "add"
         out = ScatterAddRows.apply(out, flat, feats)
