@@ -111,7 +111,8 @@ def pool_with_bags(ov_model, static_inputs) -> Bags | None:
         out_shape = _static_shape(op.output(0))
         if lifted is None or out_shape is None or not _zeros(op.input_value(0)):
             continue
-        if not _parameters_of(op.input_value(1)) <= set(static_inputs):
+        depends_on = _parameters_of(op.input_value(1))
+        if not depends_on or not depends_on <= set(static_inputs):
             continue
         weight, ctx = lifted
         b, n, d, fh, fw, _ = _static_shape(weight)

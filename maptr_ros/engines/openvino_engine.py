@@ -160,7 +160,8 @@ class OpenVinoEngine:
     """``engine(batch) -> (cls (1,V,C), pts (1,V,P,code))`` float32 CPU tensors; latency mode,
     torch's current thread count. ``static``: the calibration-only models (run when the
     calibration inputs change); ``parts``: the image part (bf16 where it runs in bf16) and the
-    rest, run every frame."""
+    rest, run every frame; ``bags``: the BEV pooling as embedding bags
+    (:class:`~maptr_ros.engines.openvino_bags.Bags`; None where the graph has no BEV pooling)."""
 
     name = "openvino"
 
@@ -214,6 +215,8 @@ class OpenVinoEngine:
             else:
                 outputs = {"feats": compiled.output(0)}
             self.parts.append((compiled.create_infer_request(), _parameter_names(part), outputs))
+        if self.bags is not None and self._bag_cells is None:
+            raise RuntimeError(f"{path}: the BEV pooling's cells are not part of the calibration-only model")
 
     def _static_inputs(self, values: dict) -> dict:
         """The static models' outputs for this calibration: run again only when it changed."""
