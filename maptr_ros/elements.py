@@ -94,14 +94,6 @@ def elements_from_prediction(pred, class_names=CLASS_NAMES) -> list[MapElement]:
         return np.asarray(x.detach().cpu() if hasattr(x, "detach") else x, dtype=dtype)
 
     labels, scores, pts = arr(pred.labels, np.int64), arr(pred.scores, np.float64), arr(pred.pts, np.float64)
-    if len(labels) == 0:
-        return []
-    if pts.ndim != 3 or pts.shape[-1] not in (2, 3) or len(pts) != len(labels):
-        raise ValueError(f"prediction points must be (K, P, 2|3) for {len(labels)} labels, got {pts.shape}")
-    if pts.shape[-1] == 2:  # all at once: one by one, this cost more than the rest of the decode
+    if pts.ndim == 3 and pts.shape[-1] == 2:  # 3-D at once: one by one it cost more than the decode
         pts = np.concatenate([pts, np.zeros(pts.shape[:2] + (1,))], axis=2)
-    elements = []
-    for c, s, p in zip(labels.tolist(), scores.tolist(), pts):
-        name = class_name(c, class_names)
-        elements.append(MapElement(c, name, s, p, is_closed(name), is_directed(name)))
-    return elements
+    return [MapElement.make(c, p, s, class_names) for c, s, p in zip(labels.tolist(), scores.tolist(), pts)]

@@ -68,7 +68,7 @@ def _count_nonfinite(t: torch.Tensor) -> int:
     if t.device.type != "cpu":
         return int((~torch.isfinite(t)).sum())
     a = t.detach().float().numpy()
-    return 0 if np.isfinite(a).all() else int(a.size - np.isfinite(a).sum())
+    return int(a.size - np.count_nonzero(np.isfinite(a)))
 
 
 def _check_images(images, num_cams: int) -> None:

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .openvino_graph import upstream_parameters
+
 BAG_INPUTS = ("bag_order", "bag_pixel", "bag_first")
 """The rewritten graph's new inputs: the frustum points in cell order (M,), their pixels with one
 extra point of weight 0 at the end (M+1,), each cell's first point in that order (cells,)."""
@@ -82,20 +84,6 @@ def _zeros(output) -> bool:
     return node.get_type_name() == "Constant" and not np.any(node.get_data())
 
 
-def _parameters_of(output) -> set[str]:
-    """The names of the Parameters ``output`` depends on."""
-    seen, todo, names = set(), [output.get_node()], set()
-    while todo:
-        node = todo.pop()
-        if node.get_name() in seen:
-            continue
-        seen.add(node.get_name())
-        if node.get_type_name() == "Parameter":
-            names.add(node.get_friendly_name())
-        todo += [i.get_source_output().get_node() for i in node.inputs()]
-    return names
-
-
 def pool_with_bags(ov_model, static_inputs) -> Bags | None:
     """Rewrite the lift-and-pool ScatterND of ``ov_model`` (in place) as an embedding bag, where its
     cells depend on ``static_inputs`` (Parameter names) alone; adds the :data:`BAG_INPUTS`
@@ -111,7 +99,7 @@ def pool_with_bags(ov_model, static_inputs) -> Bags | None:
         out_shape = _static_shape(op.output(0))
         if lifted is None or out_shape is None or not _zeros(op.input_value(0)):
             continue
-        depends_on = _parameters_of(op.input_value(1))
+        depends_on = {p.get_friendly_name() for p in upstream_parameters([op.input_value(1)])}
         if not depends_on or not depends_on <= set(static_inputs):
             continue
         weight, ctx = lifted

@@ -25,6 +25,7 @@ from .layout import (
     read_openvino_metadata,
 )
 from .openvino_bags import BAG_CELLS, pool_with_bags
+from .openvino_graph import upstream_parameters
 
 HINTS = {"fp32": "f32", "bf16": "bf16", "bf16all": "bf16", "int8": "bf16"}
 """precision -> OpenVINO ``INFERENCE_PRECISION_HINT`` of the image part. ``int8``: the quantised
@@ -40,25 +41,11 @@ bf16 hint on the whole graph OpenVINO runs the geometry and the sampling arithme
 the outputs move by up to 10 m (OpenVINO 2026.4 ignores per-node fp32 marks there)."""
 
 
-def _upstream_parameters(outputs) -> list:
-    """The Parameter nodes the given node outputs depend on (graph order)."""
-    seen, todo, params = set(), [o.get_node() for o in outputs], []
-    while todo:
-        node = todo.pop()
-        if node.get_name() in seen:  # unique names: the Python wrappers are not
-            continue
-        seen.add(node.get_name())
-        if node.get_type_name() == "Parameter":
-            params.append(node)
-        todo += [i.get_source_output().get_node() for i in node.inputs()]
-    return params
-
-
 def _model_of(results, name: str):
     """A Model of the given Result nodes, with the Parameters they depend on."""
     from openvino import Model
 
-    return Model(results, _upstream_parameters([r.output(0) for r in results]), name)
+    return Model(results, upstream_parameters([r.output(0) for r in results]), name)
 
 
 def split_model(ov_model, prefix: str):

@@ -110,13 +110,11 @@ class ImageBuffers:
     def __init__(self):
         self._arrays: dict[tuple, np.ndarray] = {}
 
-    def get(self, key: str, shape: tuple, zero: bool = False) -> np.ndarray:
-        """A float32 array of ``shape`` under ``key`` (zeros when first made; ``zero`` = zeros now)."""
+    def get(self, key: str, shape: tuple) -> np.ndarray:
+        """The float32 array of ``shape`` under ``key`` (zeros when first made)."""
         arr = self._arrays.get((key, shape))
         if arr is None:
             arr = self._arrays[(key, shape)] = np.zeros(shape, np.float32)
-        elif zero:
-            arr.fill(0.0)
         return arr
 
 
@@ -154,9 +152,8 @@ def preprocess_sample(
     _check_sample(images, calib, where)
     wp, hp = cfg.padded_size
     n = len(images)
-    owned = buffers is None
-    buffers = ImageBuffers() if owned else buffers
-    img = np.zeros((n, 3, hp, wp), np.float32) if owned else buffers.get("img", (n, 3, hp, wp))
+    buffers = ImageBuffers() if buffers is None else buffers
+    img = buffers.get("img", (n, 3, hp, wp))
     ks, augs = np.zeros((n, 3, 3)), np.zeros((n, 4, 4))
     norm = normalization_matrix(cfg)
     with opencv_single_threaded():
