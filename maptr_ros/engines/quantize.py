@@ -1,17 +1,20 @@
 """Post-training int8 quantisation of an exported graph for OpenVINO (NNCF), calibrated on
 synthetic frames, and the int8 IR's metadata.
 
-What is quantised: the convolutions and the matrix products of the backbone, the neck, the BEV
-convolutions, the decoder's attention, FFN, value and output projections and the class branches.
-What stays float (:data:`IGNORED_PATTERNS`): every layer whose output is a position (the
-reference-point projection, the deformable attentions' sampling offsets and attention weights,
-the last layer of each point regression branch; its hidden layers are quantised, which cost the
-shipped ``tiny`` weights 0.04 mAP on the val split and makes ``r18_realtime`` about 4 % faster),
-and the whole LSS view transform before the BEV convolutions:
-the frustum geometry and the depth net (7-8 % of the FLOPs of ``tiny`` / ``r18_realtime``; its
-depth distribution places every image feature in the BEV: quantised, it cost the shipped
-``tiny`` weights 1.5 mAP on the val split, left in float 0.1). The sampling itself (GridSample),
-the BEV pooling and the refinement are not matrix products and run in float32 anyway.
+What is quantised: the convolutions and the matrix products of the backbone, the neck, the depth
+net's first convolution, residual blocks and ASPP output projection, the BEV convolutions, the
+decoder's attention, FFN, value and output projections and the class branches. What stays float
+(:data:`IGNORED_PATTERNS`): every layer whose output is a position (the reference-point
+projection, the deformable attentions' sampling offsets and attention weights, the last layer of
+each point regression branch; its hidden layers are quantised, which cost the shipped ``tiny``
+weights 0.04 mAP on the val split and makes ``r18_realtime`` about 4 % faster), and the rest of
+the LSS view transform before the BEV convolutions: the frustum geometry, the depth net's camera
+gating (MLPs, SE), its ASPP branches, its last convolution (the depth logits) and its context
+convolution. The depth distribution places every image feature in the BEV: the whole depth net
+quantised cost the shipped ``tiny`` weights 1.5 mAP on the val split; its first convolution,
+residual blocks and ASPP projection alone 0.13 mAP, for 1.5-2.3 ms of the ``r18_realtime`` image
+part. The sampling itself (GridSample), the BEV pooling and the refinement are not matrix
+products and run in float32 anyway.
 
 The calibration set (:class:`Calibration`): a fixed set of frames of the synthetic world's
 ``train`` split (never the ``val`` frames the accuracy is measured on), preprocessed as the
@@ -38,7 +41,9 @@ IGNORED_PATTERNS = (
     r".*/sampling_offsets/.*",
     r".*/attention_weights/.*",
     r".*/reg_branches\.\d+/reg_branches\.\d+\.4/.*",
-    r"/model/lss/(?!downsample/).*",
+    # the LSS view transform, but for the BEV convolutions and the depth net's first convolution,
+    # residual blocks (conv1 / conv2) and ASPP output projection (the ASPP's conv1)
+    r"/model/lss/(?!downsample/|depth_net/reduce_conv/|depth_net/depth_conv/depth_conv\.\d+/conv[12]/).*",
 )
 """ONNX node names (regular expressions, full match) that NNCF leaves in float: see the module doc."""
 
