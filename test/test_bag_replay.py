@@ -311,49 +311,51 @@ def test_live_replay_when_the_node_cannot_start(demo_bag, tmp_path, ros_env):
 
 
 def _zombie_segments(env) -> set:
-    """Start a DDS participant, SIGKILL it: the shared-memory segments it leaves in /dev/shm."""
+    """Start a DDS participant, SIGKILL it once it is up: the shared-memory segments it leaves in
+    /dev/shm (its own segments and their lock files; not its ports)."""
     import os
     import signal
     import sys
     import time
 
     shm = Path("/dev/shm")
-    before = set(os.listdir(shm))
     code = (
         "import rclpy, time; from std_msgs.msg import String; rclpy.init(); "
-        "n = rclpy.create_node('hard_killed'); n.create_publisher(String, '/x', 10); time.sleep(60)"
+        "n = rclpy.create_node('hard_killed'); n.create_publisher(String, '/x', 10); "
+        "print('ready', flush=True); time.sleep(60)"
     )
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not any(
-        f.startswith("fastrtps_") and not f.startswith("fastrtps_port") for f in set(os.listdir(shm)) - before
-    ):
-        time.sleep(0.2)
-    time.sleep(0.5)
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    # Its segments are the ones it maps (its domain is its own, so it maps no other participant's).
+    # Killed only when they have stopped appearing: killed while it still makes one, it can leave
+    # a segment without the lock file by which a cleaner tells a dead owner. Other processes on
+    # the machine (a concurrent test worker) make and drop segments meanwhile: none of theirs count.
+    deadline, last, since = time.monotonic() + 30, None, time.monotonic()
+    while time.monotonic() < deadline:
+        now = _mapped_shm_segments(proc.pid)
+        if now != last or not now:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= 1.0:
+            break
+        time.sleep(0.1)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    # Other DDS processes on the machine (a concurrent test run) create segments meanwhile: only
-    # those no live process maps any more are the killed participant's.
-    live = _mapped_shm_segments()
-    return {
-        f
-        for f in set(os.listdir(shm)) - before
-        if f.startswith("fastrtps_") and "port" not in f and f.removesuffix("_el") not in live
-    }
+    proc.stdout.close()
+    own = {n for n in last or () if n.startswith("fastrtps_") and "port" not in n}
+    return {f for n in own for f in (n, f"{n}_el") if (shm / f).exists()}
 
 
-def _mapped_shm_segments() -> set:
-    """Names of the /dev/shm files that a live process has mapped (from /proc/*/maps)."""
+def _mapped_shm_segments(pid: int) -> set:
+    """Names of the /dev/shm files that process ``pid`` has mapped (from /proc/PID/maps)."""
+    try:
+        text = Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return set()
     names = set()
-    for maps in Path("/proc").glob("[0-9]*/maps"):
-        try:
-            text = maps.read_text()
-        except OSError:
-            continue
-        for line in text.splitlines():
-            at = line.find("/dev/shm/")
-            if at >= 0:
-                names.add(line[at + len("/dev/shm/") :].split(" ")[0])
+    for line in text.splitlines():
+        at = line.find("/dev/shm/")
+        if at >= 0:
+            names.add(line[at + len("/dev/shm/") :].split(" ")[0])
     return names
 
 
@@ -372,7 +374,8 @@ def test_replay_start_cleans_segments_of_hard_killed_processes(demo_bag, tmp_pat
     ]
     run = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and "did not come up" in run.stderr.strip().splitlines()[-1], run.stderr
-    assert not any((Path("/dev/shm") / f).exists() for f in zombies)
+    left = sorted(f for f in zombies if (Path("/dev/shm") / f).exists())
+    assert not left, f"left in /dev/shm: {left}"
 
 
 def test_live_replay_into_a_namespaced_node(demo_bag, model_file, offline, tmp_path, ros_env):
